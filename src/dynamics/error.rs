@@ -1,0 +1,45 @@
+//! Errors of the dynamics: bad model or gait files, and integration failures.
+
+use std::path::PathBuf;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum DynError {
+    #[error("{}: cannot read: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {message}", path.display())]
+    Parse { path: PathBuf, message: String },
+    #[error("{}: field `{field}`: {message}", path.display())]
+    Invalid {
+        path: PathBuf,
+        field: String,
+        message: String,
+    },
+    #[error("{}: line {line}: {message}", path.display())]
+    Csv {
+        path: PathBuf,
+        line: u64,
+        message: String,
+    },
+    #[error("unknown gait `{0}`; expected one of forward, backward, circular, turn_in_place, sideways, replay")]
+    UnknownGait(String),
+    #[error("gait: {0}")]
+    Gait(String),
+    #[error("simulation diverged at t = {time:.6} s: link {link} has a non-finite {quantity}; try a smaller step or tolerance, or check the model's parameters")]
+    NonFinite {
+        time: f64,
+        link: usize,
+        quantity: &'static str,
+    },
+    #[error("integrator: step size underflow at t = {time:.6} s (h = {step:e} s) after {rejections} rejected steps")]
+    StepUnderflow {
+        time: f64,
+        step: f64,
+        rejections: usize,
+    },
+    #[error("effect `{effect}`: {message}")]
+    Effect { effect: String, message: String },
+}

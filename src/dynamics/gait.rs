@@ -1,0 +1,396 @@
+//! Prescribed joint angles: the paper's travelling-wave family (eq. 7), its five named gaits,
+//! and gaits replayed from a CSV of commanded angles.
+//!
+//! Every gait is a function t ↦ (φ, φ̇, φ̈) for the N−1 joints, head to tail. The five named
+//! gaits are instances of the general family φ_i = ε sin(ωt + A(i) φ_s) + B(i) φ_offs
+//! (PHYSICS.md §5, joints i = 1..N−1).
+
+use super::error::DynError;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+
+/// The named gaits of the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GaitKind {
+    Forward,
+    Backward,
+    Circular,
+    TurnInPlace,
+    Sideways,
+}
+
+impl GaitKind {
+    pub const ALL: [GaitKind; 5] = [
+        GaitKind::Forward,
+        GaitKind::Backward,
+        GaitKind::Circular,
+        GaitKind::TurnInPlace,
+        GaitKind::Sideways,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            GaitKind::Forward => "forward",
+            GaitKind::Backward => "backward",
+            GaitKind::Circular => "circular",
+            GaitKind::TurnInPlace => "turn_in_place",
+            GaitKind::Sideways => "sideways",
+        }
+    }
+    pub fn parse(s: &str) -> Result<GaitKind, DynError> {
+        GaitKind::ALL
+            .into_iter()
+            .find(|g| g.name() == s)
+            .ok_or_else(|| DynError::UnknownGait(s.to_string()))
+    }
+    /// The paper's parameter values for this gait (§4): A = π/6, ω = π rad/s, φ_s = π/3 for the
+    /// travelling waves and π/2 for the two-wave gaits, φ_offs = π/12; 20 s runs, circular 40 s.
+    pub fn paper_params(self) -> WaveParams {
+        let two_wave = matches!(self, GaitKind::TurnInPlace | GaitKind::Sideways);
+        WaveParams {
+            amplitude: PI / 6.0,
+            omega: PI,
+            phase: if two_wave { PI / 2.0 } else { PI / 3.0 },
+            offset: match self {
+                GaitKind::Forward | GaitKind::Backward => 0.0,
+                _ => PI / 12.0,
+            },
+            duration: if self == GaitKind::Circular { 40.0 } else { 20.0 },
+            time_offset: 0.0,
+        }
+    }
+}
+
+/// Parameters of a travelling-wave gait. Angles in rad, ω in rad/s, times in s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WaveParams {
+    /// ε, the joint amplitude [rad].
+    pub amplitude: f64,
+    /// ω [rad/s].
+    pub omega: f64,
+    /// φ_s, the phase shift between neighbouring joints [rad].
+    pub phase: f64,
+    /// φ_offs, the steering offset [rad].
+    pub offset: f64,
+    /// Run length [s].
+    pub duration: f64,
+    /// Gait time at simulation time 0 [s]: φ(t) uses t + time_offset (a phase shift of the run).
+    pub time_offset: f64,
+}
+
+/// A gait of the general family (7): per-joint coefficients A(i) and B(i).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Wave {
+    pub params: WaveParams,
+    pub a: Vec<f64>,
+    pub b: Vec<f64>,
+}
+
+impl Wave {
+    /// The named gait on `n_joints` joints.
+    pub fn named(kind: GaitKind, params: WaveParams, n_joints: usize) -> Wave {
+        let h = n_joints as f64 / 2.0;
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for i in 1..=n_joints {
+            let fi = i as f64;
+            let first_half = fi <= h;
+            // Two waves running outwards from the middle: phase −(h − i) on the head half,
+            // −(i − 1 − h) on the tail half (PHYSICS.md §5).
+            let outward = if first_half { -(h - fi) } else { -(fi - 1.0 - h) };
+            let (ai, bi) = match kind {
+                GaitKind::Forward => (-fi, 0.0),
+                GaitKind::Backward => (fi, 0.0),
+                GaitKind::Circular => (-fi, 1.0),
+                GaitKind::TurnInPlace => (outward, if first_half { -1.0 } else { 1.0 }),
+                GaitKind::Sideways => (outward, 1.0),
+            };
+            a.push(ai);
+            b.push(bi);
+        }
+        Wave { params, a, b }
+    }
+
+    fn eval(&self, t: f64, out: &mut JointState) {
+        let p = &self.params;
+        let tt = t + p.time_offset;
+        for i in 0..self.a.len() {
+            let arg = p.omega * tt + self.a[i] * p.phase;
+            let (s, c) = arg.sin_cos();
+            out.phi[i] = p.amplitude * s + self.b[i] * p.offset;
+            out.dphi[i] = p.amplitude * p.omega * c;
+            out.ddphi[i] = -p.amplitude * p.omega * p.omega * s;
+        }
+    }
+}
+
+/// Joint angles and their first two time derivatives, head to tail [rad, rad/s, rad/s²].
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointState {
+    pub phi: Vec<f64>,
+    pub dphi: Vec<f64>,
+    pub ddphi: Vec<f64>,
+}
+
+impl JointState {
+    pub fn zeros(n: usize) -> JointState {
+        JointState {
+            phi: vec![0.0; n],
+            dphi: vec![0.0; n],
+            ddphi: vec![0.0; n],
+        }
+    }
+}
+
+/// A gait: wave or replayed commands. Mirroring flips every angle's sign.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Gait {
+    Wave(Wave),
+    Replay(Replay),
+}
+
+impl Gait {
+    pub fn n_joints(&self) -> usize {
+        match self {
+            Gait::Wave(w) => w.a.len(),
+            Gait::Replay(r) => r.splines.len(),
+        }
+    }
+    pub fn duration(&self) -> f64 {
+        match self {
+            Gait::Wave(w) => w.params.duration,
+            Gait::Replay(r) => r.t_end() - r.t0(),
+        }
+    }
+    /// (φ, φ̇, φ̈) at time t.
+    pub fn eval(&self, t: f64, out: &mut JointState) {
+        match self {
+            Gait::Wave(w) => w.eval(t, out),
+            Gait::Replay(r) => r.eval(t, out),
+        }
+    }
+    /// The mirror image φ → −φ.
+    pub fn mirrored(&self) -> Gait {
+        match self {
+            Gait::Wave(w) => {
+                let mut m = w.clone();
+                m.params.amplitude = -m.params.amplitude;
+                m.params.offset = -m.params.offset;
+                Gait::Wave(m)
+            }
+            Gait::Replay(r) => Gait::Replay(Replay {
+                splines: r.splines.iter().map(|s| s.scaled(-1.0)).collect(),
+                source: r.source.clone(),
+            }),
+        }
+    }
+    /// A short description for provenance.
+    pub fn describe(&self) -> String {
+        match self {
+            Gait::Wave(w) => format!(
+                "wave A={:?} B={:?} amplitude={} omega={} phase={} offset={} duration={} time_offset={}",
+                w.a, w.b, w.params.amplitude, w.params.omega, w.params.phase, w.params.offset,
+                w.params.duration, w.params.time_offset
+            ),
+            Gait::Replay(r) => format!("replay of {}", r.source.display()),
+        }
+    }
+}
+
+/// Commanded joint angles replayed through natural cubic splines (C², so φ̈ is continuous).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Replay {
+    splines: Vec<Spline>,
+    source: PathBuf,
+}
+
+impl Replay {
+    pub fn t0(&self) -> f64 {
+        self.splines[0].t[0]
+    }
+    pub fn t_end(&self) -> f64 {
+        *self.splines[0].t.last().unwrap_or(&0.0)
+    }
+    fn eval(&self, t: f64, out: &mut JointState) {
+        let t = t + self.t0();
+        for (i, s) in self.splines.iter().enumerate() {
+            let (p, dp, ddp) = s.eval(t);
+            out.phi[i] = p;
+            out.dphi[i] = dp;
+            out.ddphi[i] = ddp;
+        }
+    }
+
+    /// Read `t,phi1,...,phi{N-1}` (s, rad; head-to-tail joint order). Time must increase
+    /// strictly; simulation time 0 is the first row's time.
+    pub fn from_csv(path: &Path, n_joints: usize) -> Result<Replay, DynError> {
+        let file = std::fs::File::open(path).map_err(|e| DynError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
+        let csv_err = |line: u64, message: String| DynError::Csv {
+            path: path.to_path_buf(),
+            line,
+            message,
+        };
+        let headers = rdr.headers().map_err(|e| csv_err(1, e.to_string()))?.clone();
+        let want: Vec<String> = std::iter::once("t".to_string())
+            .chain((1..=n_joints).map(|i| format!("phi{i}")))
+            .collect();
+        if headers.len() != want.len() || headers.iter().zip(&want).any(|(a, b)| a != b) {
+            return Err(csv_err(
+                1,
+                format!(
+                    "header must be `{}` for a {}-link model, got `{}`",
+                    want.join(","),
+                    n_joints + 1,
+                    headers.iter().collect::<Vec<_>>().join(",")
+                ),
+            ));
+        }
+        let mut t = Vec::new();
+        let mut cols = vec![Vec::new(); n_joints];
+        for (row, rec) in rdr.records().enumerate() {
+            let line = row as u64 + 2;
+            let rec = rec.map_err(|e| csv_err(line, e.to_string()))?;
+            if rec.len() != want.len() {
+                return Err(csv_err(
+                    line,
+                    format!("{} columns, expected {}", rec.len(), want.len()),
+                ));
+            }
+            let mut vals = Vec::with_capacity(rec.len());
+            for (j, field) in rec.iter().enumerate() {
+                let v: f64 = field.parse().map_err(|_| {
+                    csv_err(line, format!("column `{}`: `{field}` is not a number", want[j]))
+                })?;
+                if !v.is_finite() {
+                    return Err(csv_err(line, format!("column `{}` is not finite", want[j])));
+                }
+                vals.push(v);
+            }
+            if let Some(&last) = t.last() {
+                if vals[0] <= last {
+                    return Err(csv_err(
+                        line,
+                        format!("time {} s does not increase (previous row {} s)", vals[0], last),
+                    ));
+                }
+            }
+            t.push(vals[0]);
+            for j in 0..n_joints {
+                cols[j].push(vals[j + 1]);
+            }
+        }
+        if t.len() < 2 {
+            return Err(csv_err(1, "needs at least two rows of commands".into()));
+        }
+        Ok(Replay {
+            splines: cols.into_iter().map(|y| Spline::natural(t.clone(), y)).collect(),
+            source: path.to_path_buf(),
+        })
+    }
+}
+
+/// Natural cubic spline through (t_i, y_i); held constant outside the data.
+#[derive(Debug, Clone, PartialEq)]
+struct Spline {
+    t: Vec<f64>,
+    y: Vec<f64>,
+    /// Second derivatives at the knots.
+    m: Vec<f64>,
+}
+
+impl Spline {
+    fn natural(t: Vec<f64>, y: Vec<f64>) -> Spline {
+        let n = t.len();
+        let mut m = vec![0.0; n];
+        if n > 2 {
+            // Tridiagonal system for the interior second derivatives (Thomas algorithm).
+            let mut c = vec![0.0; n];
+            let mut d = vec![0.0; n];
+            for i in 1..n - 1 {
+                let h0 = t[i] - t[i - 1];
+                let h1 = t[i + 1] - t[i];
+                let rhs = 6.0 * ((y[i + 1] - y[i]) / h1 - (y[i] - y[i - 1]) / h0);
+                let diag = 2.0 * (h0 + h1) - h0 * c[i - 1];
+                c[i] = h1 / diag;
+                d[i] = (rhs - h0 * d[i - 1]) / diag;
+            }
+            for i in (1..n - 1).rev() {
+                m[i] = d[i] - c[i] * m[i + 1];
+            }
+        }
+        Spline { t, y, m }
+    }
+    fn scaled(&self, k: f64) -> Spline {
+        Spline {
+            t: self.t.clone(),
+            y: self.y.iter().map(|v| v * k).collect(),
+            m: self.m.iter().map(|v| v * k).collect(),
+        }
+    }
+    fn eval(&self, x: f64) -> (f64, f64, f64) {
+        let n = self.t.len();
+        if x <= self.t[0] {
+            return (self.y[0], 0.0, 0.0);
+        }
+        if x >= self.t[n - 1] {
+            return (self.y[n - 1], 0.0, 0.0);
+        }
+        let i = match self.t.binary_search_by(|v| v.total_cmp(&x)) {
+            Ok(i) => i.min(n - 2),
+            Err(i) => i - 1,
+        };
+        let h = self.t[i + 1] - self.t[i];
+        let a = (self.t[i + 1] - x) / h;
+        let b = (x - self.t[i]) / h;
+        let (m0, m1) = (self.m[i], self.m[i + 1]);
+        let (y0, y1) = (self.y[i], self.y[i + 1]);
+        let y = a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
+        let dy = (y1 - y0) / h + (-(3.0 * a * a - 1.0) * m0 + (3.0 * b * b - 1.0) * m1) * h / 6.0;
+        let ddy = a * m0 + b * m1;
+        (y, dy, ddy)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn forward_wave_travels_head_to_tail() {
+        let w = Wave::named(GaitKind::Forward, GaitKind::Forward.paper_params(), 4);
+        // joint i+1 lags joint i by φ_s
+        assert_eq!(w.a, vec![-1.0, -2.0, -3.0, -4.0]);
+        let t = Wave::named(GaitKind::TurnInPlace, GaitKind::TurnInPlace.paper_params(), 4);
+        assert_eq!(t.a, vec![-1.0, 0.0, 0.0, -1.0]);
+        assert_eq!(t.b, vec![-1.0, -1.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let g = Gait::Wave(Wave::named(GaitKind::Circular, GaitKind::Circular.paper_params(), 4));
+        let (mut a, mut b, mut c) = (JointState::zeros(4), JointState::zeros(4), JointState::zeros(4));
+        let (t, h) = (0.73, 1e-5);
+        g.eval(t - h, &mut a);
+        g.eval(t, &mut b);
+        g.eval(t + h, &mut c);
+        for i in 0..4 {
+            assert!(((c.phi[i] - a.phi[i]) / (2.0 * h) - b.dphi[i]).abs() < 1e-7);
+            assert!(((c.dphi[i] - a.dphi[i]) / (2.0 * h) - b.ddphi[i]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn spline_reproduces_a_smooth_signal() {
+        let t: Vec<f64> = (0..=200).map(|i| i as f64 * 0.05).collect();
+        let y: Vec<f64> = t.iter().map(|&x| (2.0 * x).sin()).collect();
+        let s = Spline::natural(t, y);
+        let (p, dp, ddp) = s.eval(4.321);
+        assert!((p - (2.0 * 4.321f64).sin()).abs() < 1e-5);
+        assert!((dp - 2.0 * (2.0 * 4.321f64).cos()).abs() < 1e-3);
+        assert!((ddp + 4.0 * (2.0 * 4.321f64).sin()).abs() < 2e-2);
+    }
+}

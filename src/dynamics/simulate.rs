@@ -1,0 +1,172 @@
+//! A whole simulation: initial state, integration, and the sampled output (observed silhouette
+//! pose, middle-link pose, joint angles).
+
+use super::body::Body;
+use super::effects::EffectSet;
+use super::eom::Dynamics;
+use super::error::DynError;
+use super::gait::Gait;
+use super::integrate::{integrate, Method, Stats, System};
+use super::observe::observe;
+
+impl System for Dynamics<'_> {
+    fn dim(&self) -> usize {
+        6
+    }
+    fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DynError> {
+        self.evaluate(t, [y[0], y[1], y[2]], [y[3], y[4], y[5]]);
+        let acc = self.reduced_accel().filter(|a| a.iter().all(|v| v.is_finite()));
+        match acc {
+            Some(a) => {
+                dy[..3].copy_from_slice(&y[3..6]);
+                dy[3] = a.x;
+                dy[4] = a.y;
+                dy[5] = a.z;
+                Ok(())
+            }
+            None => {
+                let (link, quantity) = self
+                    .non_finite_link()
+                    .unwrap_or((self.body.middle() + 1, "acceleration"));
+                Err(DynError::NonFinite {
+                    time: t,
+                    link,
+                    quantity,
+                })
+            }
+        }
+    }
+}
+
+/// Where the simulation starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Start {
+    /// The middle link's pose g(0) = (x, y, θ).
+    Middle([f64; 3]),
+    /// The observed silhouette pose (centroid, axis towards the head) at t = 0: the middle
+    /// link is placed so that the simulated camera would see exactly this.
+    Observed([f64; 3]),
+}
+
+/// Settings of one simulation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    /// Simulated time [s].
+    pub duration: f64,
+    /// Output samples per second [Hz].
+    pub rate: f64,
+    pub method: Method,
+    pub start: Start,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            duration: 20.0,
+            rate: 100.0,
+            method: Method::default(),
+            start: Start::Middle([0.0; 3]),
+        }
+    }
+}
+
+/// One output sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Time [s].
+    pub t: f64,
+    /// Observed pose: silhouette centroid [m] and axis towards the head [rad].
+    pub obs: [f64; 3],
+    /// Middle link pose g [m, m, rad].
+    pub mid: [f64; 3],
+    /// Middle link velocity ġ [m/s, m/s, rad/s].
+    pub mid_rate: [f64; 3],
+    /// Joint angles φ_1..φ_{N−1} [rad].
+    pub phi: Vec<f64>,
+}
+
+/// The result of a simulation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimResult {
+    pub samples: Vec<Sample>,
+    pub stats: Stats,
+}
+
+/// The output times 0, 1/rate, … up to and including `duration` (within rounding).
+pub fn sample_times(duration: f64, rate: f64) -> Vec<f64> {
+    let n = (duration * rate + 1e-9).floor() as usize;
+    (0..=n).map(|i| i as f64 / rate).collect()
+}
+
+/// Rigid transform composition a ∘ b of planar poses.
+fn compose(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    let (s, c) = a[2].sin_cos();
+    [a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]]
+}
+
+fn inverse(a: [f64; 3]) -> [f64; 3] {
+    let (s, c) = a[2].sin_cos();
+    [-(c * a[0] + s * a[1]), s * a[0] - c * a[1], -a[2]]
+}
+
+/// Simulate `gait` on `body` under `effects`. The body starts at rest in still water: with the
+/// zero total momentum that its initial shape rate allows.
+pub fn simulate(
+    body: &Body,
+    effects: &EffectSet,
+    gait: &Gait,
+    cfg: &SimConfig,
+) -> Result<SimResult, DynError> {
+    if !(cfg.duration > 0.0 && cfg.duration.is_finite()) {
+        return Err(DynError::Gait(format!("duration must be > 0 s, got {}", cfg.duration)));
+    }
+    if !(cfg.rate > 0.0 && cfg.rate.is_finite()) {
+        return Err(DynError::Gait(format!("rate must be > 0 Hz, got {}", cfg.rate)));
+    }
+    let mut dynamics = Dynamics::new(body, effects, gait)?;
+    let g0 = match cfg.start {
+        Start::Middle(g) => g,
+        Start::Observed(target) => {
+            // Observed pose of the body with g = identity, then g = target ∘ local⁻¹.
+            dynamics.evaluate(0.0, [0.0; 3], [0.0; 3]);
+            let (local, _) = observe(body, &dynamics.links, None);
+            compose(target, inverse(local))
+        }
+    };
+    let dg0 = dynamics.zero_momentum_rate(0.0, g0).ok_or(DynError::NonFinite {
+        time: 0.0,
+        link: body.middle() + 1,
+        quantity: "mass matrix",
+    })?;
+    let y0 = [g0[0], g0[1], g0[2], dg0[0], dg0[1], dg0[2]];
+    let times = sample_times(cfg.duration, cfg.rate);
+    let mut raw: Vec<(f64, [f64; 6])> = Vec::with_capacity(times.len());
+    let stats = integrate(&mut dynamics, 0.0, &y0, &times, cfg.method, |t, y| {
+        let mut s = [0.0; 6];
+        s.copy_from_slice(&y[..6]);
+        raw.push((t, s));
+    })?;
+    // Observation at the samples (outside the integrator: cheap, and only where asked).
+    let mut samples = Vec::with_capacity(raw.len());
+    let mut prev = None;
+    for (t, y) in raw {
+        if y.iter().any(|v| !v.is_finite()) {
+            return Err(DynError::NonFinite {
+                time: t,
+                link: body.middle() + 1,
+                quantity: "state",
+            });
+        }
+        dynamics.evaluate(t, [y[0], y[1], y[2]], [y[3], y[4], y[5]]);
+        let (obs, _) = observe(body, &dynamics.links, prev.or(Some(y[2])));
+        prev = Some(obs[2]);
+        samples.push(Sample {
+            t,
+            obs,
+            mid: [y[0], y[1], y[2]],
+            mid_rate: [y[3], y[4], y[5]],
+            phi: dynamics.shape.phi.clone(),
+        });
+    }
+    Ok(SimResult { samples, stats })
+}

@@ -1,0 +1,118 @@
+//! Plane geometry shared by the simulator's observation model, the renderer and the tracker:
+//! moments of a simple polygon and the principal axis they define.
+
+use nalgebra::Vector2;
+
+/// Area moments of a region, central second moments about its centroid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Moments {
+    /// Area (positive for either winding) [m² or px²].
+    pub area: f64,
+    pub centroid: Vector2<f64>,
+    /// Central second moments ∫(x−x̄)², ∫(y−ȳ)², ∫(x−x̄)(y−ȳ).
+    pub mu20: f64,
+    pub mu02: f64,
+    pub mu11: f64,
+}
+
+impl Moments {
+    /// Angle of the major principal axis, defined modulo π, in (−π/2, π/2] [rad].
+    pub fn axis_angle(&self) -> f64 {
+        0.5 * (2.0 * self.mu11).atan2(self.mu20 - self.mu02)
+    }
+    /// Ratio of the principal second moments' square roots (≥ 1): length/width-like.
+    pub fn elongation(&self) -> f64 {
+        let tr = self.mu20 + self.mu02;
+        let disc = ((self.mu20 - self.mu02).powi(2) + 4.0 * self.mu11 * self.mu11).sqrt();
+        let (l1, l2) = (0.5 * (tr + disc), 0.5 * (tr - disc));
+        if l2 <= 0.0 {
+            f64::INFINITY
+        } else {
+            (l1 / l2).sqrt()
+        }
+    }
+    /// Third central moment along the axis at `angle`: positive when the region's mass is
+    /// skewed towards −axis (a long thin tail towards +axis gives negative values).
+    pub fn skew_along(&self, poly: &[Vector2<f64>], angle: f64) -> f64 {
+        let e = Vector2::new(angle.cos(), angle.sin());
+        // ∫ s³ over the polygon by fan triangulation with 3-point-exact cubature would need
+        // more code; sample the boundary instead: sufficient for a sign.
+        let mut s3 = 0.0;
+        let n = poly.len();
+        for i in 0..n {
+            let a = poly[i] - self.centroid;
+            let b = poly[(i + 1) % n] - self.centroid;
+            let len = (b - a).norm();
+            let s = 0.5 * (a + b).dot(&e);
+            s3 += s * s * s * len;
+        }
+        s3
+    }
+}
+
+/// Exact moments of a simple polygon (Green's theorem). Returns `None` for a degenerate one.
+pub fn polygon_moments(poly: &[Vector2<f64>]) -> Option<Moments> {
+    let n = poly.len();
+    if n < 3 {
+        return None;
+    }
+    let o = poly[0];
+    let (mut a, mut cx, mut cy, mut ixx, mut iyy, mut ixy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for i in 0..n {
+        let p = poly[i] - o;
+        let q = poly[(i + 1) % n] - o;
+        let cr = p.x * q.y - q.x * p.y;
+        a += cr;
+        cx += (p.x + q.x) * cr;
+        cy += (p.y + q.y) * cr;
+        ixx += (p.x * p.x + p.x * q.x + q.x * q.x) * cr;
+        iyy += (p.y * p.y + p.y * q.y + q.y * q.y) * cr;
+        ixy += (p.x * q.y + 2.0 * p.x * p.y + 2.0 * q.x * q.y + q.x * p.y) * cr;
+    }
+    a *= 0.5;
+    if a.abs() < 1e-300 || !a.is_finite() {
+        return None;
+    }
+    let (cx, cy) = (cx / (6.0 * a), cy / (6.0 * a));
+    let (ixx, iyy, ixy) = (ixx / 12.0, iyy / 12.0, ixy / 24.0);
+    Some(Moments {
+        area: a.abs(),
+        centroid: Vector2::new(cx, cy) + o,
+        mu20: (ixx - a * cx * cx) * a.signum(),
+        mu02: (iyy - a * cy * cy) * a.signum(),
+        mu11: (ixy - a * cx * cy) * a.signum(),
+    })
+}
+
+/// The value of `angle` + kπ (k integer, or 2kπ when `full_turns_only`) closest to `reference`.
+pub fn unwrap_near(angle: f64, reference: f64, period: f64) -> f64 {
+    angle + period * ((reference - angle) / period).round()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rectangle_moments_are_exact() {
+        let (l, w) = (4.0, 1.0);
+        let ang: f64 = 0.3;
+        let (c, s) = (ang.cos(), ang.sin());
+        let rot = |x: f64, y: f64| Vector2::new(2.0 + c * x - s * y, -1.0 + s * x + c * y);
+        let poly = vec![
+            rot(-l / 2.0, -w / 2.0),
+            rot(l / 2.0, -w / 2.0),
+            rot(l / 2.0, w / 2.0),
+            rot(-l / 2.0, w / 2.0),
+        ];
+        let m = polygon_moments(&poly).unwrap();
+        assert!((m.area - 4.0).abs() < 1e-12);
+        assert!((m.centroid - Vector2::new(2.0, -1.0)).norm() < 1e-12);
+        assert!((m.axis_angle() - 0.3).abs() < 1e-12);
+        assert!((m.elongation() - 4.0).abs() < 1e-9);
+        // Reversed winding gives the same moments.
+        let rev: Vec<_> = poly.iter().rev().copied().collect();
+        let r = polygon_moments(&rev).unwrap();
+        assert!((r.mu20 - m.mu20).abs() < 1e-12 && (r.area - m.area).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,3 @@
+//! Integration tests, one binary with topic modules.
+
+mod physics;
