@@ -133,34 +133,56 @@ mod tests {
         }
     }
 
-    /// Independent check of the distributed drag: the closed forms ∫u|u| du = u²|u|/3 and
-    /// ∫u²|u| du = u³|u|/4 give the exact force and torque for u = a + ωs.
-    #[test]
-    fn distributed_drag_matches_closed_form() {
+    /// Distributed drag of link 0 for normal speed `a` and rate `omega` with `n` points.
+    fn distributed(a: f64, omega: f64, n: usize) -> (Wrench, f64, f64) {
         let mut body = Body::reel2();
         body.fluid.drag = DragMode::Distributed;
-        body.fluid.quadrature_points = 48;
+        body.fluid.quadrature_points = n;
         let drag = PerpendicularDrag::from_body(&body);
-        let d = body.links[0].half_length;
-        let mu = drag.mu_w[0];
-        for (a, omega) in [(0.03, 0.9), (0.01, -2.0), (-0.2, 0.5), (0.0, 1.3)] {
-            let s = LinkState {
-                vel: Vector2::new(0.0, a),
-                omega,
-                normal: Vector2::new(0.0, 1.0),
-                axis: Vector2::new(1.0, 0.0),
-                ..Default::default()
-            };
-            let mut out = vec![Wrench::default(); 1];
-            drag.add_wrenches(&body, &FluidEnv::default(), &[s], &mut out);
+        let s = LinkState {
+            vel: Vector2::new(0.0, a),
+            omega,
+            normal: Vector2::new(0.0, 1.0),
+            axis: Vector2::new(1.0, 0.0),
+            ..Default::default()
+        };
+        let mut out = vec![Wrench::default(); 1];
+        drag.add_wrenches(&body, &FluidEnv::default(), &[s], &mut out);
+        (out[0], drag.mu_w[0], body.links[0].half_length)
+    }
+
+    /// Independent check of the distributed drag: the closed forms ∫u|u| du = u²|u|/3 and
+    /// ∫u²|u| du = u³|u|/4 give the exact force and torque for u = a + ωs. Without a sign
+    /// change along the link the integrand is a polynomial and Gauss–Legendre is exact; with
+    /// one it is only C¹ and the quadrature converges algebraically.
+    #[test]
+    fn distributed_drag_matches_closed_form() {
+        let exact = |a: f64, omega: f64, mu: f64, d: f64| {
             let f1 = |u: f64| u * u * u.abs() / 3.0;
             let f2 = |u: f64| u * u * u * u.abs() / 4.0;
             let (u0, u1) = (a - omega * d, a + omega * d);
             let force = -(mu / (2.0 * d)) * (f1(u1) - f1(u0)) / omega;
             let torque =
                 -(mu / (2.0 * d)) * ((f2(u1) - f2(u0)) - a * (f1(u1) - f1(u0))) / (omega * omega);
-            assert!((out[0].force.y - force).abs() < 1e-6 * force.abs().max(1e-6), "{a},{omega}");
-            assert!((out[0].torque - torque).abs() < 1e-6 * torque.abs().max(1e-8));
+            (force, torque)
+        };
+        for (a, omega) in [(0.2, 0.9), (-0.1, -2.0), (-0.2, 0.5)] {
+            let (w, mu, d) = distributed(a, omega, 2);
+            let (f, t) = exact(a, omega, mu, d);
+            assert!((w.force.y - f).abs() < 1e-12 * f.abs(), "{a},{omega}");
+            assert!((w.torque - t).abs() < 1e-12 * t.abs(), "{a},{omega}");
+        }
+        for (a, omega) in [(0.03, 0.9), (0.01, -2.0), (0.0, 1.3)] {
+            let mut last = f64::INFINITY;
+            for n in [4, 8, 16, 32] {
+                let (w, mu, d) = distributed(a, omega, n);
+                let (f, t) = exact(a, omega, mu, d);
+                let scale = mu * (a.abs() + omega.abs() * d).powi(2);
+                let err = ((w.force.y - f).abs() + (w.torque - t).abs() / d) / scale;
+                assert!(err < 0.7 * last || err < 1e-12, "{a},{omega},{n}: {err} after {last}");
+                last = err;
+            }
+            assert!(last < 1e-4, "{a},{omega}: {last}");
         }
     }
 
