@@ -1,1 +1,293 @@
-fn main(){}
+//! The `eeltrack` command line: parses arguments into validated jobs, runs them, reports.
+//! Exit codes: 0 success, 1 a failure with its message, 2 a usage error (from clap).
+
+mod cli;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use cli::{Cli, Command, ProcessArgs, RenderArgs, SimulateArgs};
+use eeltrack::calib::Calibration;
+use eeltrack::dynamics::effects::EffectSet;
+use eeltrack::dynamics::gait::{Gait, GaitKind, Replay, Wave};
+use eeltrack::dynamics::{simulate, Body, Method, SimConfig, Start};
+use eeltrack::output::atomic_write;
+use eeltrack::process::{process, ProcessConfigFile, ProcessJob};
+use eeltrack::render::{frames_from_simulation, render, Scene};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let r = match cli.command {
+        Command::Process(a) => run_process(a),
+        Command::Simulate(a) => run_simulate(a),
+        Command::Render(a) => run_render(a),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("eeltrack: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames, {per_sec}, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// The shipped sample: `videos/pool_run.avi` with `calib/pool_run.calib.toml`.
+fn sample_paths() -> (PathBuf, PathBuf) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    (
+        root.join("videos/pool_run.avi"),
+        root.join("calib/pool_run.calib.toml"),
+    )
+}
+
+fn run_process(a: ProcessArgs) -> Result<()> {
+    let (input, default_calib) = match &a.input {
+        Some(p) => (p.clone(), None),
+        None => {
+            let (v, c) = sample_paths();
+            (v, Some(c))
+        }
+    };
+    if !input.exists() {
+        bail!(
+            "{}: no such file or folder; check the path",
+            input.display()
+        );
+    }
+    let mut file_cfg = match &a.config {
+        Some(p) => ProcessConfigFile::load(p)?,
+        None => ProcessConfigFile::default(),
+    };
+    a.apply(&mut file_cfg);
+    let explicit = a.calib.clone().or(default_calib);
+    let calib = Calibration::locate(&input, explicit.as_deref())?;
+    let output = a
+        .output
+        .clone()
+        .unwrap_or_else(|| ProcessJob::default_output(&input));
+    let job = ProcessJob {
+        input: input.clone(),
+        calib,
+        output,
+        overlay: a.overlay.clone(),
+        edges: file_cfg.edges,
+        track: file_cfg.track,
+        fps: a.fps,
+    };
+    let total = eeltrack::vision::pipeline::probe(&input)
+        .map(|i| i.frame_count)
+        .unwrap_or(0);
+    let pb = progress_bar(total as u64, "tracking");
+    let done = process(&job, &|n| pb.inc(n as u64))?;
+    pb.finish_and_clear();
+    let s = &done.sidecar;
+    eprintln!(
+        "{}: {} frames: {} ok, {} interpolated, {} rejected, {} missing ({} dropped); heading flips resolved: {}",
+        input.display(),
+        s.input.frames,
+        s.counts["ok"],
+        s.counts["interpolated"],
+        s.counts["rejected"],
+        s.counts["missing"],
+        s.dropped_frames.len(),
+        s.flips_resolved
+    );
+    eprintln!(
+        "calibration {}: reprojection RMS {:.3} px, {:.2} mm",
+        done.calibration.path.display(),
+        done.calibration.reprojection_rms_px,
+        done.calibration.reprojection_rms_mm
+    );
+    println!("{}", job.output.display());
+    Ok(())
+}
+
+/// Build the gait from the CLI's options.
+fn build_gait(a: &cli::GaitArgs, body: &Body) -> Result<Gait> {
+    if let Some(csv) = &a.gait_csv {
+        return Ok(Gait::Replay(Replay::from_csv(csv, body.n_joints())?));
+    }
+    let name = a.gait.as_deref().unwrap_or("forward");
+    if name == "replay" {
+        bail!(
+            "gait `replay` needs --gait-csv FILE (t,phi1..phi{} in s, rad)",
+            body.n_joints()
+        );
+    }
+    let kind = GaitKind::parse(name)?;
+    let mut p = kind.paper_params();
+    if let Some(v) = a.amplitude {
+        p.amplitude = v;
+    }
+    if let Some(v) = a.omega {
+        p.omega = v;
+    }
+    if let Some(v) = a.phase {
+        p.phase = v;
+    }
+    if let Some(v) = a.offset {
+        p.offset = v;
+    }
+    if let Some(v) = a.time_offset {
+        p.time_offset = v;
+    }
+    if let Some(v) = a.duration {
+        p.duration = v;
+    }
+    Ok(Gait::Wave(Wave::named(kind, p, body.n_joints())))
+}
+
+fn load_body(a: &cli::GaitArgs) -> Result<Body> {
+    let mut body = Body::load(a.model.as_deref())?;
+    if let Some(d) = a.drag {
+        body.fluid.drag = d.into();
+    }
+    Ok(body)
+}
+
+fn sim_config(a: &cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
+    let method = match a.method {
+        cli::MethodArg::Dopri5 => Method::Dopri5 {
+            rtol: a.rtol,
+            atol: a.atol,
+            max_step: 0.1,
+        },
+        cli::MethodArg::Rk4 => Method::Rk4 { dt: a.dt },
+    };
+    let pose = [a.x0, a.y0, a.theta0];
+    SimConfig {
+        duration: a.duration.unwrap_or_else(|| gait.duration()),
+        rate,
+        method,
+        start: if a.start_middle {
+            Start::Middle(pose)
+        } else {
+            Start::Observed(pose)
+        },
+    }
+}
+
+fn run_simulate(a: SimulateArgs) -> Result<()> {
+    let body = load_body(&a.gait)?;
+    let gait = build_gait(&a.gait, &body)?;
+    let cfg = sim_config(&a.gait, &gait, a.rate);
+    let effects = EffectSet::baseline(&body);
+    let res = simulate(&body, &effects, &gait, &cfg)?;
+    let nj = body.n_joints();
+    atomic_write(&a.output, |w| -> Result<(), csv::Error> {
+        let mut wr = csv::Writer::from_writer(w);
+        let mut header: Vec<String> = ["t", "x", "y", "theta", "x_mid", "y_mid", "theta_mid"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        header.extend((1..=nj).map(|i| format!("phi{i}")));
+        wr.write_record(&header)?;
+        for s in &res.samples {
+            let mut rec = vec![format!("{:.6}", s.t)];
+            rec.extend(s.obs.iter().chain(&s.mid).map(|v| format!("{v:.9}")));
+            rec.extend(s.phi.iter().map(|v| format!("{v:.9}")));
+            wr.write_record(&rec)?;
+        }
+        wr.flush()?;
+        Ok(())
+    })?;
+    if let Some(plot) = &a.plot {
+        let obs: Vec<(f64, f64)> = res.samples.iter().map(|s| (s.obs[0], s.obs[1])).collect();
+        let mid: Vec<(f64, f64)> = res.samples.iter().map(|s| (s.mid[0], s.mid[1])).collect();
+        let title = format!(
+            "{} gait, {} s ({})",
+            a.gait.gait.as_deref().unwrap_or("replay"),
+            cfg.duration,
+            body.name
+        );
+        let fig = eeltrack::plot::Figure {
+            title: &title,
+            x_label: "x [m]",
+            y_label: "y [m]",
+            series: vec![
+                eeltrack::plot::Series {
+                    label: "silhouette centroid (observed)",
+                    points: obs,
+                    color: plotters::style::RGBColor(20, 60, 200),
+                    dashed: false,
+                },
+                eeltrack::plot::Series {
+                    label: "middle link",
+                    points: mid,
+                    color: plotters::style::RGBColor(200, 60, 20),
+                    dashed: true,
+                },
+            ],
+            equal_axes: true,
+        };
+        eeltrack::plot::save(&fig, plot, (900, 700)).map_err(anyhow::Error::msg)?;
+    }
+    let last = res.samples.last().context("no samples")?;
+    let first = &res.samples[0];
+    eprintln!(
+        "{} samples; displacement ({:.4}, {:.4}) m, turn {:.4} rad; {} steps, {} rejected, {} evaluations; drag {:?}",
+        res.samples.len(),
+        last.obs[0] - first.obs[0],
+        last.obs[1] - first.obs[1],
+        last.obs[2] - first.obs[2],
+        res.stats.steps,
+        res.stats.rejected,
+        res.stats.rhs_evals,
+        body.fluid.drag
+    );
+    println!("{}", a.output.display());
+    Ok(())
+}
+
+fn run_render(a: RenderArgs) -> Result<()> {
+    let body = load_body(&a.gait)?;
+    let gait = build_gait(&a.gait, &body)?;
+    let mut scene = Scene {
+        noise_sigma: a.noise,
+        seed: a.seed,
+        ..Scene::default()
+    };
+    let cfg = sim_config(&a.gait, &gait, scene.fps);
+    let res = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg)?;
+    let frames = frames_from_simulation(&body, &res);
+    let n = frames.len();
+    let spread = |k: usize, salt: usize| -> Vec<usize> {
+        (0..k)
+            .map(|i| ((i * 2 + 1) * n / (2 * k.max(1)) + salt) % n.max(1))
+            .collect()
+    };
+    scene.glare_frames = spread(a.glare, 3);
+    scene.dropped_frames = spread(a.drop, 7).into_iter().filter(|&f| f > 0).collect();
+    let stem = a
+        .output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "render".into());
+    let dir = a.output.parent().map(Path::to_path_buf).unwrap_or_default();
+    let truth = dir.join(format!("{stem}.truth.csv"));
+    let calib = a
+        .calib
+        .clone()
+        .unwrap_or_else(|| dir.join(format!("{stem}.calib.toml")));
+    render(&scene, &body, &frames, &a.output, &truth, &calib)?;
+    eprintln!(
+        "{n} frames; ground truth {}, calibration {}",
+        truth.display(),
+        calib.display()
+    );
+    println!("{}", a.output.display());
+    Ok(())
+}

@@ -34,7 +34,9 @@ pub fn link_mass(body: &Body, k: usize, s: &LinkState, added: [f64; 3]) -> LinkM
     let e = s.axis;
     let n = s.normal;
     LinkMass {
-        trans: Matrix2::identity() * m + e * e.transpose() * added[0] + n * n.transpose() * added[1],
+        trans: Matrix2::identity() * m
+            + e * e.transpose() * added[0]
+            + n * n.transpose() * added[1],
         rot: body.links[k].inertia + added[2],
     }
 }

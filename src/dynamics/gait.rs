@@ -56,7 +56,11 @@ impl GaitKind {
                 GaitKind::Forward | GaitKind::Backward => 0.0,
                 _ => PI / 12.0,
             },
-            duration: if self == GaitKind::Circular { 40.0 } else { 20.0 },
+            duration: if self == GaitKind::Circular {
+                40.0
+            } else {
+                20.0
+            },
             time_offset: 0.0,
         }
     }
@@ -97,7 +101,11 @@ impl Wave {
             let first_half = fi <= h;
             // Two waves running outwards from the middle: phase −(h − i) on the head half,
             // −(i − 1 − h) on the tail half (PHYSICS.md §5).
-            let outward = if first_half { -(h - fi) } else { -(fi - 1.0 - h) };
+            let outward = if first_half {
+                -(h - fi)
+            } else {
+                -(fi - 1.0 - h)
+            };
             let (ai, bi) = match kind {
                 GaitKind::Forward => (-fi, 0.0),
                 GaitKind::Backward => (fi, 0.0),
@@ -228,13 +236,18 @@ impl Replay {
             path: path.to_path_buf(),
             source: e,
         })?;
-        let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
+        let mut rdr = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(file);
         let csv_err = |line: u64, message: String| DynError::Csv {
             path: path.to_path_buf(),
             line,
             message,
         };
-        let headers = rdr.headers().map_err(|e| csv_err(1, e.to_string()))?.clone();
+        let headers = rdr
+            .headers()
+            .map_err(|e| csv_err(1, e.to_string()))?
+            .clone();
         let want: Vec<String> = std::iter::once("t".to_string())
             .chain((1..=n_joints).map(|i| format!("phi{i}")))
             .collect();
@@ -263,7 +276,10 @@ impl Replay {
             let mut vals = Vec::with_capacity(rec.len());
             for (j, field) in rec.iter().enumerate() {
                 let v: f64 = field.parse().map_err(|_| {
-                    csv_err(line, format!("column `{}`: `{field}` is not a number", want[j]))
+                    csv_err(
+                        line,
+                        format!("column `{}`: `{field}` is not a number", want[j]),
+                    )
                 })?;
                 if !v.is_finite() {
                     return Err(csv_err(line, format!("column `{}` is not finite", want[j])));
@@ -274,7 +290,10 @@ impl Replay {
                 if vals[0] <= last {
                     return Err(csv_err(
                         line,
-                        format!("time {} s does not increase (previous row {} s)", vals[0], last),
+                        format!(
+                            "time {} s does not increase (previous row {} s)",
+                            vals[0], last
+                        ),
                     ));
                 }
             }
@@ -287,7 +306,10 @@ impl Replay {
             return Err(csv_err(1, "needs at least two rows of commands".into()));
         }
         Ok(Replay {
-            splines: cols.into_iter().map(|y| Spline::natural(t.clone(), y)).collect(),
+            splines: cols
+                .into_iter()
+                .map(|y| Spline::natural(t.clone(), y))
+                .collect(),
             source: path.to_path_buf(),
         })
     }
@@ -364,15 +386,27 @@ mod tests {
         let w = Wave::named(GaitKind::Forward, GaitKind::Forward.paper_params(), 4);
         // joint i+1 lags joint i by φ_s
         assert_eq!(w.a, vec![-1.0, -2.0, -3.0, -4.0]);
-        let t = Wave::named(GaitKind::TurnInPlace, GaitKind::TurnInPlace.paper_params(), 4);
+        let t = Wave::named(
+            GaitKind::TurnInPlace,
+            GaitKind::TurnInPlace.paper_params(),
+            4,
+        );
         assert_eq!(t.a, vec![-1.0, 0.0, 0.0, -1.0]);
         assert_eq!(t.b, vec![-1.0, -1.0, 1.0, 1.0]);
     }
 
     #[test]
     fn derivatives_match_finite_differences() {
-        let g = Gait::Wave(Wave::named(GaitKind::Circular, GaitKind::Circular.paper_params(), 4));
-        let (mut a, mut b, mut c) = (JointState::zeros(4), JointState::zeros(4), JointState::zeros(4));
+        let g = Gait::Wave(Wave::named(
+            GaitKind::Circular,
+            GaitKind::Circular.paper_params(),
+            4,
+        ));
+        let (mut a, mut b, mut c) = (
+            JointState::zeros(4),
+            JointState::zeros(4),
+            JointState::zeros(4),
+        );
         let (t, h) = (0.73, 1e-5);
         g.eval(t - h, &mut a);
         g.eval(t, &mut b);

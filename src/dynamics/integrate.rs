@@ -67,14 +67,23 @@ fn rk4<S: System>(
 ) -> Result<Stats, DynError> {
     let n = sys.dim();
     let mut y = y0.to_vec();
-    let (mut k1, mut k2, mut k3, mut k4, mut tmp) =
-        (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let (mut k1, mut k2, mut k3, mut k4, mut tmp) = (
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+    );
     let mut t = t0;
     let mut stats = Stats::default();
     for &target in times {
         while target - t > 1e-12 * dt.max(1.0) {
             // Steps of dt; the last one before the sample is shortened to land on it.
-            let h = if target - t < dt * (1.0 + 1e-9) { target - t } else { dt };
+            let h = if target - t < dt * (1.0 + 1e-9) {
+                target - t
+            } else {
+                dt
+            };
             sys.rhs(t, &y, &mut k1)?;
             for i in 0..n {
                 tmp[i] = y[i] + 0.5 * h * k1[i];
@@ -180,7 +189,11 @@ fn dopri5<S: System>(
         d1 += (k[0][i] / sc).powi(2);
     }
     let (d0, d1) = ((d0 / n as f64).sqrt(), (d1 / n as f64).sqrt());
-    let mut h = if d0 < 1e-5 || d1 < 1e-5 { 1e-6 } else { 0.01 * d0 / d1 };
+    let mut h = if d0 < 1e-5 || d1 < 1e-5 {
+        1e-6
+    } else {
+        0.01 * d0 / d1
+    };
     h = h.min(max_step).min(t_end - t).max(1e-10);
     let mut reject_run = 0;
     while t < t_end && next < times.len() {
@@ -206,15 +219,29 @@ fn dopri5<S: System>(
         sys.rhs(t + C4 * h, &tmp, &mut k[3])?;
         stage(&mut tmp, &k, &y, &[(0, A51), (1, A52), (2, A53), (3, A54)]);
         sys.rhs(t + C5 * h, &tmp, &mut k[4])?;
-        stage(&mut tmp, &k, &y, &[(0, A61), (1, A62), (2, A63), (3, A64), (4, A65)]);
+        stage(
+            &mut tmp,
+            &k,
+            &y,
+            &[(0, A61), (1, A62), (2, A63), (3, A64), (4, A65)],
+        );
         sys.rhs(t + h, &tmp, &mut k[5])?;
-        stage(&mut y1, &k, &y, &[(0, A71), (2, A73), (3, A74), (4, A75), (5, A76)]);
+        stage(
+            &mut y1,
+            &k,
+            &y,
+            &[(0, A71), (2, A73), (3, A74), (4, A75), (5, A76)],
+        );
         sys.rhs(t + h, &y1, &mut k[6])?;
         stats.rhs_evals += 6;
         let mut e2 = 0.0;
         for i in 0..n {
             err[i] = h
-                * (E1 * k[0][i] + E3 * k[2][i] + E4 * k[3][i] + E5 * k[4][i] + E6 * k[5][i]
+                * (E1 * k[0][i]
+                    + E3 * k[2][i]
+                    + E4 * k[3][i]
+                    + E5 * k[4][i]
+                    + E6 * k[5][i]
                     + E7 * k[6][i]);
             let sc = atol + rtol * y[i].abs().max(y1[i].abs());
             e2 += (err[i] / sc).powi(2);
@@ -243,7 +270,11 @@ fn dopri5<S: System>(
                 r[2][i] = bspl;
                 r[3][i] = ydiff - h * k[6][i] - bspl;
                 r[4][i] = h
-                    * (D1 * k[0][i] + D3 * k[2][i] + D4 * k[3][i] + D5 * k[4][i] + D6 * k[5][i]
+                    * (D1 * k[0][i]
+                        + D3 * k[2][i]
+                        + D4 * k[3][i]
+                        + D5 * k[4][i]
+                        + D6 * k[5][i]
                         + D7 * k[6][i]);
             }
             let t_new = t + h;
@@ -251,7 +282,8 @@ fn dopri5<S: System>(
                 let th = ((times[next] - t) / h).clamp(0.0, 1.0);
                 let th1 = 1.0 - th;
                 for i in 0..n {
-                    out[i] = r[0][i] + th * (r[1][i] + th1 * (r[2][i] + th * (r[3][i] + th1 * r[4][i])));
+                    out[i] =
+                        r[0][i] + th * (r[1][i] + th1 * (r[2][i] + th * (r[3][i] + th1 * r[4][i])));
                 }
                 sample(times[next], &out);
                 next += 1;
@@ -262,7 +294,11 @@ fn dopri5<S: System>(
             a[0].copy_from_slice(&b[0]); // FSAL
             stats.steps += 1;
             reject_run = 0;
-            let fac = if e == 0.0 { 5.0 } else { (0.9 * e.powf(-0.2)).clamp(0.2, 5.0) };
+            let fac = if e == 0.0 {
+                5.0
+            } else {
+                (0.9 * e.powf(-0.2)).clamp(0.2, 5.0)
+            };
             h = (h * fac).min(max_step);
         } else {
             stats.rejected += 1;
@@ -306,7 +342,11 @@ mod tests {
             0.0,
             &[1.0, 0.0],
             &times,
-            Method::Dopri5 { rtol: 1e-9, atol: 1e-12, max_step: 1.0 },
+            Method::Dopri5 {
+                rtol: 1e-9,
+                atol: 1e-12,
+                max_step: 1.0,
+            },
             |t, y| worst = worst.max((y[0] - t.cos()).abs()),
         )
         .unwrap();
@@ -317,9 +357,14 @@ mod tests {
     fn rk4_is_fourth_order_on_the_oscillator() {
         let run = |dt: f64| {
             let mut v = 0.0;
-            integrate(&mut Osc, 0.0, &[1.0, 0.0], &[5.0], Method::Rk4 { dt }, |_, y| {
-                v = (y[0] - 5f64.cos()).abs()
-            })
+            integrate(
+                &mut Osc,
+                0.0,
+                &[1.0, 0.0],
+                &[5.0],
+                Method::Rk4 { dt },
+                |_, y| v = (y[0] - 5f64.cos()).abs(),
+            )
             .unwrap();
             v
         };

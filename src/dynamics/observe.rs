@@ -13,7 +13,12 @@ use nalgebra::Vector2;
 use std::f64::consts::PI;
 
 /// Intersection of the lines p + t u and q + s v; `None` when they are (nearly) parallel.
-fn intersect(p: Vector2<f64>, u: Vector2<f64>, q: Vector2<f64>, v: Vector2<f64>) -> Option<Vector2<f64>> {
+fn intersect(
+    p: Vector2<f64>,
+    u: Vector2<f64>,
+    q: Vector2<f64>,
+    v: Vector2<f64>,
+) -> Option<Vector2<f64>> {
     let den = u.perp(&v);
     if den.abs() < 1e-9 {
         return None;

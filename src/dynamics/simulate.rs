@@ -15,7 +15,9 @@ impl System for Dynamics<'_> {
     }
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DynError> {
         self.evaluate(t, [y[0], y[1], y[2]], [y[3], y[4], y[5]]);
-        let acc = self.reduced_accel().filter(|a| a.iter().all(|v| v.is_finite()));
+        let acc = self
+            .reduced_accel()
+            .filter(|a| a.iter().all(|v| v.is_finite()));
         match acc {
             Some(a) => {
                 dy[..3].copy_from_slice(&y[3..6]);
@@ -101,7 +103,11 @@ pub fn sample_times(duration: f64, rate: f64) -> Vec<f64> {
 /// Rigid transform composition a ∘ b of planar poses.
 fn compose(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     let (s, c) = a[2].sin_cos();
-    [a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]]
+    [
+        a[0] + c * b[0] - s * b[1],
+        a[1] + s * b[0] + c * b[1],
+        a[2] + b[2],
+    ]
 }
 
 fn inverse(a: [f64; 3]) -> [f64; 3] {
@@ -118,10 +124,16 @@ pub fn simulate(
     cfg: &SimConfig,
 ) -> Result<SimResult, DynError> {
     if !(cfg.duration > 0.0 && cfg.duration.is_finite()) {
-        return Err(DynError::Gait(format!("duration must be > 0 s, got {}", cfg.duration)));
+        return Err(DynError::Gait(format!(
+            "duration must be > 0 s, got {}",
+            cfg.duration
+        )));
     }
     if !(cfg.rate > 0.0 && cfg.rate.is_finite()) {
-        return Err(DynError::Gait(format!("rate must be > 0 Hz, got {}", cfg.rate)));
+        return Err(DynError::Gait(format!(
+            "rate must be > 0 Hz, got {}",
+            cfg.rate
+        )));
     }
     let mut dynamics = Dynamics::new(body, effects, gait)?;
     let g0 = match cfg.start {
@@ -133,11 +145,13 @@ pub fn simulate(
             compose(target, inverse(local))
         }
     };
-    let dg0 = dynamics.zero_momentum_rate(0.0, g0).ok_or(DynError::NonFinite {
-        time: 0.0,
-        link: body.middle() + 1,
-        quantity: "mass matrix",
-    })?;
+    let dg0 = dynamics
+        .zero_momentum_rate(0.0, g0)
+        .ok_or(DynError::NonFinite {
+            time: 0.0,
+            link: body.middle() + 1,
+            quantity: "mass matrix",
+        })?;
     let y0 = [g0[0], g0[1], g0[2], dg0[0], dg0[1], dg0[2]];
     let times = sample_times(cfg.duration, cfg.rate);
     let mut raw: Vec<(f64, [f64; 6])> = Vec::with_capacity(times.len());

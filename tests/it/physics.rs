@@ -53,7 +53,11 @@ fn without_fluid_the_centre_of_mass_never_moves() {
         let g = gait(kind);
         let res = run(&body, &none, &g, 20.0, tight());
         let (com, lin, ang) = invariants(&body, &none, &g, &res);
-        assert!(com <= 1e-9, "{}: centre of mass moved {com:e} m", kind.name());
+        assert!(
+            com <= 1e-9,
+            "{}: centre of mass moved {com:e} m",
+            kind.name()
+        );
         assert!(lin <= 1e-9, "{}: linear momentum {lin:e}", kind.name());
         assert!(ang <= 1e-9, "{}: angular momentum {ang:e}", kind.name());
     }
@@ -92,7 +96,12 @@ fn rk4_converges_with_fourth_order() {
     let reference = final_pose(&run(&body, &fx, &g, 4.0, tight()));
     let errs: Vec<f64> = [0.05, 0.025, 0.0125]
         .iter()
-        .map(|&dt| pose_error(final_pose(&run(&body, &fx, &g, 4.0, Method::Rk4 { dt })), reference))
+        .map(|&dt| {
+            pose_error(
+                final_pose(&run(&body, &fx, &g, 4.0, Method::Rk4 { dt })),
+                reference,
+            )
+        })
         .collect();
     for w in errs.windows(2) {
         let ratio = w[0] / w[1];
@@ -118,15 +127,28 @@ fn adaptive_solver_meets_its_tolerance_against_a_fine_reference() {
             .map(|(a, b)| pose_error(a.mid, b.mid))
             .fold(0.0, f64::max)
     };
-    let dopri = |rtol: f64| Method::Dopri5 { rtol, atol: rtol * 1e-2, max_step: 0.1 };
+    let dopri = |rtol: f64| Method::Dopri5 {
+        rtol,
+        atol: rtol * 1e-2,
+        max_step: 0.1,
+    };
     let cycle = run(&body, &fx, &g, 2.0, Method::Rk4 { dt: 5e-4 });
     for rtol in [1e-6, 1e-8, 1e-10] {
         let e = worst(2.0, dopri(rtol), &cycle);
-        assert!(e <= 10.0 * rtol, "rtol {rtol:e}: worst error over one cycle {e:e}");
+        assert!(
+            e <= 10.0 * rtol,
+            "rtol {rtol:e}: worst error over one cycle {e:e}"
+        );
     }
     let full = run(&body, &fx, &g, 20.0, Method::Rk4 { dt: 5e-4 });
-    let (e7, e9) = (worst(20.0, dopri(1e-7), &full), worst(20.0, dopri(1e-9), &full));
-    assert!(e9 < e7 / 30.0 && e9 < 1e-6, "20 s: {e7:e} at 1e-7, {e9:e} at 1e-9");
+    let (e7, e9) = (
+        worst(20.0, dopri(1e-7), &full),
+        worst(20.0, dopri(1e-9), &full),
+    );
+    assert!(
+        e9 < e7 / 30.0 && e9 < 1e-6,
+        "20 s: {e7:e} at 1e-7, {e9:e} at 1e-9"
+    );
 }
 
 proptest! {
@@ -161,7 +183,11 @@ proptest! {
 
 fn displacement(res: &SimResult) -> (f64, f64, f64) {
     let (a, b) = (&res.samples[0], res.samples.last().unwrap());
-    (b.obs[0] - a.obs[0], b.obs[1] - a.obs[1], b.obs[2] - a.obs[2])
+    (
+        b.obs[0] - a.obs[0],
+        b.obs[1] - a.obs[1],
+        b.obs[2] - a.obs[2],
+    )
 }
 
 fn swim(kind: GaitKind, offset: Option<f64>, duration: f64) -> SimResult {
@@ -213,7 +239,10 @@ fn circular_turns_by_the_offset_sign_tighter_for_larger_offsets_and_closes_a_loo
     let (_, _, turn_pos) = displacement(&pos);
     let (_, _, turn_neg) = displacement(&neg);
     assert!(turn_pos * turn_neg < 0.0, "turns {turn_pos} and {turn_neg}");
-    assert!(turn_pos.abs() > 2.0 * std::f64::consts::PI, "turned only {turn_pos} rad in 40 s");
+    assert!(
+        turn_pos.abs() > 2.0 * std::f64::consts::PI,
+        "turned only {turn_pos} rad in 40 s"
+    );
     // Closes a loop: after a full turn the path comes back near its start.
     let start = &pos.samples[0].obs;
     let mut turned = false;
@@ -223,11 +252,15 @@ fn circular_turns_by_the_offset_sign_tighter_for_larger_offsets_and_closes_a_loo
             turned = true;
         }
         if turned {
-            closest = closest.min(((s.obs[0] - start[0]).powi(2) + (s.obs[1] - start[1]).powi(2)).sqrt());
+            closest =
+                closest.min(((s.obs[0] - start[0]).powi(2) + (s.obs[1] - start[1]).powi(2)).sqrt());
         }
     }
     let r = turn_radius(&pos);
-    assert!(closest < 0.25 * r, "closest return {closest} m for radius {r} m");
+    assert!(
+        closest < 0.25 * r,
+        "closest return {closest} m for radius {r} m"
+    );
     let tighter = swim(GaitKind::Circular, Some(std::f64::consts::PI / 6.0), 40.0);
     assert!(turn_radius(&tighter) < turn_radius(&pos));
 }
@@ -240,18 +273,23 @@ fn turn_in_place_rotates_without_drifting() {
     let drift = (dx * dx + dy * dy).sqrt();
     let forward = (fx * fx + fy * fy).sqrt();
     assert!(dth.abs() > 0.5, "turned only {dth} rad");
-    assert!(drift < 0.2 * forward, "drift {drift} m vs forward {forward} m");
+    assert!(
+        drift < 0.2 * forward,
+        "drift {drift} m vs forward {forward} m"
+    );
 }
 
 #[test]
 fn sideways_moves_perpendicular_to_the_body() {
     let res = swim(GaitKind::Sideways, None, 20.0);
     let (dx, dy, _) = displacement(&res);
-    let mean_theta =
-        res.samples.iter().map(|s| s.obs[2]).sum::<f64>() / res.samples.len() as f64;
+    let mean_theta = res.samples.iter().map(|s| s.obs[2]).sum::<f64>() / res.samples.len() as f64;
     let along = dx * mean_theta.cos() + dy * mean_theta.sin();
     let across = -dx * mean_theta.sin() + dy * mean_theta.cos();
-    assert!(across.abs() > 2.0 * along.abs(), "along {along} m, across {across} m");
+    assert!(
+        across.abs() > 2.0 * along.abs(),
+        "along {along} m, across {across} m"
+    );
 }
 
 #[test]
@@ -261,7 +299,10 @@ fn mirrored_gait_mirrors_the_path_exactly() {
     for kind in GaitKind::ALL {
         let g = gait(kind);
         let m = g.mirrored();
-        let cfg = SimConfig { duration: 10.0, ..Default::default() };
+        let cfg = SimConfig {
+            duration: 10.0,
+            ..Default::default()
+        };
         let a = simulate(&body, &fx, &g, &cfg).unwrap();
         let b = simulate(&body, &fx, &m, &cfg).unwrap();
         for (p, q) in a.samples.iter().zip(&b.samples) {

@@ -36,8 +36,8 @@ impl AddedMass {
         let b = 0.5 * l.height;
         let len = 2.0 * l.half_length;
         let mu_n = rho * PI * self.c_a * a * a * len;
-        let lambda = rho * PI * self.c_m * (a * a - b * b).powi(2) * len / 8.0
-            + mu_n * len * len / 12.0;
+        let lambda =
+            rho * PI * self.c_m * (a * a - b * b).powi(2) * len / 8.0 + mu_n * len * len / 12.0;
         [0.0, mu_n, lambda]
     }
 }

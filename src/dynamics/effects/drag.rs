@@ -127,7 +127,11 @@ mod tests {
             let (x, w) = gauss_legendre(n);
             for p in 0..(2 * n) {
                 let q: f64 = x.iter().zip(&w).map(|(x, w)| w * x.powi(p as i32)).sum();
-                let exact = if p % 2 == 1 { 0.0 } else { 2.0 / (p as f64 + 1.0) };
+                let exact = if p % 2 == 1 {
+                    0.0
+                } else {
+                    2.0 / (p as f64 + 1.0)
+                };
                 assert!((q - exact).abs() < 1e-13, "n={n} p={p}: {q} vs {exact}");
             }
         }
@@ -179,7 +183,10 @@ mod tests {
                 let (f, t) = exact(a, omega, mu, d);
                 let scale = mu * (a.abs() + omega.abs() * d).powi(2);
                 let err = ((w.force.y - f).abs() + (w.torque - t).abs() / d) / scale;
-                assert!(err < 0.7 * last || err < 1e-12, "{a},{omega},{n}: {err} after {last}");
+                assert!(
+                    err < 0.7 * last || err < 1e-12,
+                    "{a},{omega},{n}: {err} after {last}"
+                );
                 last = err;
             }
             assert!(last < 1e-4, "{a},{omega}: {last}");

@@ -1,0 +1,307 @@
+//! Pool calibration: reference points with known pixel and world positions, and the
+//! homography between the image and the pool plane.
+//!
+//! File format (TOML), at least 4 points:
+//! ```toml
+//! units = "m"            # m | cm | mm: the unit of every `world` value
+//! [[point]]
+//! name = "M1"
+//! pixel = [71.95, 422.43] # image column u, row v [px]
+//! world = [0.12, 0.12]    # pool x, y in `units`
+//! ```
+//! The homography is OpenCV's `findHomography` (least squares for 4 points, RANSAC from 5 on),
+//! estimated world → image, so that its RANSAC threshold is in pixels.
+
+use crate::vision::cv;
+use nalgebra::{Matrix3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum CalibError {
+    #[error("{}: cannot read the calibration: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {message}", path.display())]
+    Parse { path: PathBuf, message: String },
+    #[error("{}: point `{point}`: {message}", path.display())]
+    Point {
+        path: PathBuf,
+        point: String,
+        message: String,
+    },
+    #[error("{}: {message}", path.display())]
+    Degenerate { path: PathBuf, message: String },
+    #[error("no calibration found for {}; looked for {}. Pass --calib FILE or put one there", video.display(), tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
+    NotFound { video: PathBuf, tried: Vec<PathBuf> },
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CalibFile {
+    units: String,
+    #[serde(default)]
+    point: Vec<PointSpec>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PointSpec {
+    name: String,
+    pixel: [f64; 2],
+    world: [f64; 2],
+}
+
+/// One reference point, world coordinates in metres.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RefPoint {
+    pub name: String,
+    pub pixel: [f64; 2],
+    pub world_m: [f64; 2],
+}
+
+/// A validated calibration with its homographies and their errors.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    pub path: PathBuf,
+    pub points: Vec<RefPoint>,
+    /// Pool (m) → image (px).
+    #[serde(skip)]
+    pub image_from_pool: Matrix3<f64>,
+    /// Image (px) → pool (m).
+    #[serde(skip)]
+    pub pool_from_image: Matrix3<f64>,
+    /// RMS reprojection error of the reference points in the image [px].
+    pub reprojection_rms_px: f64,
+    /// RMS error of the reference points mapped into the pool [mm].
+    pub reprojection_rms_mm: f64,
+    /// Points RANSAC left out (empty with 4 points or when all agree).
+    pub outliers: Vec<String>,
+}
+
+/// Apply a homography to a point.
+#[inline]
+pub fn apply(h: &Matrix3<f64>, p: Vector2<f64>) -> Vector2<f64> {
+    let q = h * Vector3::new(p.x, p.y, 1.0);
+    Vector2::new(q.x / q.z, q.y / q.z)
+}
+
+fn cross(o: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
+    (a - o).perp(&(b - o))
+}
+
+impl Calibration {
+    /// Find the calibration of `video`: `explicit`, else `<stem>.calib.toml`, else `calib.toml`
+    /// beside the video.
+    pub fn locate(video: &Path, explicit: Option<&Path>) -> Result<PathBuf, CalibError> {
+        if let Some(p) = explicit {
+            return Ok(p.to_path_buf());
+        }
+        let dir = video.parent().unwrap_or(Path::new("."));
+        let stem = video
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let tried = vec![
+            dir.join(format!("{stem}.calib.toml")),
+            dir.join("calib.toml"),
+        ];
+        tried
+            .iter()
+            .find(|p| p.is_file())
+            .cloned()
+            .ok_or(CalibError::NotFound {
+                video: video.to_path_buf(),
+                tried,
+            })
+    }
+
+    pub fn load(path: &Path) -> Result<Calibration, CalibError> {
+        let text = std::fs::read_to_string(path).map_err(|e| CalibError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        Calibration::from_toml(&text, path)
+    }
+
+    pub fn from_toml(text: &str, path: &Path) -> Result<Calibration, CalibError> {
+        let file: CalibFile = toml::from_str(text).map_err(|e| CalibError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let scale = match file.units.as_str() {
+            "m" => 1.0,
+            "cm" => 0.01,
+            "mm" => 0.001,
+            other => {
+                return Err(CalibError::Parse {
+                    path: path.to_path_buf(),
+                    message: format!("unknown unit `{other}`; use \"m\", \"cm\" or \"mm\""),
+                })
+            }
+        };
+        let points: Vec<RefPoint> = file
+            .point
+            .into_iter()
+            .map(|p| RefPoint {
+                name: p.name,
+                pixel: p.pixel,
+                world_m: [p.world[0] * scale, p.world[1] * scale],
+            })
+            .collect();
+        Calibration::from_points(points, path)
+    }
+
+    /// Validate the points and estimate the homography.
+    pub fn from_points(points: Vec<RefPoint>, path: &Path) -> Result<Calibration, CalibError> {
+        let point_err = |p: &RefPoint, message: String| CalibError::Point {
+            path: path.to_path_buf(),
+            point: p.name.clone(),
+            message,
+        };
+        if points.len() < 4 {
+            return Err(CalibError::Degenerate {
+                path: path.to_path_buf(),
+                message: format!(
+                    "needs at least 4 reference points for a homography, found {}",
+                    points.len()
+                ),
+            });
+        }
+        for p in &points {
+            if p.pixel.iter().chain(&p.world_m).any(|v| !v.is_finite()) {
+                return Err(point_err(
+                    p,
+                    "has a non-finite coordinate (NaN or infinity)".into(),
+                ));
+            }
+        }
+        let px = |p: &RefPoint| Vector2::new(p.pixel[0], p.pixel[1]);
+        let wd = |p: &RefPoint| Vector2::new(p.world_m[0], p.world_m[1]);
+        for (i, a) in points.iter().enumerate() {
+            for b in &points[..i] {
+                if a.name == b.name {
+                    return Err(point_err(a, "the name is used twice".into()));
+                }
+                if (px(a) - px(b)).norm() < 1e-6 {
+                    return Err(point_err(
+                        a,
+                        format!("duplicates the pixel of `{}`", b.name),
+                    ));
+                }
+                if (wd(a) - wd(b)).norm() < 1e-9 {
+                    return Err(point_err(
+                        a,
+                        format!("duplicates the world position of `{}`", b.name),
+                    ));
+                }
+            }
+        }
+        // Degenerate geometry: all collinear, or (with exactly 4) any three collinear.
+        let collinear = |a: Vector2<f64>, b: Vector2<f64>, c: Vector2<f64>, scale: f64| {
+            cross(a, b, c).abs() < 1e-6 * scale * scale
+        };
+        let extent = |f: &dyn Fn(&RefPoint) -> Vector2<f64>| {
+            let mut m: f64 = 0.0;
+            for a in &points {
+                for b in &points {
+                    m = m.max((f(a) - f(b)).norm());
+                }
+            }
+            m
+        };
+        let (sw, sp) = (extent(&wd), extent(&px));
+        let n = points.len();
+        let mut all_collinear = true;
+        for i in 0..n {
+            for j in i + 1..n {
+                for k in j + 1..n {
+                    let (a, b, c) = (&points[i], &points[j], &points[k]);
+                    let deg =
+                        collinear(wd(a), wd(b), wd(c), sw) || collinear(px(a), px(b), px(c), sp);
+                    if !deg {
+                        all_collinear = false;
+                    } else if n == 4 {
+                        return Err(point_err(
+                            c,
+                            format!(
+                                "is collinear with `{}` and `{}`: 4 points need no three on a line",
+                                a.name, b.name
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        if all_collinear {
+            return Err(CalibError::Degenerate {
+                path: path.to_path_buf(),
+                message: "all reference points lie on one line".into(),
+            });
+        }
+        let world: Vec<[f64; 2]> = points.iter().map(|p| p.world_m).collect();
+        let pixel: Vec<[f64; 2]> = points.iter().map(|p| p.pixel).collect();
+        let (h, inliers) = cv::find_homography(&world, &pixel, n >= 5, 2.0).map_err(|m| {
+            CalibError::Degenerate {
+                path: path.to_path_buf(),
+                message: format!("no homography: {m}"),
+            }
+        })?;
+        let inv = h.try_inverse().ok_or_else(|| CalibError::Degenerate {
+            path: path.to_path_buf(),
+            message: "the homography is singular".into(),
+        })?;
+        let (mut e_px, mut e_m, mut count) = (0.0, 0.0, 0usize);
+        let mut outliers = Vec::new();
+        for (p, &inl) in points.iter().zip(&inliers) {
+            if !inl {
+                outliers.push(p.name.clone());
+                continue;
+            }
+            e_px += (apply(&h, wd(p)) - px(p)).norm_squared();
+            e_m += (apply(&inv, px(p)) - wd(p)).norm_squared();
+            count += 1;
+        }
+        if count < 4 {
+            return Err(CalibError::Degenerate {
+                path: path.to_path_buf(),
+                message: format!(
+                    "only {count} points agree with one homography; check the points {outliers:?}"
+                ),
+            });
+        }
+        Ok(Calibration {
+            path: path.to_path_buf(),
+            points,
+            image_from_pool: h,
+            pool_from_image: inv,
+            reprojection_rms_px: (e_px / count as f64).sqrt(),
+            reprojection_rms_mm: 1000.0 * (e_m / count as f64).sqrt(),
+            outliers,
+        })
+    }
+
+    /// Write a calibration file for these points (metres).
+    pub fn to_toml(points: &[RefPoint]) -> String {
+        let mut s = String::from(
+            "# Pool reference points: pixel = [u, v] (px), world = [x, y] (m)\nunits = \"m\"\n",
+        );
+        for p in points {
+            s.push_str(&format!(
+                "\n[[point]]\nname = \"{}\"\npixel = [{:.3}, {:.3}]\nworld = [{:.4}, {:.4}]\n",
+                p.name, p.pixel[0], p.pixel[1], p.world_m[0], p.world_m[1]
+            ));
+        }
+        s
+    }
+
+    pub fn pool_from_pixel(&self, u: f64, v: f64) -> Vector2<f64> {
+        apply(&self.pool_from_image, Vector2::new(u, v))
+    }
+    pub fn pixel_from_pool(&self, p: Vector2<f64>) -> Vector2<f64> {
+        apply(&self.image_from_pool, p)
+    }
+}

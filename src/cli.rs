@@ -1,0 +1,254 @@
+//! Command-line arguments (clap derive). Doc comments are the `--help` text. SI units: m, s,
+//! rad, kg; pixels where it says px.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use eeltrack::dynamics::DragMode;
+use eeltrack::process::ProcessConfigFile;
+use eeltrack::vision::track::Travel;
+use std::path::PathBuf;
+
+/// Track a robot eel in pool video, simulate its gait with the REEL II model, compare them.
+#[derive(Debug, Parser)]
+#[command(name = "eeltrack", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Track the robot in a video (or a folder of numbered images) and write its world
+    /// trajectory: `<stem>.track.csv` with columns frame,t,x,y,theta,u,v,area,status
+    /// (t in s; x, y in m in the pool frame; theta in rad, towards the head, unwrapped; u, v in
+    /// px; area in m²; status ok|missing|rejected|interpolated) and a JSON sidecar
+    /// `<stem>.track.json` with provenance. Without VIDEO, runs on the shipped sample.
+    Process(ProcessArgs),
+    /// Simulate a gait with the dynamics engine and write
+    /// t,x,y,theta,x_mid,y_mid,theta_mid,phi1,... (s; m; rad): x,y,theta are what the camera
+    /// sees (silhouette centroid, axis towards the head), *_mid the middle link's pose, phi the
+    /// joint angles head to tail.
+    Simulate(SimulateArgs),
+    /// Render a synthetic pool video of a simulated gait through a tilted camera, with its
+    /// exact ground truth (`<stem>.truth.csv`) and calibration (`<stem>.calib.toml`).
+    Render(RenderArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ProcessArgs {
+    /// Video file (AVI/MJPG or anything OpenCV's FFmpeg backend reads) or image folder.
+    pub input: Option<PathBuf>,
+    /// Calibration TOML. Default: `<stem>.calib.toml`, else `calib.toml`, beside the video.
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
+    /// Output CSV. Default: `<stem>.track.csv` beside the video.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Write a QA video: outline, centroid, heading arrow, path so far, pool grid (0.5 m).
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+    /// TOML file with `[edges]` and `[track]` thresholds; the flags below override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Frame rate [Hz] for image folders, or to override the container's.
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// σ of the Gaussian blur before Canny [px] (default 1.0).
+    #[arg(long)]
+    pub blur_sigma: Option<f64>,
+    /// Canny's low hysteresis threshold (default 20).
+    #[arg(long)]
+    pub canny_low: Option<f64>,
+    /// Canny's high hysteresis threshold (default 60).
+    #[arg(long)]
+    pub canny_high: Option<f64>,
+    /// Diameter of the morphological closing kernel [px] (default 7).
+    #[arg(long)]
+    pub close_px: Option<i32>,
+    /// Smallest plausible robot silhouette [m²] (default 0.003).
+    #[arg(long)]
+    pub min_area: Option<f64>,
+    /// Largest plausible robot silhouette [m²] (default 0.2).
+    #[arg(long)]
+    pub max_area: Option<f64>,
+    /// Smallest elongation (ratio of principal axes) of the robot's blob (default 3).
+    #[arg(long)]
+    pub min_elongation: Option<f64>,
+    /// Fastest plausible robot speed for the position gate [m/s] (default 0.6).
+    #[arg(long)]
+    pub max_speed: Option<f64>,
+    /// Longest run of bad frames to interpolate [frames] (default 8).
+    #[arg(long)]
+    pub max_gap: Option<usize>,
+    /// Expected direction of travel, used to tell head from tail (default head-first).
+    #[arg(long, value_enum)]
+    pub travel: Option<Travel>,
+    /// Heading of the robot at its first fix [rad], overriding the head/tail choice there.
+    #[arg(long, allow_hyphen_values = true)]
+    pub initial_heading: Option<f64>,
+}
+
+impl ProcessArgs {
+    /// Flags override the config file.
+    pub fn apply(&self, c: &mut ProcessConfigFile) {
+        let e = &mut c.edges;
+        if let Some(v) = self.blur_sigma {
+            e.blur_sigma = v;
+        }
+        if let Some(v) = self.canny_low {
+            e.canny_low = v;
+        }
+        if let Some(v) = self.canny_high {
+            e.canny_high = v;
+        }
+        if let Some(v) = self.close_px {
+            e.close_px = v;
+        }
+        let t = &mut c.track;
+        if let Some(v) = self.min_area {
+            t.min_area_m2 = v;
+        }
+        if let Some(v) = self.max_area {
+            t.max_area_m2 = v;
+        }
+        if let Some(v) = self.min_elongation {
+            t.min_elongation = v;
+        }
+        if let Some(v) = self.max_speed {
+            t.max_speed = v;
+        }
+        if let Some(v) = self.max_gap {
+            t.max_gap = v;
+        }
+        if let Some(v) = self.travel {
+            t.travel = v;
+        }
+        if self.initial_heading.is_some() {
+            t.initial_heading = self.initial_heading;
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum MethodArg {
+    /// Adaptive Dormand–Prince 5(4) with --rtol/--atol.
+    Dopri5,
+    /// Fixed-step classical Runge–Kutta with --dt.
+    Rk4,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum DragArg {
+    /// At each link's centre (the paper).
+    Lumped,
+    /// Integrated along each link (Gauss–Legendre), with a drag torque.
+    Distributed,
+    /// The paper's linear approximation (eq. 2).
+    Linear,
+}
+
+impl From<DragArg> for DragMode {
+    fn from(d: DragArg) -> DragMode {
+        match d {
+            DragArg::Lumped => DragMode::Lumped,
+            DragArg::Distributed => DragMode::Distributed,
+            DragArg::Linear => DragMode::Linear,
+        }
+    }
+}
+
+/// The body, the gait and the solver.
+#[derive(Debug, Args)]
+pub struct GaitArgs {
+    /// forward | backward | circular | turn_in_place | sideways (paper values by default).
+    #[arg(long)]
+    pub gait: Option<String>,
+    /// Replay commanded joint angles from a CSV `t,phi1,...,phi{N-1}` (s, rad, head to tail).
+    #[arg(long)]
+    pub gait_csv: Option<PathBuf>,
+    /// Model TOML (body and fluid); default: the built-in `reel2`.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Simulated time [s] (default: the gait's, 20 s; circular 40 s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Joint amplitude ε [rad] (paper: π/6).
+    #[arg(long, allow_hyphen_values = true)]
+    pub amplitude: Option<f64>,
+    /// Angular frequency ω [rad/s] (paper: π).
+    #[arg(long)]
+    pub omega: Option<f64>,
+    /// Phase shift φ_s between joints [rad] (paper: π/3, two-wave gaits π/2).
+    #[arg(long, allow_hyphen_values = true)]
+    pub phase: Option<f64>,
+    /// Steering offset φ_offs [rad] (paper: π/12 for circular, turn in place, sideways).
+    #[arg(long, allow_hyphen_values = true)]
+    pub offset: Option<f64>,
+    /// Gait time at t = 0 [s] (a phase shift of the whole run).
+    #[arg(long, allow_hyphen_values = true)]
+    pub time_offset: Option<f64>,
+    /// Drag evaluation (overrides the model file).
+    #[arg(long, value_enum)]
+    pub drag: Option<DragArg>,
+    #[arg(long, value_enum, default_value = "dopri5")]
+    pub method: MethodArg,
+    /// Relative tolerance of dopri5.
+    #[arg(long, default_value_t = 1e-8)]
+    pub rtol: f64,
+    /// Absolute tolerance of dopri5.
+    #[arg(long, default_value_t = 1e-10)]
+    pub atol: f64,
+    /// Step of rk4 [s].
+    #[arg(long, default_value_t = 1e-3)]
+    pub dt: f64,
+    /// Initial x [m] of the observed centroid (or of the middle link with --start-middle).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub x0: f64,
+    /// Initial y [m].
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub y0: f64,
+    /// Initial heading [rad].
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub theta0: f64,
+    /// Interpret x0, y0, theta0 as the middle link's pose instead of the observed one.
+    #[arg(long)]
+    pub start_middle: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub gait: GaitArgs,
+    /// Output samples per second [Hz].
+    #[arg(long, default_value_t = 100.0)]
+    pub rate: f64,
+    /// Output CSV.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Draw the path (PNG, or SVG by extension).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    pub gait: GaitArgs,
+    /// Output video (MJPG AVI, 640×480, 15 fps, 3.0 m × 2.0 m pool).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Calibration file to write (default `<stem>.calib.toml` beside the video).
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
+    /// Number of frames with a glare blob.
+    #[arg(long, default_value_t = 0)]
+    pub glare: usize,
+    /// Number of frames the camera drops (repeated frames).
+    #[arg(long, default_value_t = 0)]
+    pub drop: usize,
+    /// Sensor noise σ [gray levels].
+    #[arg(long, default_value_t = 3.0)]
+    pub noise: f64,
+    /// Seed of the scene's randomness.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}

@@ -1,0 +1,5 @@
+//! Vision: frames → blobs → the robot's silhouette in pool coordinates → a trajectory.
+
+pub mod cv;
+pub mod pipeline;
+pub mod track;
