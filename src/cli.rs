@@ -70,7 +70,7 @@ pub struct ProcessArgs {
     /// Largest plausible robot silhouette [m²] (default 0.2).
     #[arg(long)]
     pub max_area: Option<f64>,
-    /// Smallest elongation (ratio of principal axes) of the robot's blob (default 3).
+    /// Smallest elongation (ratio of principal axes) of the robot's blob (default 2).
     #[arg(long)]
     pub min_elongation: Option<f64>,
     /// Fastest plausible robot speed for the position gate [m/s] (default 0.6).

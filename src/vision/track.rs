@@ -88,7 +88,7 @@ impl Default for TrackParams {
             min_area_m2: 0.003,
             max_area_m2: 0.2,
             area_tolerance: 0.35,
-            min_elongation: 3.0,
+            min_elongation: 2.0,
             max_speed: 0.6,
             gate_margin: 0.08,
             max_gap: 8,

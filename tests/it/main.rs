@@ -1,3 +1,5 @@
 //! Integration tests, one binary with topic modules.
 
 mod physics;
+mod cli;
+mod vision;
