@@ -61,7 +61,7 @@ pub struct ProcessArgs {
     /// Canny's high hysteresis threshold (default 60).
     #[arg(long)]
     pub canny_high: Option<f64>,
-    /// Diameter of the morphological closing kernel [px] (default 7).
+    /// Diameter of the morphological closing kernel [px] (default 5).
     #[arg(long)]
     pub close_px: Option<i32>,
     /// Smallest plausible robot silhouette [m²] (default 0.003).

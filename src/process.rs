@@ -164,8 +164,18 @@ pub fn process(
         edges: job.edges,
         fps: job.fps,
         keep_contours: job.overlay.is_some(),
+        workers: None,
+        min_area_m2: job.track.min_area_m2,
+        max_area_m2: job.track.max_area_m2,
+        min_elongation: job.track.min_elongation,
     };
-    let detections = detect(&job.input, &calibration, &cfg, progress)?;
+    // The input's hash (provenance) is computed while the video is decoded.
+    let (detections, sha) = std::thread::scope(|scope| {
+        let hasher = scope.spawn(|| sha256_file(&job.input));
+        let det = detect(&job.input, &calibration, &cfg, progress);
+        (det, hasher.join())
+    });
+    let detections = detections?;
     let track = track(&detections.frames, &job.track);
     let mut counts = BTreeMap::new();
     for s in ["ok", "missing", "rejected", "interpolated"] {
@@ -182,7 +192,10 @@ pub fn process(
             });
         }
     }
-    let sha = sha256_file(&job.input).unwrap_or_else(|_| "unavailable (a folder)".into());
+    let sha = match sha {
+        Ok(Ok(h)) => h,
+        _ => "unavailable (a folder, or unreadable)".into(),
+    };
     let sidecar = Sidecar {
         tool: BTreeMap::from([
             ("name", "eeltrack".to_string()),

@@ -210,13 +210,9 @@ impl FrameSource {
     }
 }
 
-/// True when two frames are identical pixel for pixel (a repeated frame: a dropped one).
-pub fn identical(a: &Mat, b: &Mat) -> bool {
-    a.size().ok() == b.size().ok()
-        && a.typ() == b.typ()
-        && core::norm2(a, b, core::NORM_INF, &core::no_array())
-            .map(|d| d == 0.0)
-            .unwrap_or(false)
+/// The pixel bytes of a continuous frame.
+pub fn pixels(m: &Mat) -> Option<&[u8]> {
+    m.data_bytes().ok()
 }
 
 /// Settings of the edge → blob stage. Pixels are image pixels.
@@ -241,7 +237,7 @@ impl Default for EdgeParams {
             blur_sigma: 1.0,
             canny_low: 20.0,
             canny_high: 60.0,
-            close_px: 7,
+            close_px: 5,
             min_area_px: 30.0,
             subpixel: true,
         }
@@ -265,10 +261,13 @@ pub fn blob_contours(frame: &Mat, p: &EdgeParams) -> CvResult<(Mat, Vec<Vec<Vect
     let gray = to_gray(frame)?;
     let mut blurred = Mat::default();
     if p.blur_sigma > 0.0 {
+        // Kernel radius 2σ (OpenCV's default for 8-bit images is 3σ): the tails add nothing
+        // an edge detector can see and cost a third of the time.
+        let k = 2 * (2.0 * p.blur_sigma).ceil() as i32 + 1;
         imgproc::gaussian_blur(
             &gray,
             &mut blurred,
-            Size::new(0, 0),
+            Size::new(k, k),
             p.blur_sigma,
             p.blur_sigma,
             core::BORDER_REPLICATE,
@@ -278,7 +277,7 @@ pub fn blob_contours(frame: &Mat, p: &EdgeParams) -> CvResult<(Mat, Vec<Vec<Vect
         blurred = gray.clone();
     }
     let mut edges = Mat::default();
-    imgproc::canny(&blurred, &mut edges, p.canny_low, p.canny_high, 3, true).map_err(msg)?;
+    imgproc::canny(&blurred, &mut edges, p.canny_low, p.canny_high, 3, false).map_err(msg)?;
     let mut closed = Mat::default();
     let k = p.close_px.max(1);
     let kernel = imgproc::get_structuring_element(

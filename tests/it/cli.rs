@@ -15,9 +15,18 @@ fn eeltrack() -> Command {
 /// A short valid video (2 s) with its calibration in `dir`.
 pub fn small_video(dir: &Path, stem: &str) -> PathBuf {
     let body = Body::reel2();
-    let gait = Gait::Wave(Wave::named(GaitKind::Forward, GaitKind::Forward.paper_params(), 4));
+    let gait = Gait::Wave(Wave::named(
+        GaitKind::Forward,
+        GaitKind::Forward.paper_params(),
+        4,
+    ));
     let scene = Scene::default();
-    let cfg = SimConfig { duration: 2.0, rate: scene.fps, start: Start::Observed([1.0, 1.0, 0.0]), ..Default::default() };
+    let cfg = SimConfig {
+        duration: 2.0,
+        rate: scene.fps,
+        start: Start::Observed([1.0, 1.0, 0.0]),
+        ..Default::default()
+    };
     let sim = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg).unwrap();
     let video = dir.join(format!("{stem}.avi"));
     render(
@@ -40,8 +49,17 @@ fn fails(args: &[&str], output: &Path, names: &str, says: &str) {
     assert_eq!(out.status.code(), Some(1), "exit code for {args:?}: {err}");
     assert!(!err.contains("panicked"), "{err}");
     assert!(err.contains(names), "message should name `{names}`: {err}");
-    assert!(err.to_lowercase().contains(says), "message should say `{says}`: {err}");
-    assert_eq!(err.lines().filter(|l| l.starts_with("eeltrack: error")).count(), 1, "{err}");
+    assert!(
+        err.to_lowercase().contains(says),
+        "message should say `{says}`: {err}"
+    );
+    assert_eq!(
+        err.lines()
+            .filter(|l| l.starts_with("eeltrack: error"))
+            .count(),
+        1,
+        "{err}"
+    );
     assert!(!output.exists(), "{} was left behind", output.display());
     if let Some(dir) = output.parent().filter(|d| d.is_dir()) {
         for e in std::fs::read_dir(dir).unwrap().flatten() {
@@ -55,7 +73,12 @@ fn fails(args: &[&str], output: &Path, names: &str, says: &str) {
 fn missing_file() {
     let dir = tempfile::tempdir().unwrap();
     let v = dir.path().join("nothing.avi");
-    fails(&["process", v.to_str().unwrap()], &dir.path().join("nothing.track.csv"), "nothing.avi", "no such file");
+    fails(
+        &["process", v.to_str().unwrap()],
+        &dir.path().join("nothing.track.csv"),
+        "nothing.avi",
+        "no such file",
+    );
 }
 
 #[test]
@@ -63,8 +86,17 @@ fn text_file_named_avi() {
     let dir = tempfile::tempdir().unwrap();
     let v = dir.path().join("notes.avi");
     std::fs::write(&v, "this is not a video\n").unwrap();
-    std::fs::write(dir.path().join("calib.toml"), Scene::default().calibration_toml().unwrap()).unwrap();
-    fails(&["process", v.to_str().unwrap()], &dir.path().join("notes.track.csv"), "notes.avi", "cannot open as a video");
+    std::fs::write(
+        dir.path().join("calib.toml"),
+        Scene::default().calibration_toml().unwrap(),
+    )
+    .unwrap();
+    fails(
+        &["process", v.to_str().unwrap()],
+        &dir.path().join("notes.track.csv"),
+        "notes.avi",
+        "cannot open as a video",
+    );
 }
 
 #[test]
@@ -73,7 +105,12 @@ fn truncated_video() {
     let v = small_video(dir.path(), "cut");
     let bytes = std::fs::read(&v).unwrap();
     std::fs::write(&v, &bytes[..bytes.len() / 2]).unwrap();
-    fails(&["process", v.to_str().unwrap()], &dir.path().join("cut.track.csv"), "cut.avi", "truncated");
+    fails(
+        &["process", v.to_str().unwrap()],
+        &dir.path().join("cut.track.csv"),
+        "cut.avi",
+        "truncated",
+    );
 }
 
 #[test]
@@ -82,11 +119,21 @@ fn video_with_no_frames() {
     let v = dir.path().join("empty.avi");
     let w = eeltrack::vision::cv::VideoOut::create(&v, 15.0, 640, 480, 90).unwrap();
     w.finish().unwrap();
-    std::fs::write(dir.path().join("empty.calib.toml"), Scene::default().calibration_toml().unwrap()).unwrap();
-    let out = eeltrack().args(["process", v.to_str().unwrap()]).output().unwrap();
+    std::fs::write(
+        dir.path().join("empty.calib.toml"),
+        Scene::default().calibration_toml().unwrap(),
+    )
+    .unwrap();
+    let out = eeltrack()
+        .args(["process", v.to_str().unwrap()])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
-    assert!(err.contains("empty.avi") && (err.contains("no frames") || err.contains("cannot open")), "{err}");
+    assert!(
+        err.contains("empty.avi") && (err.contains("no frames") || err.contains("cannot open")),
+        "{err}"
+    );
     assert!(!dir.path().join("empty.track.csv").exists());
 }
 
@@ -95,7 +142,12 @@ fn no_calibration_says_where_it_looked() {
     let dir = tempfile::tempdir().unwrap();
     let v = small_video(dir.path(), "run");
     std::fs::remove_file(dir.path().join("run.calib.toml")).unwrap();
-    fails(&["process", v.to_str().unwrap()], &dir.path().join("run.track.csv"), "run.calib.toml", "no calibration found");
+    fails(
+        &["process", v.to_str().unwrap()],
+        &dir.path().join("run.track.csv"),
+        "run.calib.toml",
+        "no calibration found",
+    );
 }
 
 #[test]
@@ -103,36 +155,91 @@ fn degenerate_calibrations_are_refused_naming_file_and_point() {
     let dir = tempfile::tempdir().unwrap();
     let v = small_video(dir.path(), "run");
     let good = std::fs::read_to_string(dir.path().join("run.calib.toml")).unwrap();
-    let point = |name: &str, px: &str, w: &str| format!("[[point]]\nname = \"{name}\"\npixel = {px}\nworld = {w}\n");
+    let point = |name: &str, px: &str, w: &str| {
+        format!("[[point]]\nname = \"{name}\"\npixel = {px}\nworld = {w}\n")
+    };
     let cases: Vec<(String, &str, &str)> = vec![
         (
-            format!("units = \"m\"\n{}{}{}", point("A", "[10.0, 10.0]", "[0.0, 0.0]"), point("B", "[100.0, 10.0]", "[1.0, 0.0]"), point("C", "[100.0, 100.0]", "[1.0, 1.0]")),
+            format!(
+                "units = \"m\"\n{}{}{}",
+                point("A", "[10.0, 10.0]", "[0.0, 0.0]"),
+                point("B", "[100.0, 10.0]", "[1.0, 0.0]"),
+                point("C", "[100.0, 100.0]", "[1.0, 1.0]")
+            ),
             "calib.toml",
             "at least 4",
         ),
         (
-            format!("units = \"m\"\n{}{}{}{}", point("A", "[10.0, 10.0]", "[0.0, 0.0]"), point("B", "[100.0, 10.0]", "[1.0, 0.0]"), point("C", "[190.0, 10.0]", "[2.0, 0.0]"), point("D", "[100.0, 100.0]", "[1.0, 1.0]")),
+            format!(
+                "units = \"m\"\n{}{}{}{}",
+                point("A", "[10.0, 10.0]", "[0.0, 0.0]"),
+                point("B", "[100.0, 10.0]", "[1.0, 0.0]"),
+                point("C", "[190.0, 10.0]", "[2.0, 0.0]"),
+                point("D", "[100.0, 100.0]", "[1.0, 1.0]")
+            ),
             "`C`",
             "collinear",
         ),
         (
-            format!("units = \"m\"\n{}{}{}{}", point("A", "[10.0, 10.0]", "[0.0, 0.0]"), point("B", "[100.0, 10.0]", "[1.0, 0.0]"), point("C", "[100.0, 10.0]", "[1.0, 1.0]"), point("D", "[10.0, 100.0]", "[0.0, 1.0]")),
+            format!(
+                "units = \"m\"\n{}{}{}{}",
+                point("A", "[10.0, 10.0]", "[0.0, 0.0]"),
+                point("B", "[100.0, 10.0]", "[1.0, 0.0]"),
+                point("C", "[100.0, 10.0]", "[1.0, 1.0]"),
+                point("D", "[10.0, 100.0]", "[0.0, 1.0]")
+            ),
             "`C`",
             "duplicates",
         ),
         (
-            format!("units = \"m\"\n{}{}{}{}", point("A", "[10.0, 10.0]", "[0.0, 0.0]"), point("B", "[100.0, nan]", "[1.0, 0.0]"), point("C", "[100.0, 100.0]", "[1.0, 1.0]"), point("D", "[10.0, 100.0]", "[0.0, 1.0]")),
+            format!(
+                "units = \"m\"\n{}{}{}{}",
+                point("A", "[10.0, 10.0]", "[0.0, 0.0]"),
+                point("B", "[100.0, nan]", "[1.0, 0.0]"),
+                point("C", "[100.0, 100.0]", "[1.0, 1.0]"),
+                point("D", "[10.0, 100.0]", "[0.0, 1.0]")
+            ),
             "`B`",
             "nan",
         ),
-        (good.replace("units = \"m\"", "units = \"furlong\""), "calib.toml", "unknown unit"),
+        (
+            good.replace("units = \"m\"", "units = \"furlong\""),
+            "calib.toml",
+            "unknown unit",
+        ),
     ];
     for (text, names, says) in cases {
         let c = dir.path().join("bad.calib.toml");
         std::fs::write(&c, text).unwrap();
         let out = dir.path().join("bad.track.csv");
-        fails(&["process", v.to_str().unwrap(), "--calib", c.to_str().unwrap(), "-o", out.to_str().unwrap()], &out, names, says);
-        let err = String::from_utf8_lossy(&eeltrack().args(["process", v.to_str().unwrap(), "--calib", c.to_str().unwrap(), "-o", out.to_str().unwrap()]).output().unwrap().stderr).into_owned();
+        fails(
+            &[
+                "process",
+                v.to_str().unwrap(),
+                "--calib",
+                c.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+            ],
+            &out,
+            names,
+            says,
+        );
+        let err = String::from_utf8_lossy(
+            &eeltrack()
+                .args([
+                    "process",
+                    v.to_str().unwrap(),
+                    "--calib",
+                    c.to_str().unwrap(),
+                    "-o",
+                    out.to_str().unwrap(),
+                ])
+                .output()
+                .unwrap()
+                .stderr,
+        )
+        .into_owned();
         assert!(err.contains("bad.calib.toml"), "{err}");
     }
 }
@@ -144,7 +251,12 @@ fn unwritable_output_folder() {
     let blocker = dir.path().join("afile");
     std::fs::write(&blocker, "x").unwrap();
     let out = blocker.join("out.csv");
-    fails(&["process", v.to_str().unwrap(), "-o", out.to_str().unwrap()], &out, "out.csv", "cannot write");
+    fails(
+        &["process", v.to_str().unwrap(), "-o", out.to_str().unwrap()],
+        &out,
+        "out.csv",
+        "cannot write",
+    );
 }
 
 #[test]
@@ -155,7 +267,17 @@ fn an_existing_output_is_kept_when_processing_fails() {
     std::fs::write(&out, "precious\n").unwrap();
     let c = dir.path().join("bad.calib.toml");
     std::fs::write(&c, "units = \"m\"\n").unwrap();
-    let r = eeltrack().args(["process", v.to_str().unwrap(), "--calib", c.to_str().unwrap(), "-o", out.to_str().unwrap()]).output().unwrap();
+    let r = eeltrack()
+        .args([
+            "process",
+            v.to_str().unwrap(),
+            "--calib",
+            c.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
     assert_eq!(r.status.code(), Some(1));
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "precious\n");
 }
@@ -165,11 +287,21 @@ fn process_writes_track_sidecar_and_overlay() {
     let dir = tempfile::tempdir().unwrap();
     let v = small_video(dir.path(), "run");
     let ov = dir.path().join("qa.avi");
-    eeltrack().args(["process", v.to_str().unwrap(), "--overlay", ov.to_str().unwrap()]).assert().success();
+    eeltrack()
+        .args([
+            "process",
+            v.to_str().unwrap(),
+            "--overlay",
+            ov.to_str().unwrap(),
+        ])
+        .assert()
+        .success();
     let csv = std::fs::read_to_string(dir.path().join("run.track.csv")).unwrap();
     assert!(csv.starts_with("frame,t,x,y,theta,u,v,area,status\n"));
     assert_eq!(csv.lines().count(), 32);
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("run.track.json")).unwrap()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("run.track.json")).unwrap())
+            .unwrap();
     assert_eq!(json["counts"]["ok"], 31);
     assert!(json["input"]["sha256"].as_str().unwrap().len() == 64);
     assert!(json["calibration"]["reprojection_rms_px"].as_f64().unwrap() < 0.01);
@@ -184,7 +316,10 @@ fn simulate_rejects_bad_gaits_and_models() {
     let o = out.to_str().unwrap();
     let run = |args: &[&str]| {
         let r = eeltrack().args(args).output().unwrap();
-        (r.status.code(), String::from_utf8_lossy(&r.stderr).into_owned())
+        (
+            r.status.code(),
+            String::from_utf8_lossy(&r.stderr).into_owned(),
+        )
     };
     let (code, err) = run(&["simulate", "--gait", "moonwalk", "-o", o]);
     assert_eq!(code, Some(1));
@@ -196,7 +331,10 @@ fn simulate_rejects_bad_gaits_and_models() {
     assert!(err.contains("m.toml") && err.contains("mass"), "{err}");
     std::fs::write(&model, "[[link]]\nmass = 0.2\n").unwrap();
     let (_, err) = run(&["simulate", "--model", model.to_str().unwrap(), "-o", o]);
-    assert!(err.contains("m.toml") && err.contains("index"), "missing field: {err}");
+    assert!(
+        err.contains("m.toml") && err.contains("index"),
+        "missing field: {err}"
+    );
     std::fs::write(&model, "n_links = 2\n").unwrap();
     let (_, err) = run(&["simulate", "--model", model.to_str().unwrap(), "-o", o]);
     assert!(err.contains("n_links"), "{err}");
@@ -204,9 +342,16 @@ fn simulate_rejects_bad_gaits_and_models() {
     std::fs::write(&g, "t,phi1,phi2,phi3,phi4\n0,0,0,0,0\n0.1,0,0,0\n").unwrap();
     let (_, err) = run(&["simulate", "--gait-csv", g.to_str().unwrap(), "-o", o]);
     assert!(err.contains("cmd.csv") && err.contains("line 3"), "{err}");
-    std::fs::write(&g, "t,phi1,phi2,phi3,phi4\n0,0,0,0,0\n0.2,0,0,0,0\n0.1,0,0,0,0\n").unwrap();
+    std::fs::write(
+        &g,
+        "t,phi1,phi2,phi3,phi4\n0,0,0,0,0\n0.2,0,0,0,0\n0.1,0,0,0,0\n",
+    )
+    .unwrap();
     let (_, err) = run(&["simulate", "--gait-csv", g.to_str().unwrap(), "-o", o]);
-    assert!(err.contains("cmd.csv") && err.contains("line 4") && err.contains("does not increase"), "{err}");
+    assert!(
+        err.contains("cmd.csv") && err.contains("line 4") && err.contains("does not increase"),
+        "{err}"
+    );
     assert!(!out.exists());
 }
 
@@ -216,11 +361,26 @@ fn simulate_writes_the_documented_columns_and_a_plot() {
     let out = dir.path().join("sim.csv");
     let png = dir.path().join("path.png");
     eeltrack()
-        .args(["simulate", "--gait", "forward", "--duration", "4", "--rate", "10", "-o", out.to_str().unwrap(), "--plot", png.to_str().unwrap()])
+        .args([
+            "simulate",
+            "--gait",
+            "forward",
+            "--duration",
+            "4",
+            "--rate",
+            "10",
+            "-o",
+            out.to_str().unwrap(),
+            "--plot",
+            png.to_str().unwrap(),
+        ])
         .assert()
         .success();
     let csv = std::fs::read_to_string(&out).unwrap();
-    assert!(csv.starts_with("t,x,y,theta,x_mid,y_mid,theta_mid,phi1,phi2,phi3,phi4\n"), "{csv}");
+    assert!(
+        csv.starts_with("t,x,y,theta,x_mid,y_mid,theta_mid,phi1,phi2,phi3,phi4\n"),
+        "{csv}"
+    );
     assert_eq!(csv.lines().count(), 42);
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (900, 700));
@@ -229,8 +389,23 @@ fn simulate_writes_the_documented_columns_and_a_plot() {
     let mut text = String::from("t,phi1,phi2,phi3,phi4\n");
     for i in 0..=40 {
         let t = i as f64 * 0.1;
-        text.push_str(&format!("{t},{},{},{},{}\n", (3.0 * t).sin() * 0.5, (3.0 * t - 1.0).sin() * 0.5, (3.0 * t - 2.0).sin() * 0.5, (3.0 * t - 3.0).sin() * 0.5));
+        text.push_str(&format!(
+            "{t},{},{},{},{}\n",
+            (3.0 * t).sin() * 0.5,
+            (3.0 * t - 1.0).sin() * 0.5,
+            (3.0 * t - 2.0).sin() * 0.5,
+            (3.0 * t - 3.0).sin() * 0.5
+        ));
     }
     std::fs::write(&g, text).unwrap();
-    eeltrack().args(["simulate", "--gait-csv", g.to_str().unwrap(), "-o", out.to_str().unwrap()]).assert().success();
+    eeltrack()
+        .args([
+            "simulate",
+            "--gait-csv",
+            g.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .assert()
+        .success();
 }

@@ -1,5 +1,5 @@
 //! Integration tests, one binary with topic modules.
 
-mod physics;
 mod cli;
+mod physics;
 mod vision;

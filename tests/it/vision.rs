@@ -17,29 +17,54 @@ pub struct Outcome {
 
 /// Render `kind` for `duration` s in the default scene (3.0 × 2.0 m pool, 640×480, 15 fps,
 /// tilted camera, noise σ = 3, caustics) with glare and dropped frames, then track it.
-pub fn scenario(dir: &Path, kind: GaitKind, start: [f64; 3], duration: f64, travel: Travel) -> Outcome {
+pub fn scenario(
+    dir: &Path,
+    kind: GaitKind,
+    start: [f64; 3],
+    duration: f64,
+    travel: Travel,
+) -> Outcome {
     let body = Body::reel2();
     let gait = Gait::Wave(Wave::named(kind, kind.paper_params(), body.n_joints()));
     let mut scene = Scene::default();
-    let cfg = SimConfig { duration, rate: scene.fps, start: Start::Observed(start), ..Default::default() };
+    let cfg = SimConfig {
+        duration,
+        rate: scene.fps,
+        start: Start::Observed(start),
+        ..Default::default()
+    };
     let sim = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg).unwrap();
     let frames = frames_from_simulation(&body, &sim);
     let n = frames.len();
     scene.glare_frames = (0..12).map(|i| 5 + i * n / 12).collect();
     scene.dropped_frames = (0..6).map(|i| 11 + i * n / 6).collect();
     let video = dir.join("run.avi");
-    let truth = render(&scene, &body, &frames, &video, &dir.join("run.truth.csv"), &dir.join("run.calib.toml")).unwrap();
+    let truth = render(
+        &scene,
+        &body,
+        &frames,
+        &video,
+        &dir.join("run.truth.csv"),
+        &dir.join("run.calib.toml"),
+    )
+    .unwrap();
     let job = ProcessJob {
         input: video.clone(),
         calib: dir.join("run.calib.toml"),
         output: dir.join("run.track.csv"),
         overlay: None,
         edges: EdgeParams::default(),
-        track: TrackParams { travel, ..Default::default() },
+        track: TrackParams {
+            travel,
+            ..Default::default()
+        },
         fps: None,
     };
     let done = process(&job, &|_| {}).unwrap();
-    Outcome { truth, rows: done.track.rows }
+    Outcome {
+        truth,
+        rows: done.track.rows,
+    }
 }
 
 fn wrap(a: f64) -> f64 {
@@ -81,21 +106,44 @@ fn check(o: &Outcome, what: &str) {
     let (pos, head, good, flips, glare) = score(o);
     eprintln!("{what}: position RMSE {:.3} mm, heading RMSE {:.3}°, {:.1} % good, {flips} flips, glare worst {:.2} mm", pos * 1e3, head.to_degrees(), good * 100.0, glare * 1e3);
     assert!(pos <= 2e-3, "{what}: position RMSE {pos} m");
-    assert!(head.to_degrees() <= 0.5, "{what}: heading RMSE {}°", head.to_degrees());
-    assert!(good >= 0.95, "{what}: only {:.1} % ok or interpolated", good * 100.0);
+    assert!(
+        head.to_degrees() <= 0.5,
+        "{what}: heading RMSE {}°",
+        head.to_degrees()
+    );
+    assert!(
+        good >= 0.95,
+        "{what}: only {:.1} % ok or interpolated",
+        good * 100.0
+    );
     assert_eq!(flips, 0, "{what}: head–tail flips");
     // A glare frame is rejected, or the robot (not the glare) is tracked, within 5 mm.
     assert!(glare <= 5e-3, "{what}: a glare frame tracked {glare} m off");
-    let dropped: Vec<_> = o.truth.iter().filter(|t| t.dropped == 1).map(|t| t.frame).collect();
+    let dropped: Vec<_> = o
+        .truth
+        .iter()
+        .filter(|t| t.dropped == 1)
+        .map(|t| t.frame)
+        .collect();
     for f in dropped {
-        assert_ne!(o.rows[f].status, Status::Ok, "dropped frame {f} reported ok");
+        assert_ne!(
+            o.rows[f].status,
+            Status::Ok,
+            "dropped frame {f} reported ok"
+        );
     }
 }
 
 #[test]
 fn forward_swim_is_tracked_to_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
-    let o = scenario(dir.path(), GaitKind::Forward, [0.6, 0.5, 0.3], 20.0, Travel::HeadFirst);
+    let o = scenario(
+        dir.path(),
+        GaitKind::Forward,
+        [0.6, 0.5, 0.3],
+        20.0,
+        Travel::HeadFirst,
+    );
     assert_eq!(o.rows.len(), 301);
     check(&o, "forward");
 }
@@ -103,17 +151,33 @@ fn forward_swim_is_tracked_to_ground_truth() {
 #[test]
 fn a_turning_swim_keeps_its_heading_continuous() {
     let dir = tempfile::tempdir().unwrap();
-    let o = scenario(dir.path(), GaitKind::Circular, [1.3, 1.3, 0.0], 20.0, Travel::HeadFirst);
+    let o = scenario(
+        dir.path(),
+        GaitKind::Circular,
+        [1.3, 1.3, 0.0],
+        20.0,
+        Travel::HeadFirst,
+    );
     check(&o, "circular");
     // θ is unwrapped: consecutive rows never jump by more than the turn rate allows.
     let th: Vec<f64> = o.rows.iter().filter_map(|r| r.pose.map(|p| p[2])).collect();
     assert!(th.windows(2).all(|w| (w[1] - w[0]).abs() < 0.5));
-    assert!((th.last().unwrap() - th[0]).abs() > PI, "the circular gait turned {}", th.last().unwrap() - th[0]);
+    assert!(
+        (th.last().unwrap() - th[0]).abs() > PI,
+        "the circular gait turned {}",
+        th.last().unwrap() - th[0]
+    );
 }
 
 #[test]
 fn backward_swim_with_tail_first_travel_has_no_flips() {
     let dir = tempfile::tempdir().unwrap();
-    let o = scenario(dir.path(), GaitKind::Backward, [2.2, 1.2, 0.2], 20.0, Travel::TailFirst);
+    let o = scenario(
+        dir.path(),
+        GaitKind::Backward,
+        [2.2, 1.2, 0.2],
+        20.0,
+        Travel::TailFirst,
+    );
     check(&o, "backward");
 }

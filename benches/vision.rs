@@ -1,0 +1,70 @@
+//! Vision benchmark (issue 2): frames/s of `process` on a 640×480 MJPG video of 301 frames and
+//! the decode-only frames/s of the same file (an OpenCV read loop), in the same run. The target
+//! is process ≥ 0.8 × decode-only on 2 cores.
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use eeltrack::dynamics::effects::EffectSet;
+use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
+use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
+use eeltrack::process::{process, ProcessJob};
+use eeltrack::render::{frames_from_simulation, render, Scene};
+use eeltrack::vision::cv::{EdgeParams, FrameSource};
+use eeltrack::vision::track::TrackParams;
+
+fn vision(c: &mut Criterion) {
+    let dir = tempfile::tempdir().unwrap();
+    let body = Body::reel2();
+    let gait = Gait::Wave(Wave::named(
+        GaitKind::Forward,
+        GaitKind::Forward.paper_params(),
+        4,
+    ));
+    let mut scene = Scene::default();
+    scene.glare_frames = vec![20, 90, 200];
+    let cfg = SimConfig {
+        duration: 20.0,
+        rate: scene.fps,
+        start: Start::Observed([0.6, 0.5, 0.3]),
+        ..Default::default()
+    };
+    let sim = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg).unwrap();
+    let frames = frames_from_simulation(&body, &sim);
+    let n = frames.len() as u64;
+    let video = dir.path().join("bench.avi");
+    render(
+        &scene,
+        &body,
+        &frames,
+        &video,
+        &dir.path().join("t.csv"),
+        &dir.path().join("bench.calib.toml"),
+    )
+    .unwrap();
+    let job = ProcessJob {
+        input: video.clone(),
+        calib: dir.path().join("bench.calib.toml"),
+        output: dir.path().join("bench.track.csv"),
+        overlay: None,
+        edges: EdgeParams::default(),
+        track: TrackParams::default(),
+        fps: None,
+    };
+    let mut g = c.benchmark_group("video_640x480_mjpg");
+    g.throughput(Throughput::Elements(n));
+    g.sample_size(10);
+    g.bench_function("decode_only", |b| {
+        b.iter(|| {
+            let (mut src, _) = FrameSource::open(&video).unwrap();
+            let mut k = 0;
+            while let Some(_f) = src.next_frame().unwrap() {
+                k += 1;
+            }
+            assert_eq!(k, n);
+        })
+    });
+    g.bench_function("process", |b| b.iter(|| process(&job, &|_| {}).unwrap()));
+    g.finish();
+}
+
+criterion_group!(benches, vision);
+criterion_main!(benches);
