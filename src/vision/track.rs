@@ -8,7 +8,8 @@
 //!    are round, markers are small, reflections fall outside the gate.
 //! 2. **Heading**: second moments give the body axis modulo π. A two-state Viterbi smoother over
 //!    the whole track picks, per frame, axis or axis + π: transitions pay for the turn they
-//!    imply (a flip costs ~π²/2σ², so it only happens across long gaps); emissions reward
+//!    imply (a half-turn faster than `max_turn_rate` allows is impossible, so a flip can only
+//!    happen across a gap long enough to turn around in); emissions reward
 //!    moving in the expected direction (head first unless told otherwise). An initial heading
 //!    can be imposed. θ is then unwrapped to be continuous.
 //! 3. **Gaps** of at most `max_gap` frames between two good fixes are linearly interpolated.
@@ -306,11 +307,14 @@ fn resolve_heading(rows: &mut [TrackRow], p: &TrackParams) -> usize {
     };
     let transition = |k: usize, s0: usize, s1: usize| -> f64 {
         let dt = (t[k] - t[k - 1]).abs();
-        let sigma = p.max_turn_rate * dt + 0.05;
         let d = wrap(axis[k] + s1 as f64 * PI - axis[k - 1] - s0 as f64 * PI);
+        // A half-turn faster than the robot can turn is impossible, not merely unlikely.
+        if d.abs() > PI / 2.0 && p.max_turn_rate * dt < PI / 2.0 {
+            return f64::INFINITY;
+        }
+        let sigma = p.max_turn_rate * dt + 0.05;
         d * d / (2.0 * sigma * sigma)
     };
-    let mut cost = [[0.0f64; 2]; 1];
     let mut back: Vec<[usize; 2]> = Vec::with_capacity(n);
     let mut cur = [emission(0, 0), emission(0, 1)];
     if let Some(h0) = p.initial_heading {
@@ -333,8 +337,7 @@ fn resolve_heading(rows: &mut [TrackRow], p: &TrackParams) -> usize {
         cur = next;
         back.push(bk);
     }
-    cost[0] = cur;
-    let mut s = if cost[0][0] <= cost[0][1] { 0 } else { 1 };
+    let mut s = if cur[0] <= cur[1] { 0 } else { 1 };
     let mut states = vec![0; n];
     for k in (0..n).rev() {
         states[k] = s;
