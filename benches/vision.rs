@@ -19,8 +19,10 @@ fn vision(c: &mut Criterion) {
         GaitKind::Forward.paper_params(),
         4,
     ));
-    let mut scene = Scene::default();
-    scene.glare_frames = vec![20, 90, 200];
+    let scene = Scene {
+        glare_frames: vec![20, 90, 200],
+        ..Scene::default()
+    };
     let cfg = SimConfig {
         duration: 20.0,
         rate: scene.fps,

@@ -239,6 +239,9 @@ pub struct RenderArgs {
     /// Calibration file to write (default `<stem>.calib.toml` beside the video).
     #[arg(long)]
     pub calib: Option<PathBuf>,
+    /// Ground-truth CSV to write (default `<stem>.truth.csv` beside the video).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
     /// Number of frames with a glare blob.
     #[arg(long, default_value_t = 0)]
     pub glare: usize,
@@ -248,6 +251,9 @@ pub struct RenderArgs {
     /// Sensor noise σ [gray levels].
     #[arg(long, default_value_t = 3.0)]
     pub noise: f64,
+    /// JPEG quality of the MJPG stream (0–100).
+    #[arg(long, default_value_t = 90)]
+    pub quality: i32,
     /// Seed of the scene's randomness.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

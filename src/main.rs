@@ -258,6 +258,7 @@ fn run_render(a: RenderArgs) -> Result<()> {
     let mut scene = Scene {
         noise_sigma: a.noise,
         seed: a.seed,
+        quality: a.quality,
         ..Scene::default()
     };
     let cfg = sim_config(&a.gait, &gait, scene.fps);
@@ -277,7 +278,10 @@ fn run_render(a: RenderArgs) -> Result<()> {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "render".into());
     let dir = a.output.parent().map(Path::to_path_buf).unwrap_or_default();
-    let truth = dir.join(format!("{stem}.truth.csv"));
+    let truth = a
+        .truth
+        .clone()
+        .unwrap_or_else(|| dir.join(format!("{stem}.truth.csv")));
     let calib = a
         .calib
         .clone()

@@ -42,8 +42,20 @@ pub fn atomic_write<E: std::fmt::Display>(
         w.flush().map_err(|e| err(e.to_string()))?;
     }
     tmp.as_file().sync_all().map_err(|e| err(e.to_string()))?;
+    make_readable(tmp.path());
     tmp.persist(path).map_err(|e| err(e.error.to_string()))?;
     Ok(())
+}
+
+/// Temporary files are created private (0600); a finished output gets the usual 0644.
+fn make_readable(path: &Path) {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o644));
+    }
+    #[cfg(not(unix))]
+    let _ = path;
 }
 
 /// Write a string atomically.
@@ -80,6 +92,7 @@ pub fn temp_sibling(path: &Path) -> Result<PathBuf, WriteError> {
 
 /// Rename a finished temporary file into place.
 pub fn commit(tmp: &Path, path: &Path) -> Result<(), WriteError> {
+    make_readable(tmp);
     std::fs::rename(tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(tmp);
         WriteError {

@@ -130,7 +130,7 @@ impl Scene {
 }
 
 /// Ground truth of one frame.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct TruthRow {
     pub frame: usize,
     /// [s]

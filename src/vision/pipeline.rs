@@ -354,6 +354,14 @@ pub fn detect_frame(
         } else {
             None
         };
+        // The refinement fills the outline; when the edge ring was broken (a gap closing did
+        // not bridge) the outline encloses only the edge pixels and its fill is wrong. A closed
+        // ring's outline is ~10–20 % larger than the true silhouette: anything far from that
+        // keeps the outline's moments, which the tracker's area gate then refuses.
+        let refined = refined.filter(|r| {
+            let ratio = outline.area / r.area;
+            (0.8..1.6).contains(&ratio)
+        });
         out.push(Candidate {
             moments: refined.unwrap_or(outline),
             contour_px: if cfg.keep_contours { c } else { Vec::new() },

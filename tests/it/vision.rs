@@ -181,3 +181,29 @@ fn backward_swim_with_tail_first_travel_has_no_flips() {
     );
     check(&o, "backward");
 }
+
+/// The shipped sample (scripts/make_sample.sh) tracks to its ground truth.
+#[test]
+fn shipped_sample_tracks_to_its_ground_truth() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let job = ProcessJob {
+        input: root.join("videos/pool_run.avi"),
+        calib: root.join("calib/pool_run.calib.toml"),
+        output: dir.path().join("pool_run.track.csv"),
+        overlay: None,
+        edges: EdgeParams::default(),
+        track: TrackParams::default(),
+        fps: None,
+    };
+    let done = process(&job, &|_| {}).unwrap();
+    let mut rdr = csv::Reader::from_path(root.join("fixtures/pool_run.truth.csv")).unwrap();
+    let truth: Vec<TruthRow> = rdr.deserialize().map(|r| r.unwrap()).collect();
+    check(
+        &Outcome {
+            truth,
+            rows: done.track.rows,
+        },
+        "shipped sample",
+    );
+}
