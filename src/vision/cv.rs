@@ -13,9 +13,16 @@ fn msg(e: opencv::Error) -> String {
     e.message
 }
 
-/// Make OpenCV run single-threaded inside our own (rayon) workers.
-pub fn set_single_threaded() {
-    let _ = core::set_num_threads(1);
+static INIT: std::sync::Once = std::sync::Once::new();
+
+/// Make OpenCV single-threaded, once per process and before any other OpenCV call (every
+/// public entry here calls it first). Parallelism is ours (rayon); OpenCV's own thread pool
+/// inside rayon workers would oversubscribe the cores, and `setNumThreads` racing with a
+/// parallel region running elsewhere can crash, hence once and first.
+pub fn init() {
+    INIT.call_once(|| {
+        let _ = core::set_num_threads(1);
+    });
 }
 
 /// Homography dst ← src (3×3) from point pairs, with RANSAC (threshold in dst units) when
@@ -26,6 +33,7 @@ pub fn find_homography(
     ransac: bool,
     threshold: f64,
 ) -> CvResult<(Matrix3<f64>, Vec<bool>)> {
+    init();
     let s: Vector<Point2d> = src.iter().map(|p| Point2d::new(p[0], p[1])).collect();
     let d: Vector<Point2d> = dst.iter().map(|p| Point2d::new(p[0], p[1])).collect();
     let mut mask = Mat::default();
@@ -121,6 +129,7 @@ fn numbered_images(dir: &Path) -> Result<Vec<(usize, PathBuf)>, SourceError> {
 
 impl FrameSource {
     pub fn open(path: &Path) -> Result<(FrameSource, SourceInfo), SourceError> {
+        init();
         if !path.exists() {
             return Err(SourceError::NotFound);
         }
@@ -246,6 +255,7 @@ impl Default for EdgeParams {
 
 /// Grayscale version of a frame.
 pub fn to_gray(frame: &Mat) -> CvResult<Mat> {
+    init();
     let mut gray = Mat::default();
     if frame.channels() == 3 {
         imgproc::cvt_color(frame, &mut gray, imgproc::COLOR_BGR2GRAY, 0).map_err(msg)?;
@@ -258,6 +268,7 @@ pub fn to_gray(frame: &Mat) -> CvResult<Mat> {
 /// Grayscale → blur → Canny → closing → outer boundaries at every nesting level (pixels).
 /// Returns the grayscale image too, for [`refine_moments`].
 pub fn blob_contours(frame: &Mat, p: &EdgeParams) -> CvResult<(Mat, Vec<Vec<Vector2<f64>>>)> {
+    init();
     let gray = to_gray(frame)?;
     let mut blurred = Mat::default();
     if p.blur_sigma > 0.0 {
@@ -381,6 +392,7 @@ pub fn refine_moments(
     contour: &[Vector2<f64>],
     pool_from_image: &Matrix3<f64>,
 ) -> CvResult<Option<crate::geometry::Moments>> {
+    init();
     const PAD: i32 = 8;
     let pts: Vector<Point> = contour
         .iter()
@@ -546,6 +558,7 @@ fn bgr(c: [f64; 3]) -> Scalar {
 impl Canvas {
     /// A canvas from rows of gray levels per pixel, or a copy of a frame.
     pub fn from_gray(width: i32, height: i32, gray: &[f32]) -> CvResult<Canvas> {
+        init();
         let m = Mat::new_rows_cols_with_data(height, width, gray).map_err(msg)?;
         let mut u8m = Mat::default();
         m.convert_to(&mut u8m, core::CV_8U, 1.0, 0.0).map_err(msg)?;
@@ -554,6 +567,7 @@ impl Canvas {
         Ok(Canvas { mat: c })
     }
     pub fn from_frame(frame: &Mat) -> Canvas {
+        init();
         Canvas { mat: frame.clone() }
     }
     /// Fill a polygon with exact-area anti-aliasing: rasterised at 8× resolution, then the
@@ -760,6 +774,7 @@ impl VideoOut {
         height: i32,
         quality: i32,
     ) -> CvResult<VideoOut> {
+        init();
         let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').map_err(msg)?;
         // OpenCV's own MJPEG encoder takes a quality setting (FFmpeg's writer does not, in
         // OpenCV 4.6); FFmpeg's decoder reads its files.

@@ -253,7 +253,6 @@ pub fn detect(
                             None,
                         )),
                         Item::Frame { frame, t, image } => {
-                            cv::set_single_threaded();
                             let fp = cv::pixels(&image).map(fingerprint);
                             detect_frame(&image, calib, cfg)
                                 .map(|candidates| {
