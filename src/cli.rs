@@ -28,6 +28,17 @@ pub enum Command {
     /// sees (silhouette centroid, axis towards the head), *_mid the middle link's pose, phi the
     /// joint angles head to tail.
     Simulate(SimulateArgs),
+    /// Compare a track with the simulation of its run's gait: fits the gait phase and initial
+    /// pose, then reports position RMSE (m), final error (m), heading RMSE (rad), speed and
+    /// turn-rate ratios (measured/simulated), the noise floor, and writes the residual series
+    /// `<stem>.residuals.csv` (t,along,cross,heading in s, m, m, rad). The run description is
+    /// `--run FILE`, else `<stem>.run.toml`, else `run.toml` beside the track.
+    Compare(CompareArgs),
+    /// Fit physical parameters (e.g. --param mu_w) by Levenberg–Marquardt over one or more runs
+    /// jointly (nuisance gait phase and initial pose per run); standard errors, 95 % intervals,
+    /// correlations and loud warnings. With --train/--test: fit on the training runs, report
+    /// every test run's error with the parameters fixed.
+    Fit(FitArgs),
     /// Render a synthetic pool video of a simulated gait through a tilted camera, with its
     /// exact ground truth (`<stem>.truth.csv`) and calibration (`<stem>.calib.toml`).
     Render(RenderArgs),
@@ -85,6 +96,10 @@ pub struct ProcessArgs {
     /// Heading of the robot at its first fix [rad], overriding the head/tail choice there.
     #[arg(long, allow_hyphen_values = true)]
     pub initial_heading: Option<f64>,
+    /// Run description for the comparison with the simulation (default `<stem>.run.toml` or
+    /// `run.toml` beside the video; without one, no comparison is made).
+    #[arg(long)]
+    pub run: Option<PathBuf>,
 }
 
 impl ProcessArgs {
@@ -126,6 +141,71 @@ impl ProcessArgs {
             t.initial_heading = self.initial_heading;
         }
     }
+}
+
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Track CSV written by `process`.
+    pub track: PathBuf,
+    /// Run description TOML ([gait], [model]).
+    #[arg(long)]
+    pub run: Option<PathBuf>,
+    /// Model TOML, overriding the run description's.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Write the summary JSON here (keys: runs[] with name, position_rmse_m, final_error_m,
+    /// heading_rmse_rad, speed_ratio, ...).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write report.html (self-contained), report.md, report.json and the figures here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Residual series CSV (default `<stem>.residuals.csv` beside the track).
+    #[arg(long)]
+    pub residuals: Option<PathBuf>,
+    /// Ghost overlay video: the simulated body drawn over the run's video.
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum LossArg {
+    /// Least squares.
+    Squared,
+    /// Huber: quadratic up to --huber-scale, linear beyond (robust to glitches).
+    Huber,
+}
+
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// Track CSVs of the runs to fit (training runs when --test is given).
+    pub runs: Vec<PathBuf>,
+    /// Parameter to estimate (repeatable): mu_w [kg/m], drag_factor [-].
+    #[arg(long = "param", required = true)]
+    pub params: Vec<String>,
+    /// Initial value NAME=VALUE (default: the model's value).
+    #[arg(long = "init")]
+    pub init: Vec<String>,
+    /// Training runs (added to the positional ones).
+    #[arg(long)]
+    pub train: Vec<PathBuf>,
+    /// Test runs: not fitted; their error is reported with the fitted parameters.
+    #[arg(long)]
+    pub test: Vec<PathBuf>,
+    /// Model TOML for every run, overriding the run descriptions'.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "squared")]
+    pub loss: LossArg,
+    /// Huber scale [m].
+    #[arg(long, default_value_t = 0.01)]
+    pub huber_scale: f64,
+    /// Write the summary JSON here (keys: params{NAME: {value, stderr, ci95}}, runs[], ...).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write report.html, report.md, report.json and the figures here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

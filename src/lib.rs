@@ -9,3 +9,4 @@ pub mod plot;
 pub mod process;
 pub mod render;
 pub mod vision;
+pub mod compare;

@@ -5,7 +5,10 @@ mod cli;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use cli::{Cli, Command, ProcessArgs, RenderArgs, SimulateArgs};
+use cli::{Cli, Command, CompareArgs, FitArgs, ProcessArgs, RenderArgs, SimulateArgs};
+use eeltrack::compare::cmd as cmpcmd;
+use eeltrack::compare::fit::Loss;
+use eeltrack::compare::run::{locate_run, Run};
 use eeltrack::calib::Calibration;
 use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Replay, Wave};
@@ -23,6 +26,8 @@ fn main() -> ExitCode {
         Command::Process(a) => run_process(a),
         Command::Simulate(a) => run_simulate(a),
         Command::Render(a) => run_render(a),
+        Command::Compare(a) => run_compare(a),
+        Command::Fit(a) => run_fit(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -112,6 +117,81 @@ fn run_process(a: ProcessArgs) -> Result<()> {
         done.calibration.reprojection_rms_mm
     );
     println!("{}", job.output.display());
+    // With a run description, compare with the simulation of its gait.
+    if let Ok(run_file) = locate_run(&input, a.run.as_deref()) {
+        let run = Run::load(&job.output, Some(&run_file), None)?;
+        let residuals = cmpcmd::default_residuals(&job.output);
+        let out = cmpcmd::compare(&run, &residuals, None).map_err(anyhow::Error::msg)?;
+        let json_path = job.output.with_file_name(format!("{}.compare.json", eeltrack::compare::run::run_stem(&job.output)));
+        eeltrack::output::atomic_write_str(&json_path, &serde_json::to_string_pretty(&out.json)?)?;
+        let figs = eeltrack::compare::report::run_figures(&out.comparison);
+        let dir = job.output.parent().unwrap_or(Path::new("."));
+        let png = eeltrack::compare::report::write_figure(dir, &figs[0].0, &figs[0].1).map_err(anyhow::Error::msg)?;
+        eprint!("{}", cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics)));
+        eprintln!("compared with {} ({}): {}, {}", run_file.display(), run.gait_name, json_path.display(), png.display());
+    }
+    Ok(())
+}
+
+fn run_compare(a: CompareArgs) -> Result<()> {
+    let run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
+    let residuals = a.residuals.clone().unwrap_or_else(|| cmpcmd::default_residuals(&a.track));
+    let out = cmpcmd::compare(&run, &residuals, a.report.as_deref()).map_err(anyhow::Error::msg)?;
+    if let Some(j) = &a.json {
+        eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
+    }
+    if let Some(ov) = &a.overlay {
+        let model = eeltrack::compare::model::Model { body: run.body.clone() };
+        let n = eeltrack::compare::model::Nuisance {
+            time_offset_s: out.comparison.metrics.time_offset_s,
+            initial_pose: out.comparison.metrics.initial_pose,
+        };
+        cmpcmd::ghost_overlay(&run, &model, &n, ov).map_err(anyhow::Error::msg)?;
+    }
+    print!("{}", cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics)));
+    for f in eeltrack::compare::metrics::failures(std::slice::from_ref(&out.comparison.metrics), cmpcmd::FAILURE_FACTOR) {
+        println!("FAILS: {f}");
+    }
+    Ok(())
+}
+
+fn run_fit(a: FitArgs) -> Result<()> {
+    let params = cmpcmd::parse_params(&a.params).map_err(anyhow::Error::msg)?;
+    let mut init = Vec::new();
+    for s in &a.init {
+        let (n, v) = s.split_once('=').with_context(|| format!("--init `{s}`: expected NAME=VALUE"))?;
+        let v: f64 = v.trim().parse().with_context(|| format!("--init `{s}`: `{v}` is not a number"))?;
+        init.push((n.trim().to_string(), v));
+    }
+    let load = |p: &PathBuf| Run::load(p, None, a.model.as_deref());
+    let train: Vec<Run> = a.runs.iter().chain(&a.train).map(load).collect::<Result<_, _>>()?;
+    let test: Vec<Run> = a.test.iter().map(load).collect::<Result<_, _>>()?;
+    if train.is_empty() {
+        bail!("no training runs: give track CSVs (positional or --train)");
+    }
+    let loss = match a.loss {
+        cli::LossArg::Squared => Loss::Squared,
+        cli::LossArg::Huber => Loss::Huber(a.huber_scale),
+    };
+    let out = cmpcmd::fit_runs(&train, &test, params, &init, loss, a.report.as_deref()).map_err(anyhow::Error::msg)?;
+    if let Some(j) = &a.json {
+        eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
+    }
+    for e in &out.result.estimates {
+        let se = e.stderr.map(|s| format!("± {s:.6}")).unwrap_or_else(|| "(no uncertainty)".into());
+        let ci = e.ci95.map(|c| format!(", 95 % [{:.6}, {:.6}]", c[0], c[1])).unwrap_or_default();
+        println!("{} = {:.6} {} {}{}", e.name, e.value, se, e.unit, ci);
+    }
+    for w in &out.result.warnings {
+        eprintln!("WARNING: {w}");
+    }
+    let ms: Vec<_> = out.train.iter().map(|c| c.metrics.clone()).collect();
+    print!("{}", cmpcmd::metrics_text(&ms));
+    if !out.test.is_empty() {
+        println!("test runs:");
+        let ts: Vec<_> = out.test.iter().map(|c| c.metrics.clone()).collect();
+        print!("{}", cmpcmd::metrics_text(&ts));
+    }
     Ok(())
 }
 
@@ -214,18 +294,18 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
             body.name
         );
         let fig = eeltrack::plot::Figure {
-            title: &title,
-            x_label: "x [m]",
-            y_label: "y [m]",
+            title,
+            x_label: "x [m]".into(),
+            y_label: "y [m]".into(),
             series: vec![
                 eeltrack::plot::Series {
-                    label: "silhouette centroid (observed)",
+                    label: "silhouette centroid (observed)".into(),
                     points: obs,
                     color: plotters::style::RGBColor(20, 60, 200),
                     dashed: false,
                 },
                 eeltrack::plot::Series {
-                    label: "middle link",
+                    label: "middle link".into(),
                     points: mid,
                     color: plotters::style::RGBColor(200, 60, 20),
                     dashed: true,

@@ -16,19 +16,19 @@ fn register_font() {
 }
 
 /// One line of a plot.
-pub struct Series<'a> {
-    pub label: &'a str,
+pub struct Series {
+    pub label: String,
     pub points: Vec<(f64, f64)>,
     pub color: RGBColor,
     pub dashed: bool,
 }
 
 /// A line plot; `equal_axes` gives both axes the same scale (paths in the pool plane).
-pub struct Figure<'a> {
-    pub title: &'a str,
-    pub x_label: &'a str,
-    pub y_label: &'a str,
-    pub series: Vec<Series<'a>>,
+pub struct Figure {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<Series>,
     pub equal_axes: bool,
 }
 
@@ -77,7 +77,7 @@ where
     let aspect = (w as f64 - 90.0) / (h as f64 - 90.0);
     let (xr, yr) = bounds(&fig.series, fig.equal_axes, aspect);
     let mut chart = ChartBuilder::on(&root)
-        .caption(fig.title, ("sans-serif", 20))
+        .caption(&fig.title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
@@ -85,8 +85,8 @@ where
         .map_err(e)?;
     chart
         .configure_mesh()
-        .x_desc(fig.x_label)
-        .y_desc(fig.y_label)
+        .x_desc(&fig.x_label)
+        .y_desc(&fig.y_label)
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(e)?;
@@ -97,13 +97,13 @@ where
             chart
                 .draw_series(DashedLineSeries::new(s.points.iter().copied(), 8, 5, style))
                 .map_err(e)?
-                .label(s.label)
+                .label(&s.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
         } else {
             chart
                 .draw_series(LineSeries::new(s.points.iter().copied(), style))
                 .map_err(e)?
-                .label(s.label)
+                .label(&s.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
         }
     }

@@ -189,7 +189,32 @@ impl Gait {
             Gait::Replay(r) => Gait::Replay(Replay {
                 splines: r.splines.iter().map(|s| s.scaled(-1.0)).collect(),
                 source: r.source.clone(),
+                time_offset: r.time_offset,
             }),
+        }
+    }
+    /// The same gait started `dt` seconds later in its own time (a phase shift of the run).
+    pub fn shifted(&self, dt: f64) -> Gait {
+        match self {
+            Gait::Wave(w) => {
+                let mut m = w.clone();
+                m.params.time_offset += dt;
+                Gait::Wave(m)
+            }
+            Gait::Replay(r) => {
+                let mut m = r.clone();
+                m.time_offset += dt;
+                Gait::Replay(m)
+            }
+        }
+    }
+    /// The gait's period [s] (2π/ω; for a replay, its duration).
+    pub fn period(&self) -> f64 {
+        match self {
+            Gait::Wave(w) if w.params.omega.abs() > 0.0 => {
+                std::f64::consts::TAU / w.params.omega.abs()
+            }
+            _ => self.duration(),
         }
     }
     /// A short description for provenance.
@@ -210,6 +235,8 @@ impl Gait {
 pub struct Replay {
     splines: Vec<Spline>,
     source: PathBuf,
+    /// Command time at simulation time 0, after the first row's time [s].
+    time_offset: f64,
 }
 
 impl Replay {
@@ -220,7 +247,7 @@ impl Replay {
         *self.splines[0].t.last().unwrap_or(&0.0)
     }
     fn eval(&self, t: f64, out: &mut JointState) {
-        let t = t + self.t0();
+        let t = t + self.t0() + self.time_offset;
         for (i, s) in self.splines.iter().enumerate() {
             let (p, dp, ddp) = s.eval(t);
             out.phi[i] = p;
@@ -311,6 +338,7 @@ impl Replay {
                 .map(|y| Spline::natural(t.clone(), y))
                 .collect(),
             source: path.to_path_buf(),
+            time_offset: 0.0,
         })
     }
 }

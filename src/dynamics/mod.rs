@@ -21,4 +21,4 @@ pub use effects::EffectSet;
 pub use error::DynError;
 pub use gait::{Gait, GaitKind, Wave, WaveParams};
 pub use integrate::Method;
-pub use simulate::{simulate, SimConfig, SimResult, Start};
+pub use simulate::{simulate, simulate_at, SimConfig, SimResult, Start};

@@ -7,6 +7,7 @@ use super::eom::Dynamics;
 use super::error::DynError;
 use super::gait::Gait;
 use super::integrate::{integrate, Method, Stats, System};
+
 use super::observe::observe;
 
 impl System for Dynamics<'_> {
@@ -135,8 +136,24 @@ pub fn simulate(
             cfg.rate
         )));
     }
+    let times = sample_times(cfg.duration, cfg.rate);
+    simulate_at(body, effects, gait, cfg.method, cfg.start, &times)
+}
+
+/// Simulate and sample at the given times (ascending, ≥ 0; simulation time 0 is the start).
+pub fn simulate_at(
+    body: &Body,
+    effects: &EffectSet,
+    gait: &Gait,
+    method: Method,
+    start: Start,
+    times: &[f64],
+) -> Result<SimResult, DynError> {
+    if times.iter().any(|t| !t.is_finite() || *t < 0.0) || times.windows(2).any(|w| w[1] < w[0]) {
+        return Err(DynError::Gait("sample times must be finite, ≥ 0 s and ascending".into()));
+    }
     let mut dynamics = Dynamics::new(body, effects, gait)?;
-    let g0 = match cfg.start {
+    let g0 = match start {
         Start::Middle(g) => g,
         Start::Observed(target) => {
             // Observed pose of the body with g = identity, then g = target ∘ local⁻¹.
@@ -153,9 +170,8 @@ pub fn simulate(
             quantity: "mass matrix",
         })?;
     let y0 = [g0[0], g0[1], g0[2], dg0[0], dg0[1], dg0[2]];
-    let times = sample_times(cfg.duration, cfg.rate);
     let mut raw: Vec<(f64, [f64; 6])> = Vec::with_capacity(times.len());
-    let stats = integrate(&mut dynamics, 0.0, &y0, &times, cfg.method, |t, y| {
+    let stats = integrate(&mut dynamics, 0.0, &y0, times, method, |t, y| {
         let mut s = [0.0; 6];
         s.copy_from_slice(&y[..6]);
         raw.push((t, s));

@@ -1,0 +1,440 @@
+//! The `compare` and `fit` jobs: load runs, fit, measure, write CSV/JSON/report/overlay.
+
+use super::fit::{fit, FitResult, FitSetup, Loss};
+use super::metrics::{compare_run, failures, human_length, Comparison, RunMetrics};
+use super::model::{param, Model, Nuisance, ParamDef, PARAMS};
+use super::report::{run_figures, write_figure, Page};
+use super::run::Run;
+use crate::calib::Calibration;
+use crate::dynamics::gait::JointState;
+use crate::dynamics::kinematics::{link_states, LinkState};
+use crate::dynamics::observe::body_outline;
+use crate::dynamics::simulate_at;
+use crate::output::{atomic_write, commit, temp_sibling};
+use crate::vision::cv::{Canvas, FrameSource, VideoOut};
+use nalgebra::Vector2;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+/// Runs whose error exceeds this many times their noise floor are flagged.
+pub const FAILURE_FACTOR: f64 = 10.0;
+
+/// Check a run is usable for a comparison; the message says what is wrong.
+pub fn validate(run: &Run) -> Result<(), String> {
+    let ok = run.track.ok().count();
+    if ok == 0 {
+        return Err(format!(
+            "{}: the track has no `ok` rows: nothing was tracked (see its .track.json for why)",
+            run.track.path.display()
+        ));
+    }
+    let first = run.track.ok().next().map(|f| f.t).unwrap_or(0.0);
+    let last = run.track.ok().last().map(|f| f.t).unwrap_or(0.0);
+    let period = run.gait.period();
+    if last - first < period {
+        return Err(format!(
+            "{}: the track covers {:.2} s, shorter than one gait period ({:.2} s of `{}`): too short to compare",
+            run.track.path.display(),
+            last - first,
+            period,
+            run.gait_name
+        ));
+    }
+    Ok(())
+}
+
+/// Write the residual series: `t,along,cross,heading` (s, m, m, rad).
+pub fn write_residuals(path: &Path, c: &Comparison) -> Result<(), String> {
+    atomic_write(path, |w| -> Result<(), csv::Error> {
+        let mut wr = csv::Writer::from_writer(w);
+        wr.write_record(["t", "along", "cross", "heading"])?;
+        for r in &c.residuals {
+            wr.write_record([
+                format!("{:.6}", r.t),
+                format!("{:.6}", r.along_m),
+                format!("{:.6}", r.cross_m),
+                format!("{:.6}", r.heading_rad),
+            ])?;
+        }
+        wr.flush()?;
+        Ok(())
+    })
+    .map_err(|e| e.to_string())
+}
+
+fn metrics_rows(ms: &[RunMetrics]) -> Vec<Vec<String>> {
+    ms.iter()
+        .map(|m| {
+            vec![
+                m.name.clone(),
+                m.gait.clone(),
+                human_length(m.position_rmse_m),
+                human_length(m.final_error_m),
+                format!("{:.3}", m.heading_rmse_rad),
+                m.speed_ratio.map(|r| format!("{r:.2}")).unwrap_or_else(|| "—".into()),
+                m.turn_rate_ratio.map(|r| format!("{r:.2}")).unwrap_or_else(|| "—".into()),
+                human_length(m.noise_floor_m),
+                format!("{:.1}", m.error_over_floor),
+            ]
+        })
+        .collect()
+}
+
+const METRIC_HEADER: [&str; 9] = [
+    "run",
+    "gait",
+    "position RMSE",
+    "final error",
+    "heading RMSE [rad]",
+    "speed ratio (meas/sim)",
+    "turn-rate ratio",
+    "noise floor",
+    "RMSE / floor",
+];
+
+/// A table of metrics for the terminal.
+pub fn metrics_text(ms: &[RunMetrics]) -> String {
+    let rows = metrics_rows(ms);
+    let mut widths: Vec<usize> = METRIC_HEADER.iter().map(|h| h.chars().count()).collect();
+    for r in &rows {
+        for (w, c) in widths.iter_mut().zip(r) {
+            *w = (*w).max(c.chars().count());
+        }
+    }
+    let line = |cells: Vec<String>| {
+        cells
+            .iter()
+            .zip(&widths)
+            .map(|(c, w)| format!("{c:>w$}"))
+            .collect::<Vec<_>>()
+            .join("  ")
+    };
+    let mut s = line(METRIC_HEADER.iter().map(|h| h.to_string()).collect());
+    s.push('\n');
+    for r in rows {
+        s.push_str(&line(r));
+        s.push('\n');
+    }
+    s
+}
+
+/// The per-gait table: worst error over floor and mean speed ratio per gait.
+fn per_gait(ms: &[RunMetrics]) -> Vec<Vec<String>> {
+    let mut gaits: Vec<String> = ms.iter().map(|m| m.gait.clone()).collect();
+    gaits.sort();
+    gaits.dedup();
+    gaits
+        .into_iter()
+        .map(|g| {
+            let sel: Vec<_> = ms.iter().filter(|m| m.gait == g).collect();
+            let n = sel.len() as f64;
+            let rmse = (sel.iter().map(|m| m.position_rmse_m.powi(2)).sum::<f64>() / n).sqrt();
+            let floor = sel.iter().map(|m| m.noise_floor_m).sum::<f64>() / n;
+            let ratios: Vec<f64> = sel.iter().filter_map(|m| m.speed_ratio).collect();
+            let sr = if ratios.is_empty() {
+                "—".into()
+            } else {
+                format!("{:.2}", ratios.iter().sum::<f64>() / ratios.len() as f64)
+            };
+            vec![
+                g,
+                format!("{}", sel.len()),
+                human_length(rmse),
+                human_length(floor),
+                sr,
+                if rmse > FAILURE_FACTOR * floor { "FAILS" } else { "ok" }.into(),
+            ]
+        })
+        .collect()
+}
+
+/// The parts of a report shared by compare and fit.
+fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> Result<(), String> {
+    let ms: Vec<RunMetrics> = comps.iter().map(|c| c.metrics.clone()).collect();
+    page.heading("Runs");
+    page.table(&METRIC_HEADER, &metrics_rows(&ms));
+    page.heading("Where it fails");
+    page.table(
+        &["gait", "runs", "position RMSE", "noise floor", "speed ratio", "verdict"],
+        &per_gait(&ms),
+    );
+    let fails = failures(&ms, FAILURE_FACTOR);
+    if fails.is_empty() {
+        page.para(&format!(
+            "Every run is within {FAILURE_FACTOR}× its tracking noise floor."
+        ));
+    }
+    for f in fails {
+        page.warning(&f);
+    }
+    for c in comps {
+        page.heading(&format!("{} ({})", c.metrics.name, c.metrics.gait));
+        for (stem, fig) in run_figures(c) {
+            let png = write_figure(dir, &stem, &fig)?;
+            page.image(&png, &fig.title)?;
+        }
+    }
+    Ok(())
+}
+
+/// `compare`: nuisance-only fit of one run, then its metrics.
+pub struct CompareOutcome {
+    pub comparison: Comparison,
+    pub json: serde_json::Value,
+}
+
+pub fn compare(run: &Run, residuals_csv: &Path, report: Option<&Path>) -> Result<CompareOutcome, String> {
+    validate(run)?;
+    let model = Model { body: run.body.clone() };
+    let setup = FitSetup {
+        params: vec![],
+        initial: vec![],
+        loss: Loss::Squared,
+        runs: std::slice::from_ref(run),
+        models: vec![model.clone()],
+    };
+    let f = fit(&setup)?;
+    let c = compare_run(run, &f.models[0], &f.nuisance[0])?;
+    write_residuals(residuals_csv, &c)?;
+    let ms = vec![c.metrics.clone()];
+    let json = json!({
+        "runs": ms,
+        "failures": failures(&ms, FAILURE_FACTOR),
+        "model": run.model_label,
+        "run_file": run.run_file,
+        "residuals_csv": residuals_csv,
+    });
+    if let Some(dir) = report {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let mut page = Page::new(&format!("eeltrack compare: {}", run.name));
+        page.para(&format!(
+            "Model {} against the track {}; gait `{}` from {}. Nuisance parameters fitted: time offset {:.3} s, initial pose ({:.4} m, {:.4} m, {:.4} rad).",
+            run.model_label,
+            run.track.path.display(),
+            run.gait_name,
+            run.run_file.display(),
+            f.nuisance[0].time_offset_s,
+            f.nuisance[0].initial_pose[0],
+            f.nuisance[0].initial_pose[1],
+            f.nuisance[0].initial_pose[2]
+        ));
+        report_runs(&mut page, dir, std::slice::from_ref(&c))?;
+        page.write(dir, &json).map_err(|e| e.to_string())?;
+    }
+    Ok(CompareOutcome { comparison: c, json })
+}
+
+/// `fit`: the physical parameters over the training runs; then, with them fixed, each test
+/// run's nuisance parameters and error.
+pub struct FitOutcome {
+    pub result: FitResult,
+    pub train: Vec<Comparison>,
+    pub test: Vec<Comparison>,
+    pub json: serde_json::Value,
+}
+
+pub fn parse_params(names: &[String]) -> Result<Vec<&'static ParamDef>, String> {
+    names
+        .iter()
+        .map(|n| {
+            param(n).ok_or_else(|| {
+                format!(
+                    "unknown parameter `{n}`; known: {}",
+                    PARAMS.iter().map(|p| p.name).collect::<Vec<_>>().join(", ")
+                )
+            })
+        })
+        .collect()
+}
+
+pub fn fit_runs(
+    train: &[Run],
+    test: &[Run],
+    params: Vec<&'static ParamDef>,
+    init: &[(String, f64)],
+    loss: Loss,
+    report: Option<&Path>,
+) -> Result<FitOutcome, String> {
+    for r in train.iter().chain(test) {
+        validate(r)?;
+    }
+    if params.is_empty() {
+        return Err("name at least one --param to fit".into());
+    }
+    let models: Vec<Model> = train.iter().map(|r| Model { body: r.body.clone() }).collect();
+    let initial: Vec<f64> = params
+        .iter()
+        .map(|d| {
+            init.iter()
+                .find(|(n, _)| n == d.name)
+                .map(|(_, v)| *v)
+                .unwrap_or_else(|| (d.get)(&models[0]))
+        })
+        .collect();
+    let setup = FitSetup {
+        params: params.clone(),
+        initial,
+        loss,
+        runs: train,
+        models,
+    };
+    let result = fit(&setup)?;
+    let train_c: Vec<Comparison> = train
+        .iter()
+        .enumerate()
+        .map(|(i, r)| compare_run(r, &result.models[i], &result.nuisance[i]))
+        .collect::<Result<_, _>>()?;
+    // Test runs: physical parameters fixed at the estimates, nuisance fitted.
+    let mut test_c = Vec::new();
+    for r in test {
+        let mut m = Model { body: r.body.clone() };
+        for e in &result.estimates {
+            if let Some(d) = param(&e.name) {
+                (d.set)(&mut m, e.value);
+            }
+        }
+        let s = FitSetup {
+            params: vec![],
+            initial: vec![],
+            loss,
+            runs: std::slice::from_ref(r),
+            models: vec![m.clone()],
+        };
+        let f = fit(&s)?;
+        test_c.push(compare_run(r, &m, &f.nuisance[0])?);
+    }
+    let mut params_json = serde_json::Map::new();
+    for e in &result.estimates {
+        params_json.insert(
+            e.name.clone(),
+            json!({"value": e.value, "stderr": e.stderr, "ci95": e.ci95, "unit": e.unit, "at_bound": e.at_bound}),
+        );
+    }
+    let corr = result.correlation.as_ref().map(|c| {
+        (0..c.nrows())
+            .map(|i| (0..c.ncols()).map(|j| c[(i, j)]).collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    });
+    let tm: Vec<RunMetrics> = train_c.iter().map(|c| c.metrics.clone()).collect();
+    let xm: Vec<RunMetrics> = test_c.iter().map(|c| c.metrics.clone()).collect();
+    let all: Vec<RunMetrics> = tm.iter().chain(&xm).cloned().collect();
+    let json = json!({
+        "params": params_json,
+        "correlation": {"names": result.estimates.iter().map(|e| e.name.clone()).collect::<Vec<_>>(), "matrix": corr},
+        "warnings": result.warnings,
+        "runs": tm,
+        "test_runs": xm,
+        "failures": failures(&all, FAILURE_FACTOR),
+        "residuals": {"n": result.n, "n_eff": result.n_eff, "rss": result.rss},
+        "loss": format!("{loss:?}"),
+    });
+    if let Some(dir) = report {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let mut page = Page::new("eeltrack fit");
+        page.heading("Parameters");
+        let rows: Vec<Vec<String>> = result
+            .estimates
+            .iter()
+            .map(|e| {
+                vec![
+                    e.name.clone(),
+                    format!("{:.6}", e.value),
+                    e.unit.clone(),
+                    e.stderr.map(|s| format!("{s:.6}")).unwrap_or_else(|| "n/a".into()),
+                    e.ci95.map(|c| format!("[{:.6}, {:.6}]", c[0], c[1])).unwrap_or_else(|| "n/a".into()),
+                ]
+            })
+            .collect();
+        page.table(&["parameter", "value", "unit", "std. error", "95 % interval"], &rows);
+        for w in &result.warnings {
+            page.warning(w);
+        }
+        page.para(&format!(
+            "{} residuals ({} effective after the lag-1 autocorrelation correction), RSS {:.4e}.",
+            result.n, result.n_eff as usize, result.rss
+        ));
+        report_runs(&mut page, dir, &train_c)?;
+        if !test_c.is_empty() {
+            page.heading("Test runs (parameters fixed at the training estimates)");
+            report_runs(&mut page, dir, &test_c)?;
+        }
+        page.write(dir, &json).map_err(|e| e.to_string())?;
+    }
+    Ok(FitOutcome {
+        result,
+        train: train_c,
+        test: test_c,
+        json,
+    })
+}
+
+/// The ghost overlay: every frame of the run's video with the simulated body (projected back
+/// into the image through the inverse homography) beside the tracked robot.
+pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Result<(), String> {
+    let Some((video, calib_path)) = &run.video else {
+        return Err(format!(
+            "{}: no video recorded in the track's .track.json sidecar; the ghost overlay needs it",
+            run.track.path.display()
+        ));
+    };
+    let calib = Calibration::load(calib_path).map_err(|e| e.to_string())?;
+    let (mut src, info) = FrameSource::open(video).map_err(|_| format!("{}: cannot open", video.display()))?;
+    let fps = if info.fps > 0.0 { info.fps } else { 15.0 };
+    let count = info.frame_count.max(1);
+    let times: Vec<f64> = (0..count).map(|i| i as f64 / fps).collect();
+    let shifted = run.gait.shifted(n.time_offset_s);
+    let sim = simulate_at(
+        &model.body,
+        &model.effects(),
+        &shifted,
+        super::model::FIT_METHOD,
+        crate::dynamics::Start::Observed(n.initial_pose),
+        &times,
+    )
+    .map_err(|e| e.to_string())?;
+    let nl = model.body.n_links();
+    let tmp = temp_sibling(out).map_err(|e| e.to_string())?;
+    let mut w = VideoOut::create(&tmp, fps, info.width, info.height, 85)?;
+    let fixes: std::collections::HashMap<usize, [f64; 3]> =
+        run.track.fixes.iter().map(|f| (f.frame, f.pose)).collect();
+    let mut k = 0;
+    let result = (|| -> Result<(), String> {
+        while let Some(f) = src.next_frame().map_err(|_| format!("{}: decode failed", video.display()))? {
+            let mut canvas = Canvas::from_frame(&f.image);
+            if let Some(s) = sim.samples.get(k) {
+                let mut shape = JointState::zeros(nl - 1);
+                shape.phi.clone_from(&s.phi);
+                let mut links = vec![LinkState::default(); nl];
+                link_states(&model.body, s.mid, s.mid_rate, &shape, &mut links);
+                let px: Vec<Vector2<f64>> = body_outline(&model.body, &links)
+                    .iter()
+                    .map(|p| calib.pixel_from_pool(*p))
+                    .collect();
+                canvas.polyline(&px, true, [40.0, 40.0, 255.0], 1)?;
+                let c = Vector2::new(s.obs[0], s.obs[1]);
+                canvas.disc(calib.pixel_from_pool(c), 2.5, [40.0, 40.0, 255.0])?;
+            }
+            if let Some(p) = fixes.get(&k) {
+                let c = Vector2::new(p[0], p[1]);
+                let tip = c + 0.15 * Vector2::new(p[2].cos(), p[2].sin());
+                canvas.arrow(calib.pixel_from_pool(c), calib.pixel_from_pool(tip), [0.0, 220.0, 0.0], 2)?;
+            }
+            canvas.text(Vector2::new(8.0, 18.0), &format!("{}  t={:.2}s  green: tracked  red: simulated", run.name, k as f64 / fps), [255.0, 255.0, 255.0])?;
+            w.write(&canvas.mat)?;
+            k += 1;
+        }
+        Ok(())
+    })();
+    let fin = w.finish();
+    if let Err(e) = result.and(fin) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    commit(&tmp, out).map_err(|e| e.to_string())
+}
+
+/// Default residual CSV of a track: `<stem>.residuals.csv` beside it.
+pub fn default_residuals(track: &Path) -> PathBuf {
+    let dir = track.parent().unwrap_or(Path::new("."));
+    dir.join(format!("{}.residuals.csv", super::run::run_stem(track)))
+}

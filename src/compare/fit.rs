@@ -1,0 +1,467 @@
+//! Output-error fitting with Levenberg–Marquardt (the `levenberg-marquardt` crate): physical
+//! parameters shared by all runs, nuisance parameters (gait phase, initial pose) per run.
+//!
+//! Residuals are measured minus predicted observed pose at every `ok` frame: Δx, Δy [m] and
+//! L_θ·Δθ with L_θ = 0.1 m/rad (a heading error of 0.1 rad weighs like 1 cm). A robust Huber
+//! loss is available (`Loss::Huber`): each residual r becomes sign(r)·√(2ρ(r)).
+//!
+//! Bounded physical parameters are searched through x = exp(ln lo + (ln hi − ln lo)(1 + sin z)/2)
+//! (positive, bounded, smooth). Uncertainties come from the Jacobian in the physical parameters
+//! at the optimum: C = s² (JᵀJ)⁻¹ · n/n_eff, where n_eff = n (1 − ρ₁)/(1 + ρ₁) corrects for
+//! the lag-1 autocorrelation ρ₁ of the residuals (tracking errors are not white), and the
+//! 95 % interval is ±1.96 σ.
+
+use super::model::{predict, Model, Nuisance, ParamDef};
+use super::run::Run;
+use crate::geometry::unwrap_near;
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::{storage::Owned, DMatrix, DVector, Dyn};
+use rayon::prelude::*;
+use std::f64::consts::PI;
+
+/// Heading weight [m/rad].
+pub const HEADING_WEIGHT: f64 = 0.1;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Loss {
+    Squared,
+    /// Huber with this scale [m].
+    Huber(f64),
+}
+
+/// Residuals of one run, [Δx, Δy, L_θ Δθ] per ok frame.
+pub fn run_residuals(model: &Model, run: &Run, n: &Nuisance) -> Option<Vec<f64>> {
+    let fixes: Vec<_> = run.track.ok().copied().collect();
+    let times: Vec<f64> = fixes.iter().map(|f| f.t).collect();
+    let pred = predict(model, &run.gait, n, &times).ok()?;
+    let mut r = Vec::with_capacity(3 * fixes.len());
+    for (f, p) in fixes.iter().zip(&pred) {
+        r.push(f.pose[0] - p[0]);
+        r.push(f.pose[1] - p[1]);
+        r.push(HEADING_WEIGHT * (unwrap_near(f.pose[2], p[2], 2.0 * PI) - p[2]));
+    }
+    r.iter().all(|v| v.is_finite()).then_some(r)
+}
+
+fn robust(r: f64, loss: Loss) -> f64 {
+    match loss {
+        Loss::Squared => r,
+        Loss::Huber(k) => {
+            if r.abs() <= k {
+                r
+            } else {
+                r.signum() * (2.0 * k * (r.abs() - 0.5 * k)).sqrt()
+            }
+        }
+    }
+}
+
+/// What a fit estimates and how.
+pub struct FitSetup<'a> {
+    pub params: Vec<&'static ParamDef>,
+    /// Initial values of the physical parameters (same order).
+    pub initial: Vec<f64>,
+    pub loss: Loss,
+    pub runs: &'a [Run],
+    /// Each run's own model (its model file), before the shared parameters are set.
+    pub models: Vec<Model>,
+}
+
+struct Problem<'a> {
+    setup: &'a FitSetup<'a>,
+    z: DVector<f64>,
+    /// Residual blocks per run, at `z`.
+    blocks: Vec<Option<Vec<f64>>>,
+}
+
+fn to_x(def: &ParamDef, z: f64) -> f64 {
+    let (a, b) = (def.lo.ln(), def.hi.ln());
+    (a + (b - a) * 0.5 * (1.0 + z.sin())).exp()
+}
+
+fn to_z(def: &ParamDef, x: f64) -> f64 {
+    let (a, b) = (def.lo.ln(), def.hi.ln());
+    let s = 2.0 * (x.clamp(def.lo, def.hi).ln() - a) / (b - a) - 1.0;
+    s.clamp(-1.0, 1.0).asin()
+}
+
+impl<'a> Problem<'a> {
+    fn k(&self) -> usize {
+        self.setup.params.len()
+    }
+    fn phys(&self, z: &DVector<f64>) -> Vec<f64> {
+        self.setup
+            .params
+            .iter()
+            .enumerate()
+            .map(|(i, d)| to_x(d, z[i]))
+            .collect()
+    }
+    fn nuisance(&self, z: &DVector<f64>, r: usize) -> Nuisance {
+        let o = self.k() + 4 * r;
+        Nuisance {
+            time_offset_s: z[o],
+            initial_pose: [z[o + 1], z[o + 2], z[o + 3]],
+        }
+    }
+    fn model(&self, x: &[f64], r: usize) -> Model {
+        let mut m = self.setup.models[r].clone();
+        for (d, v) in self.setup.params.iter().zip(x) {
+            (d.set)(&mut m, *v);
+        }
+        m
+    }
+    fn block(&self, z: &DVector<f64>, r: usize) -> Option<Vec<f64>> {
+        let x = self.phys(z);
+        run_residuals(&self.model(&x, r), &self.setup.runs[r], &self.nuisance(z, r))
+    }
+    fn all_blocks(&self, z: &DVector<f64>) -> Vec<Option<Vec<f64>>> {
+        (0..self.setup.runs.len())
+            .into_par_iter()
+            .map(|r| self.block(z, r))
+            .collect()
+    }
+    fn sizes(&self) -> Vec<usize> {
+        self.setup.runs.iter().map(|r| 3 * r.track.ok().count()).collect()
+    }
+    fn steps(&self) -> Vec<f64> {
+        let mut h = vec![1e-5; self.k()];
+        for _ in self.setup.runs {
+            h.extend([1e-4, 1e-5, 1e-5, 1e-5]);
+        }
+        h
+    }
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, z: &DVector<f64>) {
+        self.z.copy_from(z);
+        self.blocks = self.all_blocks(z);
+    }
+    fn params(&self) -> DVector<f64> {
+        self.z.clone()
+    }
+    fn residuals(&self) -> Option<DVector<f64>> {
+        let mut v = Vec::new();
+        for b in &self.blocks {
+            v.extend(b.as_ref()?.iter().map(|r| robust(*r, self.setup.loss)));
+        }
+        Some(DVector::from_vec(v))
+    }
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let sizes = self.sizes();
+        let offsets: Vec<usize> = sizes
+            .iter()
+            .scan(0, |acc, s| {
+                let o = *acc;
+                *acc += s;
+                Some(o)
+            })
+            .collect();
+        let m: usize = sizes.iter().sum();
+        let h = self.steps();
+        let k = self.k();
+        let base: Vec<Vec<f64>> = self.blocks.iter().map(|b| b.clone()).collect::<Option<_>>()?;
+        // One column per parameter; a nuisance column touches only its own run.
+        let cols: Vec<Option<Vec<(usize, f64)>>> = (0..self.z.len())
+            .into_par_iter()
+            .map(|j| {
+                let mut z = self.z.clone();
+                z[j] += h[j];
+                let runs: Vec<usize> = if j < k {
+                    (0..self.setup.runs.len()).collect()
+                } else {
+                    vec![(j - k) / 4]
+                };
+                let mut col = Vec::new();
+                for r in runs {
+                    let b = self.block(&z, r)?;
+                    for (i, (v, v0)) in b.iter().zip(&base[r]).enumerate() {
+                        let d = (robust(*v, self.setup.loss) - robust(*v0, self.setup.loss)) / h[j];
+                        col.push((offsets[r] + i, d));
+                    }
+                }
+                Some(col)
+            })
+            .collect();
+        let mut jac = DMatrix::zeros(m, self.z.len());
+        for (j, c) in cols.into_iter().enumerate() {
+            for (i, v) in c? {
+                jac[(i, j)] = v;
+            }
+        }
+        Some(jac)
+    }
+}
+
+/// One estimated physical parameter.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Estimate {
+    pub name: String,
+    pub unit: String,
+    pub value: f64,
+    /// None when the uncertainty could not be estimated.
+    pub stderr: Option<f64>,
+    pub ci95: Option<[f64; 2]>,
+    pub at_bound: bool,
+}
+
+/// The outcome of a fit.
+#[derive(Debug, Clone)]
+pub struct FitResult {
+    pub estimates: Vec<Estimate>,
+    /// Correlations between the physical parameters (k × k), when estimable.
+    pub correlation: Option<DMatrix<f64>>,
+    pub nuisance: Vec<Nuisance>,
+    /// Fitted models per run.
+    pub models: Vec<Model>,
+    pub warnings: Vec<String>,
+    /// Sum of squared (raw) residuals and their count.
+    pub rss: f64,
+    pub n: usize,
+    /// Effective sample size after the autocorrelation correction.
+    pub n_eff: f64,
+    pub iterations: usize,
+}
+
+/// Lag-1 autocorrelation of the residual series, pooled over runs and components.
+fn lag1(blocks: &[Vec<f64>]) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for b in blocks {
+        for c in 0..3 {
+            let s: Vec<f64> = b.iter().skip(c).step_by(3).copied().collect();
+            let mean = s.iter().sum::<f64>() / s.len().max(1) as f64;
+            for w in s.windows(2) {
+                num += (w[0] - mean) * (w[1] - mean);
+            }
+            den += s.iter().map(|v| (v - mean).powi(2)).sum::<f64>();
+        }
+    }
+    if den > 0.0 {
+        (num / den).clamp(-0.99, 0.99)
+    } else {
+        0.0
+    }
+}
+
+/// Best initial time offset per run by a grid over one gait period (the cost is periodic in
+/// it, with local minima), each with the run's first fix as initial pose.
+fn initial_nuisance(model: &Model, run: &Run) -> Nuisance {
+    let first = run.track.ok().next().map(|f| f.pose).unwrap_or([0.0; 3]);
+    let period = run.gait.period().max(1e-3);
+    let grid = 16;
+    let candidates: Vec<(f64, Nuisance)> = (0..grid)
+        .into_par_iter()
+        .map(|i| {
+            let n = Nuisance {
+                time_offset_s: period * i as f64 / grid as f64,
+                initial_pose: first,
+            };
+            let cost = run_residuals(model, run, &n)
+                .map(|r| r.iter().map(|v| v * v).sum::<f64>())
+                .unwrap_or(f64::INFINITY);
+            (cost, n)
+        })
+        .collect();
+    candidates
+        .into_iter()
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|c| c.1)
+        .unwrap_or(Nuisance {
+            time_offset_s: 0.0,
+            initial_pose: first,
+        })
+}
+
+/// Fit the physical parameters (possibly none) and every run's nuisance parameters.
+/// `fixed_nuisance`: start the nuisance parameters from these instead of a grid search.
+pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
+    let k = setup.params.len();
+    let runs = setup.runs;
+    if runs.is_empty() {
+        return Err("no runs to fit".into());
+    }
+    let mut models0 = setup.models.clone();
+    for m in &mut models0 {
+        for (d, v) in setup.params.iter().zip(&setup.initial) {
+            (d.set)(m, *v);
+        }
+    }
+    let starts: Vec<Nuisance> = runs
+        .iter()
+        .zip(&models0)
+        .map(|(r, m)| initial_nuisance(m, r))
+        .collect();
+    let mut z0 = Vec::with_capacity(k + 4 * runs.len());
+    for (d, v) in setup.params.iter().zip(&setup.initial) {
+        z0.push(to_z(d, *v));
+    }
+    for n in &starts {
+        z0.extend([n.time_offset_s, n.initial_pose[0], n.initial_pose[1], n.initial_pose[2]]);
+    }
+    let z0 = DVector::from_vec(z0);
+    let mut problem = Problem {
+        setup,
+        z: z0.clone(),
+        blocks: vec![],
+    };
+    problem.set_params(&z0);
+    if problem.blocks.iter().any(|b| b.is_none()) {
+        return Err("the simulation fails at the initial parameters".into());
+    }
+    let (problem, report) = LevenbergMarquardt::new()
+        .with_patience(60)
+        .with_tol(1e-10)
+        .minimize(problem);
+    let z = problem.z.clone();
+    let mut warnings = Vec::new();
+    if !report.termination.was_successful() {
+        warnings.push(format!("the optimiser stopped early: {:?}", report.termination));
+    }
+    let x = problem.phys(&z);
+    let blocks: Vec<Vec<f64>> = problem
+        .blocks
+        .iter()
+        .cloned()
+        .collect::<Option<_>>()
+        .ok_or("the simulation failed at the optimum")?;
+    let n: usize = blocks.iter().map(|b| b.len()).sum();
+    let rss: f64 = blocks.iter().flatten().map(|v| v * v).sum();
+    let rho = lag1(&blocks);
+    let n_eff = (n as f64 * (1.0 - rho) / (1.0 + rho)).clamp((k + 4 * runs.len() + 1) as f64, n as f64);
+    // Jacobian in physical coordinates for the uncertainties.
+    let mut estimates = Vec::new();
+    let mut correlation = None;
+    if k > 0 {
+        let cols: Vec<Option<Vec<f64>>> = (0..k)
+            .into_par_iter()
+            .map(|j| {
+                let h = 1e-4 * x[j].abs().max(1e-12);
+                let mut xp = x.clone();
+                xp[j] += h;
+                let mut col = Vec::with_capacity(n);
+                for (r, run) in runs.iter().enumerate() {
+                    let b = run_residuals(&problem.model(&xp, r), run, &problem.nuisance(&z, r))?;
+                    col.extend(b.iter().zip(&blocks[r]).map(|(v, v0)| (v - v0) / h));
+                }
+                Some(col)
+            })
+            .collect();
+        // Nuisance columns too, so that the physical uncertainties account for them.
+        let p = z.len();
+        let mut jac = DMatrix::zeros(n, p);
+        let mut ok = true;
+        for (j, c) in cols.into_iter().enumerate() {
+            match c {
+                Some(c) => jac.set_column(j, &DVector::from_vec(c)),
+                None => ok = false,
+            }
+        }
+        if let Some(jz) = problem.jacobian() {
+            // Raw (non-robust) columns are close enough for the nuisance block.
+            for j in k..p {
+                jac.set_column(j, &jz.column(j));
+            }
+        } else {
+            ok = false;
+        }
+        let dof = (n as f64 - p as f64).max(1.0);
+        let s2 = rss / dof;
+        let jtj = jac.transpose() * &jac;
+        let cov = if ok {
+            let svd = jtj.clone().svd(false, false);
+            let smax = svd.singular_values.max();
+            let smin = svd.singular_values.min();
+            if smin > 1e-12 * smax && smin > 0.0 {
+                jtj.try_inverse().map(|inv| inv * (s2 * n as f64 / n_eff))
+            } else {
+                None
+            }
+        } else {
+            None
+        };
+        if cov.is_none() {
+            warnings.push(
+                "uncertainties cannot be estimated: the Jacobian is singular (a parameter has no effect, or two parameters have the same effect)"
+                    .into(),
+            );
+        }
+        for (j, d) in setup.params.iter().enumerate() {
+            let s = (1.0 + z[j].sin()) * 0.5;
+            let at_bound = !(1e-4..=1.0 - 1e-4).contains(&s);
+            if at_bound {
+                warnings.push(format!(
+                    "{} = {:.6} {} sits at a bound of its search range [{}, {}]: the data push it outside; its uncertainty is meaningless",
+                    d.name, x[j], d.unit, d.lo, d.hi
+                ));
+            }
+            let se = cov
+                .as_ref()
+                .map(|c| c[(j, j)])
+                .filter(|v| *v >= 0.0 && v.is_finite())
+                .map(f64::sqrt);
+            estimates.push(Estimate {
+                name: d.name.into(),
+                unit: d.unit.into(),
+                value: x[j],
+                stderr: se,
+                ci95: se.map(|s| [x[j] - 1.96 * s, x[j] + 1.96 * s]),
+                at_bound,
+            });
+        }
+        let corr_from = |c: &DMatrix<f64>| {
+            let mut r = DMatrix::zeros(k, k);
+            for i in 0..k {
+                for j in 0..k {
+                    r[(i, j)] = c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt();
+                }
+            }
+            r
+        };
+        if let Some(c) = &cov {
+            let r = corr_from(c);
+            for i in 0..k {
+                for j in i + 1..k {
+                    if r[(i, j)].abs() > 0.98 {
+                        warnings.push(format!(
+                            "{} and {} cannot be told apart (correlation {:+.3}): the data constrain only a combination of them",
+                            setup.params[i].name, setup.params[j].name, r[(i, j)]
+                        ));
+                    }
+                }
+            }
+            correlation = Some(r);
+        } else if k >= 2 {
+            // Singular: find the pair whose columns are (nearly) parallel.
+            for i in 0..k {
+                for j in i + 1..k {
+                    let (a, b) = (jac.column(i), jac.column(j));
+                    let c = a.dot(&b) / (a.norm() * b.norm()).max(1e-300);
+                    if c.abs() > 0.98 {
+                        warnings.push(format!(
+                            "{} and {} cannot be told apart (their effects on the residuals are parallel, cosine {:+.4})",
+                            setup.params[i].name, setup.params[j].name, c
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    let nuisance: Vec<Nuisance> = (0..runs.len()).map(|r| problem.nuisance(&z, r)).collect();
+    let models = (0..runs.len()).map(|r| problem.model(&x, r)).collect();
+    Ok(FitResult {
+        estimates,
+        correlation,
+        nuisance,
+        models,
+        warnings,
+        rss,
+        n,
+        n_eff,
+        iterations: report.number_of_evaluations,
+    })
+}

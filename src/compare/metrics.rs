@@ -1,0 +1,219 @@
+//! How far model and measurement are apart, in numbers: errors, speed and turn-rate ratios,
+//! the residual series, and the tracking noise floor they should be judged against.
+
+use super::model::{predict, Model, Nuisance};
+use super::run::Run;
+use crate::geometry::unwrap_near;
+use serde::Serialize;
+use std::f64::consts::PI;
+
+/// One run's comparison. JSON keys are an interface: keep them.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunMetrics {
+    pub name: String,
+    pub gait: String,
+    pub frames_compared: usize,
+    /// RMS distance between measured and simulated centroid [m].
+    pub position_rmse_m: f64,
+    /// Distance at the last compared frame [m].
+    pub final_error_m: f64,
+    /// RMS heading difference [rad].
+    pub heading_rmse_rad: f64,
+    /// Measured / simulated mean speed over one gait period (None when the simulation does
+    /// not move).
+    pub speed_ratio: Option<f64>,
+    /// Measured / simulated mean turn rate over one gait period.
+    pub turn_rate_ratio: Option<f64>,
+    /// Measured and simulated mean speeds [m/s] and turn rates [rad/s].
+    pub measured_speed_m_s: f64,
+    pub simulated_speed_m_s: f64,
+    pub measured_turn_rate_rad_s: f64,
+    pub simulated_turn_rate_rad_s: f64,
+    /// Tracking noise floor estimated from the track itself [m].
+    pub noise_floor_m: f64,
+    /// position_rmse_m / noise_floor_m.
+    pub error_over_floor: f64,
+    /// The fitted nuisance parameters.
+    pub time_offset_s: f64,
+    pub initial_pose: [f64; 3],
+}
+
+/// One residual sample: along-track, cross-track [m] (in the simulated path's direction of
+/// travel) and heading [rad].
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Residual {
+    pub t: f64,
+    pub along_m: f64,
+    pub cross_m: f64,
+    pub heading_rad: f64,
+}
+
+/// Everything about one run's comparison, with the series for plots.
+#[derive(Debug, Clone)]
+pub struct Comparison {
+    pub metrics: RunMetrics,
+    pub residuals: Vec<Residual>,
+    /// (t, measured pose, simulated pose) at every compared frame.
+    pub series: Vec<(f64, [f64; 3], [f64; 3])>,
+    /// The simulated observed path at a fine rate, for the path plot.
+    pub simulated_path: Vec<(f64, [f64; 3])>,
+}
+
+/// Tracking noise floor: the robust spread of second differences of consecutive ok positions,
+/// σ ≈ MAD/0.6745/√6 per axis (the smooth motion contributes little at video rates).
+pub fn noise_floor(run: &Run) -> f64 {
+    let ok: Vec<_> = run.track.ok().collect();
+    let mut dx = Vec::new();
+    let mut dy = Vec::new();
+    for w in ok.windows(3) {
+        if w[1].frame == w[0].frame + 1 && w[2].frame == w[1].frame + 1 {
+            dx.push(w[2].pose[0] - 2.0 * w[1].pose[0] + w[0].pose[0]);
+            dy.push(w[2].pose[1] - 2.0 * w[1].pose[1] + w[0].pose[1]);
+        }
+    }
+    let mad = |v: &mut Vec<f64>| {
+        if v.is_empty() {
+            return 0.0;
+        }
+        v.sort_by(f64::total_cmp);
+        let med = v[v.len() / 2];
+        let mut d: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
+        d.sort_by(f64::total_cmp);
+        d[d.len() / 2] / 0.6745 / 6f64.sqrt()
+    };
+    (mad(&mut dx).powi(2) + mad(&mut dy).powi(2)).sqrt()
+}
+
+/// Mean speed and mean |turn rate| over windows of one period.
+fn rates(series: &[(f64, [f64; 3])], period: f64) -> (f64, f64) {
+    let (mut sp, mut tr, mut n) = (0.0, 0.0, 0usize);
+    let mut j = 0;
+    for i in 0..series.len() {
+        while j < series.len() && series[j].0 - series[i].0 < period {
+            j += 1;
+        }
+        if j >= series.len() {
+            break;
+        }
+        let dt = series[j].0 - series[i].0;
+        let (a, b) = (series[i].1, series[j].1);
+        sp += ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt() / dt;
+        tr += (b[2] - a[2]).abs() / dt;
+        n += 1;
+    }
+    if n == 0 {
+        (0.0, 0.0)
+    } else {
+        (sp / n as f64, tr / n as f64)
+    }
+}
+
+/// Compare one run with `model` at `nuisance`.
+pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comparison, String> {
+    let fixes: Vec<_> = run.track.ok().copied().collect();
+    if fixes.len() < 3 {
+        return Err(format!(
+            "{}: only {} ok rows; nothing to compare",
+            run.track.path.display(),
+            fixes.len()
+        ));
+    }
+    let times: Vec<f64> = fixes.iter().map(|f| f.t).collect();
+    let pred = predict(model, &run.gait, nuisance, &times).map_err(|e| e.to_string())?;
+    let t_end = times.last().copied().unwrap_or(0.0);
+    let fine: Vec<f64> = (0..=((t_end * 50.0) as usize)).map(|i| i as f64 / 50.0).collect();
+    let fine_pred = predict(model, &run.gait, nuisance, &fine).map_err(|e| e.to_string())?;
+    let mut series = Vec::with_capacity(fixes.len());
+    let mut residuals = Vec::with_capacity(fixes.len());
+    let (mut se, mut sh) = (0.0, 0.0);
+    for (k, (f, p)) in fixes.iter().zip(&pred).enumerate() {
+        let th_m = unwrap_near(f.pose[2], p[2], 2.0 * PI);
+        series.push((f.t, [f.pose[0], f.pose[1], th_m], *p));
+        let (ex, ey) = (f.pose[0] - p[0], f.pose[1] - p[1]);
+        // Direction of travel of the simulation around this sample.
+        let (a, b) = (pred[k.saturating_sub(1)], pred[(k + 1).min(pred.len() - 1)]);
+        let (mut dx, mut dy) = (b[0] - a[0], b[1] - a[1]);
+        let norm = (dx * dx + dy * dy).sqrt();
+        if norm < 1e-9 {
+            dx = p[2].cos();
+            dy = p[2].sin();
+        } else {
+            dx /= norm;
+            dy /= norm;
+        }
+        residuals.push(Residual {
+            t: f.t,
+            along_m: ex * dx + ey * dy,
+            cross_m: -ex * dy + ey * dx,
+            heading_rad: th_m - p[2],
+        });
+        se += ex * ex + ey * ey;
+        sh += (th_m - p[2]).powi(2);
+    }
+    let n = fixes.len() as f64;
+    let last = series.last().map(|s| (s.1, s.2)).unwrap_or(([0.0; 3], [0.0; 3]));
+    let period = run.gait.period();
+    let meas: Vec<(f64, [f64; 3])> = series.iter().map(|s| (s.0, s.1)).collect();
+    let sim: Vec<(f64, [f64; 3])> = series.iter().map(|s| (s.0, s.2)).collect();
+    let (vm, wm) = rates(&meas, period);
+    let (vs, ws) = rates(&sim, period);
+    let floor = noise_floor(run);
+    let rmse = (se / n).sqrt();
+    let ratio = |a: f64, b: f64| (b > 1e-6).then(|| a / b);
+    Ok(Comparison {
+        metrics: RunMetrics {
+            name: run.name.clone(),
+            gait: run.gait_name.clone(),
+            frames_compared: fixes.len(),
+            position_rmse_m: rmse,
+            final_error_m: ((last.0[0] - last.1[0]).powi(2) + (last.0[1] - last.1[1]).powi(2)).sqrt(),
+            heading_rmse_rad: (sh / n).sqrt(),
+            speed_ratio: ratio(vm, vs),
+            turn_rate_ratio: ratio(wm, ws),
+            measured_speed_m_s: vm,
+            simulated_speed_m_s: vs,
+            measured_turn_rate_rad_s: wm,
+            simulated_turn_rate_rad_s: ws,
+            noise_floor_m: floor,
+            error_over_floor: if floor > 0.0 { rmse / floor } else { f64::INFINITY },
+            time_offset_s: nuisance.time_offset_s,
+            initial_pose: nuisance.initial_pose,
+        },
+        residuals,
+        series,
+        simulated_path: fine.iter().copied().zip(fine_pred).collect(),
+    })
+}
+
+/// Runs whose error is far above their noise floor, as sentences with numbers.
+pub fn failures(metrics: &[RunMetrics], factor: f64) -> Vec<String> {
+    metrics
+        .iter()
+        .filter(|m| m.error_over_floor > factor)
+        .map(|m| {
+            let speed = match m.speed_ratio {
+                Some(r) => format!("measured speed {r:.2} × simulated"),
+                None => format!("measured speed {:.4} m/s, the simulation does not move", m.measured_speed_m_s),
+            };
+            format!(
+                "{} ({}): {}; position RMSE {} against a floor of {}",
+                m.name,
+                m.gait,
+                speed,
+                human_length(m.position_rmse_m),
+                human_length(m.noise_floor_m)
+            )
+        })
+        .collect()
+}
+
+/// 0.31 → "31 cm", 0.0021 → "2.1 mm".
+pub fn human_length(m: f64) -> String {
+    if m >= 1.0 {
+        format!("{m:.2} m")
+    } else if m >= 0.01 {
+        format!("{:.1} cm", m * 100.0)
+    } else {
+        format!("{:.1} mm", m * 1000.0)
+    }
+}

@@ -1,0 +1,156 @@
+//! Figures like the paper's Figures 3–5 (measured solid, simulated dashed; PNG and SVG) and the
+//! report: one self-contained HTML page (figures embedded as data URIs, opens offline) with
+//! Markdown and JSON summaries beside it.
+
+use super::metrics::Comparison;
+use crate::output::{atomic_write_str, WriteError};
+use crate::plot::{save, Figure, Series};
+use base64::Engine;
+use plotters::style::RGBColor;
+use std::path::{Path, PathBuf};
+
+const MEASURED: RGBColor = RGBColor(20, 60, 200);
+const SIMULATED: RGBColor = RGBColor(210, 60, 20);
+const THIRD: RGBColor = RGBColor(30, 150, 60);
+
+/// The four figures of one run: (file stem, title).
+pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
+    let name = c.metrics.name.clone();
+    let meas_path: Vec<(f64, f64)> = c.series.iter().map(|s| (s.1[0], s.1[1])).collect();
+    let sim_path: Vec<(f64, f64)> = c.simulated_path.iter().map(|s| (s.1[0], s.1[1])).collect();
+    let path = Figure {
+        title: format!("{name}: path in the pool plane"),
+        x_label: "x [m]".into(),
+        y_label: "y [m]".into(),
+        series: vec![
+            Series { label: "measured".into(), points: meas_path, color: MEASURED, dashed: false },
+            Series { label: "simulated".into(), points: sim_path, color: SIMULATED, dashed: true },
+        ],
+        equal_axes: true,
+    };
+    let heading = Figure {
+        title: format!("{name}: heading"),
+        x_label: "t [s]".into(),
+        y_label: "θ [rad]".into(),
+        series: vec![
+            Series { label: "measured".into(), points: c.series.iter().map(|s| (s.0, s.1[2])).collect(), color: MEASURED, dashed: false },
+            Series { label: "simulated".into(), points: c.series.iter().map(|s| (s.0, s.2[2])).collect(), color: SIMULATED, dashed: true },
+        ],
+        equal_axes: false,
+    };
+    let position = Figure {
+        title: format!("{name}: position"),
+        x_label: "t [s]".into(),
+        y_label: "x, y [m]".into(),
+        series: vec![
+            Series { label: "x measured".into(), points: c.series.iter().map(|s| (s.0, s.1[0])).collect(), color: MEASURED, dashed: false },
+            Series { label: "x simulated".into(), points: c.series.iter().map(|s| (s.0, s.2[0])).collect(), color: MEASURED, dashed: true },
+            Series { label: "y measured".into(), points: c.series.iter().map(|s| (s.0, s.1[1])).collect(), color: SIMULATED, dashed: false },
+            Series { label: "y simulated".into(), points: c.series.iter().map(|s| (s.0, s.2[1])).collect(), color: SIMULATED, dashed: true },
+        ],
+        equal_axes: false,
+    };
+    let residuals = Figure {
+        title: format!("{name}: residuals (measured − simulated)"),
+        x_label: "t [s]".into(),
+        y_label: "[m], heading [rad]".into(),
+        series: vec![
+            Series { label: "along-track [m]".into(), points: c.residuals.iter().map(|r| (r.t, r.along_m)).collect(), color: MEASURED, dashed: false },
+            Series { label: "cross-track [m]".into(), points: c.residuals.iter().map(|r| (r.t, r.cross_m)).collect(), color: SIMULATED, dashed: false },
+            Series { label: "heading [rad]".into(), points: c.residuals.iter().map(|r| (r.t, r.heading_rad)).collect(), color: THIRD, dashed: false },
+        ],
+        equal_axes: false,
+    };
+    vec![
+        (format!("{name}.path"), path),
+        (format!("{name}.heading"), heading),
+        (format!("{name}.position"), position),
+        (format!("{name}.residuals"), residuals),
+    ]
+}
+
+/// Write a figure as PNG and SVG in `dir`; returns the PNG's path.
+pub fn write_figure(dir: &Path, stem: &str, fig: &Figure) -> Result<PathBuf, String> {
+    let png = dir.join(format!("{stem}.png"));
+    save(fig, &png, (900, 650))?;
+    save(fig, &dir.join(format!("{stem}.svg")), (900, 650))?;
+    Ok(png)
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+/// A report page under construction.
+#[derive(Default)]
+pub struct Page {
+    pub title: String,
+    html: String,
+    md: String,
+}
+
+impl Page {
+    pub fn new(title: &str) -> Page {
+        Page {
+            title: title.into(),
+            html: String::new(),
+            md: format!("# {title}\n\n"),
+        }
+    }
+    pub fn heading(&mut self, text: &str) {
+        self.html.push_str(&format!("<h2>{}</h2>\n", escape(text)));
+        self.md.push_str(&format!("## {text}\n\n"));
+    }
+    pub fn para(&mut self, text: &str) {
+        self.html.push_str(&format!("<p>{}</p>\n", escape(text)));
+        self.md.push_str(&format!("{text}\n\n"));
+    }
+    pub fn warning(&mut self, text: &str) {
+        self.html.push_str(&format!("<p class=\"warn\">⚠ {}</p>\n", escape(text)));
+        self.md.push_str(&format!("> **Warning:** {text}\n\n"));
+    }
+    pub fn table(&mut self, header: &[&str], rows: &[Vec<String>]) {
+        self.html.push_str("<table><tr>");
+        for h in header {
+            self.html.push_str(&format!("<th>{}</th>", escape(h)));
+        }
+        self.html.push_str("</tr>\n");
+        self.md.push_str(&format!("| {} |\n|{}|\n", header.join(" | "), vec!["---"; header.len()].join("|")));
+        for r in rows {
+            self.html.push_str("<tr>");
+            for c in r {
+                self.html.push_str(&format!("<td>{}</td>", escape(c)));
+            }
+            self.html.push_str("</tr>\n");
+            self.md.push_str(&format!("| {} |\n", r.join(" | ")));
+        }
+        self.html.push_str("</table>\n");
+        self.md.push('\n');
+    }
+    /// Embed a PNG (as a data URI) and link it from the Markdown.
+    pub fn image(&mut self, png: &Path, alt: &str) -> Result<(), String> {
+        let bytes = std::fs::read(png).map_err(|e| format!("{}: {e}", png.display()))?;
+        let b64 = base64::engine::general_purpose::STANDARD.encode(bytes);
+        self.html.push_str(&format!(
+            "<figure><img alt=\"{}\" src=\"data:image/png;base64,{b64}\"><figcaption>{}</figcaption></figure>\n",
+            escape(alt),
+            escape(alt)
+        ));
+        let name = png.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        self.md.push_str(&format!("![{alt}]({name})\n\n"));
+        Ok(())
+    }
+    /// Write `report.html`, `report.md` and `report.json` into `dir`.
+    pub fn write(&self, dir: &Path, json: &serde_json::Value) -> Result<(), WriteError> {
+        let html = format!(
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}}\ntable{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}\nth{{background:#eee}}img{{max-width:100%}}.warn{{color:#a40;font-weight:bold}}figure{{margin:1em 0}}\n</style></head><body>\n<h1>{t}</h1>\n{body}\n<script>\n// Marks the page once every figure has decoded (used by the report test).\nwindow.addEventListener('load',function(){{var im=document.images,ok=0;for(var i=0;i<im.length;i++){{if(im[i].complete&&im[i].naturalWidth>0)ok++;}}document.body.setAttribute('data-images-decoded',ok+'/'+im.length);}});\n</script>\n</body></html>\n",
+            t = escape(&self.title),
+            body = self.html
+        );
+        atomic_write_str(&dir.join("report.html"), &html)?;
+        atomic_write_str(&dir.join("report.md"), &self.md)?;
+        let text = serde_json::to_string_pretty(json).unwrap_or_else(|_| "{}".into());
+        atomic_write_str(&dir.join("report.json"), &text)?;
+        Ok(())
+    }
+}
