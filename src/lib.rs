@@ -2,6 +2,7 @@
 //! compare the two. See ARCHITECTURE.md for the map.
 
 pub mod calib;
+pub mod compare;
 pub mod dynamics;
 pub mod geometry;
 pub mod output;
@@ -9,4 +10,3 @@ pub mod plot;
 pub mod process;
 pub mod render;
 pub mod vision;
-pub mod compare;

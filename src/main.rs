@@ -6,10 +6,10 @@ mod cli;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use cli::{Cli, Command, CompareArgs, FitArgs, ProcessArgs, RenderArgs, SimulateArgs};
+use eeltrack::calib::Calibration;
 use eeltrack::compare::cmd as cmpcmd;
 use eeltrack::compare::fit::Loss;
 use eeltrack::compare::run::{locate_run, Run};
-use eeltrack::calib::Calibration;
 use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Replay, Wave};
 use eeltrack::dynamics::{simulate, Body, Method, SimConfig, Start};
@@ -122,34 +122,58 @@ fn run_process(a: ProcessArgs) -> Result<()> {
         let run = Run::load(&job.output, Some(&run_file), None)?;
         let residuals = cmpcmd::default_residuals(&job.output);
         let out = cmpcmd::compare(&run, &residuals, None).map_err(anyhow::Error::msg)?;
-        let json_path = job.output.with_file_name(format!("{}.compare.json", eeltrack::compare::run::run_stem(&job.output)));
+        let json_path = job.output.with_file_name(format!(
+            "{}.compare.json",
+            eeltrack::compare::run::run_stem(&job.output)
+        ));
         eeltrack::output::atomic_write_str(&json_path, &serde_json::to_string_pretty(&out.json)?)?;
         let figs = eeltrack::compare::report::run_figures(&out.comparison);
         let dir = job.output.parent().unwrap_or(Path::new("."));
-        let png = eeltrack::compare::report::write_figure(dir, &figs[0].0, &figs[0].1).map_err(anyhow::Error::msg)?;
-        eprint!("{}", cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics)));
-        eprintln!("compared with {} ({}): {}, {}", run_file.display(), run.gait_name, json_path.display(), png.display());
+        let png = eeltrack::compare::report::write_figure(dir, &figs[0].0, &figs[0].1)
+            .map_err(anyhow::Error::msg)?;
+        eprint!(
+            "{}",
+            cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics))
+        );
+        eprintln!(
+            "compared with {} ({}): {}, {}",
+            run_file.display(),
+            run.gait_name,
+            json_path.display(),
+            png.display()
+        );
     }
     Ok(())
 }
 
 fn run_compare(a: CompareArgs) -> Result<()> {
     let run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
-    let residuals = a.residuals.clone().unwrap_or_else(|| cmpcmd::default_residuals(&a.track));
+    let residuals = a
+        .residuals
+        .clone()
+        .unwrap_or_else(|| cmpcmd::default_residuals(&a.track));
     let out = cmpcmd::compare(&run, &residuals, a.report.as_deref()).map_err(anyhow::Error::msg)?;
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
     }
     if let Some(ov) = &a.overlay {
-        let model = eeltrack::compare::model::Model { body: run.body.clone() };
+        let model = eeltrack::compare::model::Model {
+            body: run.body.clone(),
+        };
         let n = eeltrack::compare::model::Nuisance {
             time_offset_s: out.comparison.metrics.time_offset_s,
             initial_pose: out.comparison.metrics.initial_pose,
         };
         cmpcmd::ghost_overlay(&run, &model, &n, ov).map_err(anyhow::Error::msg)?;
     }
-    print!("{}", cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics)));
-    for f in eeltrack::compare::metrics::failures(std::slice::from_ref(&out.comparison.metrics), cmpcmd::FAILURE_FACTOR) {
+    print!(
+        "{}",
+        cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics))
+    );
+    for f in eeltrack::compare::metrics::failures(
+        std::slice::from_ref(&out.comparison.metrics),
+        cmpcmd::FAILURE_FACTOR,
+    ) {
         println!("FAILS: {f}");
     }
     Ok(())
@@ -159,12 +183,22 @@ fn run_fit(a: FitArgs) -> Result<()> {
     let params = cmpcmd::parse_params(&a.params).map_err(anyhow::Error::msg)?;
     let mut init = Vec::new();
     for s in &a.init {
-        let (n, v) = s.split_once('=').with_context(|| format!("--init `{s}`: expected NAME=VALUE"))?;
-        let v: f64 = v.trim().parse().with_context(|| format!("--init `{s}`: `{v}` is not a number"))?;
+        let (n, v) = s
+            .split_once('=')
+            .with_context(|| format!("--init `{s}`: expected NAME=VALUE"))?;
+        let v: f64 = v
+            .trim()
+            .parse()
+            .with_context(|| format!("--init `{s}`: `{v}` is not a number"))?;
         init.push((n.trim().to_string(), v));
     }
     let load = |p: &PathBuf| Run::load(p, None, a.model.as_deref());
-    let train: Vec<Run> = a.runs.iter().chain(&a.train).map(load).collect::<Result<_, _>>()?;
+    let train: Vec<Run> = a
+        .runs
+        .iter()
+        .chain(&a.train)
+        .map(load)
+        .collect::<Result<_, _>>()?;
     let test: Vec<Run> = a.test.iter().map(load).collect::<Result<_, _>>()?;
     if train.is_empty() {
         bail!("no training runs: give track CSVs (positional or --train)");
@@ -173,13 +207,20 @@ fn run_fit(a: FitArgs) -> Result<()> {
         cli::LossArg::Squared => Loss::Squared,
         cli::LossArg::Huber => Loss::Huber(a.huber_scale),
     };
-    let out = cmpcmd::fit_runs(&train, &test, params, &init, loss, a.report.as_deref()).map_err(anyhow::Error::msg)?;
+    let out = cmpcmd::fit_runs(&train, &test, params, &init, loss, a.report.as_deref())
+        .map_err(anyhow::Error::msg)?;
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
     }
     for e in &out.result.estimates {
-        let se = e.stderr.map(|s| format!("± {s:.6}")).unwrap_or_else(|| "(no uncertainty)".into());
-        let ci = e.ci95.map(|c| format!(", 95 % [{:.6}, {:.6}]", c[0], c[1])).unwrap_or_default();
+        let se = e
+            .stderr
+            .map(|s| format!("± {s:.6}"))
+            .unwrap_or_else(|| "(no uncertainty)".into());
+        let ci = e
+            .ci95
+            .map(|c| format!(", 95 % [{:.6}, {:.6}]", c[0], c[1]))
+            .unwrap_or_default();
         println!("{} = {:.6} {} {}{}", e.name, e.value, se, e.unit, ci);
     }
     for w in &out.result.warnings {

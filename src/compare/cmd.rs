@@ -71,8 +71,12 @@ fn metrics_rows(ms: &[RunMetrics]) -> Vec<Vec<String>> {
                 human_length(m.position_rmse_m),
                 human_length(m.final_error_m),
                 format!("{:.3}", m.heading_rmse_rad),
-                m.speed_ratio.map(|r| format!("{r:.2}")).unwrap_or_else(|| "—".into()),
-                m.turn_rate_ratio.map(|r| format!("{r:.2}")).unwrap_or_else(|| "—".into()),
+                m.speed_ratio
+                    .map(|r| format!("{r:.2}"))
+                    .unwrap_or_else(|| "—".into()),
+                m.turn_rate_ratio
+                    .map(|r| format!("{r:.2}"))
+                    .unwrap_or_else(|| "—".into()),
                 human_length(m.noise_floor_m),
                 format!("{:.1}", m.error_over_floor),
             ]
@@ -142,7 +146,12 @@ fn per_gait(ms: &[RunMetrics]) -> Vec<Vec<String>> {
                 human_length(rmse),
                 human_length(floor),
                 sr,
-                if rmse > FAILURE_FACTOR * floor { "FAILS" } else { "ok" }.into(),
+                if rmse > FAILURE_FACTOR * floor {
+                    "FAILS"
+                } else {
+                    "ok"
+                }
+                .into(),
             ]
         })
         .collect()
@@ -155,7 +164,14 @@ fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> Result<(), 
     page.table(&METRIC_HEADER, &metrics_rows(&ms));
     page.heading("Where it fails");
     page.table(
-        &["gait", "runs", "position RMSE", "noise floor", "speed ratio", "verdict"],
+        &[
+            "gait",
+            "runs",
+            "position RMSE",
+            "noise floor",
+            "speed ratio",
+            "verdict",
+        ],
         &per_gait(&ms),
     );
     let fails = failures(&ms, FAILURE_FACTOR);
@@ -183,9 +199,15 @@ pub struct CompareOutcome {
     pub json: serde_json::Value,
 }
 
-pub fn compare(run: &Run, residuals_csv: &Path, report: Option<&Path>) -> Result<CompareOutcome, String> {
+pub fn compare(
+    run: &Run,
+    residuals_csv: &Path,
+    report: Option<&Path>,
+) -> Result<CompareOutcome, String> {
     validate(run)?;
-    let model = Model { body: run.body.clone() };
+    let model = Model {
+        body: run.body.clone(),
+    };
     let setup = FitSetup {
         params: vec![],
         initial: vec![],
@@ -221,7 +243,10 @@ pub fn compare(run: &Run, residuals_csv: &Path, report: Option<&Path>) -> Result
         report_runs(&mut page, dir, std::slice::from_ref(&c))?;
         page.write(dir, &json).map_err(|e| e.to_string())?;
     }
-    Ok(CompareOutcome { comparison: c, json })
+    Ok(CompareOutcome {
+        comparison: c,
+        json,
+    })
 }
 
 /// `fit`: the physical parameters over the training runs; then, with them fixed, each test
@@ -261,7 +286,12 @@ pub fn fit_runs(
     if params.is_empty() {
         return Err("name at least one --param to fit".into());
     }
-    let models: Vec<Model> = train.iter().map(|r| Model { body: r.body.clone() }).collect();
+    let models: Vec<Model> = train
+        .iter()
+        .map(|r| Model {
+            body: r.body.clone(),
+        })
+        .collect();
     let initial: Vec<f64> = params
         .iter()
         .map(|d| {
@@ -287,7 +317,9 @@ pub fn fit_runs(
     // Test runs: physical parameters fixed at the estimates, nuisance fitted.
     let mut test_c = Vec::new();
     for r in test {
-        let mut m = Model { body: r.body.clone() };
+        let mut m = Model {
+            body: r.body.clone(),
+        };
         for e in &result.estimates {
             if let Some(d) = param(&e.name) {
                 (d.set)(&mut m, e.value);
@@ -340,17 +372,24 @@ pub fn fit_runs(
                     e.name.clone(),
                     format!("{:.6}", e.value),
                     e.unit.clone(),
-                    e.stderr.map(|s| format!("{s:.6}")).unwrap_or_else(|| "n/a".into()),
-                    e.ci95.map(|c| format!("[{:.6}, {:.6}]", c[0], c[1])).unwrap_or_else(|| "n/a".into()),
+                    e.stderr
+                        .map(|s| format!("{s:.6}"))
+                        .unwrap_or_else(|| "n/a".into()),
+                    e.ci95
+                        .map(|c| format!("[{:.6}, {:.6}]", c[0], c[1]))
+                        .unwrap_or_else(|| "n/a".into()),
                 ]
             })
             .collect();
-        page.table(&["parameter", "value", "unit", "std. error", "95 % interval"], &rows);
+        page.table(
+            &["parameter", "value", "unit", "std. error", "95 % interval"],
+            &rows,
+        );
         for w in &result.warnings {
             page.warning(w);
         }
         page.para(&format!(
-            "{} residuals ({} effective after the lag-1 autocorrelation correction), RSS {:.4e}.",
+            "{} residuals ({} effective after the autocorrelation-time correction), RSS {:.4e}.",
             result.n, result.n_eff as usize, result.rss
         ));
         report_runs(&mut page, dir, &train_c)?;
@@ -378,7 +417,8 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
         ));
     };
     let calib = Calibration::load(calib_path).map_err(|e| e.to_string())?;
-    let (mut src, info) = FrameSource::open(video).map_err(|_| format!("{}: cannot open", video.display()))?;
+    let (mut src, info) =
+        FrameSource::open(video).map_err(|_| format!("{}: cannot open", video.display()))?;
     let fps = if info.fps > 0.0 { info.fps } else { 15.0 };
     let count = info.frame_count.max(1);
     let times: Vec<f64> = (0..count).map(|i| i as f64 / fps).collect();
@@ -399,7 +439,10 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
         run.track.fixes.iter().map(|f| (f.frame, f.pose)).collect();
     let mut k = 0;
     let result = (|| -> Result<(), String> {
-        while let Some(f) = src.next_frame().map_err(|_| format!("{}: decode failed", video.display()))? {
+        while let Some(f) = src
+            .next_frame()
+            .map_err(|_| format!("{}: decode failed", video.display()))?
+        {
             let mut canvas = Canvas::from_frame(&f.image);
             if let Some(s) = sim.samples.get(k) {
                 let mut shape = JointState::zeros(nl - 1);
@@ -417,9 +460,22 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
             if let Some(p) = fixes.get(&k) {
                 let c = Vector2::new(p[0], p[1]);
                 let tip = c + 0.15 * Vector2::new(p[2].cos(), p[2].sin());
-                canvas.arrow(calib.pixel_from_pool(c), calib.pixel_from_pool(tip), [0.0, 220.0, 0.0], 2)?;
+                canvas.arrow(
+                    calib.pixel_from_pool(c),
+                    calib.pixel_from_pool(tip),
+                    [0.0, 220.0, 0.0],
+                    2,
+                )?;
             }
-            canvas.text(Vector2::new(8.0, 18.0), &format!("{}  t={:.2}s  green: tracked  red: simulated", run.name, k as f64 / fps), [255.0, 255.0, 255.0])?;
+            canvas.text(
+                Vector2::new(8.0, 18.0),
+                &format!(
+                    "{}  t={:.2}s  green: tracked  red: simulated",
+                    run.name,
+                    k as f64 / fps
+                ),
+                [255.0, 255.0, 255.0],
+            )?;
             w.write(&canvas.mat)?;
             k += 1;
         }

@@ -7,9 +7,9 @@
 //!
 //! Bounded physical parameters are searched through x = exp(ln lo + (ln hi − ln lo)(1 + sin z)/2)
 //! (positive, bounded, smooth). Uncertainties come from the Jacobian in the physical parameters
-//! at the optimum: C = s² (JᵀJ)⁻¹ · n/n_eff, where n_eff = n (1 − ρ₁)/(1 + ρ₁) corrects for
-//! the lag-1 autocorrelation ρ₁ of the residuals (tracking errors are not white), and the
-//! 95 % interval is ±1.96 σ.
+//! at the optimum: C = s² (JᵀJ)⁻¹ · n/n_eff, where n_eff = n/τ with τ the integrated
+//! autocorrelation time of the residuals (Geyer's initial monotone sequence; tracking errors
+//! are not white), and the 95 % interval is ±1.96 σ.
 
 use super::model::{predict, Model, Nuisance, ParamDef};
 use super::run::Run;
@@ -113,7 +113,11 @@ impl<'a> Problem<'a> {
     }
     fn block(&self, z: &DVector<f64>, r: usize) -> Option<Vec<f64>> {
         let x = self.phys(z);
-        run_residuals(&self.model(&x, r), &self.setup.runs[r], &self.nuisance(z, r))
+        run_residuals(
+            &self.model(&x, r),
+            &self.setup.runs[r],
+            &self.nuisance(z, r),
+        )
     }
     fn all_blocks(&self, z: &DVector<f64>) -> Vec<Option<Vec<f64>>> {
         (0..self.setup.runs.len())
@@ -122,7 +126,11 @@ impl<'a> Problem<'a> {
             .collect()
     }
     fn sizes(&self) -> Vec<usize> {
-        self.setup.runs.iter().map(|r| 3 * r.track.ok().count()).collect()
+        self.setup
+            .runs
+            .iter()
+            .map(|r| 3 * r.track.ok().count())
+            .collect()
     }
     fn steps(&self) -> Vec<f64> {
         let mut h = vec![1e-5; self.k()];
@@ -165,7 +173,11 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         let m: usize = sizes.iter().sum();
         let h = self.steps();
         let k = self.k();
-        let base: Vec<Vec<f64>> = self.blocks.iter().map(|b| b.clone()).collect::<Option<_>>()?;
+        let base: Vec<Vec<f64>> = self
+            .blocks
+            .iter()
+            .cloned()
+            .collect::<Option<_>>()?;
         // One column per parameter; a nuisance column touches only its own run.
         let cols: Vec<Option<Vec<(usize, f64)>>> = (0..self.z.len())
             .into_par_iter()
@@ -228,24 +240,51 @@ pub struct FitResult {
     pub iterations: usize,
 }
 
-/// Lag-1 autocorrelation of the residual series, pooled over runs and components.
-fn lag1(blocks: &[Vec<f64>]) -> f64 {
-    let (mut num, mut den) = (0.0, 0.0);
-    for b in blocks {
-        for c in 0..3 {
-            let s: Vec<f64> = b.iter().skip(c).step_by(3).copied().collect();
-            let mean = s.iter().sum::<f64>() / s.len().max(1) as f64;
-            for w in s.windows(2) {
-                num += (w[0] - mean) * (w[1] - mean);
+/// Integrated autocorrelation time τ = 1 + 2 Σ_k ρ_k of the residual series, pooled over runs
+/// and components, by Geyer's initial monotone sequence estimator (sums of adjacent pairs
+/// Γ_m = ρ_2m + ρ_2m+1, kept while positive and non-increasing). Tracking errors follow the
+/// body's shape through the gait, so their autocorrelation oscillates and decays slowly; a
+/// window that stops at the first small ρ would miss that. n/τ is the effective number of
+/// independent residuals.
+fn autocorrelation_time(blocks: &[Vec<f64>]) -> f64 {
+    let series: Vec<Vec<f64>> = blocks
+        .iter()
+        .flat_map(|b| {
+            (0..3).map(move |c| b.iter().skip(c).step_by(3).copied().collect::<Vec<f64>>())
+        })
+        .filter(|s| s.len() > 4)
+        .map(|s| {
+            let mean = s.iter().sum::<f64>() / s.len() as f64;
+            s.iter().map(|v| v - mean).collect()
+        })
+        .collect();
+    let var: f64 = series.iter().flatten().map(|v| v * v).sum();
+    if var <= 0.0 {
+        return 1.0;
+    }
+    let rho = |k: usize| -> f64 {
+        let mut c = 0.0;
+        for s in &series {
+            for i in k..s.len() {
+                c += s[i] * s[i - k];
             }
-            den += s.iter().map(|v| (v - mean).powi(2)).sum::<f64>();
         }
+        c / var
+    };
+    let max_lag = series.iter().map(|s| s.len() / 2).max().unwrap_or(0);
+    let mut sum = 0.0;
+    let mut prev = f64::INFINITY;
+    let mut m = 0;
+    while 2 * m < max_lag {
+        let gamma = (rho(2 * m) + rho(2 * m + 1)).min(prev);
+        if gamma <= 0.0 {
+            break;
+        }
+        sum += gamma;
+        prev = gamma;
+        m += 1;
     }
-    if den > 0.0 {
-        (num / den).clamp(-0.99, 0.99)
-    } else {
-        0.0
-    }
+    (2.0 * sum - 1.0).max(1.0)
 }
 
 /// Best initial time offset per run by a grid over one gait period (the cost is periodic in
@@ -277,8 +316,8 @@ fn initial_nuisance(model: &Model, run: &Run) -> Nuisance {
         })
 }
 
-/// Fit the physical parameters (possibly none) and every run's nuisance parameters.
-/// `fixed_nuisance`: start the nuisance parameters from these instead of a grid search.
+/// Fit the physical parameters (possibly none) and every run's nuisance parameters (started
+/// from a grid search over the gait phase).
 pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
     let k = setup.params.len();
     let runs = setup.runs;
@@ -301,7 +340,12 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
         z0.push(to_z(d, *v));
     }
     for n in &starts {
-        z0.extend([n.time_offset_s, n.initial_pose[0], n.initial_pose[1], n.initial_pose[2]]);
+        z0.extend([
+            n.time_offset_s,
+            n.initial_pose[0],
+            n.initial_pose[1],
+            n.initial_pose[2],
+        ]);
     }
     let z0 = DVector::from_vec(z0);
     let mut problem = Problem {
@@ -320,7 +364,10 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
     let z = problem.z.clone();
     let mut warnings = Vec::new();
     if !report.termination.was_successful() {
-        warnings.push(format!("the optimiser stopped early: {:?}", report.termination));
+        warnings.push(format!(
+            "the optimiser stopped early: {:?}",
+            report.termination
+        ));
     }
     let x = problem.phys(&z);
     let blocks: Vec<Vec<f64>> = problem
@@ -331,8 +378,8 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
         .ok_or("the simulation failed at the optimum")?;
     let n: usize = blocks.iter().map(|b| b.len()).sum();
     let rss: f64 = blocks.iter().flatten().map(|v| v * v).sum();
-    let rho = lag1(&blocks);
-    let n_eff = (n as f64 * (1.0 - rho) / (1.0 + rho)).clamp((k + 4 * runs.len() + 1) as f64, n as f64);
+    let tau = autocorrelation_time(&blocks);
+    let n_eff = (n as f64 / tau).clamp((k + 4 * runs.len() + 1) as f64, n as f64);
     // Jacobian in physical coordinates for the uncertainties.
     let mut estimates = Vec::new();
     let mut correlation = None;

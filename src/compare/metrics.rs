@@ -121,7 +121,9 @@ pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comp
     let times: Vec<f64> = fixes.iter().map(|f| f.t).collect();
     let pred = predict(model, &run.gait, nuisance, &times).map_err(|e| e.to_string())?;
     let t_end = times.last().copied().unwrap_or(0.0);
-    let fine: Vec<f64> = (0..=((t_end * 50.0) as usize)).map(|i| i as f64 / 50.0).collect();
+    let fine: Vec<f64> = (0..=((t_end * 50.0) as usize))
+        .map(|i| i as f64 / 50.0)
+        .collect();
     let fine_pred = predict(model, &run.gait, nuisance, &fine).map_err(|e| e.to_string())?;
     let mut series = Vec::with_capacity(fixes.len());
     let mut residuals = Vec::with_capacity(fixes.len());
@@ -151,7 +153,10 @@ pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comp
         sh += (th_m - p[2]).powi(2);
     }
     let n = fixes.len() as f64;
-    let last = series.last().map(|s| (s.1, s.2)).unwrap_or(([0.0; 3], [0.0; 3]));
+    let last = series
+        .last()
+        .map(|s| (s.1, s.2))
+        .unwrap_or(([0.0; 3], [0.0; 3]));
     let period = run.gait.period();
     let meas: Vec<(f64, [f64; 3])> = series.iter().map(|s| (s.0, s.1)).collect();
     let sim: Vec<(f64, [f64; 3])> = series.iter().map(|s| (s.0, s.2)).collect();
@@ -166,7 +171,8 @@ pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comp
             gait: run.gait_name.clone(),
             frames_compared: fixes.len(),
             position_rmse_m: rmse,
-            final_error_m: ((last.0[0] - last.1[0]).powi(2) + (last.0[1] - last.1[1]).powi(2)).sqrt(),
+            final_error_m: ((last.0[0] - last.1[0]).powi(2) + (last.0[1] - last.1[1]).powi(2))
+                .sqrt(),
             heading_rmse_rad: (sh / n).sqrt(),
             speed_ratio: ratio(vm, vs),
             turn_rate_ratio: ratio(wm, ws),
@@ -175,7 +181,11 @@ pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comp
             measured_turn_rate_rad_s: wm,
             simulated_turn_rate_rad_s: ws,
             noise_floor_m: floor,
-            error_over_floor: if floor > 0.0 { rmse / floor } else { f64::INFINITY },
+            error_over_floor: if floor > 0.0 {
+                rmse / floor
+            } else {
+                f64::INFINITY
+            },
             time_offset_s: nuisance.time_offset_s,
             initial_pose: nuisance.initial_pose,
         },
@@ -193,7 +203,10 @@ pub fn failures(metrics: &[RunMetrics], factor: f64) -> Vec<String> {
         .map(|m| {
             let speed = match m.speed_ratio {
                 Some(r) => format!("measured speed {r:.2} × simulated"),
-                None => format!("measured speed {:.4} m/s, the simulation does not move", m.measured_speed_m_s),
+                None => format!(
+                    "measured speed {:.4} m/s, the simulation does not move",
+                    m.measured_speed_m_s
+                ),
             };
             format!(
                 "{} ({}): {}; position RMSE {} against a floor of {}",

@@ -1,8 +1,8 @@
 //! Model against measurement: runs, the fit, the metrics, the report.
 
+pub mod cmd;
 pub mod fit;
 pub mod metrics;
 pub mod model;
 pub mod report;
 pub mod run;
-pub mod cmd;

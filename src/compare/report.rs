@@ -23,8 +23,18 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
         x_label: "x [m]".into(),
         y_label: "y [m]".into(),
         series: vec![
-            Series { label: "measured".into(), points: meas_path, color: MEASURED, dashed: false },
-            Series { label: "simulated".into(), points: sim_path, color: SIMULATED, dashed: true },
+            Series {
+                label: "measured".into(),
+                points: meas_path,
+                color: MEASURED,
+                dashed: false,
+            },
+            Series {
+                label: "simulated".into(),
+                points: sim_path,
+                color: SIMULATED,
+                dashed: true,
+            },
         ],
         equal_axes: true,
     };
@@ -33,8 +43,18 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
         x_label: "t [s]".into(),
         y_label: "θ [rad]".into(),
         series: vec![
-            Series { label: "measured".into(), points: c.series.iter().map(|s| (s.0, s.1[2])).collect(), color: MEASURED, dashed: false },
-            Series { label: "simulated".into(), points: c.series.iter().map(|s| (s.0, s.2[2])).collect(), color: SIMULATED, dashed: true },
+            Series {
+                label: "measured".into(),
+                points: c.series.iter().map(|s| (s.0, s.1[2])).collect(),
+                color: MEASURED,
+                dashed: false,
+            },
+            Series {
+                label: "simulated".into(),
+                points: c.series.iter().map(|s| (s.0, s.2[2])).collect(),
+                color: SIMULATED,
+                dashed: true,
+            },
         ],
         equal_axes: false,
     };
@@ -43,10 +63,30 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
         x_label: "t [s]".into(),
         y_label: "x, y [m]".into(),
         series: vec![
-            Series { label: "x measured".into(), points: c.series.iter().map(|s| (s.0, s.1[0])).collect(), color: MEASURED, dashed: false },
-            Series { label: "x simulated".into(), points: c.series.iter().map(|s| (s.0, s.2[0])).collect(), color: MEASURED, dashed: true },
-            Series { label: "y measured".into(), points: c.series.iter().map(|s| (s.0, s.1[1])).collect(), color: SIMULATED, dashed: false },
-            Series { label: "y simulated".into(), points: c.series.iter().map(|s| (s.0, s.2[1])).collect(), color: SIMULATED, dashed: true },
+            Series {
+                label: "x measured".into(),
+                points: c.series.iter().map(|s| (s.0, s.1[0])).collect(),
+                color: MEASURED,
+                dashed: false,
+            },
+            Series {
+                label: "x simulated".into(),
+                points: c.series.iter().map(|s| (s.0, s.2[0])).collect(),
+                color: MEASURED,
+                dashed: true,
+            },
+            Series {
+                label: "y measured".into(),
+                points: c.series.iter().map(|s| (s.0, s.1[1])).collect(),
+                color: SIMULATED,
+                dashed: false,
+            },
+            Series {
+                label: "y simulated".into(),
+                points: c.series.iter().map(|s| (s.0, s.2[1])).collect(),
+                color: SIMULATED,
+                dashed: true,
+            },
         ],
         equal_axes: false,
     };
@@ -55,9 +95,24 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
         x_label: "t [s]".into(),
         y_label: "[m], heading [rad]".into(),
         series: vec![
-            Series { label: "along-track [m]".into(), points: c.residuals.iter().map(|r| (r.t, r.along_m)).collect(), color: MEASURED, dashed: false },
-            Series { label: "cross-track [m]".into(), points: c.residuals.iter().map(|r| (r.t, r.cross_m)).collect(), color: SIMULATED, dashed: false },
-            Series { label: "heading [rad]".into(), points: c.residuals.iter().map(|r| (r.t, r.heading_rad)).collect(), color: THIRD, dashed: false },
+            Series {
+                label: "along-track [m]".into(),
+                points: c.residuals.iter().map(|r| (r.t, r.along_m)).collect(),
+                color: MEASURED,
+                dashed: false,
+            },
+            Series {
+                label: "cross-track [m]".into(),
+                points: c.residuals.iter().map(|r| (r.t, r.cross_m)).collect(),
+                color: SIMULATED,
+                dashed: false,
+            },
+            Series {
+                label: "heading [rad]".into(),
+                points: c.residuals.iter().map(|r| (r.t, r.heading_rad)).collect(),
+                color: THIRD,
+                dashed: false,
+            },
         ],
         equal_axes: false,
     };
@@ -78,7 +133,10 @@ pub fn write_figure(dir: &Path, stem: &str, fig: &Figure) -> Result<PathBuf, Str
 }
 
 fn escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 /// A report page under construction.
@@ -106,7 +164,8 @@ impl Page {
         self.md.push_str(&format!("{text}\n\n"));
     }
     pub fn warning(&mut self, text: &str) {
-        self.html.push_str(&format!("<p class=\"warn\">⚠ {}</p>\n", escape(text)));
+        self.html
+            .push_str(&format!("<p class=\"warn\">⚠ {}</p>\n", escape(text)));
         self.md.push_str(&format!("> **Warning:** {text}\n\n"));
     }
     pub fn table(&mut self, header: &[&str], rows: &[Vec<String>]) {
@@ -115,7 +174,11 @@ impl Page {
             self.html.push_str(&format!("<th>{}</th>", escape(h)));
         }
         self.html.push_str("</tr>\n");
-        self.md.push_str(&format!("| {} |\n|{}|\n", header.join(" | "), vec!["---"; header.len()].join("|")));
+        self.md.push_str(&format!(
+            "| {} |\n|{}|\n",
+            header.join(" | "),
+            vec!["---"; header.len()].join("|")
+        ));
         for r in rows {
             self.html.push_str("<tr>");
             for c in r {
@@ -136,7 +199,10 @@ impl Page {
             escape(alt),
             escape(alt)
         ));
-        let name = png.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = png
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         self.md.push_str(&format!("![{alt}]({name})\n\n"));
         Ok(())
     }

@@ -114,7 +114,10 @@ impl MeasuredTrack {
         if headers.iter().take(want.len()).collect::<Vec<_>>() != want {
             return Err(err(
                 1,
-                format!("not a track: the header must start with `{}`", want.join(",")),
+                format!(
+                    "not a track: the header must start with `{}`",
+                    want.join(",")
+                ),
             ));
         }
         let mut fixes = Vec::new();

@@ -150,7 +150,9 @@ pub fn simulate_at(
     times: &[f64],
 ) -> Result<SimResult, DynError> {
     if times.iter().any(|t| !t.is_finite() || *t < 0.0) || times.windows(2).any(|w| w[1] < w[0]) {
-        return Err(DynError::Gait("sample times must be finite, ≥ 0 s and ascending".into()));
+        return Err(DynError::Gait(
+            "sample times must be finite, ≥ 0 s and ascending".into(),
+        ));
     }
     let mut dynamics = Dynamics::new(body, effects, gait)?;
     let g0 = match start {

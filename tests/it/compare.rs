@@ -1,0 +1,416 @@
+//! Model against measurement (issue 4): round trip through the whole pipeline, phase
+//! alignment, the indistinguishable-parameters warning, the HTML report in a browser, bad
+//! inputs.
+
+use assert_cmd::Command;
+use eeltrack::compare::cmd::{compare, fit_runs, parse_params};
+use eeltrack::compare::fit::Loss;
+use eeltrack::compare::run::Run;
+use eeltrack::dynamics::effects::EffectSet;
+use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
+use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
+use eeltrack::process::{process, ProcessJob};
+use eeltrack::render::{frames_from_simulation, render, Scene};
+use eeltrack::vision::cv::EdgeParams;
+use eeltrack::vision::track::TrackParams;
+use std::path::{Path, PathBuf};
+
+/// Simulate `kind` on `body` (gait started `time_offset` s into its cycle), render, track; write
+/// the run description (without a model: the baseline reel2). Returns the track CSV.
+pub fn make_run(
+    dir: &Path,
+    name: &str,
+    body: &Body,
+    kind: GaitKind,
+    start: [f64; 3],
+    time_offset: f64,
+    duration: f64,
+) -> PathBuf {
+    let mut p = kind.paper_params();
+    p.time_offset = time_offset;
+    let gait = Gait::Wave(Wave::named(kind, p, body.n_joints()));
+    let scene = Scene {
+        glare_frames: vec![17, 90],
+        dropped_frames: vec![40],
+        seed: name.len() as u64,
+        ..Scene::default()
+    };
+    let cfg = SimConfig {
+        duration,
+        rate: scene.fps,
+        start: Start::Observed(start),
+        ..Default::default()
+    };
+    let sim = simulate(body, &EffectSet::baseline(body), &gait, &cfg).unwrap();
+    let video = dir.join(format!("{name}.avi"));
+    render(
+        &scene,
+        body,
+        &frames_from_simulation(body, &sim),
+        &video,
+        &dir.join(format!("{name}.truth.csv")),
+        &dir.join(format!("{name}.calib.toml")),
+    )
+    .unwrap();
+    let track = dir.join(format!("{name}.track.csv"));
+    let job = ProcessJob {
+        input: video,
+        calib: dir.join(format!("{name}.calib.toml")),
+        output: track.clone(),
+        overlay: None,
+        edges: EdgeParams::default(),
+        track: TrackParams::default(),
+        fps: None,
+    };
+    process(&job, &|_| {}).unwrap();
+    std::fs::write(
+        dir.join(format!("{name}.run.toml")),
+        format!(
+            "[gait]\nname = \"{}\"\nduration = {duration}\n",
+            kind.name()
+        ),
+    )
+    .unwrap();
+    track
+}
+
+fn body_with_mu(mu: f64) -> Body {
+    let mut b = Body::reel2();
+    b.fluid.mu_w = mu;
+    b
+}
+
+/// The issue's round trip: one gait simulated with a known μ_w, rendered, tracked, fitted from
+/// 3× off.
+#[test]
+fn round_trip_recovers_mu_w_from_three_times_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let truth = 1.2;
+    let body = body_with_mu(truth);
+    let a = make_run(
+        dir.path(),
+        "fwd",
+        &body,
+        GaitKind::Forward,
+        [0.6, 0.5, 0.3],
+        0.0,
+        20.0,
+    );
+    let runs: Vec<Run> = [a]
+        .iter()
+        .map(|t| Run::load(t, None, None).unwrap())
+        .collect();
+    let out = fit_runs(
+        &runs,
+        &[],
+        parse_params(&["mu_w".into()]).unwrap(),
+        &[("mu_w".into(), 3.0 * truth)],
+        Loss::Squared,
+        Some(&dir.path().join("report")),
+    )
+    .unwrap();
+    let e = &out.result.estimates[0];
+    let ci = e.ci95.unwrap();
+    eprintln!(
+        "mu_w = {} ± {:?}, ci {:?}; warnings {:?}",
+        e.value, e.stderr, ci, out.result.warnings
+    );
+    assert!(
+        (e.value - truth).abs() <= 0.05 * truth,
+        "mu_w {} vs {truth}",
+        e.value
+    );
+    assert!(
+        ci[0] <= truth && truth <= ci[1],
+        "95 % interval {ci:?} misses {truth}"
+    );
+    for c in &out.train {
+        assert!(
+            c.metrics.position_rmse_m <= 5e-3,
+            "{}: RMSE {}",
+            c.metrics.name,
+            c.metrics.position_rmse_m
+        );
+    }
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("report/report.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(json["params"]["mu_w"]["ci95"].is_array());
+    assert!(json["runs"][0]["position_rmse_m"].is_number());
+}
+
+#[test]
+fn a_track_starting_mid_gait_is_aligned_within_one_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let tau = 0.77;
+    let t = make_run(
+        dir.path(),
+        "late",
+        &Body::reel2(),
+        GaitKind::Forward,
+        [0.6, 0.6, 0.2],
+        tau,
+        12.0,
+    );
+    let run = Run::load(&t, None, None).unwrap();
+    let out = compare(&run, &dir.path().join("late.residuals.csv"), None).unwrap();
+    let period = run.gait.period();
+    let got = out.comparison.metrics.time_offset_s.rem_euclid(period);
+    let err = (got - tau).abs().min(period - (got - tau).abs());
+    assert!(err <= 1.0 / 15.0, "time offset {got} s vs {tau} s");
+    assert!(out.comparison.metrics.position_rmse_m < 5e-3);
+    let csv = std::fs::read_to_string(dir.path().join("late.residuals.csv")).unwrap();
+    assert!(csv.starts_with("t,along,cross,heading\n"));
+}
+
+#[test]
+fn parameters_that_cannot_be_told_apart_are_flagged() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = make_run(
+        dir.path(),
+        "pair",
+        &body_with_mu(1.5),
+        GaitKind::Forward,
+        [0.6, 0.6, 0.2],
+        0.0,
+        8.0,
+    );
+    let run = Run::load(&t, None, None).unwrap();
+    let out = fit_runs(
+        &[run],
+        &[],
+        parse_params(&["mu_w".into(), "drag_factor".into()]).unwrap(),
+        &[],
+        Loss::Squared,
+        None,
+    )
+    .unwrap();
+    assert!(
+        out.result
+            .warnings
+            .iter()
+            .any(|w| w.contains("mu_w and drag_factor cannot be told apart")),
+        "{:?}",
+        out.result.warnings
+    );
+}
+
+fn chromium() -> Option<&'static str> {
+    ["chromium", "chromium-browser"].into_iter().find(|c| {
+        std::process::Command::new(c)
+            .arg("--version")
+            .output()
+            .is_ok()
+    })
+}
+
+#[test]
+fn the_html_report_opens_in_a_browser_with_its_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = make_run(
+        dir.path(),
+        "rep",
+        &Body::reel2(),
+        GaitKind::Forward,
+        [0.6, 0.6, 0.2],
+        0.0,
+        6.0,
+    );
+    let report = dir.path().join("report");
+    Command::cargo_bin("eeltrack")
+        .unwrap()
+        .args([
+            "compare",
+            t.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ])
+        .assert()
+        .success();
+    let html = report.join("report.html");
+    assert!(report.join("report.md").exists() && report.join("report.json").exists());
+    assert!(report.join("rep.path.svg").exists());
+    let browser = chromium()
+        .expect("Debian's chromium is needed for this test: scripts/setup.sh installs it");
+    let flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+    ];
+    let profile = dir.path().join("profile");
+    let url = format!("file://{}", html.display());
+    let dom = std::process::Command::new(browser)
+        .args(flags)
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .args(["--virtual-time-budget=5000", "--dump-dom", &url])
+        .output()
+        .unwrap();
+    let dom = String::from_utf8_lossy(&dom.stdout);
+    assert!(
+        dom.contains("data-images-decoded=\"4/4\""),
+        "the figures did not all decode: {}",
+        &dom[..dom.len().min(400)]
+    );
+    let shot = dir.path().join("shot.png");
+    let s = std::process::Command::new(browser)
+        .args(flags)
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .args([
+            "--window-size=1100,1600",
+            &format!("--screenshot={}", shot.display()),
+            &url,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        shot.exists(),
+        "no screenshot: {}",
+        String::from_utf8_lossy(&s.stderr)
+    );
+    // The screenshot shows figures: many distinct colours, not a blank page.
+    let img = image::open(&shot).unwrap().to_rgb8();
+    let mut colours = std::collections::HashSet::new();
+    for p in img.pixels().step_by(7) {
+        colours.insert(p.0);
+    }
+    assert!(
+        colours.len() > 50,
+        "screenshot looks blank ({} colours)",
+        colours.len()
+    );
+}
+
+#[test]
+fn bad_inputs_give_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = |args: &[&str]| {
+        let o = Command::cargo_bin("eeltrack")
+            .unwrap()
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    // A track without ok rows.
+    let none = d.join("none.track.csv");
+    std::fs::write(
+        &none,
+        "frame,t,x,y,theta,u,v,area,status\n0,0.0,,,,,,,missing\n1,0.066667,,,,,,,rejected\n",
+    )
+    .unwrap();
+    std::fs::write(d.join("none.run.toml"), "[gait]\nname = \"forward\"\n").unwrap();
+    let (code, err) = run(&["compare", none.to_str().unwrap()]);
+    assert_eq!(code, Some(1));
+    assert!(
+        err.contains("none.track.csv") && err.contains("no `ok` rows"),
+        "{err}"
+    );
+    // A run file naming an unknown gait.
+    let t = make_run(
+        d,
+        "short",
+        &Body::reel2(),
+        GaitKind::Forward,
+        [0.6, 0.6, 0.2],
+        0.0,
+        1.0,
+    );
+    std::fs::write(d.join("short.run.toml"), "[gait]\nname = \"moonwalk\"\n").unwrap();
+    let (code, err) = run(&["compare", t.to_str().unwrap()]);
+    assert_eq!(code, Some(1));
+    assert!(
+        err.contains("short.run.toml") && err.contains("unknown gait `moonwalk`"),
+        "{err}"
+    );
+    // Unknown keys are refused.
+    std::fs::write(
+        d.join("short.run.toml"),
+        "[gait]\nname = \"forward\"\nampltude = 0.3\n",
+    )
+    .unwrap();
+    let (_, err) = run(&["compare", t.to_str().unwrap()]);
+    assert!(
+        err.contains("short.run.toml") && err.contains("ampltude"),
+        "{err}"
+    );
+    // A track shorter than one gait period (1 s of a 2 s period).
+    std::fs::write(d.join("short.run.toml"), "[gait]\nname = \"forward\"\n").unwrap();
+    let (code, err) = run(&["compare", t.to_str().unwrap()]);
+    assert_eq!(code, Some(1));
+    assert!(
+        err.contains("short.track.csv") && err.contains("shorter than one gait period"),
+        "{err}"
+    );
+}
+
+/// Two gaits fitted jointly (shared μ_w, nuisance per run). The estimate is within 5 %; its
+/// interval is not asserted: the tracker's sub-millimetre systematic error is common to both
+/// runs (−0.13 % in μ_w on each, seen here), which no residual-based interval can reveal.
+#[test]
+fn joint_fit_over_two_gaits_recovers_mu_w() {
+    let dir = tempfile::tempdir().unwrap();
+    let truth = 1.2;
+    let body = body_with_mu(truth);
+    let a = make_run(
+        dir.path(),
+        "fwd",
+        &body,
+        GaitKind::Forward,
+        [0.6, 0.5, 0.3],
+        0.0,
+        20.0,
+    );
+    let b = make_run(
+        dir.path(),
+        "circ",
+        &body,
+        GaitKind::Circular,
+        [1.2, 1.4, 0.0],
+        0.0,
+        20.0,
+    );
+    let runs: Vec<Run> = [a, b]
+        .iter()
+        .map(|t| Run::load(t, None, None).unwrap())
+        .collect();
+    let out = fit_runs(
+        &runs[..1],
+        &runs[1..],
+        parse_params(&["mu_w".into()]).unwrap(),
+        &[("mu_w".into(), 0.4)],
+        Loss::Huber(0.01),
+        None,
+    )
+    .unwrap();
+    assert!((out.result.estimates[0].value - truth).abs() <= 0.05 * truth);
+    // Train on forward, test on circular: the held-out run is predicted at the noise floor.
+    assert!(
+        out.test[0].metrics.position_rmse_m <= 5e-3,
+        "{}",
+        out.test[0].metrics.position_rmse_m
+    );
+    let joint = fit_runs(
+        &runs,
+        &[],
+        parse_params(&["mu_w".into()]).unwrap(),
+        &[("mu_w".into(), 3.6)],
+        Loss::Squared,
+        None,
+    )
+    .unwrap();
+    assert!((joint.result.estimates[0].value - truth).abs() <= 0.05 * truth);
+    assert!(joint
+        .train
+        .iter()
+        .all(|c| c.metrics.position_rmse_m <= 5e-3));
+}
