@@ -166,6 +166,12 @@ pub struct CompareArgs {
     /// Ghost overlay video: the simulated body drawn over the run's video.
     #[arg(long)]
     pub overlay: Option<PathBuf>,
+    /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
+    /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
+    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), fluid_torque
+    /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s).
+    #[arg(long)]
+    pub effect: Vec<String>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -180,7 +186,8 @@ pub enum LossArg {
 pub struct FitArgs {
     /// Track CSVs of the runs to fit (training runs when --test is given).
     pub runs: Vec<PathBuf>,
-    /// Parameter to estimate (repeatable): mu_w [kg/m], drag_factor [-].
+    /// Parameter to estimate (repeatable): mu_w [kg/m], drag_factor [-], or EFFECT.PARAM such
+    /// as current.V_x (the effect is added at its off value when the model lacks it).
     #[arg(long = "param", required = true)]
     pub params: Vec<String>,
     /// Initial value NAME=VALUE (default: the model's value).
@@ -195,6 +202,13 @@ pub struct FitArgs {
     /// Model TOML for every run, overriding the run descriptions'.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
+    /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
+    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), fluid_torque
+    /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s).
+    #[arg(long)]
+    pub effect: Vec<String>,
+
     #[arg(long, value_enum, default_value = "squared")]
     pub loss: LossArg,
     /// Huber scale [m].
@@ -266,6 +280,12 @@ pub struct GaitArgs {
     /// Gait time at t = 0 [s] (a phase shift of the whole run).
     #[arg(long, allow_hyphen_values = true)]
     pub time_offset: Option<f64>,
+    /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
+    /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
+    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), fluid_torque
+    /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s).
+    #[arg(long)]
+    pub effect: Vec<String>,
     /// Drag evaluation (overrides the model file).
     #[arg(long, value_enum)]
     pub drag: Option<DragArg>,

@@ -10,6 +10,7 @@ use eeltrack::calib::Calibration;
 use eeltrack::compare::cmd as cmpcmd;
 use eeltrack::compare::fit::Loss;
 use eeltrack::compare::run::{locate_run, Run};
+use eeltrack::dynamics::effects::catalog::EffectInstance;
 use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Replay, Wave};
 use eeltrack::dynamics::{simulate, Body, Method, SimConfig, Start};
@@ -147,7 +148,11 @@ fn run_process(a: ProcessArgs) -> Result<()> {
 }
 
 fn run_compare(a: CompareArgs) -> Result<()> {
-    let run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
+    let mut run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
+    for spec in &a.effect {
+        run.effects
+            .push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
+    }
     let residuals = a
         .residuals
         .clone()
@@ -157,9 +162,7 @@ fn run_compare(a: CompareArgs) -> Result<()> {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
     }
     if let Some(ov) = &a.overlay {
-        let model = eeltrack::compare::model::Model {
-            body: run.body.clone(),
-        };
+        let model = run.model();
         let n = eeltrack::compare::model::Nuisance {
             time_offset_s: out.comparison.metrics.time_offset_s,
             initial_pose: out.comparison.metrics.initial_pose,
@@ -192,7 +195,14 @@ fn run_fit(a: FitArgs) -> Result<()> {
             .with_context(|| format!("--init `{s}`: `{v}` is not a number"))?;
         init.push((n.trim().to_string(), v));
     }
-    let load = |p: &PathBuf| Run::load(p, None, a.model.as_deref());
+    let load = |p: &PathBuf| -> Result<Run> {
+        let mut r = Run::load(p, None, a.model.as_deref())?;
+        for spec in &a.effect {
+            r.effects
+                .push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
+        }
+        Ok(r)
+    };
     let train: Vec<Run> = a
         .runs
         .iter()
@@ -271,6 +281,18 @@ fn build_gait(a: &cli::GaitArgs, body: &Body) -> Result<Gait> {
     Ok(Gait::Wave(Wave::named(kind, p, body.n_joints())))
 }
 
+/// The model file's `[[effect]]`s and the `--effect`s, applied to the body.
+fn build_effects(a: &cli::GaitArgs, body: &Body) -> Result<(Body, EffectSet)> {
+    let mut list = match &a.model {
+        Some(p) => eeltrack::dynamics::effects::catalog::effects_from_model_file(p)?,
+        None => Vec::new(),
+    };
+    for spec in &a.effect {
+        list.push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
+    }
+    Ok(eeltrack::dynamics::effects::catalog::build(body, &list))
+}
+
 fn load_body(a: &cli::GaitArgs) -> Result<Body> {
     let mut body = Body::load(a.model.as_deref())?;
     if let Some(d) = a.drag {
@@ -305,7 +327,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     let body = load_body(&a.gait)?;
     let gait = build_gait(&a.gait, &body)?;
     let cfg = sim_config(&a.gait, &gait, a.rate);
-    let effects = EffectSet::baseline(&body);
+    let (body, effects) = build_effects(&a.gait, &body)?;
     let res = simulate(&body, &effects, &gait, &cfg)?;
     let nj = body.n_joints();
     atomic_write(&a.output, |w| -> Result<(), csv::Error> {
@@ -383,7 +405,8 @@ fn run_render(a: RenderArgs) -> Result<()> {
         ..Scene::default()
     };
     let cfg = sim_config(&a.gait, &gait, scene.fps);
-    let res = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg)?;
+    let (body, effects) = build_effects(&a.gait, &body)?;
+    let res = simulate(&body, &effects, &gait, &cfg)?;
     let frames = frames_from_simulation(&body, &res);
     let n = frames.len();
     let spread = |k: usize, salt: usize| -> Vec<usize> {

@@ -2,10 +2,11 @@
 
 use super::fit::{fit, FitResult, FitSetup, Loss};
 use super::metrics::{compare_run, failures, human_length, Comparison, RunMetrics};
-use super::model::{param, Model, Nuisance, ParamDef, PARAMS};
+use super::model::{Model, Nuisance, Param, PARAMS};
 use super::report::{run_figures, write_figure, Page};
 use super::run::Run;
 use crate::calib::Calibration;
+use crate::dynamics::effects::catalog::CATALOG;
 use crate::dynamics::gait::JointState;
 use crate::dynamics::kinematics::{link_states, LinkState};
 use crate::dynamics::observe::body_outline;
@@ -205,9 +206,7 @@ pub fn compare(
     report: Option<&Path>,
 ) -> Result<CompareOutcome, String> {
     validate(run)?;
-    let model = Model {
-        body: run.body.clone(),
-    };
+    let model = run.model();
     let setup = FitSetup {
         params: vec![],
         initial: vec![],
@@ -258,15 +257,16 @@ pub struct FitOutcome {
     pub json: serde_json::Value,
 }
 
-pub fn parse_params(names: &[String]) -> Result<Vec<&'static ParamDef>, String> {
+pub fn parse_params(names: &[String]) -> Result<Vec<Param>, String> {
     names
         .iter()
         .map(|n| {
-            param(n).ok_or_else(|| {
-                format!(
-                    "unknown parameter `{n}`; known: {}",
-                    PARAMS.iter().map(|p| p.name).collect::<Vec<_>>().join(", ")
-                )
+            Param::parse(n).ok_or_else(|| {
+                let mut known: Vec<String> = PARAMS.iter().map(|p| p.name.to_string()).collect();
+                for d in CATALOG {
+                    known.extend(d.params.iter().map(|p| format!("{}.{}", d.name, p.name)));
+                }
+                format!("unknown parameter `{n}`; known: {}", known.join(", "))
             })
         })
         .collect()
@@ -275,7 +275,7 @@ pub fn parse_params(names: &[String]) -> Result<Vec<&'static ParamDef>, String> 
 pub fn fit_runs(
     train: &[Run],
     test: &[Run],
-    params: Vec<&'static ParamDef>,
+    params: Vec<Param>,
     init: &[(String, f64)],
     loss: Loss,
     report: Option<&Path>,
@@ -286,19 +286,14 @@ pub fn fit_runs(
     if params.is_empty() {
         return Err("name at least one --param to fit".into());
     }
-    let models: Vec<Model> = train
-        .iter()
-        .map(|r| Model {
-            body: r.body.clone(),
-        })
-        .collect();
+    let models: Vec<Model> = train.iter().map(|r| r.model()).collect();
     let initial: Vec<f64> = params
         .iter()
         .map(|d| {
             init.iter()
-                .find(|(n, _)| n == d.name)
+                .find(|(n, _)| *n == d.name())
                 .map(|(_, v)| *v)
-                .unwrap_or_else(|| (d.get)(&models[0]))
+                .unwrap_or_else(|| d.get(&models[0]))
         })
         .collect();
     let setup = FitSetup {
@@ -317,12 +312,10 @@ pub fn fit_runs(
     // Test runs: physical parameters fixed at the estimates, nuisance fitted.
     let mut test_c = Vec::new();
     for r in test {
-        let mut m = Model {
-            body: r.body.clone(),
-        };
+        let mut m = r.model();
         for e in &result.estimates {
-            if let Some(d) = param(&e.name) {
-                (d.set)(&mut m, e.value);
+            if let Some(d) = Param::parse(&e.name) {
+                d.set(&mut m, e.value);
             }
         }
         let s = FitSetup {
@@ -423,16 +416,17 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
     let count = info.frame_count.max(1);
     let times: Vec<f64> = (0..count).map(|i| i as f64 / fps).collect();
     let shifted = run.gait.shifted(n.time_offset_s);
+    let (body, effects) = model.build();
     let sim = simulate_at(
-        &model.body,
-        &model.effects(),
+        &body,
+        &effects,
         &shifted,
         super::model::FIT_METHOD,
         crate::dynamics::Start::Observed(n.initial_pose),
         &times,
     )
     .map_err(|e| e.to_string())?;
-    let nl = model.body.n_links();
+    let nl = body.n_links();
     let tmp = temp_sibling(out).map_err(|e| e.to_string())?;
     let mut w = VideoOut::create(&tmp, fps, info.width, info.height, 85)?;
     let fixes: std::collections::HashMap<usize, [f64; 3]> =
@@ -448,8 +442,8 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
                 let mut shape = JointState::zeros(nl - 1);
                 shape.phi.clone_from(&s.phi);
                 let mut links = vec![LinkState::default(); nl];
-                link_states(&model.body, s.mid, s.mid_rate, &shape, &mut links);
-                let px: Vec<Vector2<f64>> = body_outline(&model.body, &links)
+                link_states(&body, s.mid, s.mid_rate, &shape, &mut links);
+                let px: Vec<Vector2<f64>> = body_outline(&body, &links)
                     .iter()
                     .map(|p| calib.pixel_from_pool(*p))
                     .collect();

@@ -11,7 +11,7 @@
 //! autocorrelation time of the residuals (Geyer's initial monotone sequence; tracking errors
 //! are not white), and the 95 % interval is ±1.96 σ.
 
-use super::model::{predict, Model, Nuisance, ParamDef};
+use super::model::{predict, Model, Nuisance, Param};
 use super::run::Run;
 use crate::geometry::unwrap_near;
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
@@ -58,7 +58,7 @@ fn robust(r: f64, loss: Loss) -> f64 {
 
 /// What a fit estimates and how.
 pub struct FitSetup<'a> {
-    pub params: Vec<&'static ParamDef>,
+    pub params: Vec<Param>,
     /// Initial values of the physical parameters (same order).
     pub initial: Vec<f64>,
     pub loss: Loss,
@@ -74,14 +74,24 @@ struct Problem<'a> {
     blocks: Vec<Option<Vec<f64>>>,
 }
 
-fn to_x(def: &ParamDef, z: f64) -> f64 {
-    let (a, b) = (def.lo.ln(), def.hi.ln());
-    (a + (b - a) * 0.5 * (1.0 + z.sin())).exp()
+/// Search transform of a parameter: log-scaled for positive ranges, linear otherwise.
+fn to_x(def: &Param, z: f64) -> f64 {
+    let s = 0.5 * (1.0 + z.sin());
+    if def.lo() <= 0.0 {
+        return def.lo() + (def.hi() - def.lo()) * s;
+    }
+    let (a, b) = (def.lo().ln(), def.hi().ln());
+    (a + (b - a) * s).exp()
 }
 
-fn to_z(def: &ParamDef, x: f64) -> f64 {
-    let (a, b) = (def.lo.ln(), def.hi.ln());
-    let s = 2.0 * (x.clamp(def.lo, def.hi).ln() - a) / (b - a) - 1.0;
+fn to_z(def: &Param, x: f64) -> f64 {
+    let x = x.clamp(def.lo(), def.hi());
+    let s = if def.lo() <= 0.0 {
+        2.0 * (x - def.lo()) / (def.hi() - def.lo()) - 1.0
+    } else {
+        let (a, b) = (def.lo().ln(), def.hi().ln());
+        2.0 * (x.ln() - a) / (b - a) - 1.0
+    };
     s.clamp(-1.0, 1.0).asin()
 }
 
@@ -107,7 +117,7 @@ impl<'a> Problem<'a> {
     fn model(&self, x: &[f64], r: usize) -> Model {
         let mut m = self.setup.models[r].clone();
         for (d, v) in self.setup.params.iter().zip(x) {
-            (d.set)(&mut m, *v);
+            d.set(&mut m, *v);
         }
         m
     }
@@ -173,11 +183,7 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         let m: usize = sizes.iter().sum();
         let h = self.steps();
         let k = self.k();
-        let base: Vec<Vec<f64>> = self
-            .blocks
-            .iter()
-            .cloned()
-            .collect::<Option<_>>()?;
+        let base: Vec<Vec<f64>> = self.blocks.iter().cloned().collect::<Option<_>>()?;
         // One column per parameter; a nuisance column touches only its own run.
         let cols: Vec<Option<Vec<(usize, f64)>>> = (0..self.z.len())
             .into_par_iter()
@@ -327,7 +333,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
     let mut models0 = setup.models.clone();
     for m in &mut models0 {
         for (d, v) in setup.params.iter().zip(&setup.initial) {
-            (d.set)(m, *v);
+            d.set(m, *v);
         }
     }
     let starts: Vec<Nuisance> = runs
@@ -443,7 +449,11 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
             if at_bound {
                 warnings.push(format!(
                     "{} = {:.6} {} sits at a bound of its search range [{}, {}]: the data push it outside; its uncertainty is meaningless",
-                    d.name, x[j], d.unit, d.lo, d.hi
+                    d.name(),
+                    x[j],
+                    d.unit(),
+                    d.lo(),
+                    d.hi()
                 ));
             }
             let se = cov
@@ -452,8 +462,8 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
                 .filter(|v| *v >= 0.0 && v.is_finite())
                 .map(f64::sqrt);
             estimates.push(Estimate {
-                name: d.name.into(),
-                unit: d.unit.into(),
+                name: d.name(),
+                unit: d.unit().into(),
                 value: x[j],
                 stderr: se,
                 ci95: se.map(|s| [x[j] - 1.96 * s, x[j] + 1.96 * s]),
@@ -476,7 +486,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
                     if r[(i, j)].abs() > 0.98 {
                         warnings.push(format!(
                             "{} and {} cannot be told apart (correlation {:+.3}): the data constrain only a combination of them",
-                            setup.params[i].name, setup.params[j].name, r[(i, j)]
+                            setup.params[i].name(), setup.params[j].name(), r[(i, j)]
                         ));
                     }
                 }
@@ -491,7 +501,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
                     if c.abs() > 0.98 {
                         warnings.push(format!(
                             "{} and {} cannot be told apart (their effects on the residuals are parallel, cosine {:+.4})",
-                            setup.params[i].name, setup.params[j].name, c
+                            setup.params[i].name(), setup.params[j].name(), c
                         ));
                     }
                 }

@@ -3,25 +3,122 @@
 //! camera would have measured.
 
 use crate::dynamics::body::Body;
+use crate::dynamics::effects::catalog::{self, EffectDef, EffectInstance};
 use crate::dynamics::effects::EffectSet;
 use crate::dynamics::gait::Gait;
 use crate::dynamics::{simulate_at, DynError, Method, Start};
 
-/// A model: the body and the effects on it.
+/// A model: the body (the paper's, or a model file's) and the effects added to it.
 #[derive(Debug, Clone)]
 pub struct Model {
     pub body: Body,
+    pub effects: Vec<EffectInstance>,
 }
 
 impl Model {
-    pub fn effects(&self) -> EffectSet {
-        EffectSet::baseline(&self.body)
+    pub fn new(body: Body) -> Model {
+        Model {
+            body,
+            effects: Vec::new(),
+        }
+    }
+    /// The body as the effects change it, and the effect set to simulate with.
+    pub fn build(&self) -> (Body, EffectSet) {
+        catalog::build(&self.body, &self.effects)
+    }
+    /// Names of the effects beyond the paper's model.
+    pub fn label(&self) -> String {
+        if self.effects.is_empty() {
+            "baseline".into()
+        } else {
+            self.effects
+                .iter()
+                .map(|e| e.def.name)
+                .collect::<Vec<_>>()
+                .join(" + ")
+        }
+    }
+    fn effect_mut(&mut self, def: &'static EffectDef) -> &mut EffectInstance {
+        if let Some(i) = self.effects.iter().position(|e| e.def.name == def.name) {
+            &mut self.effects[i]
+        } else {
+            self.effects.push(EffectInstance::off(def));
+            self.effects.last_mut().expect("just pushed")
+        }
     }
 }
 
-/// A physical parameter a fit can estimate. Values are SI.
+/// A parameter a fit can estimate: of the body, or of an effect (`effect.PARAM`).
+#[derive(Debug, Clone, Copy)]
+pub enum Param {
+    Body(&'static BodyParam),
+    Effect(&'static EffectDef, usize),
+}
+
+impl Param {
+    /// `mu_w`, `drag_factor`, or `EFFECT.PARAM` such as `current.V_x`.
+    pub fn parse(name: &str) -> Option<Param> {
+        if let Some(b) = PARAMS.iter().find(|p| p.name == name) {
+            return Some(Param::Body(b));
+        }
+        let (e, p) = name.split_once('.')?;
+        let def = catalog::find(e)?;
+        let i = def.params.iter().position(|q| q.name == p)?;
+        Some(Param::Effect(def, i))
+    }
+    pub fn name(&self) -> String {
+        match self {
+            Param::Body(b) => b.name.into(),
+            Param::Effect(d, i) => format!("{}.{}", d.name, d.params[*i].name),
+        }
+    }
+    pub fn unit(&self) -> &'static str {
+        match self {
+            Param::Body(b) => b.unit,
+            Param::Effect(d, i) => d.params[*i].unit,
+        }
+    }
+    pub fn lo(&self) -> f64 {
+        match self {
+            Param::Body(b) => b.lo,
+            Param::Effect(d, i) => d.params[*i].lo,
+        }
+    }
+    pub fn hi(&self) -> f64 {
+        match self {
+            Param::Body(b) => b.hi,
+            Param::Effect(d, i) => d.params[*i].hi,
+        }
+    }
+    /// The value that turns an effect off (None for body parameters).
+    pub fn off(&self) -> Option<f64> {
+        match self {
+            Param::Body(_) => None,
+            Param::Effect(d, i) => Some(d.params[*i].off),
+        }
+    }
+    pub fn get(&self, m: &Model) -> f64 {
+        match self {
+            Param::Body(b) => (b.get)(m),
+            Param::Effect(d, i) => m
+                .effects
+                .iter()
+                .find(|e| e.def.name == d.name)
+                .map(|e| e.values[*i])
+                .unwrap_or(d.params[*i].default),
+        }
+    }
+    pub fn set(&self, m: &mut Model, v: f64) {
+        match self {
+            Param::Body(b) => (b.set)(m, v),
+            Param::Effect(d, i) => m.effect_mut(d).values[*i] = v,
+        }
+    }
+}
+
+/// A physical parameter of the body a fit can estimate. Values are SI.
 #[derive(Debug)]
-pub struct ParamDef {
+pub struct BodyParam {
     pub name: &'static str,
     pub unit: &'static str,
     /// Bounds of the search (the fit warns when an estimate sits on one).
@@ -33,8 +130,8 @@ pub struct ParamDef {
 }
 
 /// Every parameter `--param` accepts.
-pub static PARAMS: &[ParamDef] = &[
-    ParamDef {
+pub static PARAMS: &[BodyParam] = &[
+    BodyParam {
         name: "mu_w",
         unit: "kg/m",
         lo: 1e-3,
@@ -43,7 +140,7 @@ pub static PARAMS: &[ParamDef] = &[
         get: |m| m.body.fluid.mu_w,
         set: |m, v| m.body.fluid.mu_w = v,
     },
-    ParamDef {
+    BodyParam {
         name: "drag_factor",
         unit: "-",
         lo: 1e-2,
@@ -53,10 +150,6 @@ pub static PARAMS: &[ParamDef] = &[
         set: |m, v| m.body.links.iter_mut().for_each(|l| l.drag_factor = v),
     },
 ];
-
-pub fn param(name: &str) -> Option<&'static ParamDef> {
-    PARAMS.iter().find(|p| p.name == name)
-}
 
 /// Per-run nuisance parameters.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -82,9 +175,10 @@ pub fn predict(
     times: &[f64],
 ) -> Result<Vec<[f64; 3]>, DynError> {
     let shifted = gait.shifted(nuisance.time_offset_s);
+    let (body, effects) = model.build();
     let res = simulate_at(
-        &model.body,
-        &model.effects(),
+        &body,
+        &effects,
         &shifted,
         FIT_METHOD,
         Start::Observed(nuisance.initial_pose),

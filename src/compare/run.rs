@@ -172,6 +172,8 @@ pub struct Run {
     pub gait_name: String,
     pub gait: Gait,
     pub body: Body,
+    /// Effects named by the model file or the command line.
+    pub effects: Vec<crate::dynamics::effects::catalog::EffectInstance>,
     pub model_label: String,
     /// The video the track came from, with its calibration, when its JSON sidecar says so.
     pub video: Option<(PathBuf, PathBuf)>,
@@ -273,6 +275,14 @@ impl RunFile {
 }
 
 impl Run {
+    /// The run's model: its body and its effects.
+    pub fn model(&self) -> super::model::Model {
+        super::model::Model {
+            body: self.body.clone(),
+            effects: self.effects.clone(),
+        }
+    }
+
     /// Load a run from its track CSV; `run` and `model` override the lookups.
     pub fn load(track: &Path, run: Option<&Path>, model: Option<&Path>) -> Result<Run, RunError> {
         let track_data = MeasuredTrack::read(track)?;
@@ -283,6 +293,10 @@ impl Run {
             .map(Path::to_path_buf)
             .or_else(|| file.model.file.as_ref().map(|f| base.join(f)));
         let body = Body::load(model_path.as_deref())?;
+        let effects = match &model_path {
+            Some(p) => crate::dynamics::effects::catalog::effects_from_model_file(p)?,
+            None => Vec::new(),
+        };
         let (gait_name, gait) = file.gait(&run_path, &body)?;
         // The video and calibration, from the track's sidecar (for the ghost overlay).
         let sidecar = track.with_extension("json");
@@ -301,6 +315,7 @@ impl Run {
             gait_name,
             gait,
             body,
+            effects,
             model_label: crate::dynamics::body::model_label(model_path.as_deref()),
             video,
         })

@@ -212,6 +212,10 @@ struct ModelFile {
     link: Vec<LinkOverride>,
     #[serde(default)]
     fluid: FluidSpec,
+    /// `[[effect]]` tables, read by `effects::catalog::effects_from_model_file`.
+    #[serde(default)]
+    #[allow(dead_code)]
+    effect: Vec<toml::Table>,
 }
 
 #[derive(Debug, Default, Deserialize)]

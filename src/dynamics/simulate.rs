@@ -12,10 +12,13 @@ use super::observe::observe;
 
 impl System for Dynamics<'_> {
     fn dim(&self) -> usize {
-        6
+        self.state_len()
     }
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DynError> {
-        self.evaluate(t, [y[0], y[1], y[2]], [y[3], y[4], y[5]]);
+        self.evaluate_state(t, y);
+        if self.servo.is_some() {
+            dy[6..].copy_from_slice(&self.shape.dphi);
+        }
         let acc = self
             .reduced_accel()
             .filter(|a| a.iter().all(|v| v.is_finite()));
@@ -164,19 +167,14 @@ pub fn simulate_at(
             compose(target, inverse(local))
         }
     };
-    let dg0 = dynamics
-        .zero_momentum_rate(0.0, g0)
-        .ok_or(DynError::NonFinite {
-            time: 0.0,
-            link: body.middle() + 1,
-            quantity: "mass matrix",
-        })?;
-    let y0 = [g0[0], g0[1], g0[2], dg0[0], dg0[1], dg0[2]];
-    let mut raw: Vec<(f64, [f64; 6])> = Vec::with_capacity(times.len());
+    let y0 = dynamics.initial_state(g0).ok_or(DynError::NonFinite {
+        time: 0.0,
+        link: body.middle() + 1,
+        quantity: "mass matrix",
+    })?;
+    let mut raw: Vec<(f64, Vec<f64>)> = Vec::with_capacity(times.len());
     let stats = integrate(&mut dynamics, 0.0, &y0, times, method, |t, y| {
-        let mut s = [0.0; 6];
-        s.copy_from_slice(&y[..6]);
-        raw.push((t, s));
+        raw.push((t, y.to_vec()));
     })?;
     // Observation at the samples (outside the integrator: cheap, and only where asked).
     let mut samples = Vec::with_capacity(raw.len());
@@ -189,7 +187,7 @@ pub fn simulate_at(
                 quantity: "state",
             });
         }
-        dynamics.evaluate(t, [y[0], y[1], y[2]], [y[3], y[4], y[5]]);
+        dynamics.evaluate_state(t, &y);
         let (obs, _) = observe(body, &dynamics.links, prev.or(Some(y[2])));
         prev = Some(obs[2]);
         samples.push(Sample {

@@ -172,6 +172,9 @@ proptest! {
         body.fluid.drag = if distributed { DragMode::Distributed } else { DragMode::Lumped };
         let mut fx = EffectSet::baseline(&body);
         fx.push(Box::new(AddedMass { c_a, c_m: 1.0 }));
+        fx.push(Box::new(eeltrack::dynamics::effects::extra::Current { v: nalgebra::Vector2::new(0.03, -0.02) }));
+        fx.push(Box::new(eeltrack::dynamics::effects::extra::TangentialDrag { c_t: 0.1 }));
+        fx.push(Box::new(eeltrack::dynamics::effects::extra::FluidTorque { lambda2: 1e-3, lambda3: 1e-3 }));
         let gt = gait(GaitKind::Forward);
         let mut d = Dynamics::new(&body, &fx, &gt).unwrap();
         d.evaluate_with_shape(g, dg, &JointState { phi, dphi, ddphi });
@@ -310,5 +313,161 @@ fn mirrored_gait_mirrors_the_path_exactly() {
             assert!((p.obs[1] + q.obs[1]).abs() < 1e-9, "{}", kind.name());
             assert!((p.obs[2] + q.obs[2]).abs() < 1e-9, "{}", kind.name());
         }
+    }
+}
+
+mod effects {
+    use super::*;
+    use eeltrack::dynamics::effects::catalog::{build, EffectInstance, CATALOG};
+
+    fn sim(body: &Body, fx: &EffectSet, g: &Gait, duration: f64) -> SimResult {
+        let cfg = SimConfig {
+            duration,
+            rate: 10.0,
+            start: Start::Observed([1.0, 1.0, 0.3]),
+            ..Default::default()
+        };
+        simulate(body, fx, g, &cfg).unwrap()
+    }
+
+    #[test]
+    fn every_effect_at_its_off_value_gives_back_the_baseline_exactly() {
+        let base = Body::reel2();
+        let g = gait(GaitKind::Circular);
+        let reference = sim(&base, &EffectSet::baseline(&base), &g, 10.0);
+        for def in CATALOG {
+            let (body, fx) = build(&base, &[EffectInstance::off(def)]);
+            let r = sim(&body, &fx, &g, 10.0);
+            for (a, b) in r.samples.iter().zip(&reference.samples) {
+                for k in 0..3 {
+                    assert!(
+                        (a.obs[k] - b.obs[k]).abs() <= 1e-12,
+                        "{}: {} vs {}",
+                        def.name,
+                        a.obs[k],
+                        b.obs[k]
+                    );
+                }
+            }
+            // And at its default the effect changes the path (it is wired in).
+            let on = EffectInstance::parse(def.name).unwrap();
+            let (body, fx) = build(&base, &[on]);
+            let r = sim(&body, &fx, &g, 10.0);
+            let d = r
+                .samples
+                .iter()
+                .zip(&reference.samples)
+                .map(|(a, b)| (a.obs[0] - b.obs[0]).abs() + (a.obs[1] - b.obs[1]).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                d > 1e-4,
+                "{} at its default changes nothing ({d} m)",
+                def.name
+            );
+        }
+    }
+
+    #[test]
+    fn a_cross_current_carries_the_body_along() {
+        let base = Body::reel2();
+        let v = 0.02;
+        let g = gait(GaitKind::Forward);
+        let (body, fx) = build(
+            &base,
+            &[EffectInstance::parse(&format!("current:V_x=0,V_y={v}")).unwrap()],
+        );
+        let with = sim(&body, &fx, &g, 40.0);
+        let without = sim(&base, &EffectSet::baseline(&base), &g, 40.0);
+        // After the start-up transient the difference moves at the current's speed.
+        let n = with.samples.len();
+        let (a, b) = (n / 2, n - 1);
+        let dy = |k: usize| with.samples[k].obs[1] - without.samples[k].obs[1];
+        let rate = (dy(b) - dy(a)) / (with.samples[b].t - with.samples[a].t);
+        assert!(
+            (rate - v).abs() < 0.15 * v,
+            "drift rate {rate} m/s in a {v} m/s current"
+        );
+    }
+
+    #[test]
+    fn servo_limit_caps_the_joint_rate() {
+        let base = Body::reel2();
+        let rate = 45f64.to_radians();
+        let (body, fx) = build(
+            &base,
+            &[EffectInstance::parse(&format!("servo_limit:rate={rate}")).unwrap()],
+        );
+        let cfg = SimConfig {
+            duration: 6.0,
+            rate: 200.0,
+            ..Default::default()
+        };
+        let r = simulate(&body, &fx, &gait(GaitKind::Forward), &cfg).unwrap();
+        let mut worst: f64 = 0.0;
+        for w in r.samples.windows(2) {
+            for j in 0..4 {
+                worst = worst.max(((w[1].phi[j] - w[0].phi[j]) / (w[1].t - w[0].t)).abs());
+            }
+        }
+        assert!(
+            worst <= rate * 1.001,
+            "joint rate {worst} rad/s over the {rate} rad/s limit"
+        );
+        // The gait asks for A·ω ≈ 1.64 rad/s: the limit binds, so the amplitude shrinks.
+        let amp = r
+            .samples
+            .iter()
+            .skip(200)
+            .map(|s| s.phi[0].abs())
+            .fold(0.0, f64::max);
+        assert!(amp < 0.9 * std::f64::consts::PI / 6.0, "amplitude {amp}");
+    }
+
+    #[test]
+    fn dissipative_effects_slow_the_forward_swim() {
+        let base = Body::reel2();
+        let g = gait(GaitKind::Forward);
+        let dist = |r: &SimResult| {
+            let (a, b) = (&r.samples[0].obs, &r.samples.last().unwrap().obs);
+            ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt()
+        };
+        let d0 = dist(&sim(&base, &EffectSet::baseline(&base), &g, 20.0));
+        for spec in ["tangential_drag:c_t=0.2", "linear_drag:mu_n=0,mu_t=0.2"] {
+            let (body, fx) = build(&base, &[EffectInstance::parse(spec).unwrap()]);
+            let d = dist(&sim(&body, &fx, &g, 20.0));
+            assert!(d < 0.95 * d0, "{spec}: {d} m vs baseline {d0} m");
+        }
+    }
+
+    #[test]
+    fn asymmetric_body_lengthens_the_end_links_and_still_mirrors() {
+        let base = Body::reel2();
+        let (body, fx) = build(&base, &[EffectInstance::parse("asymmetric").unwrap()]);
+        assert!((body.links[0].half_length - 1.5 * base.links[0].half_length).abs() < 1e-15);
+        assert!((body.links[4].half_length - 1.5 * base.links[4].half_length).abs() < 1e-15);
+        assert!(body.links[0].mass > body.links[4].mass);
+        let g = gait(GaitKind::Forward);
+        let cfg = SimConfig {
+            duration: 8.0,
+            ..Default::default()
+        };
+        let a = simulate(&body, &fx, &g, &cfg).unwrap();
+        let b = simulate(&body, &fx, &g.mirrored(), &cfg).unwrap();
+        for (p, q) in a.samples.iter().zip(&b.samples) {
+            assert!((p.obs[1] + q.obs[1]).abs() < 1e-9 && (p.obs[0] - q.obs[0]).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn bad_effect_specs_are_refused_with_the_reason() {
+        assert!(EffectInstance::parse("wake")
+            .unwrap_err()
+            .contains("unknown effect `wake`"));
+        assert!(EffectInstance::parse("current:V_z=1")
+            .unwrap_err()
+            .contains("no parameter `V_z`"));
+        assert!(EffectInstance::parse("current:V_x=9")
+            .unwrap_err()
+            .contains("outside"));
     }
 }

@@ -6,7 +6,9 @@
 //! memory lives in the integrator's state.
 
 mod added_mass;
+pub mod catalog;
 mod drag;
+pub mod extra;
 
 pub use added_mass::AddedMass;
 pub use drag::{gauss_legendre, linear_mu, PerpendicularDrag};
@@ -46,10 +48,28 @@ pub trait Effect: Send + Sync + std::fmt::Debug {
     fn add_wrenches(&self, body: &Body, env: &FluidEnv, links: &[LinkState], out: &mut [Wrench]);
 }
 
+/// Joints that follow their commands at most at `rate` [rad/s], through a first-order lag of
+/// time constant `tau` [s] (0: a pure slew-rate limit, realised with a 5 ms lag so that the
+/// joint acceleration stays finite). The actual angles are state of the integrator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoLimit {
+    pub rate: f64,
+    pub tau: f64,
+}
+
+impl ServoLimit {
+    /// Time constant actually used [s].
+    pub fn time_constant(&self) -> f64 {
+        self.tau.max(0.005)
+    }
+}
+
 /// The effects of a simulation, summed.
 #[derive(Debug, Default)]
 pub struct EffectSet {
     pub effects: Vec<Box<dyn Effect>>,
+    /// A limit on the joints' speed, when the servos have one.
+    pub servo: Option<ServoLimit>,
 }
 
 impl EffectSet {
@@ -57,6 +77,7 @@ impl EffectSet {
     pub fn baseline(body: &Body) -> EffectSet {
         EffectSet {
             effects: vec![Box::new(PerpendicularDrag::from_body(body))],
+            servo: None,
         }
     }
     /// No forces at all (the conservation tests).
