@@ -6,7 +6,7 @@ use assert_cmd::Command;
 use eeltrack::compare::cmd::{compare, fit_runs, parse_params};
 use eeltrack::compare::fit::Loss;
 use eeltrack::compare::run::Run;
-use eeltrack::dynamics::effects::EffectSet;
+use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
 use eeltrack::process::{process, ProcessJob};
@@ -26,6 +26,27 @@ pub fn make_run(
     time_offset: f64,
     duration: f64,
 ) -> PathBuf {
+    make_run_with(dir, name, body, &[], kind, start, time_offset, duration)
+}
+
+/// As [`make_run`] with hidden effects in the truth model.
+#[allow(clippy::too_many_arguments)]
+pub fn make_run_with(
+    dir: &Path,
+    name: &str,
+    body: &Body,
+    hidden: &[&str],
+    kind: GaitKind,
+    start: [f64; 3],
+    time_offset: f64,
+    duration: f64,
+) -> PathBuf {
+    let effects: Vec<EffectInstance> = hidden
+        .iter()
+        .map(|s| EffectInstance::parse(s).unwrap())
+        .collect();
+    let (body, fx) = build(body, &effects);
+    let body = &body;
     let mut p = kind.paper_params();
     p.time_offset = time_offset;
     let gait = Gait::Wave(Wave::named(kind, p, body.n_joints()));
@@ -41,7 +62,7 @@ pub fn make_run(
         start: Start::Observed(start),
         ..Default::default()
     };
-    let sim = simulate(body, &EffectSet::baseline(body), &gait, &cfg).unwrap();
+    let sim = simulate(body, &fx, &gait, &cfg).unwrap();
     let video = dir.join(format!("{name}.avi"));
     render(
         &scene,
@@ -413,4 +434,46 @@ fn joint_fit_over_two_gaits_recovers_mu_w() {
         .train
         .iter()
         .all(|c| c.metrics.position_rmse_m <= 5e-3));
+}
+
+/// A hidden water current is estimated through the effect's parameters (`current.V_x`,
+/// `current.V_y`), and the fit's error falls to the noise floor.
+#[test]
+fn a_hidden_current_is_fitted_through_its_effect_parameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = make_run_with(
+        dir.path(),
+        "cur",
+        &Body::reel2(),
+        &["current:V_x=0.006,V_y=-0.012"],
+        GaitKind::Forward,
+        [0.8, 1.0, 0.2],
+        0.0,
+        20.0,
+    );
+    let run = Run::load(&t, None, None).unwrap();
+    let before = compare(&run, &dir.path().join("a.csv"), None)
+        .unwrap()
+        .comparison
+        .metrics
+        .position_rmse_m;
+    let out = fit_runs(
+        &[run],
+        &[],
+        parse_params(&["current.V_x".into(), "current.V_y".into()]).unwrap(),
+        &[],
+        Loss::Squared,
+        None,
+    )
+    .unwrap();
+    let (vx, vy) = (out.result.estimates[0].value, out.result.estimates[1].value);
+    assert!(
+        (vx - 0.006).abs() < 0.15 * 0.006 && (vy + 0.012).abs() < 0.15 * 0.012,
+        "current ({vx}, {vy})"
+    );
+    let after = out.train[0].metrics.position_rmse_m;
+    assert!(
+        after <= 5e-3 && after < before / 5.0,
+        "RMSE {before} → {after}"
+    );
 }
