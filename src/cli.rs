@@ -39,6 +39,11 @@ pub enum Command {
     /// correlations and loud warnings. With --train/--test: fit on the training runs, report
     /// every test run's error with the parameters fixed.
     Fit(FitArgs),
+    /// Track every video of a folder (or of a manifest: one path per line) in parallel, compare
+    /// each with its simulation when it has a run description, and write `summary.csv` and
+    /// `summary.json` (every video with its status and reason). Unchanged inputs are not
+    /// recomputed; one failed video never stops the others (exit code 1 if any failed).
+    Batch(BatchArgs),
     /// Render a synthetic pool video of a simulated gait through a tilted camera, with its
     /// exact ground truth (`<stem>.truth.csv`) and calibration (`<stem>.calib.toml`).
     Render(RenderArgs),
@@ -172,6 +177,34 @@ pub struct CompareArgs {
     /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s).
     #[arg(long)]
     pub effect: Vec<String>,
+}
+
+#[derive(Debug, Args)]
+pub struct BatchArgs {
+    /// Folder of videos (avi, mp4, mov, mkv, m4v) or a manifest file.
+    #[arg(required_unless_present = "merge")]
+    pub input: Option<PathBuf>,
+    /// Videos processed at once (default: 1 per 2 cores, at least 1).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Output folder (default: `eeltrack-batch` in the folder, or beside the manifest).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Process the share I of N (1-based) of the sorted video list, for a cluster job array.
+    #[arg(long)]
+    pub shard: Option<eeltrack::batch::Shard>,
+    /// Recompute every video, even when its outputs are up to date.
+    #[arg(long)]
+    pub force: bool,
+    /// Join these shard output folders' summaries into one (in --out).
+    #[arg(long, num_args = 1..)]
+    pub merge: Vec<PathBuf>,
+    /// Write report.html, report.md and report.json for the batch here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Thresholds TOML as for `process --config`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

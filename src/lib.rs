@@ -1,6 +1,7 @@
 //! eeltrack: track a robot eel in pool video, simulate its gait with the REEL II model, and
 //! compare the two. See ARCHITECTURE.md for the map.
 
+pub mod batch;
 pub mod calib;
 pub mod compare;
 pub mod dynamics;

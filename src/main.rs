@@ -5,7 +5,7 @@ mod cli;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use cli::{Cli, Command, CompareArgs, FitArgs, ProcessArgs, RenderArgs, SimulateArgs};
+use cli::{BatchArgs, Cli, Command, CompareArgs, FitArgs, ProcessArgs, RenderArgs, SimulateArgs};
 use eeltrack::calib::Calibration;
 use eeltrack::compare::cmd as cmpcmd;
 use eeltrack::compare::fit::Loss;
@@ -29,6 +29,7 @@ fn main() -> ExitCode {
         Command::Render(a) => run_render(a),
         Command::Compare(a) => run_compare(a),
         Command::Fit(a) => run_fit(a),
+        Command::Batch(a) => run_batch(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -178,6 +179,156 @@ fn run_compare(a: CompareArgs) -> Result<()> {
         cmpcmd::FAILURE_FACTOR,
     ) {
         println!("FAILS: {f}");
+    }
+    Ok(())
+}
+
+/// Progress of a batch: bars with ETA on a terminal, log lines otherwise.
+struct BatchProgress {
+    multi: indicatif::MultiProgress,
+    overall: ProgressBar,
+    terminal: bool,
+}
+
+impl eeltrack::batch::BatchHooks for BatchProgress {
+    fn start(&self, video: &Path, frames: usize) -> Box<dyn Fn(usize) + Sync + Send> {
+        if !self.terminal {
+            eprintln!("batch: start {}", video.display());
+            return Box::new(|_| {});
+        }
+        let pb = self.multi.insert_before(
+            &self.overall,
+            progress_bar(
+                frames as u64,
+                &video
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+            ),
+        );
+        Box::new(move |n| pb.inc(n as u64))
+    }
+    fn finish(&self, e: &eeltrack::batch::Entry) {
+        self.overall.inc(1);
+        let what = if e.status == "ok" {
+            if e.recomputed {
+                "done"
+            } else {
+                "up to date"
+            }
+        } else {
+            "FAILED"
+        };
+        let line = format!(
+            "batch: {what} {}{}",
+            e.video.display(),
+            if e.reason.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", e.reason)
+            }
+        );
+        if self.terminal {
+            self.multi.println(line).ok();
+        } else {
+            eprintln!("{line}");
+        }
+    }
+}
+
+fn run_batch(a: BatchArgs) -> Result<()> {
+    use std::io::IsTerminal;
+    if !a.merge.is_empty() {
+        let out = a
+            .out
+            .clone()
+            .context("--merge needs --out DIR for the joined summary")?;
+        std::fs::create_dir_all(&out)
+            .with_context(|| format!("{}: cannot create", out.display()))?;
+        let s = eeltrack::batch::merge(&a.merge).map_err(anyhow::Error::msg)?;
+        eeltrack::batch::write_summary(&out, &s).map_err(anyhow::Error::msg)?;
+        if let Some(r) = &a.report {
+            eeltrack::batch::report(r, &s).map_err(anyhow::Error::msg)?;
+        }
+        println!("{}", out.join("summary.json").display());
+        if s.failed > 0 {
+            bail!(
+                "{} of {} videos failed (see {})",
+                s.failed,
+                s.videos.len(),
+                out.join("summary.csv").display()
+            );
+        }
+        return Ok(());
+    }
+    let input = a.input.clone().context("give a folder or a manifest")?;
+    if !input.exists() {
+        bail!("{}: no such folder or manifest", input.display());
+    }
+    let videos = eeltrack::batch::discover(&input).map_err(anyhow::Error::msg)?;
+    let base = if input.is_dir() {
+        input.clone()
+    } else {
+        input.parent().map(Path::to_path_buf).unwrap_or_default()
+    };
+    let out = a.out.clone().unwrap_or_else(|| base.join("eeltrack-batch"));
+    let config = match &a.config {
+        Some(p) => ProcessConfigFile::load(p)?,
+        None => ProcessConfigFile::default(),
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let job = eeltrack::batch::BatchJob {
+        videos,
+        out: out.clone(),
+        jobs: a.jobs.unwrap_or((cores / 2).max(1)),
+        force: a.force,
+        shard: a.shard,
+        config,
+    };
+    let terminal = std::io::stderr().is_terminal();
+    let multi = indicatif::MultiProgress::new();
+    let total = job.shard.map_or(job.videos.len(), |s| {
+        job.videos
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % s.count == s.index - 1)
+            .count()
+    });
+    let overall = multi.add(ProgressBar::new(total as u64));
+    overall.set_style(
+        ProgressStyle::with_template("batch [{bar:40}] {pos}/{len} videos, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    if !terminal {
+        overall.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let hooks = BatchProgress {
+        multi,
+        overall,
+        terminal,
+    };
+    let s = eeltrack::batch::run_batch(&job, &hooks).map_err(anyhow::Error::msg)?;
+    hooks.overall.finish_and_clear();
+    if let Some(r) = &a.report {
+        eeltrack::batch::report(r, &s).map_err(anyhow::Error::msg)?;
+    }
+    eprintln!(
+        "batch: {} videos, {} ok, {} failed, {} recomputed; {}",
+        s.videos.len(),
+        s.succeeded,
+        s.failed,
+        s.recomputed,
+        out.join("summary.csv").display()
+    );
+    println!("{}", out.join("summary.json").display());
+    if s.failed > 0 {
+        bail!(
+            "{} of {} videos failed (see {})",
+            s.failed,
+            s.videos.len(),
+            out.join("summary.csv").display()
+        );
     }
     Ok(())
 }

@@ -142,6 +142,16 @@ pub fn process(
     job: &ProcessJob,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Processed, VisionError> {
+    process_with_workers(job, progress, None)
+}
+
+/// As [`process`] with a given number of detector threads (a batch running several videos at
+/// once gives each a share of the cores).
+pub fn process_with_workers(
+    job: &ProcessJob,
+    progress: &(dyn Fn(usize) + Sync),
+    workers: Option<usize>,
+) -> Result<Processed, VisionError> {
     // Fail before any work when an output folder cannot take files.
     for out in std::iter::once(&job.output).chain(job.overlay.iter()) {
         let dir = match out.parent() {
@@ -164,7 +174,7 @@ pub fn process(
         edges: job.edges,
         fps: job.fps,
         keep_contours: job.overlay.is_some(),
-        workers: None,
+        workers,
         min_area_m2: job.track.min_area_m2,
         max_area_m2: job.track.max_area_m2,
         min_elongation: job.track.min_elongation,

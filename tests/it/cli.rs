@@ -14,15 +14,23 @@ fn eeltrack() -> Command {
 
 /// A short valid video (2 s) with its calibration in `dir`.
 pub fn small_video(dir: &Path, stem: &str) -> PathBuf {
+    small_video_secs(dir, stem, 2.0, 1)
+}
+
+/// A valid video of `secs` seconds (scene seed `seed`) with its calibration in `dir`.
+pub fn small_video_secs(dir: &Path, stem: &str, secs: f64, seed: u64) -> PathBuf {
     let body = Body::reel2();
     let gait = Gait::Wave(Wave::named(
         GaitKind::Forward,
         GaitKind::Forward.paper_params(),
         4,
     ));
-    let scene = Scene::default();
+    let scene = Scene {
+        seed,
+        ..Scene::default()
+    };
     let cfg = SimConfig {
-        duration: 2.0,
+        duration: secs,
         rate: scene.fps,
         start: Start::Observed([1.0, 1.0, 0.0]),
         ..Default::default()

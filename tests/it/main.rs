@@ -1,5 +1,6 @@
 //! Integration tests, one binary with topic modules.
 
+mod batch;
 mod cli;
 mod compare;
 mod physics;

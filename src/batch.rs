@@ -1,0 +1,534 @@
+//! `eeltrack batch`: every video of a folder (or a manifest) tracked in parallel, each compared
+//! with its simulation when it has a run description; resumable, failure-isolated, shardable.
+//!
+//! Outputs go to the batch's output folder, one set per video (`<stem>.track.csv`,
+//! `<stem>.track.json`, `<stem>.compare.json` when compared), plus `summary.csv` and
+//! `summary.json` listing every video with its status. A video whose inputs are unchanged —
+//! the key is the SHA-256 of the video, calibration and run file contents, the parameters and
+//! the tool version — is not recomputed. Every file is written to a temporary file and renamed,
+//! so a batch killed mid-way loses nothing finished and leaves nothing half-written.
+
+use crate::calib::Calibration;
+use crate::compare::cmd::{compare, FAILURE_FACTOR};
+use crate::compare::run::{locate_run, Run};
+use crate::output::{atomic_write, atomic_write_str, sha256_file};
+use crate::process::{ProcessConfigFile, ProcessJob};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+
+/// Video extensions a folder scan picks up.
+pub const VIDEO_EXTENSIONS: [&str; 5] = ["avi", "mp4", "mov", "mkv", "m4v"];
+
+/// One video's entry in the summary. Column names are an interface.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Entry {
+    pub video: PathBuf,
+    /// `ok` or `failed`.
+    pub status: String,
+    /// Why it failed (empty when ok).
+    pub reason: String,
+    /// Whether this run of the batch computed it (false: the outputs were up to date).
+    pub recomputed: bool,
+    pub frames: usize,
+    pub ok: usize,
+    pub interpolated: usize,
+    pub rejected: usize,
+    pub missing: usize,
+    /// Comparison with the simulation, when the video has a run description.
+    pub gait: String,
+    pub position_rmse_m: Option<f64>,
+    pub speed_ratio: Option<f64>,
+    pub noise_floor_m: Option<f64>,
+    pub track_csv: PathBuf,
+    /// Input key (see the module doc).
+    pub key: String,
+}
+
+/// The whole batch's summary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub videos: Vec<Entry>,
+    pub succeeded: usize,
+    pub failed: usize,
+    /// How many videos this invocation computed (0 on a re-run with nothing changed).
+    pub recomputed: usize,
+    /// `I/N` when this is a shard, for provenance.
+    pub shard: Option<String>,
+    pub tool_version: String,
+}
+
+/// Which share of the batch to process: the videos whose index (sorted by path) is
+/// congruent to I−1 modulo N.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Shard, String> {
+        let (a, b) = s
+            .split_once('/')
+            .ok_or_else(|| format!("--shard `{s}`: expected I/N, e.g. 1/4"))?;
+        let (i, n): (usize, usize) = (
+            a.trim()
+                .parse()
+                .map_err(|_| format!("--shard `{s}`: `{a}` is not a number"))?,
+            b.trim()
+                .parse()
+                .map_err(|_| format!("--shard `{s}`: `{b}` is not a number"))?,
+        );
+        if n == 0 || i == 0 || i > n {
+            return Err(format!("--shard `{s}`: need 1 ≤ I ≤ N"));
+        }
+        Ok(Shard { index: i, count: n })
+    }
+}
+
+/// Settings of a batch.
+#[derive(Debug, Clone)]
+pub struct BatchJob {
+    pub videos: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub jobs: usize,
+    pub force: bool,
+    pub shard: Option<Shard>,
+    pub config: ProcessConfigFile,
+}
+
+/// The videos of a folder (sorted) or of a manifest (one path per line, relative to the
+/// manifest; `#` comments and blank lines ignored).
+pub fn discover(input: &Path) -> Result<Vec<PathBuf>, String> {
+    if input.is_dir() {
+        let rd = std::fs::read_dir(input).map_err(|e| format!("{}: {e}", input.display()))?;
+        let mut v: Vec<PathBuf> = rd
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                p.is_file()
+                    && p.extension()
+                        .map(|e| {
+                            VIDEO_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str())
+                        })
+                        .unwrap_or(false)
+                    && !p
+                        .file_name()
+                        .is_some_and(|n| n.to_string_lossy().starts_with(".eeltrack-"))
+            })
+            .collect();
+        v.sort();
+        if v.is_empty() {
+            return Err(format!(
+                "{}: no videos ({}) in this folder",
+                input.display(),
+                VIDEO_EXTENSIONS.join(", ")
+            ));
+        }
+        return Ok(v);
+    }
+    let text = std::fs::read_to_string(input)
+        .map_err(|e| format!("{}: cannot read the manifest: {e}", input.display()))?;
+    let base = input.parent().unwrap_or(Path::new("."));
+    let mut v: Vec<PathBuf> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(|l| base.join(l))
+        .collect();
+    v.sort();
+    v.dedup();
+    if v.is_empty() {
+        return Err(format!("{}: the manifest lists no videos", input.display()));
+    }
+    Ok(v)
+}
+
+fn stem(video: &Path) -> String {
+    video
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "video".into())
+}
+
+/// The input key of one video, or why it cannot be computed.
+fn input_key(
+    video: &Path,
+    calib: &Path,
+    run: Option<&Path>,
+    cfg: &ProcessConfigFile,
+) -> Result<String, String> {
+    let mut h = Sha256::new();
+    h.update(env!("CARGO_PKG_VERSION").as_bytes());
+    h.update(
+        sha256_file(video)
+            .map_err(|e| format!("{}: {e}", video.display()))?
+            .as_bytes(),
+    );
+    h.update(std::fs::read(calib).map_err(|e| format!("{}: {e}", calib.display()))?);
+    if let Some(r) = run {
+        h.update(std::fs::read(r).map_err(|e| format!("{}: {e}", r.display()))?);
+    }
+    h.update(serde_json::to_string(cfg).unwrap_or_default().as_bytes());
+    Ok(format!("{:x}", h.finalize()))
+}
+
+/// The stamp file beside a video's outputs, holding its key and its summary entry; written
+/// last, so that its presence means every output of the video is complete.
+fn stamp_path(out: &Path, video: &Path) -> PathBuf {
+    out.join(format!("{}.batch.json", stem(video)))
+}
+
+/// What the caller sees of a running batch (progress bars, log lines).
+pub trait BatchHooks: Sync {
+    /// A video starts; the returned closure receives frame increments.
+    fn start(&self, _video: &Path, _frames: usize) -> Box<dyn Fn(usize) + Sync + Send> {
+        Box::new(|_| {})
+    }
+    /// A video is done (computed, reused or failed).
+    fn finish(&self, _entry: &Entry) {}
+}
+
+/// No output at all.
+impl BatchHooks for () {}
+
+fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHooks) -> Entry {
+    let out = &job.out;
+    let track_csv = out.join(format!("{}.track.csv", stem(video)));
+    let mut e = Entry {
+        video: video.to_path_buf(),
+        status: "failed".into(),
+        reason: String::new(),
+        recomputed: false,
+        frames: 0,
+        ok: 0,
+        interpolated: 0,
+        rejected: 0,
+        missing: 0,
+        gait: String::new(),
+        position_rmse_m: None,
+        speed_ratio: None,
+        noise_floor_m: None,
+        track_csv: track_csv.clone(),
+        key: String::new(),
+    };
+    let calib = match Calibration::locate(video, None) {
+        Ok(c) => c,
+        Err(err) => {
+            e.reason = err.to_string();
+            return e;
+        }
+    };
+    let run = locate_run(video, None).ok();
+    let key = match input_key(video, &calib, run.as_deref(), &job.config) {
+        Ok(k) => k,
+        Err(r) => {
+            e.reason = r;
+            return e;
+        }
+    };
+    e.key = key.clone();
+    let stamp = stamp_path(out, video);
+    if !job.force {
+        if let Some(prev) = std::fs::read_to_string(&stamp)
+            .ok()
+            .and_then(|t| serde_json::from_str::<Entry>(&t).ok())
+            // A failure with unchanged inputs would fail again: it is reused too.
+            .filter(|p| p.key == key && (p.status != "ok" || p.track_csv.exists()))
+        {
+            return Entry {
+                recomputed: false,
+                ..prev
+            };
+        }
+    }
+    e.recomputed = true;
+    let pjob = ProcessJob {
+        input: video.to_path_buf(),
+        calib,
+        output: track_csv.clone(),
+        overlay: None,
+        edges: job.config.edges,
+        track: job.config.track,
+        fps: None,
+    };
+    let frames = crate::vision::pipeline::probe(video)
+        .map(|i| i.frame_count)
+        .unwrap_or(0);
+    let tick = hooks.start(video, frames);
+    let done = match crate::process::process_with_workers(&pjob, &*tick, Some(workers)) {
+        Ok(d) => d,
+        Err(err) => {
+            e.reason = err.to_string();
+            let _ = atomic_write_str(
+                &stamp,
+                &serde_json::to_string_pretty(&e).unwrap_or_default(),
+            );
+            return e;
+        }
+    };
+    let c = &done.sidecar.counts;
+    e.frames = done.sidecar.input.frames;
+    e.ok = c["ok"];
+    e.interpolated = c["interpolated"];
+    e.rejected = c["rejected"];
+    e.missing = c["missing"];
+    if let Some(rf) = &run {
+        let compared = Run::load(&track_csv, Some(rf), None)
+            .map_err(|err| err.to_string())
+            .and_then(|r| {
+                let res = out.join(format!("{}.residuals.csv", stem(video)));
+                let o = compare(&r, &res, None)?;
+                atomic_write_str(
+                    &out.join(format!("{}.compare.json", stem(video))),
+                    &serde_json::to_string_pretty(&o.json).unwrap_or_default(),
+                )
+                .map_err(|err| err.to_string())?;
+                Ok((r.gait_name.clone(), o.comparison.metrics))
+            });
+        match compared {
+            Ok((g, m)) => {
+                e.gait = g;
+                e.position_rmse_m = Some(m.position_rmse_m);
+                e.speed_ratio = m.speed_ratio;
+                e.noise_floor_m = Some(m.noise_floor_m);
+            }
+            Err(r) => {
+                e.reason = format!("tracked, but the comparison failed: {r}");
+                let _ = atomic_write_str(
+                    &stamp,
+                    &serde_json::to_string_pretty(&e).unwrap_or_default(),
+                );
+                return e;
+            }
+        }
+    }
+    e.status = "ok".into();
+    if let Err(err) = atomic_write_str(
+        &stamp,
+        &serde_json::to_string_pretty(&e).unwrap_or_default(),
+    ) {
+        e.status = "failed".into();
+        e.reason = err.to_string();
+    }
+    e
+}
+
+/// Run the batch.
+pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> Result<Summary, String> {
+    std::fs::create_dir_all(&job.out).map_err(|e| {
+        format!(
+            "{}: cannot create the output folder: {e}",
+            job.out.display()
+        )
+    })?;
+    remove_stale_temporaries(&job.out);
+    let selected: Vec<PathBuf> = match job.shard {
+        Some(s) => job
+            .videos
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % s.count == s.index - 1)
+            .map(|(_, v)| v.clone())
+            .collect(),
+        None => job.videos.clone(),
+    };
+    let jobs = job.jobs.max(1);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let workers = (cores / jobs).max(1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| format!("cannot start {jobs} batch threads: {e}"))?;
+    let entries: Vec<Entry> = pool.install(|| {
+        selected
+            .par_iter()
+            .map(|v| {
+                let e = process_one(v, job, workers, hooks);
+                hooks.finish(&e);
+                e
+            })
+            .collect()
+    });
+    let summary = summarize(
+        entries,
+        job.shard.map(|s| format!("{}/{}", s.index, s.count)),
+    );
+    write_summary(&job.out, &summary)?;
+    Ok(summary)
+}
+
+/// A batch killed mid-way (SIGKILL cannot be caught) leaves its temporary files: hidden
+/// `.eeltrack-*` files in the output folder, never an output. The next run removes them.
+fn remove_stale_temporaries(dir: &Path) {
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(".eeltrack-") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
+/// Counts over entries, sorted by video path.
+pub fn summarize(mut videos: Vec<Entry>, shard: Option<String>) -> Summary {
+    videos.sort_by(|a, b| a.video.cmp(&b.video));
+    Summary {
+        succeeded: videos.iter().filter(|e| e.status == "ok").count(),
+        failed: videos.iter().filter(|e| e.status != "ok").count(),
+        recomputed: videos.iter().filter(|e| e.recomputed).count(),
+        videos,
+        shard,
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+    }
+}
+
+/// `summary.json` and `summary.csv` in `dir`.
+pub fn write_summary(dir: &Path, s: &Summary) -> Result<(), String> {
+    atomic_write_str(
+        &dir.join("summary.json"),
+        &serde_json::to_string_pretty(s).unwrap_or_default(),
+    )
+    .map_err(|e| e.to_string())?;
+    atomic_write(&dir.join("summary.csv"), |w| -> Result<(), csv::Error> {
+        let mut wr = csv::Writer::from_writer(w);
+        wr.write_record([
+            "video",
+            "status",
+            "reason",
+            "recomputed",
+            "frames",
+            "ok",
+            "interpolated",
+            "rejected",
+            "missing",
+            "gait",
+            "position_rmse_m",
+            "speed_ratio",
+            "noise_floor_m",
+        ])?;
+        let f = |v: Option<f64>| v.map(|x| format!("{x:.6}")).unwrap_or_default();
+        for e in &s.videos {
+            wr.write_record([
+                e.video.display().to_string(),
+                e.status.clone(),
+                e.reason.clone(),
+                e.recomputed.to_string(),
+                e.frames.to_string(),
+                e.ok.to_string(),
+                e.interpolated.to_string(),
+                e.rejected.to_string(),
+                e.missing.to_string(),
+                e.gait.clone(),
+                f(e.position_rmse_m),
+                f(e.speed_ratio),
+                f(e.noise_floor_m),
+            ])?;
+        }
+        wr.flush()?;
+        Ok(())
+    })
+    .map_err(|e| e.to_string())
+}
+
+/// Join shard summaries (each `DIR/summary.json`) into one.
+pub fn merge(dirs: &[PathBuf]) -> Result<Summary, String> {
+    let mut all = Vec::new();
+    for d in dirs {
+        let p = d.join("summary.json");
+        let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+        let s: Summary = serde_json::from_str(&text)
+            .map_err(|e| format!("{}: not a batch summary: {e}", p.display()))?;
+        all.extend(s.videos);
+    }
+    all.sort_by(|a, b| a.video.cmp(&b.video));
+    all.dedup_by(|a, b| a.video == b.video);
+    Ok(summarize(all, None))
+}
+
+/// The batch's HTML/Markdown/JSON report: every video's status and errors, and the paths.
+pub fn report(dir: &Path, s: &Summary) -> Result<(), String> {
+    use crate::compare::report::{write_figure, Page};
+    use crate::plot::{Figure, Series};
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut page = Page::new("eeltrack batch");
+    page.para(&format!(
+        "{} videos: {} succeeded, {} failed.",
+        s.videos.len(),
+        s.succeeded,
+        s.failed
+    ));
+    let rows: Vec<Vec<String>> = s
+        .videos
+        .iter()
+        .map(|e| {
+            vec![
+                e.video.display().to_string(),
+                e.status.clone(),
+                format!("{}/{}", e.ok + e.interpolated, e.frames),
+                e.gait.clone(),
+                e.position_rmse_m
+                    .map(crate::compare::metrics::human_length)
+                    .unwrap_or_default(),
+                e.speed_ratio.map(|r| format!("{r:.2}")).unwrap_or_default(),
+                e.noise_floor_m
+                    .map(crate::compare::metrics::human_length)
+                    .unwrap_or_default(),
+                e.reason.clone(),
+            ]
+        })
+        .collect();
+    page.table(
+        &[
+            "video",
+            "status",
+            "tracked frames",
+            "gait",
+            "position RMSE",
+            "speed ratio",
+            "noise floor",
+            "reason",
+        ],
+        &rows,
+    );
+    for e in s.videos.iter().filter(|e| {
+        matches!((e.position_rmse_m, e.noise_floor_m), (Some(r), Some(f)) if r > FAILURE_FACTOR * f)
+    }) {
+        page.warning(&format!("{}: the model misses this run by more than {FAILURE_FACTOR}× its noise floor", e.video.display()));
+    }
+    let palette = [
+        (20, 60, 200),
+        (210, 60, 20),
+        (30, 150, 60),
+        (150, 40, 160),
+        (200, 150, 20),
+        (20, 160, 170),
+    ];
+    let mut series = Vec::new();
+    for (i, e) in s.videos.iter().filter(|e| e.status == "ok").enumerate() {
+        if let Ok(t) = crate::compare::run::MeasuredTrack::read(&e.track_csv) {
+            let (r, g, b) = palette[i % palette.len()];
+            series.push(Series {
+                label: stem(&e.video),
+                points: t.fixes.iter().map(|f| (f.pose[0], f.pose[1])).collect(),
+                color: plotters::style::RGBColor(r, g, b),
+                dashed: false,
+            });
+        }
+    }
+    if !series.is_empty() {
+        let fig = Figure {
+            title: "Tracked paths".into(),
+            x_label: "x [m]".into(),
+            y_label: "y [m]".into(),
+            series,
+            equal_axes: true,
+        };
+        let png = write_figure(dir, "batch.paths", &fig)?;
+        page.image(&png, "Tracked paths")?;
+    }
+    page.write(dir, &serde_json::to_value(s).unwrap_or_default())
+        .map_err(|e| e.to_string())
+}
