@@ -3,7 +3,8 @@
 //!
 //! Outputs go to the batch's output folder, one set per video (`<stem>.track.csv`,
 //! `<stem>.track.json`, `<stem>.compare.json` when compared), plus `summary.csv` and
-//! `summary.json` listing every video with its status. A video whose inputs are unchanged —
+//! `summary.json` listing every video with its status, and `diagnosis.json` (`diagnose` across
+//! the runs) when at least two videos have run descriptions. A video whose inputs are unchanged —
 //! the key is the SHA-256 of the video, calibration and run file contents, the parameters and
 //! the tool version — is not recomputed. Every file is written to a temporary file and renamed,
 //! so a batch killed mid-way loses nothing finished and leaves nothing half-written.
@@ -57,6 +58,22 @@ pub struct Summary {
     /// `I/N` when this is a shard, for provenance.
     pub shard: Option<String>,
     pub tool_version: String,
+    /// The diagnosis across the batch's compared runs (verdict and selected effects), when at
+    /// least two runs have run descriptions.
+    #[serde(default)]
+    pub diagnosis: Option<BatchDiagnosis>,
+}
+
+/// What `diagnose` found across a batch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BatchDiagnosis {
+    pub runs: Vec<PathBuf>,
+    pub selected: Vec<String>,
+    pub verdict: Vec<String>,
+    /// Hash of the input keys of the runs it covers (it is recomputed when one changes).
+    pub key: String,
+    /// The full diagnosis JSON, written beside the summary as `diagnosis.json`.
+    pub json: PathBuf,
 }
 
 /// Which share of the batch to process: the videos whose index (sorted by path) is
@@ -245,13 +262,17 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         }
     }
     e.recomputed = true;
+    let mut track = job.config.track;
+    if let Some(g) = run.as_deref().and_then(crate::compare::run::gait_name_of) {
+        track.travel = crate::compare::run::expected_travel(&g);
+    }
     let pjob = ProcessJob {
         input: video.to_path_buf(),
         calib,
         output: track_csv.clone(),
         overlay: None,
         edges: job.config.edges,
-        track: job.config.track,
+        track,
         fps: None,
     };
     let frames = crate::vision::pipeline::probe(video)
@@ -352,12 +373,65 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> Result<Summary, Stri
             })
             .collect()
     });
-    let summary = summarize(
+    let mut summary = summarize(
         entries,
         job.shard.map(|s| format!("{}/{}", s.index, s.count)),
     );
+    summary.diagnosis = diagnose_batch(&job.out, &summary.videos);
     write_summary(&job.out, &summary)?;
     Ok(summary)
+}
+
+/// Diagnose across every compared run of the batch (at least two), reusing the previous
+/// diagnosis when none of its runs changed. A failure of the diagnosis is its verdict, never
+/// the batch's failure.
+pub fn diagnose_batch(out: &Path, videos: &[Entry]) -> Option<BatchDiagnosis> {
+    let compared: Vec<&Entry> = videos
+        .iter()
+        .filter(|e| e.status == "ok" && !e.gait.is_empty())
+        .collect();
+    if compared.len() < 2 {
+        return None;
+    }
+    let mut h = Sha256::new();
+    for e in &compared {
+        h.update(e.key.as_bytes());
+    }
+    let key = format!("{:x}", h.finalize());
+    let json = out.join("diagnosis.json");
+    let previous = std::fs::read_to_string(out.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Summary>(&t).ok())
+        .and_then(|s| s.diagnosis)
+        .filter(|d| d.key == key && json.exists());
+    if previous.is_some() {
+        return previous;
+    }
+    let runs: Result<Vec<Run>, String> = compared
+        .iter()
+        .map(|e| {
+            let rf = locate_run(&e.video, None).map_err(|x| x.to_string())?;
+            Run::load(&e.track_csv, Some(&rf), None).map_err(|x| x.to_string())
+        })
+        .collect();
+    let mu = crate::compare::model::Param::parse("mu_w").expect("mu_w is a body parameter");
+    let (selected, verdict) = match runs
+        .and_then(|r| crate::compare::diagnose::diagnose(&r, &[mu], 3))
+    {
+        Ok(d) => {
+            let j = crate::compare::diagnose::to_json(&d);
+            let _ = atomic_write_str(&json, &serde_json::to_string_pretty(&j).unwrap_or_default());
+            (d.selected, d.verdict)
+        }
+        Err(e) => (vec![], vec![format!("the diagnosis could not run: {e}")]),
+    };
+    Some(BatchDiagnosis {
+        runs: compared.iter().map(|e| e.video.clone()).collect(),
+        selected,
+        verdict,
+        key,
+        json,
+    })
 }
 
 /// A batch killed mid-way (SIGKILL cannot be caught) leaves its temporary files: hidden
@@ -382,6 +456,7 @@ pub fn summarize(mut videos: Vec<Entry>, shard: Option<String>) -> Summary {
         videos,
         shard,
         tool_version: env!("CARGO_PKG_VERSION").into(),
+        diagnosis: None,
     }
 }
 
@@ -446,6 +521,14 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Summary, String> {
     all.sort_by(|a, b| a.video.cmp(&b.video));
     all.dedup_by(|a, b| a.video == b.video);
     Ok(summarize(all, None))
+}
+
+/// [`merge`], then the diagnosis across all shards' compared runs, written into `out`.
+pub fn merge_into(dirs: &[PathBuf], out: &Path) -> Result<Summary, String> {
+    let mut s = merge(dirs)?;
+    s.diagnosis = diagnose_batch(out, &s.videos);
+    write_summary(out, &s)?;
+    Ok(s)
 }
 
 /// The batch's HTML/Markdown/JSON report: every video's status and errors, and the paths.

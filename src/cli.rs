@@ -39,6 +39,11 @@ pub enum Command {
     /// correlations and loud warnings. With --train/--test: fit on the training runs, report
     /// every test run's error with the parameters fixed.
     Fit(FitArgs),
+    /// Find the missing physics: fit the baseline jointly over the runs, then every effect of
+    /// the library, ranked by ΔBIC (naive and autocorrelation-adjusted), refereed by
+    /// leave-one-run-out cross-validation; add the decisive winner and search again. Prints the
+    /// verdict in numbers; --report adds the error ladder and the overlays.
+    Diagnose(DiagnoseArgs),
     /// Track every video of a folder (or of a manifest: one path per line) in parallel, compare
     /// each with its simulation when it has a run description, and write `summary.csv` and
     /// `summary.json` (every video with its status and reason). Unchanged inputs are not
@@ -177,6 +182,29 @@ pub struct CompareArgs {
     /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s).
     #[arg(long)]
     pub effect: Vec<String>,
+}
+
+#[derive(Debug, Args)]
+pub struct DiagnoseArgs {
+    /// Track CSVs of the runs (each with its run description), at least two.
+    #[arg(required = true, num_args = 2..)]
+    pub runs: Vec<PathBuf>,
+    /// Baseline parameters always fitted (default: mu_w).
+    #[arg(long = "param")]
+    pub params: Vec<String>,
+    /// Most effects to add.
+    #[arg(long, default_value_t = 3)]
+    pub max_steps: usize,
+    /// Model TOML for every run, overriding the run descriptions'.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Write the diagnosis JSON here (keys: steps[] with effect, params, delta_bic,
+    /// cv_position_rmse_m; selected[]).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write report.html, report.md, report.json, the error ladder and the overlays here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -5,7 +5,10 @@ mod cli;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use cli::{BatchArgs, Cli, Command, CompareArgs, FitArgs, ProcessArgs, RenderArgs, SimulateArgs};
+use cli::{
+    BatchArgs, Cli, Command, CompareArgs, DiagnoseArgs, FitArgs, ProcessArgs, RenderArgs,
+    SimulateArgs,
+};
 use eeltrack::calib::Calibration;
 use eeltrack::compare::cmd as cmpcmd;
 use eeltrack::compare::fit::Loss;
@@ -30,6 +33,7 @@ fn main() -> ExitCode {
         Command::Compare(a) => run_compare(a),
         Command::Fit(a) => run_fit(a),
         Command::Batch(a) => run_batch(a),
+        Command::Diagnose(a) => run_diagnose(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -79,6 +83,16 @@ fn run_process(a: ProcessArgs) -> Result<()> {
         None => ProcessConfigFile::default(),
     };
     a.apply(&mut file_cfg);
+    // With a run description, the gait says which way the robot swims (unless --travel did).
+    let run_file = locate_run(&input, a.run.as_deref()).ok();
+    if a.travel.is_none() {
+        if let Some(g) = run_file
+            .as_deref()
+            .and_then(eeltrack::compare::run::gait_name_of)
+        {
+            file_cfg.track.travel = eeltrack::compare::run::expected_travel(&g);
+        }
+    }
     let explicit = a.calib.clone().or(default_calib);
     let calib = Calibration::locate(&input, explicit.as_deref())?;
     let output = a
@@ -120,7 +134,7 @@ fn run_process(a: ProcessArgs) -> Result<()> {
     );
     println!("{}", job.output.display());
     // With a run description, compare with the simulation of its gait.
-    if let Ok(run_file) = locate_run(&input, a.run.as_deref()) {
+    if let Some(run_file) = run_file {
         let run = Run::load(&job.output, Some(&run_file), None)?;
         let residuals = cmpcmd::default_residuals(&job.output);
         let out = cmpcmd::compare(&run, &residuals, None).map_err(anyhow::Error::msg)?;
@@ -245,8 +259,7 @@ fn run_batch(a: BatchArgs) -> Result<()> {
             .context("--merge needs --out DIR for the joined summary")?;
         std::fs::create_dir_all(&out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
-        let s = eeltrack::batch::merge(&a.merge).map_err(anyhow::Error::msg)?;
-        eeltrack::batch::write_summary(&out, &s).map_err(anyhow::Error::msg)?;
+        let s = eeltrack::batch::merge_into(&a.merge, &out).map_err(anyhow::Error::msg)?;
         if let Some(r) = &a.report {
             eeltrack::batch::report(r, &s).map_err(anyhow::Error::msg)?;
         }
@@ -329,6 +342,48 @@ fn run_batch(a: BatchArgs) -> Result<()> {
             s.videos.len(),
             out.join("summary.csv").display()
         );
+    }
+    Ok(())
+}
+
+fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
+    let names = if a.params.is_empty() {
+        vec!["mu_w".to_string()]
+    } else {
+        a.params.clone()
+    };
+    let params = cmpcmd::parse_params(&names).map_err(anyhow::Error::msg)?;
+    let runs: Vec<Run> = a
+        .runs
+        .iter()
+        .map(|p| Run::load(p, None, a.model.as_deref()))
+        .collect::<Result<_, _>>()?;
+    let d = eeltrack::compare::diagnose::diagnose(&runs, &params, a.max_steps)
+        .map_err(anyhow::Error::msg)?;
+    let json = eeltrack::compare::diagnose::to_json(&d);
+    if let Some(j) = &a.json {
+        eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&json)?)?;
+    }
+    if let Some(dir) = &a.report {
+        cmpcmd::diagnosis_report(&runs, &d, &json, dir).map_err(anyhow::Error::msg)?;
+    }
+    for s in &d.steps {
+        println!("step from [{}]:", s.from.join(", "));
+        for c in &s.candidates {
+            println!(
+                "  {:<16} ΔBIC {:>9.1} (naive {:>9.1})  CV RMSE {:>10}  improves {:>5}  excludes off: {}{}",
+                c.effect,
+                c.delta_bic,
+                c.delta_bic_naive,
+                c.cv_position_rmse_m.map(eeltrack::compare::metrics::human_length).unwrap_or_else(|| "—".into()),
+                c.cv_improved.map(|n| format!("{n}/{}", runs.len())).unwrap_or_else(|| "—".into()),
+                c.excludes_off,
+                if c.decisive { "  DECISIVE" } else { "" }
+            );
+        }
+    }
+    for v in &d.verdict {
+        println!("{v}");
     }
     Ok(())
 }

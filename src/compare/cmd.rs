@@ -213,6 +213,7 @@ pub fn compare(
         loss: Loss::Squared,
         runs: std::slice::from_ref(run),
         models: vec![model.clone()],
+        start: None,
     };
     let f = fit(&setup)?;
     let c = compare_run(run, &f.models[0], &f.nuisance[0])?;
@@ -302,6 +303,7 @@ pub fn fit_runs(
         loss,
         runs: train,
         models,
+        start: None,
     };
     let result = fit(&setup)?;
     let train_c: Vec<Comparison> = train
@@ -324,6 +326,7 @@ pub fn fit_runs(
             loss,
             runs: std::slice::from_ref(r),
             models: vec![m.clone()],
+            start: None,
         };
         let f = fit(&s)?;
         test_c.push(compare_run(r, &m, &f.nuisance[0])?);
@@ -487,4 +490,89 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
 pub fn default_residuals(track: &Path) -> PathBuf {
     let dir = track.parent().unwrap_or(Path::new("."));
     dir.join(format!("{}.residuals.csv", super::run::run_stem(track)))
+}
+
+/// The diagnosis report: verdict, every step's candidates, the error ladder, and each run's
+/// figures before (baseline) and after (the selected model).
+pub fn diagnosis_report(
+    runs: &[Run],
+    d: &super::diagnose::Diagnosis,
+    json: &serde_json::Value,
+    dir: &Path,
+) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut page = Page::new("eeltrack diagnose");
+    page.heading("Verdict");
+    for v in &d.verdict {
+        page.para(v);
+    }
+    for (i, s) in d.steps.iter().enumerate() {
+        page.heading(&format!("Step {}: from [{}]", i + 1, s.from.join(", ")));
+        let rows: Vec<Vec<String>> = s
+            .candidates
+            .iter()
+            .map(|c| {
+                vec![
+                    c.effect.clone(),
+                    format!("{:.1}", c.delta_bic),
+                    format!("{:.1}", c.delta_bic_naive),
+                    c.cv_position_rmse_m
+                        .map(human_length)
+                        .unwrap_or_else(|| "—".into()),
+                    c.cv_improved
+                        .map(|n| format!("{n}/{}", runs.len()))
+                        .unwrap_or_else(|| "—".into()),
+                    c.excludes_off.to_string(),
+                    if c.decisive { "decisive" } else { "" }.into(),
+                ]
+            })
+            .collect();
+        page.table(
+            &[
+                "effect",
+                "ΔBIC (adjusted)",
+                "ΔBIC (naive)",
+                "CV position RMSE",
+                "held-out runs improved",
+                "interval excludes off",
+                "",
+            ],
+            &rows,
+        );
+        if !s.note.is_empty() {
+            page.warning(&s.note);
+        }
+    }
+    page.heading("Error ladder");
+    let names: Vec<String> = runs.iter().map(|r| r.name.clone()).collect();
+    let png = super::diagnose::ladder_figure(d, &names, dir)?;
+    page.image(&png, "position error against model version")?;
+    let last = d
+        .steps
+        .iter()
+        .rev()
+        .find_map(|s| s.effect.as_ref())
+        .and_then(|_| {
+            d.steps.iter().rev().find_map(|s| {
+                s.candidates
+                    .iter()
+                    .find(|c| Some(&c.effect) == s.effect.as_ref())
+            })
+        });
+    for (label, scored) in std::iter::once(("baseline", &d.baseline))
+        .chain(last.map(|c| ("selected model", &c.scored)))
+    {
+        let Some(f) = scored.fit.as_ref() else {
+            continue;
+        };
+        page.heading(&format!("Overlays: {label}"));
+        for (i, r) in runs.iter().enumerate() {
+            let c = compare_run(r, &f.models[i], &f.nuisance[i])?;
+            let figs = run_figures(&c);
+            let stem = format!("{}.{}", figs[0].0, label.replace(' ', "_"));
+            let png = write_figure(dir, &stem, &figs[0].1)?;
+            page.image(&png, &format!("{} ({label})", figs[0].1.title))?;
+        }
+    }
+    page.write(dir, json).map_err(|e| e.to_string())
 }

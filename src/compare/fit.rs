@@ -65,6 +65,8 @@ pub struct FitSetup<'a> {
     pub runs: &'a [Run],
     /// Each run's own model (its model file), before the shared parameters are set.
     pub models: Vec<Model>,
+    /// Start the nuisance parameters here (a previous fit's) instead of a grid search.
+    pub start: Option<Vec<Nuisance>>,
 }
 
 struct Problem<'a> {
@@ -336,11 +338,14 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
             d.set(m, *v);
         }
     }
-    let starts: Vec<Nuisance> = runs
-        .iter()
-        .zip(&models0)
-        .map(|(r, m)| initial_nuisance(m, r))
-        .collect();
+    let starts: Vec<Nuisance> = match &setup.start {
+        Some(s) if s.len() == runs.len() => s.clone(),
+        _ => runs
+            .iter()
+            .zip(&models0)
+            .map(|(r, m)| initial_nuisance(m, r))
+            .collect(),
+    };
     let mut z0 = Vec::with_capacity(k + 4 * runs.len());
     for (d, v) in setup.params.iter().zip(&setup.initial) {
         z0.push(to_z(d, *v));

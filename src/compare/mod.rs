@@ -1,6 +1,7 @@
 //! Model against measurement: runs, the fit, the metrics, the report.
 
 pub mod cmd;
+pub mod diagnose;
 pub mod fit;
 pub mod metrics;
 pub mod model;

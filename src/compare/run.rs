@@ -179,6 +179,22 @@ pub struct Run {
     pub video: Option<(PathBuf, PathBuf)>,
 }
 
+/// The direction of travel a gait swims in, for the tracker's head/tail choice: head first
+/// (forward, circular), tail first (backward), or no preference (the two-wave gaits, replays).
+pub fn expected_travel(gait_name: &str) -> crate::vision::track::Travel {
+    use crate::vision::track::Travel;
+    match gait_name {
+        "forward" | "circular" => Travel::HeadFirst,
+        "backward" => Travel::TailFirst,
+        _ => Travel::Unknown,
+    }
+}
+
+/// The gait name of a run description, if it can be read.
+pub fn gait_name_of(run_file: &Path) -> Option<String> {
+    RunFile::load(run_file).ok().map(|f| f.gait.name)
+}
+
 /// `pool_run.track.csv` → `pool_run`.
 pub fn run_stem(track: &Path) -> String {
     let name = track

@@ -112,6 +112,17 @@ fn failures_are_isolated_and_reruns_recompute_only_what_changed() {
             == 9
     );
     assert!(d.join("rep/report.html").exists());
+    // Two runs have run descriptions: the batch is diagnosed across them.
+    let diag = s
+        .diagnosis
+        .clone()
+        .expect("a diagnosis across the compared runs");
+    assert_eq!(diag.runs.len(), 2);
+    assert!(
+        !diag.verdict.is_empty() && out.join("diagnosis.json").exists(),
+        "{:?}",
+        diag.verdict
+    );
     // Nothing changed: nothing is recomputed.
     let t0 = mtime(&out.join("run0.track.csv"));
     let (code, _) = batch(&[d.to_str().unwrap(), "--out", out.to_str().unwrap()]);

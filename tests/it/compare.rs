@@ -80,7 +80,10 @@ pub fn make_run_with(
         output: track.clone(),
         overlay: None,
         edges: EdgeParams::default(),
-        track: TrackParams::default(),
+        track: TrackParams {
+            travel: eeltrack::compare::run::expected_travel(kind.name()),
+            ..TrackParams::default()
+        },
         fps: None,
     };
     process(&job, &|_| {}).unwrap();

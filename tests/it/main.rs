@@ -3,5 +3,6 @@
 mod batch;
 mod cli;
 mod compare;
+mod diagnose;
 mod physics;
 mod vision;

@@ -49,8 +49,8 @@ pub trait Effect: Send + Sync + std::fmt::Debug {
 }
 
 /// Joints that follow their commands at most at `rate` [rad/s], through a first-order lag of
-/// time constant `tau` [s] (0: a pure slew-rate limit, realised with a 5 ms lag so that the
-/// joint acceleration stays finite). The actual angles are state of the integrator.
+/// time constant 5 ms + `tau` [s] (`tau` = 0: a pure slew-rate limit; the 5 ms keep the joint
+/// acceleration finite and make `tau` enter smoothly). The actual angles are integrator state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ServoLimit {
     pub rate: f64,
@@ -60,7 +60,7 @@ pub struct ServoLimit {
 impl ServoLimit {
     /// Time constant actually used [s].
     pub fn time_constant(&self) -> f64 {
-        self.tau.max(0.005)
+        0.005 + self.tau.max(0.0)
     }
 }
 

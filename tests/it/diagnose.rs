@@ -1,0 +1,241 @@
+//! `diagnose` on data with a hidden effect (issue 5): truth model with the effect → rendered
+//! video → process → diagnose with the baseline that lacks it.
+
+use super::compare::make_run_with;
+use eeltrack::compare::diagnose::diagnose;
+use eeltrack::compare::model::Param;
+use eeltrack::compare::run::Run;
+use eeltrack::dynamics::gait::GaitKind;
+use eeltrack::dynamics::Body;
+use std::path::Path;
+
+pub fn dataset(dir: &Path, hidden: &[&str], secs: f64) -> Vec<Run> {
+    let body = Body::reel2();
+    let specs = [
+        ("f", GaitKind::Forward, [0.7, 0.7, 0.2]),
+        ("c", GaitKind::Circular, [1.5, 1.3, 0.0]),
+        ("b", GaitKind::Backward, [2.2, 1.2, 0.1]),
+    ];
+    specs
+        .iter()
+        .map(|(n, k, s)| {
+            let t = make_run_with(dir, n, &body, hidden, *k, *s, 0.0, secs);
+            Run::load(&t, None, None).unwrap()
+        })
+        .collect()
+}
+
+/// A hidden water current over three gaits: ranked first, decisively; its parameters
+/// recovered within 15 %; the cross-validated error falls at least 5× or to the noise floor;
+/// and then nothing more is declared.
+#[test]
+fn a_hidden_current_is_found_recovered_and_then_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let (vx, vy) = (0.008, -0.006);
+    let runs = dataset(dir.path(), &[&format!("current:V_x={vx},V_y={vy}")], 12.0);
+    let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
+    assert_eq!(d.selected, vec!["current".to_string()], "{:#?}", d.verdict);
+    let first = &d.steps[0];
+    let (best, second) = (&first.candidates[0], &first.candidates[1]);
+    assert_eq!(best.effect, "current");
+    assert!(best.decisive && best.delta_bic < -10.0);
+    assert!(
+        best.delta_bic - second.delta_bic < -10.0,
+        "margin: {} vs {} ({})",
+        best.delta_bic,
+        second.delta_bic,
+        second.effect
+    );
+    let v = |n: &str| first.params[n]["value"].as_f64().unwrap();
+    assert!(
+        (v("current.V_x") - vx).abs() <= 0.15 * vx.abs(),
+        "V_x {}",
+        v("current.V_x")
+    );
+    assert!(
+        (v("current.V_y") - vy).abs() <= 0.15 * vy.abs(),
+        "V_y {}",
+        v("current.V_y")
+    );
+    let cv_before = d.ladder[0].3.unwrap();
+    let cv_after = d.ladder[1].3.unwrap();
+    let floor = runs
+        .iter()
+        .map(eeltrack::compare::metrics::noise_floor)
+        .fold(0.0, f64::max);
+    assert!(
+        cv_after <= cv_before / 5.0 || cv_after <= 3.0 * floor,
+        "CV error {cv_before} → {cv_after} (floor {floor})"
+    );
+    // The verdict is in numbers, and the JSON has the interface keys.
+    assert!(
+        d.verdict[0].starts_with("current: current.V_x = "),
+        "{}",
+        d.verdict[0]
+    );
+    let j = eeltrack::compare::diagnose::to_json(&d);
+    assert!(j["steps"][0]["effect"] == "current" && j["steps"][0]["delta_bic"].is_number());
+    assert!(j["steps"][0]["params"]["current.V_x"]["ci95"].is_array());
+    assert!(j["steps"][0]["cv_position_rmse_m"].is_number());
+    assert_eq!(j["selected"][0], "current");
+}
+
+/// Data without a hidden effect: no effect is declared decisive.
+#[test]
+fn no_hidden_effect_no_false_alarm() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dataset(dir.path(), &[], 12.0);
+    let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
+    assert!(d.selected.is_empty(), "false alarm: {:#?}", d.verdict);
+    assert!(d.verdict[0].starts_with("no evidence of a missing effect among the candidates"));
+}
+
+/// The command line: the verdict, the JSON and the report with its error ladder.
+#[test]
+fn diagnose_command_writes_json_and_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let _ = dataset(d, &["current:V_x=0.01,V_y=0.0"], 8.0);
+    let tracks: Vec<String> = ["f", "c", "b"]
+        .iter()
+        .map(|n| d.join(format!("{n}.track.csv")).display().to_string())
+        .collect();
+    let out = assert_cmd::Command::cargo_bin("eeltrack")
+        .unwrap()
+        .args([
+            "diagnose",
+            &tracks[0],
+            &tracks[1],
+            &tracks[2],
+            "--max-steps",
+            "1",
+        ])
+        .args([
+            "--json",
+            d.join("d.json").to_str().unwrap(),
+            "--report",
+            d.join("rep").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("current: current.V_x = "), "{stdout}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("d.json")).unwrap()).unwrap();
+    assert_eq!(j["selected"][0], "current");
+    assert!(d.join("rep/error_ladder.png").exists() && d.join("rep/error_ladder.svg").exists());
+    assert!(std::fs::read_to_string(d.join("rep/report.html"))
+        .unwrap()
+        .contains("Error ladder"));
+}
+
+fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dataset(dir.path(), &[hidden], 12.0);
+    let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 1).unwrap();
+    let effect = hidden.split(':').next().unwrap();
+    let first = &d.steps[0];
+    assert_eq!(
+        d.selected,
+        vec![effect.to_string()],
+        "{hidden}: {:#?}",
+        d.verdict
+    );
+    assert!(
+        first.candidates[0].delta_bic - first.candidates[1].delta_bic < -10.0,
+        "{hidden}: no decisive margin"
+    );
+    for (name, t) in truth {
+        let p = &first.params[*name];
+        let v = p["value"].as_f64().unwrap();
+        if must.contains(name) {
+            assert!(
+                (v - t).abs() <= 0.15 * t.abs(),
+                "{hidden}: {name} = {v} vs {t}"
+            );
+        } else {
+            // Weakly identified: its 95 % interval must still cover the truth.
+            let ci = p["ci95"].as_array().unwrap();
+            let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+            assert!(
+                lo <= *t && *t <= hi,
+                "{hidden}: {name} = {v}, interval [{lo}, {hi}] misses {t}"
+            );
+        }
+    }
+    let (before, after) = (d.ladder[0].3.unwrap(), d.ladder[1].3.unwrap());
+    let floor = runs
+        .iter()
+        .map(eeltrack::compare::metrics::noise_floor)
+        .fold(0.0, f64::max);
+    assert!(
+        after <= before / 5.0 || after <= 3.0 * floor,
+        "{hidden}: CV error {before} → {after} (floor {floor})"
+    );
+}
+
+#[test]
+fn a_hidden_asymmetric_body_is_found() {
+    found(
+        "asymmetric:length_factor=1.5,head_mass_factor=1.5,head_drag_factor=1.5",
+        &[
+            ("asymmetric.length_factor", 1.5),
+            ("asymmetric.head_mass_factor", 1.5),
+            ("asymmetric.head_drag_factor", 1.5),
+        ],
+        &[
+            "asymmetric.length_factor",
+            "asymmetric.head_mass_factor",
+            "asymmetric.head_drag_factor",
+        ],
+    );
+}
+
+/// C_M (the ellipse's own added inertia) hardly changes a 5-link swim: its interval is wide
+/// and is only required to cover the truth; C_A is recovered within 15 %.
+#[test]
+fn hidden_added_mass_is_found() {
+    found(
+        "added_mass:C_A=1,C_M=1",
+        &[("added_mass.C_A", 1.0), ("added_mass.C_M", 1.0)],
+        &["added_mass.C_A"],
+    );
+}
+
+#[test]
+fn a_hidden_servo_slew_limit_is_found() {
+    found(
+        "servo_limit:rate=0.7854,tau=0",
+        &[("servo_limit.rate", std::f64::consts::FRAC_PI_4)],
+        &["servo_limit.rate"],
+    );
+}
+
+/// Two hidden effects at once: stepwise diagnosis finds both.
+#[test]
+fn two_hidden_effects_are_both_found_stepwise() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dataset(
+        dir.path(),
+        &[
+            "current:V_x=0.008,V_y=-0.006",
+            "asymmetric:length_factor=1.5,head_mass_factor=1.5,head_drag_factor=1.5",
+        ],
+        12.0,
+    );
+    let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 3).unwrap();
+    let mut got = d.selected.clone();
+    got.sort();
+    assert_eq!(
+        got,
+        vec!["asymmetric".to_string(), "current".to_string()],
+        "{:#?}",
+        d.verdict
+    );
+    assert!(d.ladder.len() == 3 && d.ladder[2].2 < d.ladder[1].2 && d.ladder[1].2 < d.ladder[0].2);
+}
