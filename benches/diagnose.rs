@@ -1,0 +1,84 @@
+//! Diagnose benchmark (issue 5), a bench command (one run is minutes, too long for criterion's
+//! repeated sampling): RUNS synthetic runs (default 10) of DURATION s (default 20) over the
+//! three gaits, with a hidden current, and `diagnose` over every candidate of the library.
+//! Prints the wall time of the diagnosis alone. `cargo bench --bench diagnose`.
+
+use eeltrack::compare::diagnose::diagnose;
+use eeltrack::compare::model::Param;
+use eeltrack::compare::run::Run;
+use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
+use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
+use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
+use eeltrack::process::{process, ProcessJob};
+use eeltrack::render::{frames_from_simulation, render, Scene};
+use eeltrack::vision::track::TrackParams;
+
+fn main() {
+    let n: usize = std::env::var("RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10);
+    let secs: f64 = std::env::var("DURATION")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20.0);
+    let dir = tempfile::tempdir().unwrap();
+    let (body, fx) = build(
+        &Body::reel2(),
+        &[EffectInstance::parse("current:V_x=0.008,V_y=-0.006").unwrap()],
+    );
+    let gaits = [
+        (GaitKind::Forward, [0.5, 0.6, 0.2]),
+        (GaitKind::Circular, [1.5, 1.3, 0.0]),
+        (GaitKind::Backward, [2.4, 1.2, 0.1]),
+    ];
+    let mut runs = Vec::new();
+    for i in 0..n {
+        let (kind, start) = gaits[i % 3];
+        let gait = Gait::Wave(Wave::named(kind, kind.paper_params(), 4));
+        let scene = Scene {
+            seed: i as u64 + 1,
+            ..Scene::default()
+        };
+        let cfg = SimConfig {
+            duration: secs,
+            rate: scene.fps,
+            start: Start::Observed(start),
+            ..Default::default()
+        };
+        let sim = simulate(&body, &fx, &gait, &cfg).unwrap();
+        let p = |ext: &str| dir.path().join(format!("r{i}.{ext}"));
+        render(
+            &scene,
+            &body,
+            &frames_from_simulation(&body, &sim),
+            &p("avi"),
+            &p("truth.csv"),
+            &p("calib.toml"),
+        )
+        .unwrap();
+        let job = ProcessJob {
+            input: p("avi"),
+            calib: p("calib.toml"),
+            output: p("track.csv"),
+            overlay: None,
+            edges: Default::default(),
+            track: TrackParams {
+                travel: eeltrack::compare::run::expected_travel(kind.name()),
+                ..Default::default()
+            },
+            fps: None,
+        };
+        process(&job, &|_| {}).unwrap();
+        std::fs::write(
+            p("run.toml"),
+            format!("[gait]\nname = \"{}\"\nduration = {secs}\n", kind.name()),
+        )
+        .unwrap();
+        runs.push(Run::load(&p("track.csv"), None, None).unwrap());
+    }
+    let t = std::time::Instant::now();
+    let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
+    let wall = t.elapsed().as_secs_f64();
+    println!("diagnose: {n} runs of {secs} s, every candidate: {wall:.1} s (target ≤ 10 s); selected {:?}", d.selected);
+}
