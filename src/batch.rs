@@ -581,22 +581,13 @@ pub fn report(dir: &Path, s: &Summary) -> Result<(), String> {
     }) {
         page.warning(&format!("{}: the model misses this run by more than {FAILURE_FACTOR}× its noise floor", e.video.display()));
     }
-    let palette = [
-        (20, 60, 200),
-        (210, 60, 20),
-        (30, 150, 60),
-        (150, 40, 160),
-        (200, 150, 20),
-        (20, 160, 170),
-    ];
     let mut series = Vec::new();
     for (i, e) in s.videos.iter().filter(|e| e.status == "ok").enumerate() {
         if let Ok(t) = crate::compare::run::MeasuredTrack::read(&e.track_csv) {
-            let (r, g, b) = palette[i % palette.len()];
             series.push(Series {
                 label: stem(&e.video),
                 points: t.fixes.iter().map(|f| (f.pose[0], f.pose[1])).collect(),
-                color: plotters::style::RGBColor(r, g, b),
+                color: crate::plot::colour(i),
                 dashed: false,
             });
         }

@@ -263,16 +263,7 @@ fn run_batch(a: BatchArgs) -> Result<()> {
         if let Some(r) = &a.report {
             eeltrack::batch::report(r, &s).map_err(anyhow::Error::msg)?;
         }
-        println!("{}", out.join("summary.json").display());
-        if s.failed > 0 {
-            bail!(
-                "{} of {} videos failed (see {})",
-                s.failed,
-                s.videos.len(),
-                out.join("summary.csv").display()
-            );
-        }
-        return Ok(());
+        return finish_batch(&s, &out);
     }
     let input = a.input.clone().context("give a folder or a manifest")?;
     if !input.exists() {
@@ -334,6 +325,11 @@ fn run_batch(a: BatchArgs) -> Result<()> {
         s.recomputed,
         out.join("summary.csv").display()
     );
+    finish_batch(&s, &out)
+}
+
+/// Print where the summary is; fail when any video failed.
+fn finish_batch(s: &eeltrack::batch::Summary, out: &Path) -> Result<()> {
     println!("{}", out.join("summary.json").display());
     if s.failed > 0 {
         bail!(

@@ -15,6 +15,21 @@ fn register_font() {
     });
 }
 
+/// Distinct line colours for plots with one series per run.
+pub const PALETTE: [RGBColor; 6] = [
+    RGBColor(20, 60, 200),
+    RGBColor(210, 60, 20),
+    RGBColor(30, 150, 60),
+    RGBColor(150, 40, 160),
+    RGBColor(200, 150, 20),
+    RGBColor(20, 160, 170),
+];
+
+/// The i-th colour of [`PALETTE`], cycling.
+pub fn colour(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
+}
+
 /// One line of a plot.
 pub struct Series {
     pub label: String,

@@ -450,6 +450,17 @@ pub fn diagnose(
             human_length(baseline.total_rmse()),
             baseline.cv_rmse().map(human_length).unwrap_or_default()
         ));
+        if let Some(f) = baseline.fit.as_ref() {
+            for (i, r) in runs.iter().enumerate() {
+                if let Ok(c) = compare_run(r, &f.models[i], &f.nuisance[i]) {
+                    verdict.push(format!(
+                        "{}: residual shape {}",
+                        r.name,
+                        residual_shape(&c.residuals)
+                    ));
+                }
+            }
+        }
     }
     Ok(Diagnosis {
         baseline,
@@ -469,17 +480,8 @@ pub fn ladder_figure(
 ) -> Result<std::path::PathBuf, String> {
     use crate::plot::{Figure, Series};
     use plotters::style::RGBColor;
-    let palette = [
-        (20, 60, 200),
-        (210, 60, 20),
-        (30, 150, 60),
-        (150, 40, 160),
-        (200, 150, 20),
-        (20, 160, 170),
-    ];
     let mut series = Vec::new();
     for (i, name) in run_names.iter().enumerate() {
-        let (r, g, b) = palette[i % palette.len()];
         series.push(Series {
             label: name.clone(),
             points: d
@@ -488,7 +490,7 @@ pub fn ladder_figure(
                 .enumerate()
                 .map(|(v, l)| (v as f64, 1000.0 * l.1[i]))
                 .collect(),
-            color: RGBColor(r, g, b),
+            color: crate::plot::colour(i),
             dashed: true,
         });
     }
@@ -542,4 +544,39 @@ pub fn to_json(d: &Diagnosis) -> serde_json::Value {
         "verdict": d.verdict,
         "ladder": ladder,
     })
+}
+
+/// The residual's shape in numbers: mean and linear drift of the along- and cross-track
+/// residuals, and the share of their variance that a drift explains.
+pub fn residual_shape(res: &[super::metrics::Residual]) -> String {
+    let n = res.len().max(1) as f64;
+    let fit = |f: &dyn Fn(&super::metrics::Residual) -> f64| {
+        let tm = res.iter().map(|r| r.t).sum::<f64>() / n;
+        let ym = res.iter().map(f).sum::<f64>() / n;
+        let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+        for r in res {
+            let (dt, dy) = (r.t - tm, f(r) - ym);
+            sxy += dt * dy;
+            sxx += dt * dt;
+            syy += dy * dy;
+        }
+        let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        let r2 = if syy > 0.0 {
+            slope * slope * sxx / syy
+        } else {
+            0.0
+        };
+        (ym, slope, r2)
+    };
+    let (am, ad, ar) = fit(&|r| r.along_m);
+    let (cm, cd, cr) = fit(&|r| r.cross_m);
+    format!(
+        "along-track mean {:+.2} mm, drift {:+.3} mm/s ({:.0} % of its variance); cross-track mean {:+.2} mm, drift {:+.3} mm/s ({:.0} %)",
+        am * 1e3,
+        ad * 1e3,
+        ar * 100.0,
+        cm * 1e3,
+        cd * 1e3,
+        cr * 100.0
+    )
 }

@@ -242,6 +242,7 @@ fn the_html_report_opens_in_a_browser_with_its_figures() {
         6.0,
     );
     let report = dir.path().join("report");
+    let ghost = dir.path().join("ghost.avi");
     Command::cargo_bin("eeltrack")
         .unwrap()
         .args([
@@ -249,9 +250,19 @@ fn the_html_report_opens_in_a_browser_with_its_figures() {
             t.to_str().unwrap(),
             "--report",
             report.to_str().unwrap(),
+            "--overlay",
+            ghost.to_str().unwrap(),
         ])
         .assert()
         .success();
+    // The ghost overlay has every frame of the run's video.
+    let video = eeltrack::vision::pipeline::probe(&dir.path().join("rep.avi")).unwrap();
+    assert_eq!(
+        eeltrack::vision::pipeline::probe(&ghost)
+            .unwrap()
+            .frame_count,
+        video.frame_count
+    );
     let html = report.join("report.html");
     assert!(report.join("report.md").exists() && report.join("report.json").exists());
     assert!(report.join("rep.path.svg").exists());

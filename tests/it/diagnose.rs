@@ -88,6 +88,16 @@ fn no_hidden_effect_no_false_alarm() {
     let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
     assert!(d.selected.is_empty(), "false alarm: {:#?}", d.verdict);
     assert!(d.verdict[0].starts_with("no evidence of a missing effect among the candidates"));
+    // …and the residual's shape, per run.
+    assert!(
+        d.verdict
+            .iter()
+            .filter(|v| v.contains("residual shape along-track mean"))
+            .count()
+            == runs.len(),
+        "{:#?}",
+        d.verdict
+    );
 }
 
 /// The command line: the verdict, the JSON and the report with its error ladder.
