@@ -31,23 +31,6 @@ impl Moments {
             (l1 / l2).sqrt()
         }
     }
-    /// Third central moment along the axis at `angle`: positive when the region's mass is
-    /// skewed towards −axis (a long thin tail towards +axis gives negative values).
-    pub fn skew_along(&self, poly: &[Vector2<f64>], angle: f64) -> f64 {
-        let e = Vector2::new(angle.cos(), angle.sin());
-        // ∫ s³ over the polygon by fan triangulation with 3-point-exact cubature would need
-        // more code; sample the boundary instead: sufficient for a sign.
-        let mut s3 = 0.0;
-        let n = poly.len();
-        for i in 0..n {
-            let a = poly[i] - self.centroid;
-            let b = poly[(i + 1) % n] - self.centroid;
-            let len = (b - a).norm();
-            let s = 0.5 * (a + b).dot(&e);
-            s3 += s * s * s * len;
-        }
-        s3
-    }
 }
 
 /// Exact moments of a simple polygon (Green's theorem). Returns `None` for a degenerate one.
@@ -84,7 +67,7 @@ pub fn polygon_moments(poly: &[Vector2<f64>]) -> Option<Moments> {
     })
 }
 
-/// The value of `angle` + kπ (k integer, or 2kπ when `full_turns_only`) closest to `reference`.
+/// The value of `angle` + k·`period` (k integer) closest to `reference`.
 pub fn unwrap_near(angle: f64, reference: f64, period: f64) -> f64 {
     angle + period * ((reference - angle) / period).round()
 }

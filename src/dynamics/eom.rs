@@ -97,10 +97,6 @@ impl<'a> Dynamics<'a> {
         })
     }
 
-    pub fn fluid_env(&self) -> FluidEnv {
-        self.env
-    }
-
     /// Update link states and wrenches for time t and g, ġ.
     pub fn evaluate(&mut self, t: f64, g: [f64; 3], dg: [f64; 3]) {
         self.gait.eval(t, &mut self.shape);
@@ -243,13 +239,8 @@ impl<'a> Dynamics<'a> {
     }
 
     /// ġ that gives the whole system (body plus added fluid mass) zero linear and angular
-    /// momentum for the current shape rate: the body "at rest" while its shape moves.
-    pub fn zero_momentum_rate(&mut self, t: f64, g: [f64; 3]) -> Option<[f64; 3]> {
-        self.evaluate(t, g, [0.0; 3]);
-        self.zero_momentum_rate_here()
-    }
-
-    /// As [`Self::zero_momentum_rate`] for the link states already evaluated with ġ = 0.
+    /// momentum for the shape rate of the link states already evaluated with ġ = 0: the body
+    /// "at rest" while its shape moves.
     fn zero_momentum_rate_here(&self) -> Option<[f64; 3]> {
         let mut a = Matrix3::zeros();
         let mut p = Vector3::zeros();

@@ -217,17 +217,6 @@ impl Gait {
             _ => self.duration(),
         }
     }
-    /// A short description for provenance.
-    pub fn describe(&self) -> String {
-        match self {
-            Gait::Wave(w) => format!(
-                "wave A={:?} B={:?} amplitude={} omega={} phase={} offset={} duration={} time_offset={}",
-                w.a, w.b, w.params.amplitude, w.params.omega, w.params.phase, w.params.offset,
-                w.params.duration, w.params.time_offset
-            ),
-            Gait::Replay(r) => format!("replay of {}", r.source.display()),
-        }
-    }
 }
 
 /// Commanded joint angles replayed through natural cubic splines (C², so φ̈ is continuous).

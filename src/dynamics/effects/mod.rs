@@ -112,7 +112,4 @@ impl EffectSet {
             e.add_wrenches(body, env, links, out);
         }
     }
-    pub fn names(&self) -> Vec<String> {
-        self.effects.iter().map(|e| e.name().to_string()).collect()
-    }
 }
