@@ -11,13 +11,22 @@
 //! autocorrelation time of the residuals (Geyer's initial monotone sequence; tracking errors
 //! are not white), and the 95 % interval is ±1.96 σ.
 
-use super::model::{predict, Model, Nuisance, Param};
+use super::model::{predict_planned, Model, Nuisance, Param};
 use super::run::Run;
+use crate::dynamics::{Plan, StepPlan};
 use crate::geometry::unwrap_near;
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra::{storage::Owned, DMatrix, DVector, Dyn};
 use rayon::prelude::*;
 use std::f64::consts::PI;
+
+/// Relative tolerance of the optimiser on the cost and on the parameters for `fit`: a
+/// relative change of 1e-8 in the RSS leaves the estimates within ~0.01 standard errors.
+pub const FIT_TOL: f64 = 1e-8;
+
+/// The same for model selection: a relative change of 1e-6 in the RSS moves a BIC by
+/// n_eff·1e-6 (≈ 0.01 for 10 000 residuals) and the estimates by ~0.1 standard errors.
+pub const SELECT_TOL: f64 = 1e-6;
 
 /// Heading weight [m/rad].
 pub const HEADING_WEIGHT: f64 = 0.1;
@@ -31,9 +40,19 @@ pub enum Loss {
 
 /// Residuals of one run, [Δx, Δy, L_θ Δθ] per ok frame.
 pub fn run_residuals(model: &Model, run: &Run, n: &Nuisance) -> Option<Vec<f64>> {
+    run_residuals_planned(model, run, n, Plan::Adaptive)
+}
+
+/// [`run_residuals`], recording or replaying the integrator's steps.
+pub fn run_residuals_planned(
+    model: &Model,
+    run: &Run,
+    n: &Nuisance,
+    plan: Plan,
+) -> Option<Vec<f64>> {
     let fixes: Vec<_> = run.track.ok().copied().collect();
     let times: Vec<f64> = fixes.iter().map(|f| f.t).collect();
-    let pred = predict(model, &run.gait, n, &times).ok()?;
+    let pred = predict_planned(model, &run.gait, n, &times, plan).ok()?;
     let mut r = Vec::with_capacity(3 * fixes.len());
     for (f, p) in fixes.iter().zip(&pred) {
         r.push(f.pose[0] - p[0]);
@@ -67,13 +86,25 @@ pub struct FitSetup<'a> {
     pub models: Vec<Model>,
     /// Start the nuisance parameters here (a previous fit's) instead of a grid search.
     pub start: Option<Vec<Nuisance>>,
+    /// Relative tolerance of the optimiser on the cost and the parameters ([`FIT_TOL`]).
+    pub tol: f64,
+    /// At most this many residual evaluations (the optimiser stops early with a warning).
+    pub max_evaluations: usize,
+    /// Compute the Jacobian at the optimum, hence the uncertainties (false: estimates only,
+    /// e.g. for cross-validation folds).
+    pub uncertainties: bool,
 }
+
+/// Evaluation budget of `fit`.
+pub const FIT_EVALUATIONS: usize = 3000;
 
 struct Problem<'a> {
     setup: &'a FitSetup<'a>,
     z: DVector<f64>,
     /// Residual blocks per run, at `z`.
     blocks: Vec<Option<Vec<f64>>>,
+    /// The integrator's steps of each run at `z`, which the Jacobian's columns replay.
+    plans: Vec<StepPlan>,
 }
 
 /// Search transform of a parameter: log-scaled for positive ranges, linear otherwise.
@@ -123,18 +154,33 @@ impl<'a> Problem<'a> {
         }
         m
     }
+    /// Residuals of run `r` at `z`, taking the steps of the current plan of that run.
     fn block(&self, z: &DVector<f64>, r: usize) -> Option<Vec<f64>> {
         let x = self.phys(z);
-        run_residuals(
+        run_residuals_planned(
             &self.model(&x, r),
             &self.setup.runs[r],
             &self.nuisance(z, r),
+            match self.plans.get(r) {
+                Some(p) => Plan::Replay(p),
+                None => Plan::Adaptive,
+            },
         )
     }
-    fn all_blocks(&self, z: &DVector<f64>) -> Vec<Option<Vec<f64>>> {
+    fn all_blocks(&self, z: &DVector<f64>) -> Vec<(Option<Vec<f64>>, StepPlan)> {
+        let x = self.phys(z);
         (0..self.setup.runs.len())
             .into_par_iter()
-            .map(|r| self.block(z, r))
+            .map(|r| {
+                let mut plan = StepPlan::default();
+                let b = run_residuals_planned(
+                    &self.model(&x, r),
+                    &self.setup.runs[r],
+                    &self.nuisance(z, r),
+                    Plan::Record(&mut plan),
+                );
+                (b, plan)
+            })
             .collect()
     }
     fn sizes(&self) -> Vec<usize> {
@@ -160,7 +206,9 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
 
     fn set_params(&mut self, z: &DVector<f64>) {
         self.z.copy_from(z);
-        self.blocks = self.all_blocks(z);
+        let (blocks, plans) = self.all_blocks(z).into_iter().unzip();
+        self.blocks = blocks;
+        self.plans = plans;
     }
     fn params(&self) -> DVector<f64> {
         self.z.clone()
@@ -246,6 +294,11 @@ pub struct FitResult {
     /// Effective sample size after the autocorrelation correction.
     pub n_eff: f64,
     pub iterations: usize,
+    /// ∂residual/∂parameter at the optimum (n × (k + 4 runs)): physical parameters in their
+    /// units, then each run's time offset and initial pose. None when a column failed.
+    pub jacobian: Option<DMatrix<f64>>,
+    /// The raw residuals at the optimum, runs concatenated (as in `jacobian`'s rows).
+    pub residuals: Vec<f64>,
 }
 
 /// Integrated autocorrelation time τ = 1 + 2 Σ_k ρ_k of the residual series, pooled over runs
@@ -363,14 +416,16 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
         setup,
         z: z0.clone(),
         blocks: vec![],
+        plans: vec![],
     };
     problem.set_params(&z0);
     if problem.blocks.iter().any(|b| b.is_none()) {
         return Err("the simulation fails at the initial parameters".into());
     }
     let (problem, report) = LevenbergMarquardt::new()
-        .with_patience(60)
-        .with_tol(1e-10)
+        .with_patience(setup.max_evaluations.div_ceil(z0.len() + 1).max(1))
+        .with_ftol(setup.tol)
+        .with_xtol(setup.tol)
         .minimize(problem);
     let z = problem.z.clone();
     let mut warnings = Vec::new();
@@ -391,42 +446,61 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
     let rss: f64 = blocks.iter().flatten().map(|v| v * v).sum();
     let tau = autocorrelation_time(&blocks);
     let n_eff = (n as f64 / tau).clamp((k + 4 * runs.len() + 1) as f64, n as f64);
-    // Jacobian in physical coordinates for the uncertainties.
+    // Jacobian at the optimum, physical parameters in their own units (not the search
+    // transform's), nuisance parameters as they are: the uncertainties, and what a score test
+    // of a further parameter projects against.
+    let p = z.len();
+    let k_jac = if setup.uncertainties { k } else { 0 };
+    let cols: Vec<Option<Vec<f64>>> = (0..k_jac)
+        .into_par_iter()
+        .map(|j| {
+            let h = 1e-4 * x[j].abs().max(1e-12);
+            let mut xp = x.clone();
+            xp[j] += h;
+            let mut col = Vec::with_capacity(n);
+            for (r, run) in runs.iter().enumerate() {
+                let b = run_residuals_planned(
+                    &problem.model(&xp, r),
+                    run,
+                    &problem.nuisance(&z, r),
+                    Plan::Replay(&problem.plans[r]),
+                )?;
+                col.extend(b.iter().zip(&blocks[r]).map(|(v, v0)| (v - v0) / h));
+            }
+            Some(col)
+        })
+        .collect();
+    let mut jac = DMatrix::zeros(n, if setup.uncertainties { p } else { 0 });
+    let mut ok = setup.uncertainties;
+    for (j, c) in cols.into_iter().enumerate() {
+        match c {
+            Some(c) => jac.set_column(j, &DVector::from_vec(c)),
+            None => ok = false,
+        }
+    }
+    if !setup.uncertainties {
+    } else if let Some(jz) = problem.jacobian() {
+        // Raw (non-robust) columns are close enough for the nuisance block.
+        for j in k..p {
+            jac.set_column(j, &jz.column(j));
+        }
+    } else {
+        ok = false;
+    }
     let mut estimates = Vec::new();
     let mut correlation = None;
-    if k > 0 {
-        let cols: Vec<Option<Vec<f64>>> = (0..k)
-            .into_par_iter()
-            .map(|j| {
-                let h = 1e-4 * x[j].abs().max(1e-12);
-                let mut xp = x.clone();
-                xp[j] += h;
-                let mut col = Vec::with_capacity(n);
-                for (r, run) in runs.iter().enumerate() {
-                    let b = run_residuals(&problem.model(&xp, r), run, &problem.nuisance(&z, r))?;
-                    col.extend(b.iter().zip(&blocks[r]).map(|(v, v0)| (v - v0) / h));
-                }
-                Some(col)
-            })
-            .collect();
-        // Nuisance columns too, so that the physical uncertainties account for them.
-        let p = z.len();
-        let mut jac = DMatrix::zeros(n, p);
-        let mut ok = true;
-        for (j, c) in cols.into_iter().enumerate() {
-            match c {
-                Some(c) => jac.set_column(j, &DVector::from_vec(c)),
-                None => ok = false,
-            }
+    if k > 0 && !setup.uncertainties {
+        for (j, d) in setup.params.iter().enumerate() {
+            estimates.push(Estimate {
+                name: d.name(),
+                unit: d.unit().into(),
+                value: x[j],
+                stderr: None,
+                ci95: None,
+                at_bound: false,
+            });
         }
-        if let Some(jz) = problem.jacobian() {
-            // Raw (non-robust) columns are close enough for the nuisance block.
-            for j in k..p {
-                jac.set_column(j, &jz.column(j));
-            }
-        } else {
-            ok = false;
-        }
+    } else if k > 0 {
         let dof = (n as f64 - p as f64).max(1.0);
         let s2 = rss / dof;
         let jtj = jac.transpose() * &jac;
@@ -525,5 +599,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
         n,
         n_eff,
         iterations: report.number_of_evaluations,
+        jacobian: ok.then_some(jac),
+        residuals: blocks.concat(),
     })
 }

@@ -6,7 +6,7 @@ use crate::dynamics::body::Body;
 use crate::dynamics::effects::catalog::{self, EffectDef, EffectInstance};
 use crate::dynamics::effects::EffectSet;
 use crate::dynamics::gait::Gait;
-use crate::dynamics::{simulate_at, DynError, Method, Start};
+use crate::dynamics::{simulate_planned, DynError, Method, Plan, Start};
 
 /// A model: the body (the paper's, or a model file's) and the effects added to it.
 #[derive(Debug, Clone)]
@@ -160,8 +160,20 @@ pub struct Nuisance {
     pub initial_pose: [f64; 3],
 }
 
-/// Integrator settings for fitting (tight enough for finite-difference Jacobians).
+/// Integrator settings for fitting. Finite-difference Jacobians replay the base run's steps
+/// (see `StepPlan`), so they stay smooth at a tolerance that keeps the integration error
+/// (a few µm over 20 s) far below any tracker's noise.
 pub const FIT_METHOD: Method = Method::Dopri5 {
+    rtol: 1e-7,
+    atol: 1e-9,
+    max_step: 0.1,
+};
+
+/// Integrator settings for a model with a servo limit: its 5 ms lag makes the system stiff,
+/// and steps taken at the edge of DOPRI5's stability region amplify a perturbation when they
+/// are replayed, so these runs are adaptive at a tolerance tight enough for finite
+/// differences instead.
+pub const SERVO_FIT_METHOD: Method = Method::Dopri5 {
     rtol: 1e-9,
     atol: 1e-11,
     max_step: 0.1,
@@ -174,15 +186,31 @@ pub fn predict(
     nuisance: &Nuisance,
     times: &[f64],
 ) -> Result<Vec<[f64; 3]>, DynError> {
+    predict_planned(model, gait, nuisance, times, Plan::Adaptive)
+}
+
+/// [`predict`], recording or replaying the integrator's steps.
+pub fn predict_planned(
+    model: &Model,
+    gait: &Gait,
+    nuisance: &Nuisance,
+    times: &[f64],
+    plan: Plan,
+) -> Result<Vec<[f64; 3]>, DynError> {
     let shifted = gait.shifted(nuisance.time_offset_s);
     let (body, effects) = model.build();
-    let res = simulate_at(
+    let (method, plan) = match effects.servo {
+        Some(_) => (SERVO_FIT_METHOD, Plan::Adaptive),
+        None => (FIT_METHOD, plan),
+    };
+    let res = simulate_planned(
         &body,
         &effects,
         &shifted,
-        FIT_METHOD,
+        method,
         Start::Observed(nuisance.initial_pose),
         times,
+        plan,
     )?;
     Ok(res.samples.iter().map(|s| s.obs).collect())
 }

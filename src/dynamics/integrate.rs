@@ -38,6 +38,29 @@ pub struct Stats {
     pub rhs_evals: usize,
 }
 
+/// The accepted step sizes of an adaptive integration, to take again without error control.
+///
+/// Finite differences of a simulation with respect to a parameter are smooth only when the
+/// perturbed run takes the same steps as the base run (an adaptive controller that picks other
+/// steps adds noise of the order of its tolerance, divided by the perturbation): the base run
+/// records its steps, the perturbed runs replay them ("internal numerical differentiation",
+/// Bock 1981).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepPlan {
+    pub steps: Vec<f64>,
+}
+
+/// What an integration does with a [`StepPlan`].
+#[derive(Debug)]
+pub enum Plan<'a> {
+    /// Adaptive steps, not kept.
+    Adaptive,
+    /// Adaptive steps, recorded here.
+    Record(&'a mut StepPlan),
+    /// Exactly these steps (DOPRI5 only; ignored by RK4).
+    Replay(&'a StepPlan),
+}
+
 /// Integrate from (t0, y0) and call `sample(t, y)` at every time of `times` (ascending, ≥ t0).
 pub fn integrate<S: System>(
     sys: &mut S,
@@ -45,6 +68,19 @@ pub fn integrate<S: System>(
     y0: &[f64],
     times: &[f64],
     method: Method,
+    sample: impl FnMut(f64, &[f64]),
+) -> Result<Stats, DynError> {
+    integrate_planned(sys, t0, y0, times, method, Plan::Adaptive, sample)
+}
+
+/// [`integrate`], recording or replaying the adaptive steps.
+pub fn integrate_planned<S: System>(
+    sys: &mut S,
+    t0: f64,
+    y0: &[f64],
+    times: &[f64],
+    method: Method,
+    plan: Plan,
     mut sample: impl FnMut(f64, &[f64]),
 ) -> Result<Stats, DynError> {
     match method {
@@ -53,7 +89,7 @@ pub fn integrate<S: System>(
             rtol,
             atol,
             max_step,
-        } => dopri5(sys, t0, y0, times, rtol, atol, max_step, &mut sample),
+        } => dopri5(sys, t0, y0, times, rtol, atol, max_step, plan, &mut sample),
     }
 }
 
@@ -158,10 +194,18 @@ fn dopri5<S: System>(
     rtol: f64,
     atol: f64,
     max_step: f64,
+    mut plan: Plan,
     sample: &mut impl FnMut(f64, &[f64]),
 ) -> Result<Stats, DynError> {
     let n = sys.dim();
     let mut stats = Stats::default();
+    let mut replay = match &plan {
+        Plan::Replay(p) => Some(p.steps.iter()),
+        _ => None,
+    };
+    if let Plan::Record(p) = &mut plan {
+        p.steps.clear();
+    }
     let t_end = match times.last() {
         Some(&t) => t,
         None => return Ok(stats),
@@ -197,6 +241,13 @@ fn dopri5<S: System>(
     h = h.min(max_step).min(t_end - t).max(1e-10);
     let mut reject_run = 0;
     while t < t_end && next < times.len() {
+        if let Some(it) = replay.as_mut() {
+            match it.next() {
+                Some(&hp) => h = hp,
+                // The plan ran out (it came from a shorter run): adaptive from here.
+                None => replay = None,
+            }
+        }
         if t + h > t_end {
             h = t_end - t;
         }
@@ -246,7 +297,10 @@ fn dopri5<S: System>(
             let sc = atol + rtol * y[i].abs().max(y1[i].abs());
             e2 += (err[i] / sc).powi(2);
         }
-        let e = (e2 / n as f64).sqrt();
+        let mut e = (e2 / n as f64).sqrt();
+        if replay.is_some() && e.is_finite() {
+            e = 0.0_f64.max(e.min(1.0)); // the plan's step is taken whatever the estimate
+        }
         if !e.is_finite() {
             h *= 0.25;
             reject_run += 1;
@@ -276,6 +330,9 @@ fn dopri5<S: System>(
                         + D5 * k[4][i]
                         + D6 * k[5][i]
                         + D7 * k[6][i]);
+            }
+            if let Plan::Record(p) = &mut plan {
+                p.steps.push(h);
             }
             let t_new = t + h;
             while next < times.len() && times[next] <= t_new + 1e-12 * t_new.abs().max(1.0) {

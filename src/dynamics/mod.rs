@@ -20,5 +20,5 @@ pub use body::{Body, DragMode};
 pub use effects::EffectSet;
 pub use error::DynError;
 pub use gait::{Gait, GaitKind, Wave, WaveParams};
-pub use integrate::Method;
-pub use simulate::{simulate, simulate_at, SimConfig, SimResult, Start};
+pub use integrate::{Method, Plan, StepPlan};
+pub use simulate::{simulate, simulate_at, simulate_planned, SimConfig, SimResult, Start};

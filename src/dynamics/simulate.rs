@@ -6,7 +6,7 @@ use super::effects::EffectSet;
 use super::eom::Dynamics;
 use super::error::DynError;
 use super::gait::Gait;
-use super::integrate::{integrate, Method, Stats, System};
+use super::integrate::{integrate_planned, Method, Plan, Stats, System};
 
 use super::observe::observe;
 
@@ -152,6 +152,19 @@ pub fn simulate_at(
     start: Start,
     times: &[f64],
 ) -> Result<SimResult, DynError> {
+    simulate_planned(body, effects, gait, method, start, times, Plan::Adaptive)
+}
+
+/// [`simulate_at`], recording or replaying the integrator's steps (see [`super::StepPlan`]).
+pub fn simulate_planned(
+    body: &Body,
+    effects: &EffectSet,
+    gait: &Gait,
+    method: Method,
+    start: Start,
+    times: &[f64],
+    plan: Plan,
+) -> Result<SimResult, DynError> {
     if times.iter().any(|t| !t.is_finite() || *t < 0.0) || times.windows(2).any(|w| w[1] < w[0]) {
         return Err(DynError::Gait(
             "sample times must be finite, ≥ 0 s and ascending".into(),
@@ -173,7 +186,7 @@ pub fn simulate_at(
         quantity: "mass matrix",
     })?;
     let mut raw: Vec<(f64, Vec<f64>)> = Vec::with_capacity(times.len());
-    let stats = integrate(&mut dynamics, 0.0, &y0, times, method, |t, y| {
+    let stats = integrate_planned(&mut dynamics, 0.0, &y0, times, method, plan, |t, y| {
         raw.push((t, y.to_vec()));
     })?;
     // Observation at the samples (outside the integrator: cheap, and only where asked).
