@@ -22,7 +22,12 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(20.0);
-    let dir = tempfile::tempdir().unwrap();
+    // BENCH_DIR keeps the rendered runs between invocations (rendering is not what is timed).
+    let tmp = tempfile::tempdir().unwrap();
+    let keep = std::env::var_os("BENCH_DIR").map(std::path::PathBuf::from);
+    let root = keep.clone().unwrap_or_else(|| tmp.path().to_path_buf());
+    let dir = root.join(format!("runs{n}x{secs}"));
+    std::fs::create_dir_all(&dir).unwrap();
     let (body, fx) = build(
         &Body::reel2(),
         &[EffectInstance::parse("current:V_x=0.008,V_y=-0.006").unwrap()],
@@ -47,7 +52,11 @@ fn main() {
             ..Default::default()
         };
         let sim = simulate(&body, &fx, &gait, &cfg).unwrap();
-        let p = |ext: &str| dir.path().join(format!("r{i}.{ext}"));
+        let p = |ext: &str| dir.join(format!("r{i}.{ext}"));
+        if p("run.toml").exists() {
+            runs.push(Run::load(&p("track.csv"), None, None).unwrap());
+            continue;
+        }
         render(
             &scene,
             &body,
@@ -80,5 +89,20 @@ fn main() {
     let t = std::time::Instant::now();
     let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
     let wall = t.elapsed().as_secs_f64();
-    println!("diagnose: {n} runs of {secs} s, every candidate: {wall:.1} s (target ≤ 10 s); selected {:?}", d.selected);
+    println!("diagnose: {n} runs of {secs} s, every candidate: {wall:.1} s (target ≤ 10 s); selected {:?}; stages {:?}", d.selected, d.timing_s);
+    for s in &d.steps {
+        for c in &s.candidates {
+            println!(
+                "  {:?} {} {}: ΔBIC {:.1} (screen {:.1}) cv {:?} decisive {} evaluations {:?}",
+                s.effect,
+                c.effect,
+                c.method,
+                c.delta_bic,
+                c.score_delta_bic,
+                c.cv_position_rmse_m,
+                c.decisive,
+                c.scored.fit.as_ref().map(|f| f.iterations)
+            );
+        }
+    }
 }

@@ -3,11 +3,17 @@
 //! Every candidate effect of the library is nested in the baseline (its parameters have an off
 //! value), so the search is forward selection in a model space (PEtab Select's idea):
 //! 1. fit the baseline (μ_w shared, phase and pose per run) jointly over all runs;
-//! 2. for every candidate, fit its parameters together with the baseline's over all runs and
-//!    score it by ΔBIC — naive (n residuals) and adjusted (n_eff = n/τ, τ the residuals'
-//!    integrated autocorrelation time) — then, for the two best-ranked, by leave-one-run-out
+//! 2. screen every candidate by a score (Lagrange-multiplier) test at the current optimum: one
+//!    simulation per run and parameter gives its Jacobian columns (a secant from the off value
+//!    to a probe value, so that a limit that does nothing at its off value still shows), and
+//!    the least-squares step over those columns together with the current model's gives the
+//!    residual the candidate would remove (statsmodels' `score_test`, FROLS' error-reduction
+//!    ratio); then fit the best-screened candidates' parameters together with the baseline's
+//!    over all runs (all of them with `refit = usize::MAX`) and score them by ΔBIC — naive (n
+//!    residuals) and adjusted (n_eff = n/τ, τ the residuals' integrated autocorrelation time);
+//!    the best fitted candidate (and a runner-up within 2) is refereed by leave-one-run-out
 //!    cross-validation (fit on the other runs, predict the held-out one with only its phase and
-//!    pose fitted) and whether a 95 % interval excludes the off value;
+//!    pose fitted) and by whether a 95 % interval excludes the off value;
 //! 3. a candidate is decisive when its adjusted ΔBIC < −10, it improves the cross-validated
 //!    error, and an interval excludes its off value; it is added and the search goes on;
 //! 4. the verdict says what was found, in numbers, or that nothing is decisive.
@@ -16,18 +22,48 @@
 //! whose predictions differ most between their fitted models. Every fit after the baseline
 //! starts from the previous fit's phases and poses (warm start).
 
-use super::fit::{fit, FitResult, FitSetup, Loss};
+use super::fit::{fit, run_residuals, FitResult, FitSetup, Loss};
 use super::metrics::{compare_run, human_length};
 use super::model::{Model, Nuisance, Param};
 use super::run::Run;
 use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
 use crate::dynamics::gait::{Gait, GaitKind, Wave};
 use crate::dynamics::{simulate, SimConfig, Start};
+use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::Serialize;
+use std::time::Instant;
+
+/// Evaluation budget of each fit in a diagnosis: a candidate whose optimum sits on a bound
+/// (its off value, usually) is approached ever more slowly by the bounded search transform;
+/// by then its ΔBIC is known to well under 1.
+pub const SELECT_EVALUATIONS: usize = 120;
+
+/// A candidate is refitted when its score test's ΔBIC is below this (a quarter of the
+/// decisive margin: fits have improved on the screen by up to ~2× in every test).
+pub const REFIT_BIC: f64 = DECISIVE_BIC / 4.0;
 
 /// ΔBIC below this is decisive ("very strong" evidence, Kass & Raftery 1995).
 pub const DECISIVE_BIC: f64 = -10.0;
+
+/// How the search goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Options {
+    /// At most this many effects are added.
+    pub max_steps: usize,
+    /// Candidates fitted in full at each step, the best-screened first (`usize::MAX`: every
+    /// candidate). The others keep their score-test estimates.
+    pub refit: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            max_steps: 3,
+            refit: 2,
+        }
+    }
+}
 
 /// A fitted model version and how well it does.
 #[derive(Debug, Clone, Serialize)]
@@ -56,9 +92,6 @@ impl Scored {
     pub fn cv_rmse(&self) -> Option<f64> {
         self.cv_run_rmse_m.as_deref().map(rms)
     }
-    fn nuisance(&self) -> Option<Vec<Nuisance>> {
-        self.fit.as_ref().map(|f| f.nuisance.clone())
-    }
 }
 
 fn rms(v: &[f64]) -> f64 {
@@ -69,9 +102,19 @@ fn rms(v: &[f64]) -> f64 {
 #[derive(Debug, Clone, Serialize)]
 pub struct CandidateScore {
     pub effect: String,
+    /// `fit` (its parameters fitted with the baseline's) or `score` (the score test's
+    /// linearised step only: values and intervals are then first-order estimates).
+    pub method: &'static str,
     pub params: serde_json::Map<String, serde_json::Value>,
+    /// ΔBIC with the adjusted sample size (fitted, or the score test's when not fitted).
     pub delta_bic: f64,
     pub delta_bic_naive: f64,
+    /// The score test's ΔBIC (adjusted), which ranked the candidates for refitting.
+    pub score_delta_bic: f64,
+    /// Share of the current model's residual sum of squares the candidate removes.
+    pub explained: f64,
+    /// Correlation of each of its parameters with each baseline parameter (fitted only).
+    pub correlation_with_baseline: serde_json::Map<String, serde_json::Value>,
     pub cv_position_rmse_m: Option<f64>,
     /// Held-out runs whose error falls with the effect.
     pub cv_improved: Option<usize>,
@@ -93,6 +136,21 @@ pub struct Step {
     pub cv_position_rmse_m: Option<f64>,
     pub candidates: Vec<CandidateScore>,
     pub note: String,
+    /// Residual tests of the model before this step, per run.
+    pub residual_tests_before: Vec<super::resid::ResidualTests>,
+    /// …and with the best candidate (fitted), per run.
+    pub residual_tests_after: Vec<super::resid::ResidualTests>,
+}
+
+/// Residual tests of every run under a fit.
+fn tests_of(runs: &[Run], f: Option<&FitResult>) -> Vec<super::resid::ResidualTests> {
+    let Some(f) = f else {
+        return Vec::new();
+    };
+    runs.par_iter()
+        .enumerate()
+        .filter_map(|(i, r)| super::resid::residual_tests(r, &f.models[i], &f.nuisance[i]))
+        .collect()
 }
 
 /// The whole diagnosis.
@@ -104,6 +162,8 @@ pub struct Diagnosis {
     pub verdict: Vec<String>,
     /// The error ladder: (model version, per-run RMSE, total RMSE, cross-validated RMSE) [m].
     pub ladder: Vec<(String, Vec<f64>, f64, Option<f64>)>,
+    /// Wall time of each stage [s]: baseline fit, screening, refits, cross-validation.
+    pub timing_s: std::collections::BTreeMap<&'static str, f64>,
 }
 
 fn param_json(f: &FitResult) -> serde_json::Map<String, serde_json::Value> {
@@ -125,6 +185,18 @@ fn score(
     effects: Vec<String>,
     start: Option<Vec<Nuisance>>,
 ) -> Result<Scored, String> {
+    score_to(runs, models, params, effects, start, false)
+}
+
+/// [`score`]; `polish`: to `fit`'s own tolerance and budget (for the model a step adopts).
+fn score_to(
+    runs: &[Run],
+    models: &[Model],
+    params: &[Param],
+    effects: Vec<String>,
+    start: Option<Vec<Nuisance>>,
+    polish: bool,
+) -> Result<Scored, String> {
     let initial: Vec<f64> = params.iter().map(|p| p.get(&models[0])).collect();
     let setup = FitSetup {
         params: params.to_vec(),
@@ -133,15 +205,20 @@ fn score(
         runs,
         models: models.to_vec(),
         start,
+        tol: if polish {
+            super::fit::FIT_TOL
+        } else {
+            super::fit::SELECT_TOL
+        },
+        max_evaluations: if polish {
+            super::fit::FIT_EVALUATIONS
+        } else {
+            SELECT_EVALUATIONS
+        },
+        uncertainties: true,
     };
     let f = fit(&setup)?;
-    let run_rmse_m = runs
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
-            compare_run(r, &f.models[i], &f.nuisance[i]).map(|c| c.metrics.position_rmse_m)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let run_rmse_m = run_rmses(runs, &f);
     Ok(Scored {
         effects,
         params: param_json(&f),
@@ -155,13 +232,104 @@ fn score(
     })
 }
 
-/// Leave-one-run-out: for each run, fit on the others and predict it (phase and pose fitted).
-fn cross_validate(
+/// First-order start of a leave-one-out fold from the full fit `f` (Jacobian J, residuals r
+/// at its optimum): the Gauss–Newton step of the fold's own least-squares problem (rows and
+/// nuisance columns of the held-out run `h` removed), then the held-out run's phase and pose
+/// adjusted to the fold's physical parameters. Returns (physical values, training
+/// nuisances, held-out nuisance).
+fn fold_start(
     runs: &[Run],
-    models: &[Model],
+    f: &FitResult,
     params: &[Param],
-    start: &[Nuisance],
-) -> Result<Vec<f64>, String> {
+    h: usize,
+) -> Option<(Vec<f64>, Vec<Nuisance>, Nuisance)> {
+    let j = f.jacobian.as_ref()?;
+    let k = params.len();
+    if j.ncols() != k + 4 * runs.len() || j.nrows() != f.residuals.len() {
+        return None;
+    }
+    let sizes: Vec<usize> = runs.iter().map(|r| 3 * r.track.ok().count()).collect();
+    let mut offset = vec![0; runs.len() + 1];
+    for (i, s) in sizes.iter().enumerate() {
+        offset[i + 1] = offset[i] + s;
+    }
+    if offset[runs.len()] != j.nrows() {
+        return None;
+    }
+    let rows: Vec<usize> = (0..runs.len())
+        .filter(|i| *i != h)
+        .flat_map(|i| offset[i]..offset[i + 1])
+        .collect();
+    let cols: Vec<usize> = (0..k)
+        .chain(
+            (0..runs.len())
+                .filter(|i| *i != h)
+                .flat_map(|i| k + 4 * i..k + 4 * i + 4),
+        )
+        .collect();
+    let jf = DMatrix::from_fn(rows.len(), cols.len(), |a, b| j[(rows[a], cols[b])]);
+    let rf = DVector::from_iterator(rows.len(), rows.iter().map(|&i| f.residuals[i]));
+    let (_, d, _) = ls_step(&jf, &rf);
+    let x: Vec<f64> = params
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let v = f
+                .estimates
+                .get(i)
+                .map(|e| e.value)
+                .unwrap_or(p.get(&f.models[0]))
+                + d[i];
+            let m = 1e-6 * (p.hi() - p.lo());
+            v.clamp(p.lo() + m, p.hi() - m)
+        })
+        .collect();
+    let mut train = Vec::new();
+    let mut c = k;
+    for (i, n) in f.nuisance.iter().enumerate() {
+        if i == h {
+            continue;
+        }
+        train.push(Nuisance {
+            time_offset_s: n.time_offset_s + d[c],
+            initial_pose: [
+                n.initial_pose[0] + d[c + 1],
+                n.initial_pose[1] + d[c + 2],
+                n.initial_pose[2] + d[c + 3],
+            ],
+        });
+        c += 4;
+    }
+    // Held-out run: its residuals moved by the physical step, then its own nuisance step.
+    let hr: Vec<usize> = (offset[h]..offset[h + 1]).collect();
+    let jh = DMatrix::from_fn(hr.len(), 4, |a, b| j[(hr[a], k + 4 * h + b)]);
+    let rh = DVector::from_iterator(
+        hr.len(),
+        hr.iter()
+            .map(|&r| f.residuals[r] + (0..k).map(|i| j[(r, i)] * d[i]).sum::<f64>()),
+    );
+    let (_, dh, _) = ls_step(&jh, &rh);
+    let n = f.nuisance[h];
+    let held = Nuisance {
+        time_offset_s: n.time_offset_s + dh[0],
+        initial_pose: [
+            n.initial_pose[0] + dh[1],
+            n.initial_pose[1] + dh[2],
+            n.initial_pose[2] + dh[3],
+        ],
+    };
+    (x.iter().all(|v| v.is_finite())
+        && train
+            .iter()
+            .chain([&held])
+            .all(|n| n.time_offset_s.is_finite() && n.initial_pose.iter().all(|v| v.is_finite())))
+    .then_some((x, train, held))
+}
+
+/// Leave-one-run-out: for each run, fit on the others and predict it (phase and pose
+/// fitted). Each fold starts from the full fit `full`, moved by its first-order step.
+fn cross_validate(runs: &[Run], full: &FitResult, params: &[Param]) -> Result<Vec<f64>, String> {
+    let (models, start) = (&full.models, &full.nuisance);
     (0..runs.len())
         .into_par_iter()
         .map(|h| {
@@ -174,8 +342,15 @@ fn cross_validate(
                 .filter(keep)
                 .map(|i| models[i].clone())
                 .collect();
-            let ts: Vec<Nuisance> = (0..runs.len()).filter(keep).map(|i| start[i]).collect();
-            let initial: Vec<f64> = params.iter().map(|p| p.get(&tm[0])).collect();
+            let first = fold_start(runs, full, params, h);
+            let ts: Vec<Nuisance> = match &first {
+                Some((_, t, _)) => t.clone(),
+                None => (0..runs.len()).filter(keep).map(|i| start[i]).collect(),
+            };
+            let initial: Vec<f64> = match &first {
+                Some((x, _, _)) => x.clone(),
+                None => params.iter().map(|p| p.get(&tm[0])).collect(),
+            };
             let f = fit(&FitSetup {
                 params: params.to_vec(),
                 initial,
@@ -183,22 +358,45 @@ fn cross_validate(
                 runs: &train,
                 models: tm,
                 start: Some(ts),
+                tol: super::fit::SELECT_TOL,
+                max_evaluations: SELECT_EVALUATIONS,
+                uncertainties: false,
             })?;
             let mut m = models[h].clone();
             for (p, e) in params.iter().zip(&f.estimates) {
                 p.set(&mut m, e.value);
             }
+            let held_start = first.map(|(_, _, n)| n).unwrap_or(start[h]);
             let held = fit(&FitSetup {
                 params: vec![],
                 initial: vec![],
                 loss: Loss::Squared,
                 runs: std::slice::from_ref(&runs[h]),
                 models: vec![m.clone()],
-                start: Some(vec![start[h]]),
+                start: Some(vec![held_start]),
+                tol: super::fit::SELECT_TOL,
+                max_evaluations: SELECT_EVALUATIONS,
+                uncertainties: false,
             })?;
-            compare_run(&runs[h], &m, &held.nuisance[0]).map(|c| c.metrics.position_rmse_m)
+            Ok(run_rmses(std::slice::from_ref(&runs[h]), &held)[0])
         })
         .collect()
+}
+
+/// Each run's position RMSE [m] from a fit's residuals (Δx, Δy, L_θΔθ per ok frame; the
+/// same as `compare_run`'s, without simulating again).
+fn run_rmses(runs: &[Run], f: &FitResult) -> Vec<f64> {
+    let mut out = Vec::with_capacity(runs.len());
+    let mut at = 0;
+    for r in runs {
+        let len = 3 * r.track.ok().count();
+        let block = &f.residuals[at.min(f.residuals.len())..(at + len).min(f.residuals.len())];
+        let frames = (block.len() / 3).max(1) as f64;
+        let se: f64 = block.chunks(3).map(|c| c[0] * c[0] + c[1] * c[1]).sum();
+        out.push((se / frames).sqrt());
+        at += len;
+    }
+    out
 }
 
 /// ΔBIC of `b` against `a` with `n` residuals: n ln(RSS_b/RSS_a) + Δk ln n.
@@ -206,22 +404,20 @@ fn delta_bic(a: &Scored, b: &Scored, n: f64) -> f64 {
     n * (b.rss / a.rss).ln() + (b.k as f64 - a.k as f64) * n.ln()
 }
 
-/// The models with `def` added at its default values (a small, plausible amount).
-fn with_effect(models: &[Model], def: &'static EffectDef) -> Vec<Model> {
-    models
-        .iter()
-        .map(|m| {
-            let mut m = m.clone();
-            for (i, spec) in def.params.iter().enumerate() {
-                Param::Effect(def, i).set(&mut m, spec.default);
-            }
-            m
-        })
+/// The parameters of `def` that diagnose searches: those whose default turns the effect on.
+/// A parameter whose default is its off value is an option of the effect (the servo's
+/// first-order lag, linear drag's tangential part): fitting it alongside trades it against
+/// the others (a lag for a slower slew rate and more drag), so diagnose leaves it off and
+/// `fit --param` takes it when wanted.
+fn searched(def: &'static EffectDef) -> Vec<usize> {
+    (0..def.params.len())
+        .filter(|&i| def.params[i].default != def.params[i].off)
         .collect()
 }
 
 fn effect_params(def: &'static EffectDef) -> Vec<Param> {
-    (0..def.params.len())
+    searched(def)
+        .into_iter()
         .map(|i| Param::Effect(def, i))
         .collect()
 }
@@ -265,12 +461,190 @@ fn describe(f: &FitResult, effect: &str) -> String {
         .join(", ")
 }
 
+/// Where the score test probes a parameter: its default, or 1 % into its range when the
+/// default is the off value.
+fn probe_value(spec: &crate::dynamics::effects::catalog::ParamSpec) -> f64 {
+    if spec.default != spec.off {
+        spec.default
+    } else if spec.off < spec.hi {
+        spec.off + 0.01 * (spec.hi - spec.lo)
+    } else {
+        spec.off - 0.01 * (spec.hi - spec.lo)
+    }
+}
+
+/// The score test of one candidate at the current fit.
+#[derive(Debug, Clone)]
+struct Screen {
+    /// Residual sum of squares the candidate's least-squares step removes beyond what the
+    /// current model's own parameters still could.
+    delta_rss: f64,
+    /// Linearised estimates of the candidate's parameters and their standard errors.
+    values: Vec<f64>,
+    stderr: Vec<Option<f64>>,
+}
+
+/// min ‖r + A δ‖² over δ, by the pseudo-inverse of the column-scaled normal equations:
+/// (the reduction ‖r‖² − min, δ, diag of the pseudo-inverse in A's units).
+fn ls_step(a: &DMatrix<f64>, r: &DVector<f64>) -> (f64, DVector<f64>, DVector<f64>) {
+    let scale: Vec<f64> = a
+        .column_iter()
+        .map(|c| {
+            let n = c.norm();
+            if n > 0.0 && n.is_finite() {
+                n
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let mut b = a.clone();
+    for (j, s) in scale.iter().enumerate() {
+        b.column_mut(j).scale_mut(1.0 / s);
+    }
+    let g = b.transpose() * &b;
+    let rhs = b.transpose() * r;
+    let dim = g.nrows();
+    let eig = g.symmetric_eigen();
+    let lmax = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+    let mut inv = DMatrix::zeros(dim, dim);
+    for (i, l) in eig.eigenvalues.iter().enumerate() {
+        if *l > 1e-10 * lmax {
+            let v = eig.eigenvectors.column(i);
+            inv += (v * v.transpose()) / *l;
+        }
+    }
+    let step = -(&inv * &rhs);
+    let reduction = rhs.dot(&(&inv * &rhs));
+    let mut d = step.clone();
+    let mut var = DVector::zeros(d.len());
+    for j in 0..d.len() {
+        d[j] /= scale[j];
+        var[j] = inv[(j, j)] / (scale[j] * scale[j]);
+    }
+    (reduction, d, var)
+}
+
+/// Score test of `def` at the current fit `cur`: its Jacobian columns by a secant from the
+/// off value to the probe value (one simulation per run and parameter), then the
+/// least-squares step over them and the current model's columns.
+fn screen(runs: &[Run], cur: &FitResult, def: &'static EffectDef) -> Option<Screen> {
+    let jb = cur.jacobian.as_ref()?;
+    let n = cur.residuals.len();
+    let r0 = DVector::from_column_slice(&cur.residuals);
+    let idx = searched(def);
+    let ke = idx.len();
+    let cols: Vec<Option<Vec<f64>>> = idx
+        .par_iter()
+        .map(|&i| {
+            let spec = &def.params[i];
+            let v = probe_value(spec);
+            let blocks: Vec<Option<Vec<f64>>> = runs
+                .par_iter()
+                .enumerate()
+                .map(|(r, run)| {
+                    let mut m = cur.models[r].clone();
+                    Param::Effect(def, i).set(&mut m, v);
+                    run_residuals(&m, run, &cur.nuisance[r])
+                })
+                .collect();
+            let col: Vec<f64> = blocks.into_iter().collect::<Option<Vec<_>>>()?.concat();
+            (col.len() == n).then(|| {
+                col.iter()
+                    .zip(&cur.residuals)
+                    .map(|(a, b)| (a - b) / (v - spec.off))
+                    .collect()
+            })
+        })
+        .collect();
+    let p = jb.ncols();
+    let mut a = DMatrix::zeros(n, p + ke);
+    a.view_mut((0, 0), (n, p)).copy_from(jb);
+    for (i, c) in cols.into_iter().enumerate() {
+        a.set_column(p + i, &DVector::from_vec(c?));
+    }
+    let (with, step, var) = ls_step(&a, &r0);
+    let (without, _, _) = ls_step(jb, &r0);
+    let delta_rss = (with - without).max(0.0);
+    let rss = r0.norm_squared();
+    let dof = (n as f64 - (p + ke) as f64).max(1.0);
+    let s2 = (rss - with).max(0.0) / dof * n as f64 / cur.n_eff.max(1.0);
+    Some(Screen {
+        delta_rss,
+        values: (0..ke)
+            .map(|i| def.params[idx[i]].off + step[p + i])
+            .collect(),
+        stderr: (0..ke)
+            .map(|i| {
+                let v = var[p + i] * s2;
+                (v.is_finite() && v >= 0.0).then(|| v.sqrt())
+            })
+            .collect(),
+    })
+}
+
+/// Start values for a refit: the effect's defaults (a plausible amount of it). The screen's
+/// linearised estimates are no safer guide: its columns were probed one at a time, and for a
+/// nonlinear effect (a slew limit against a lag) their combination can start the fit in the
+/// wrong valley.
+fn refit_start(def: &'static EffectDef) -> Vec<f64> {
+    def.params.iter().map(|spec| spec.default).collect()
+}
+
+/// Correlations of the candidate's parameters with the baseline's, from a fit.
+fn baseline_correlations(
+    f: &FitResult,
+    n_base: usize,
+    effect: &str,
+) -> serde_json::Map<String, serde_json::Value> {
+    let mut m = serde_json::Map::new();
+    let Some(c) = f.correlation.as_ref() else {
+        return m;
+    };
+    for (i, e) in f.estimates.iter().enumerate() {
+        if !e.name.starts_with(&format!("{effect}.")) {
+            continue;
+        }
+        let mut row = serde_json::Map::new();
+        for (j, b) in f.estimates.iter().enumerate().take(n_base) {
+            row.insert(b.name.clone(), serde_json::json!(c[(i, j)]));
+        }
+        m.insert(e.name.clone(), serde_json::Value::Object(row));
+    }
+    m
+}
+
+/// Whether an interval of the candidate's parameters excludes its off value.
+fn excludes_off(def: &'static EffectDef, values: &[(f64, Option<f64>)]) -> bool {
+    values
+        .iter()
+        .zip(searched(def).into_iter().map(|i| &def.params[i]))
+        .any(|((v, se), spec)| se.is_some_and(|s| (v - spec.off).abs() > 1.96 * s))
+}
+
 /// Diagnose `runs` with `baseline_params` (e.g. μ_w) always fitted, over the effects of the
-/// library not yet in the runs' models, for at most `max_steps` additions.
+/// library not yet in the runs' models, for at most `max_steps` additions (default options
+/// otherwise).
 pub fn diagnose(
     runs: &[Run],
     baseline_params: &[Param],
     max_steps: usize,
+) -> Result<Diagnosis, String> {
+    diagnose_with(
+        runs,
+        baseline_params,
+        &Options {
+            max_steps,
+            ..Options::default()
+        },
+    )
+}
+
+/// [`diagnose`] with every option.
+pub fn diagnose_with(
+    runs: &[Run],
+    baseline_params: &[Param],
+    opts: &Options,
 ) -> Result<Diagnosis, String> {
     if runs.len() < 2 {
         return Err(
@@ -280,12 +654,21 @@ pub fn diagnose(
     for r in runs {
         super::cmd::validate(r)?;
     }
+    let mut timing: std::collections::BTreeMap<&'static str, f64> = Default::default();
+    let mut clock = |stage: &'static str, t0: Instant| {
+        *timing.entry(stage).or_insert(0.0) += t0.elapsed().as_secs_f64();
+    };
+    let n_base = baseline_params.len();
     let mut models: Vec<Model> = runs.iter().map(Run::model).collect();
     let mut params = baseline_params.to_vec();
     let mut selected: Vec<String> = Vec::new();
+    let t0 = Instant::now();
     let mut current = score(runs, &models, &params, vec![], None)?;
-    let warm = current.nuisance().unwrap_or_default();
-    current.cv_run_rmse_m = Some(cross_validate(runs, &models, &params, &warm)?);
+    clock("baseline_fit", t0);
+    let t0 = Instant::now();
+    let base_fit = current.fit.clone().ok_or("the baseline fit failed")?;
+    current.cv_run_rmse_m = Some(cross_validate(runs, &base_fit, &params)?);
+    clock("cross_validation", t0);
     let baseline = current.clone();
     let mut ladder = vec![(
         "baseline".to_string(),
@@ -295,7 +678,7 @@ pub fn diagnose(
     )];
     let mut steps = Vec::new();
     let mut verdict = Vec::new();
-    for _ in 0..max_steps {
+    for _ in 0..opts.max_steps {
         let present: Vec<&str> = models[0].effects.iter().map(|e| e.def.name).collect();
         let defs: Vec<&'static EffectDef> = CATALOG
             .iter()
@@ -304,49 +687,178 @@ pub fn diagnose(
         if defs.is_empty() {
             break;
         }
-        let warm = current.nuisance().unwrap_or_default();
-        let scored: Vec<(&'static EffectDef, Result<Scored, String>)> = defs
-            .par_iter()
-            .map(|d| {
-                let ms = with_effect(&models, d);
-                let mut ps = params.clone();
-                ps.extend(effect_params(d));
-                let mut names = selected.clone();
-                names.push(d.name.to_string());
-                (*d, score(runs, &ms, &ps, names, Some(warm.clone())))
-            })
-            .collect();
-        let mut cands: Vec<CandidateScore> = scored
-            .into_iter()
-            .filter_map(|(d, s)| s.ok().map(|s| (d, s)))
-            .filter_map(|(d, s)| {
-                let f = s.fit.as_ref()?;
-                let excludes_off = f
-                    .estimates
-                    .iter()
-                    .filter(|e| e.name.starts_with(&format!("{}.", d.name)))
-                    .zip(effect_params(d).iter().map(|p| p.off()))
-                    .any(|(e, off)| match (e.ci95, off) {
-                        (Some(ci), Some(o)) => o < ci[0] || o > ci[1],
-                        _ => false,
-                    });
-                Some(CandidateScore {
+        let Some(cur_fit) = current.fit.clone() else {
+            break;
+        };
+        let warm = cur_fit.nuisance.clone();
+        // Screen every candidate.
+        let t0 = Instant::now();
+        let screens: Vec<Option<Screen>> =
+            defs.par_iter().map(|d| screen(runs, &cur_fit, d)).collect();
+        clock("screening", t0);
+        let bic_of = |rss_after: f64, k_extra: usize, n: f64| {
+            n * (rss_after.max(1e-300) / current.rss).ln() + k_extra as f64 * n.ln()
+        };
+        let mut cands: Vec<CandidateScore> = defs
+            .iter()
+            .zip(&screens)
+            .map(|(d, sc)| {
+                let (dbic, dbic_naive, explained, params, excl) = match sc {
+                    Some(sc) => {
+                        let after = current.rss - sc.delta_rss;
+                        let mut pj = serde_json::Map::new();
+                        for (i, spec) in searched(d).into_iter().map(|j| &d.params[j]).enumerate() {
+                            pj.insert(
+                                format!("{}.{}", d.name, spec.name),
+                                serde_json::json!({
+                                    "value": sc.values[i],
+                                    "stderr": sc.stderr[i],
+                                    "ci95": sc.stderr[i].map(|s| [sc.values[i] - 1.96 * s, sc.values[i] + 1.96 * s]),
+                                    "unit": spec.unit,
+                                }),
+                            );
+                        }
+                        let vals: Vec<(f64, Option<f64>)> =
+                            sc.values.iter().copied().zip(sc.stderr.iter().copied()).collect();
+                        (
+                            bic_of(after, d.params.len(), current.n_eff),
+                            bic_of(after, d.params.len(), current.n as f64),
+                            sc.delta_rss / current.rss,
+                            pj,
+                            excludes_off(d, &vals),
+                        )
+                    }
+                    None => (f64::INFINITY, f64::INFINITY, 0.0, Default::default(), false),
+                };
+                CandidateScore {
                     effect: d.name.into(),
-                    params: param_json(f),
-                    delta_bic: delta_bic(&current, &s, current.n_eff),
-                    delta_bic_naive: delta_bic(&current, &s, current.n as f64),
+                    method: "score",
+                    params,
+                    delta_bic: dbic,
+                    delta_bic_naive: dbic_naive,
+                    score_delta_bic: dbic,
+                    explained,
+                    correlation_with_baseline: Default::default(),
                     cv_position_rmse_m: None,
                     cv_improved: None,
-                    excludes_off,
+                    excludes_off: excl,
                     decisive: false,
-                    scored: s,
-                })
+                    scored: current.clone(),
+                }
             })
             .collect();
+        // Refit the best-screened candidates; refit more while an unfitted one still
+        // screens better than the best fitted one.
+        let t0 = Instant::now();
+        let mut budget = opts.refit.max(1);
+        loop {
+            cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
+            // Only candidates that could be decisive: a fit lowers the BIC further than
+            // the first-order screen, but not by four times.
+            let todo: Vec<usize> = cands
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.method == "score" && c.delta_bic < REFIT_BIC)
+                .map(|(i, _)| i)
+                .take(budget)
+                .collect();
+            let best_fitted = cands
+                .iter()
+                .find(|c| c.method == "fit")
+                .map(|c| c.delta_bic);
+            let needed = match (best_fitted, todo.first()) {
+                (_, None) => false,
+                (None, Some(_)) => true,
+                (Some(b), Some(&i)) => cands[i].delta_bic < b && budget > 0,
+            };
+            if !needed {
+                break;
+            }
+            let jobs: Vec<(usize, &'static EffectDef)> = todo
+                .iter()
+                .filter_map(|&i| {
+                    defs.iter()
+                        .find(|d| d.name == cands[i].effect)
+                        .map(|d| (i, *d))
+                })
+                .collect();
+            let fits: Vec<(usize, Result<Scored, String>)> = jobs
+                .par_iter()
+                .map(|&(i, d)| {
+                    let start = refit_start(d);
+                    // Physical values from the model as adopted so far (the user's at the
+                    // first step), not the current fit's: that fit bent them to make up for
+                    // the missing effect, and a candidate started there can settle in the
+                    // valley where the two trade off (μ_w twice its value with a slew limit).
+                    let ms: Vec<Model> = models
+                        .iter()
+                        .map(|m| {
+                            let mut m = m.clone();
+                            for (j, v) in start.iter().enumerate() {
+                                Param::Effect(d, j).set(&mut m, *v);
+                            }
+                            m
+                        })
+                        .collect();
+                    let mut ps = params.clone();
+                    ps.extend(effect_params(d));
+                    let mut names = selected.clone();
+                    names.push(d.name.to_string());
+                    (i, score(runs, &ms, &ps, names, Some(warm.clone())))
+                })
+                .collect();
+            for (i, res) in fits {
+                let c = &mut cands[i];
+                c.method = "fit";
+                let Some(d) = defs.iter().find(|d| d.name == c.effect) else {
+                    continue;
+                };
+                match res {
+                    Ok(s) => {
+                        if let Some(f) = s.fit.as_ref() {
+                            let vals: Vec<(f64, Option<f64>)> = f
+                                .estimates
+                                .iter()
+                                .filter(|e| e.name.starts_with(&format!("{}.", d.name)))
+                                .map(|e| (e.value, e.stderr))
+                                .collect();
+                            c.excludes_off = excludes_off(d, &vals);
+                            c.params = param_json(f);
+                            c.correlation_with_baseline =
+                                baseline_correlations(f, n_base, &c.effect);
+                        }
+                        c.delta_bic = delta_bic(&current, &s, current.n_eff);
+                        c.delta_bic_naive = delta_bic(&current, &s, current.n as f64);
+                        c.explained = 1.0 - s.rss / current.rss;
+                        c.scored = s;
+                    }
+                    Err(_) => {
+                        c.delta_bic = f64::INFINITY;
+                        c.delta_bic_naive = f64::INFINITY;
+                    }
+                }
+            }
+            budget = budget.saturating_sub(jobs.len());
+            if budget == 0 {
+                // One more only if an unfitted candidate still screens ahead.
+                budget = 1;
+                cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
+                if cands.first().is_none_or(|c| c.method == "fit") {
+                    break;
+                }
+            }
+        }
         cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
-        // The referee: leave-one-run-out for the two best-ranked.
+        clock("refits", t0);
+        // The referee: leave-one-run-out for the best fitted candidate, and for a runner-up
+        // that might tie with it.
+        let t0 = Instant::now();
         let cv_now = current.cv_run_rmse_m.clone().unwrap_or_default();
-        for c in cands.iter_mut().take(2) {
+        let best_bic = cands.first().map(|c| c.delta_bic).unwrap_or(f64::INFINITY);
+        for (rank, c) in cands.iter_mut().take(2).enumerate() {
+            if c.method != "fit" || (rank == 1 && c.delta_bic - best_bic >= 2.0) {
+                continue;
+            }
             let Some(d) = CATALOG.iter().find(|d| d.name == c.effect) else {
                 continue;
             };
@@ -355,7 +867,7 @@ pub fn diagnose(
             };
             let mut ps = params.clone();
             ps.extend(effect_params(d));
-            if let Ok(cv) = cross_validate(runs, &f.models, &ps, &f.nuisance) {
+            if let Ok(cv) = cross_validate(runs, f, &ps) {
                 c.cv_improved = Some(cv.iter().zip(&cv_now).filter(|(a, b)| a < b).count());
                 c.cv_position_rmse_m = Some(rms(&cv));
                 c.scored.cv_run_rmse_m = Some(cv);
@@ -364,10 +876,16 @@ pub fn diagnose(
                 && c.excludes_off
                 && c.cv_position_rmse_m.is_some_and(|v| v < rms(&cv_now));
         }
+        clock("cross_validation", t0);
         let from = selected.clone();
         let Some(best) = cands.first().cloned() else {
             break;
         };
+        let residual_tests_before = tests_of(runs, current.fit.as_ref());
+        let residual_tests_after = tests_of(
+            runs,
+            best.scored.fit.as_ref().filter(|_| best.method == "fit"),
+        );
         if !best.decisive {
             steps.push(Step {
                 from,
@@ -377,6 +895,8 @@ pub fn diagnose(
                 cv_position_rmse_m: None,
                 candidates: cands,
                 note: "no candidate is decisive".into(),
+                residual_tests_before,
+                residual_tests_after,
             });
             break;
         }
@@ -404,6 +924,52 @@ pub fn diagnose(
             );
             verdict.push(note.clone());
         }
+        // Polish the adopted model to `fit`'s tolerance (selection stops earlier).
+        let mut best = best;
+        let t0 = Instant::now();
+        if let (Some(f), Some(d)) = (
+            best.scored.fit.clone(),
+            CATALOG.iter().find(|d| d.name == best.effect),
+        ) {
+            let mut ps = params.clone();
+            ps.extend(effect_params(d));
+            // From the selection fit, and from a fresh phase grid search with its
+            // physical values (the selection started from the previous model's phases and
+            // poses, which compensated for the missing effect: another valley, sometimes).
+            let tries: Vec<Result<Scored, String>> = [Some(f.nuisance.clone()), None]
+                .into_par_iter()
+                .map(|start| {
+                    score_to(
+                        runs,
+                        &f.models,
+                        &ps,
+                        best.scored.effects.clone(),
+                        start,
+                        true,
+                    )
+                })
+                .collect();
+            let polished = tries
+                .into_iter()
+                .filter_map(Result::ok)
+                .min_by(|a, b| a.rss.total_cmp(&b.rss));
+            if let Some(mut p) = polished {
+                if p.rss <= best.scored.rss {
+                    p.cv_run_rmse_m = best.scored.cv_run_rmse_m.clone();
+                    if let Some(pf) = p.fit.as_ref() {
+                        best.params = param_json(pf);
+                        best.correlation_with_baseline =
+                            baseline_correlations(pf, n_base, &best.effect);
+                    }
+                    best.delta_bic = delta_bic(&current, &p, current.n_eff);
+                    best.delta_bic_naive = delta_bic(&current, &p, current.n as f64);
+                    best.explained = 1.0 - p.rss / current.rss;
+                    best.scored = p;
+                    cands[0] = best.clone();
+                }
+            }
+        }
+        clock("polish", t0);
         let Some(fitted) = best.scored.fit.clone() else {
             break;
         };
@@ -422,9 +988,10 @@ pub fn diagnose(
             current.cv_rmse(),
         ));
         verdict.push(format!(
-            "{}: {}; improves {} of {} held-out runs; ΔBIC {:.0} (naive {:.0}); position error {} → {} (cross-validated {} → {})",
+            "{}: {}; explains {:.0} % of the residual; improves {} of {} held-out runs; ΔBIC {:.0} (naive {:.0}); position error {} → {} (cross-validated {} → {})",
             best.effect,
             describe(&fitted, &best.effect),
+            100.0 * best.explained,
             best.cv_improved.unwrap_or(0),
             runs.len(),
             best.delta_bic,
@@ -442,6 +1009,8 @@ pub fn diagnose(
             cv_position_rmse_m: best.cv_position_rmse_m,
             candidates: cands,
             note,
+            residual_tests_before,
+            residual_tests_after,
         });
     }
     if selected.is_empty() {
@@ -468,6 +1037,7 @@ pub fn diagnose(
         selected,
         verdict,
         ladder,
+        timing_s: timing,
     })
 }
 
