@@ -205,6 +205,36 @@ pub struct DiagnoseArgs {
     /// Write report.html, report.md, report.json, the error ladder and the overlays here.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Candidates fitted in full per step, the best by the score test first ("all": every
+    /// candidate; the others keep their score-test estimates).
+    #[arg(long, default_value = "2")]
+    pub refit: RefitArg,
+    /// Instead of diagnosing the runs: inject each effect of the library in turn (at its
+    /// default value) into simulations of these runs' gaits, with the noise measured on
+    /// their tracks, and report how often diagnose recovers it and how often it names an
+    /// effect that was not injected. --json writes the trials.
+    #[arg(long)]
+    pub self_test: bool,
+    /// Noise realisations per injected effect in --self-test.
+    #[arg(long, default_value_t = 1)]
+    pub repeats: usize,
+}
+
+/// `--refit N` or `--refit all`.
+#[derive(Debug, Clone, Copy)]
+pub struct RefitArg(pub usize);
+
+impl std::str::FromStr for RefitArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == "all" {
+            return Ok(RefitArg(usize::MAX));
+        }
+        match s.parse::<usize>() {
+            Ok(n) if n >= 1 => Ok(RefitArg(n)),
+            _ => Err(format!("`{s}`: expected a number ≥ 1 or `all`")),
+        }
+    }
 }
 
 #[derive(Debug, Args)]

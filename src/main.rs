@@ -354,7 +354,22 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         .iter()
         .map(|p| Run::load(p, None, a.model.as_deref()))
         .collect::<Result<_, _>>()?;
-    let d = eeltrack::compare::diagnose::diagnose(&runs, &params, a.max_steps)
+    let opts = eeltrack::compare::diagnose::Options {
+        max_steps: a.max_steps,
+        refit: a.refit.0,
+    };
+    if a.self_test {
+        let st = eeltrack::compare::selftest::self_test(&runs, &params, &opts, a.repeats)
+            .map_err(anyhow::Error::msg)?;
+        if let Some(j) = &a.json {
+            eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&st)?)?;
+        }
+        for line in eeltrack::compare::selftest::describe(&st) {
+            println!("{line}");
+        }
+        return Ok(());
+    }
+    let d = eeltrack::compare::diagnose::diagnose_with(&runs, &params, &opts)
         .map_err(anyhow::Error::msg)?;
     let json = eeltrack::compare::diagnose::to_json(&d);
     if let Some(j) = &a.json {
@@ -367,15 +382,29 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         println!("step from [{}]:", s.from.join(", "));
         for c in &s.candidates {
             println!(
-                "  {:<16} ΔBIC {:>9.1} (naive {:>9.1})  CV RMSE {:>10}  improves {:>5}  excludes off: {}{}",
+                "  {:<16} {:<5} ΔBIC {:>9.1} (naive {:>9.1})  explains {:>5.1} %  CV RMSE {:>10}  improves {:>5}  excludes off: {}{}",
                 c.effect,
+                c.method,
                 c.delta_bic,
                 c.delta_bic_naive,
+                100.0 * c.explained,
                 c.cv_position_rmse_m.map(eeltrack::compare::metrics::human_length).unwrap_or_else(|| "—".into()),
                 c.cv_improved.map(|n| format!("{n}/{}", runs.len())).unwrap_or_else(|| "—".into()),
                 c.excludes_off,
                 if c.decisive { "  DECISIVE" } else { "" }
             );
+        }
+        for (when, tests) in [
+            ("before", &s.residual_tests_before),
+            ("after", &s.residual_tests_after),
+        ] {
+            for t in tests.iter() {
+                println!(
+                    "  residuals {when}, {}: {}",
+                    t.run,
+                    eeltrack::compare::resid::describe(t)
+                );
+            }
         }
     }
     for v in &d.verdict {

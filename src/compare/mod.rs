@@ -6,4 +6,6 @@ pub mod fit;
 pub mod metrics;
 pub mod model;
 pub mod report;
+pub mod resid;
 pub mod run;
+pub mod selftest;

@@ -1,0 +1,331 @@
+//! `eeltrack diagnose --self-test`: could diagnose find each effect in *these* experiments?
+//!
+//! The known-truth check of the SciML missing-physics tutorials, on the user's own gaits: fit
+//! the baseline to the user's runs (μ_w, phase and pose per run), then, for every effect of
+//! the library in turn (and once for none), simulate each run with the fitted baseline plus
+//! the effect at its default value (a small, plausible amount: 1 cm/s of current, 45°/s servos,
+//! ends 50 % longer, …), at the run's own frame times, add Gaussian noise at the level measured
+//! on the run's track (position from second differences, heading likewise), and diagnose the
+//! synthetic runs with the baseline. A trial recovers its effect when diagnose selects it; it
+//! raises a false alarm when diagnose selects an effect that was not injected.
+//!
+//! What it cannot tell: tracking errors that are not white noise (a bias common to all runs,
+//! errors that follow the body's shape) are not simulated, so the rates are an upper bound on
+//! what real data allow.
+
+use super::diagnose::{diagnose_with, Options};
+use super::fit::{fit, FitSetup, Loss, SELECT_TOL};
+use super::metrics::noise_floor;
+use super::model::{predict, Model, Param};
+use super::run::Run;
+use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
+use crate::geometry::unwrap_near;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// One injection and what diagnose made of it. JSON keys are an interface.
+#[derive(Debug, Clone, Serialize)]
+pub struct Trial {
+    /// The injected effect (None: the null trial, nothing injected).
+    pub injected: Option<String>,
+    /// The injected parameter values.
+    pub truth: serde_json::Map<String, serde_json::Value>,
+    /// What diagnose selected, in order.
+    pub selected: Vec<String>,
+    pub recovered: bool,
+    /// Selected effects that were not injected.
+    pub false_alarms: Vec<String>,
+    /// The injected effect's estimates, when recovered: value and relative error.
+    pub estimates: serde_json::Map<String, serde_json::Value>,
+    /// The first step's best candidate's adjusted ΔBIC.
+    pub best_delta_bic: Option<f64>,
+    pub seed: u64,
+    /// Why the trial could not be run, when it could not.
+    pub error: Option<String>,
+}
+
+/// The self-test. JSON keys are an interface.
+#[derive(Debug, Clone, Serialize)]
+pub struct SelfTest {
+    /// Noise per run, as measured on its track and injected: position σ per axis [m] and
+    /// heading σ [rad].
+    pub noise: Vec<(String, f64, f64)>,
+    pub trials: Vec<Trial>,
+    /// Trials with an injected effect that diagnose selected, over trials with one.
+    pub recovery_rate: f64,
+    /// Trials in which diagnose selected an effect that was not injected, over all trials.
+    pub false_alarm_rate: f64,
+}
+
+/// Heading noise σ [rad] from second differences of consecutive ok frames (as
+/// [`noise_floor`] does for position).
+fn heading_noise(run: &Run) -> f64 {
+    let ok: Vec<_> = run.track.ok().collect();
+    let mut d: Vec<f64> = ok
+        .windows(3)
+        .filter(|w| w[1].frame == w[0].frame + 1 && w[2].frame == w[1].frame + 1)
+        .map(|w| {
+            let a = w[0].pose[2];
+            let b = unwrap_near(w[1].pose[2], a, std::f64::consts::TAU);
+            let c = unwrap_near(w[2].pose[2], b, std::f64::consts::TAU);
+            c - 2.0 * b + a
+        })
+        .collect();
+    if d.is_empty() {
+        return 0.0;
+    }
+    d.sort_by(f64::total_cmp);
+    let med = d[d.len() / 2];
+    let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+    dev.sort_by(f64::total_cmp);
+    dev[dev.len() / 2] / 0.6745 / 6f64.sqrt()
+}
+
+/// `run` with its ok poses replaced by `model`'s prediction plus noise.
+fn synthetic(
+    run: &Run,
+    model: &Model,
+    nuisance: &super::model::Nuisance,
+    sigma: (f64, f64),
+    seed: u64,
+) -> Result<Run, String> {
+    let times: Vec<f64> = run.track.ok().map(|f| f.t).collect();
+    let pred = predict(model, &run.gait, nuisance, &times)
+        .map_err(|e| format!("{}: the injected model cannot be simulated: {e}", run.name))?;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let pos = Normal::new(0.0, sigma.0.max(1e-9)).map_err(|e| e.to_string())?;
+    let head = Normal::new(0.0, sigma.1.max(1e-9)).map_err(|e| e.to_string())?;
+    let mut out = run.clone();
+    let mut k = 0;
+    for f in out.track.fixes.iter_mut() {
+        if f.status != crate::vision::track::Status::Ok {
+            continue;
+        }
+        let p = pred[k];
+        f.pose = [
+            p[0] + pos.sample(&mut rng),
+            p[1] + pos.sample(&mut rng),
+            p[2] + head.sample(&mut rng),
+        ];
+        k += 1;
+    }
+    // Interpolated rows keep the measured poses: diagnose uses only ok rows.
+    Ok(out)
+}
+
+/// Run the self-test on `runs` with `baseline_params` fitted, diagnose's `opts`, and
+/// `repeats` noise realisations of every injection.
+pub fn self_test(
+    runs: &[Run],
+    baseline_params: &[Param],
+    opts: &Options,
+    repeats: usize,
+) -> Result<SelfTest, String> {
+    if runs.len() < 2 {
+        return Err("the self-test needs at least two runs (diagnose cross-validates)".into());
+    }
+    for r in runs {
+        super::cmd::validate(r)?;
+    }
+    let models: Vec<Model> = runs.iter().map(Run::model).collect();
+    let base = fit(&FitSetup {
+        params: baseline_params.to_vec(),
+        initial: baseline_params.iter().map(|p| p.get(&models[0])).collect(),
+        loss: Loss::Squared,
+        runs,
+        models,
+        start: None,
+        tol: SELECT_TOL,
+        max_evaluations: super::diagnose::SELECT_EVALUATIONS,
+        uncertainties: false,
+    })?;
+    let noise: Vec<(String, f64, f64)> = runs
+        .iter()
+        .map(|r| {
+            (
+                r.name.clone(),
+                noise_floor(r) / std::f64::consts::SQRT_2,
+                heading_noise(r),
+            )
+        })
+        .collect();
+    let present: Vec<&str> = runs[0].effects.iter().map(|e| e.def.name).collect();
+    let mut injections: Vec<Option<&'static EffectDef>> = vec![None];
+    injections.extend(
+        CATALOG
+            .iter()
+            .filter(|d| !present.contains(&d.name))
+            .map(Some),
+    );
+    let jobs: Vec<(Option<&'static EffectDef>, u64)> = injections
+        .iter()
+        .flat_map(|d| (0..repeats.max(1) as u64).map(move |s| (*d, s + 1)))
+        .collect();
+    let trials: Vec<Trial> = jobs
+        .par_iter()
+        .enumerate()
+        .map(|(j, (def, seed))| {
+            let mut truth = serde_json::Map::new();
+            let truth_models: Vec<Model> = base
+                .models
+                .iter()
+                .map(|m| {
+                    let mut m = m.clone();
+                    if let Some(d) = def {
+                        for (i, spec) in d.params.iter().enumerate() {
+                            Param::Effect(d, i).set(&mut m, spec.default);
+                            truth.insert(
+                                format!("{}.{}", d.name, spec.name),
+                                serde_json::json!(spec.default),
+                            );
+                        }
+                    }
+                    m
+                })
+                .collect();
+            let mut trial = Trial {
+                injected: def.map(|d| d.name.to_string()),
+                truth,
+                selected: vec![],
+                recovered: false,
+                false_alarms: vec![],
+                estimates: Default::default(),
+                best_delta_bic: None,
+                seed: *seed,
+                error: None,
+            };
+            let synth: Result<Vec<Run>, String> = runs
+                .iter()
+                .enumerate()
+                .map(|(r, run)| {
+                    let mut s = synthetic(
+                        run,
+                        &truth_models[r],
+                        &base.nuisance[r],
+                        (noise[r].1, noise[r].2),
+                        1000 * seed + 17 * j as u64 + r as u64,
+                    )?;
+                    // Diagnose starts from the user's own model, not the truth.
+                    s.effects = run.effects.clone();
+                    Ok(s)
+                })
+                .collect();
+            let d = synth.and_then(|s| diagnose_with(&s, baseline_params, opts));
+            match d {
+                Err(e) => trial.error = Some(e),
+                Ok(d) => {
+                    trial.selected = d.selected.clone();
+                    trial.best_delta_bic = d
+                        .steps
+                        .first()
+                        .and_then(|s| s.candidates.first())
+                        .map(|c| c.delta_bic);
+                    let name = def.map(|d| d.name);
+                    trial.recovered = name.is_some_and(|n| d.selected.iter().any(|s| s == n));
+                    trial.false_alarms = d
+                        .selected
+                        .iter()
+                        .filter(|s| Some(s.as_str()) != name)
+                        .cloned()
+                        .collect();
+                    if let (Some(n), true) = (name, trial.recovered) {
+                        if let Some(step) = d.steps.iter().find(|s| s.effect.as_deref() == Some(n))
+                        {
+                            for (k, t) in &trial.truth {
+                                let (Some(v), Some(t)) = (
+                                    step.params
+                                        .get(k)
+                                        .and_then(|p| p["value"].as_f64()),
+                                    t.as_f64(),
+                                ) else {
+                                    continue;
+                                };
+                                trial.estimates.insert(
+                                    k.clone(),
+                                    serde_json::json!({
+                                        "value": v,
+                                        "relative_error": if t != 0.0 { Some((v - t) / t.abs()) } else { None },
+                                    }),
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+            trial
+        })
+        .collect();
+    let with: Vec<&Trial> = trials
+        .iter()
+        .filter(|t| t.injected.is_some() && t.error.is_none())
+        .collect();
+    let ran: Vec<&Trial> = trials.iter().filter(|t| t.error.is_none()).collect();
+    Ok(SelfTest {
+        noise,
+        recovery_rate: with.iter().filter(|t| t.recovered).count() as f64
+            / with.len().max(1) as f64,
+        false_alarm_rate: ran.iter().filter(|t| !t.false_alarms.is_empty()).count() as f64
+            / ran.len().max(1) as f64,
+        trials,
+    })
+}
+
+/// The self-test as lines of text: one per trial, then the two rates.
+pub fn describe(s: &SelfTest) -> Vec<String> {
+    let mut out = Vec::new();
+    for (run, p, h) in &s.noise {
+        out.push(format!(
+            "{run}: injected noise σ = {:.2} mm per axis, {:.3}° heading",
+            p * 1e3,
+            h.to_degrees()
+        ));
+    }
+    for t in &s.trials {
+        let what = t.injected.as_deref().unwrap_or("nothing");
+        let line = match &t.error {
+            Some(e) => format!("inject {what}: could not run: {e}"),
+            None => {
+                let est = t
+                    .estimates
+                    .iter()
+                    .map(|(k, v)| {
+                        format!(
+                            "{k} = {:.4} ({:+.0} %)",
+                            v["value"].as_f64().unwrap_or(f64::NAN),
+                            100.0 * v["relative_error"].as_f64().unwrap_or(f64::NAN)
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                format!(
+                    "inject {what}: selected [{}]{}{}{}",
+                    t.selected.join(", "),
+                    match (&t.injected, t.recovered) {
+                        (Some(_), true) => " — recovered",
+                        (Some(_), false) => " — missed",
+                        (None, _) => "",
+                    },
+                    if t.false_alarms.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; false alarm: {}", t.false_alarms.join(", "))
+                    },
+                    if est.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; {est}")
+                    }
+                )
+            }
+        };
+        out.push(line);
+    }
+    out.push(format!(
+        "recovered {:.0} % of the injected effects; false alarms in {:.0} % of the trials",
+        100.0 * s.recovery_rate,
+        100.0 * s.false_alarm_rate
+    ));
+    out
+}
