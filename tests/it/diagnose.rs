@@ -150,10 +150,25 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
     let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 1).unwrap();
     let effect = hidden.split(':').next().unwrap();
     let first = &d.steps[0];
+    let table: Vec<String> = first
+        .candidates
+        .iter()
+        .map(|c| {
+            format!(
+                "{} {} ΔBIC {:.1} (screen {:.1}) {:?} {:?}",
+                c.effect,
+                c.method,
+                c.delta_bic,
+                c.score_delta_bic,
+                c.params,
+                c.scored.fit.as_ref().map(|f| (f.iterations, &f.warnings))
+            )
+        })
+        .collect();
     assert_eq!(
         d.selected,
         vec![effect.to_string()],
-        "{hidden}: {:#?}",
+        "{hidden}: {:#?} {table:#?}",
         d.verdict
     );
     assert!(
@@ -166,7 +181,8 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
         if must.contains(name) {
             assert!(
                 (v - t).abs() <= 0.15 * t.abs(),
-                "{hidden}: {name} = {v} vs {t}"
+                "{hidden}: {name} = {v} vs {t}; {:?}",
+                first.params
             );
         } else {
             // Weakly identified: its 95 % interval must still cover the truth.
@@ -185,7 +201,9 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
         .fold(0.0, f64::max);
     assert!(
         after <= before / 5.0 || after <= 3.0 * floor,
-        "{hidden}: CV error {before} → {after} (floor {floor})"
+        "{hidden}: CV error {before} → {after} (floor {floor}); ladder {:?}; {:?}",
+        d.ladder,
+        first.params
     );
 }
 
@@ -248,4 +266,57 @@ fn two_hidden_effects_are_both_found_stepwise() {
         d.verdict
     );
     assert!(d.ladder.len() == 3 && d.ladder[2].2 < d.ladder[1].2 && d.ladder[1].2 < d.ladder[0].2);
+}
+
+/// `diagnose --self-test`: every effect injected in turn into simulations of the user's gaits
+/// at their tracks' noise; the report gives the recovery and false-alarm rates, and the JSON
+/// the trials.
+#[test]
+fn self_test_injects_every_effect_and_reports_the_rates() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let _ = dataset(d, &[], 8.0);
+    let tracks: Vec<String> = ["f", "c", "b"]
+        .iter()
+        .map(|n| d.join(format!("{n}.track.csv")).display().to_string())
+        .collect();
+    let out = assert_cmd::Command::cargo_bin("eeltrack")
+        .unwrap()
+        .arg("diagnose")
+        .args(&tracks)
+        .args(["--self-test", "--max-steps", "1", "--json"])
+        .arg(d.join("st.json"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("recovered ") && stdout.contains("false alarms in"),
+        "{stdout}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("st.json")).unwrap()).unwrap();
+    let trials = j["trials"].as_array().unwrap();
+    let catalog = eeltrack::dynamics::effects::catalog::CATALOG.len();
+    assert_eq!(
+        trials.len(),
+        catalog + 1,
+        "one null trial and one per effect"
+    );
+    assert!(trials.iter().all(|t| t["error"].is_null()), "{j}");
+    // The effects the hidden-effect tests find on rendered video are found here too, and the
+    // null trial raises no alarm.
+    for name in ["current", "asymmetric", "servo_limit"] {
+        let t = trials.iter().find(|t| t["injected"] == name).unwrap();
+        assert_eq!(t["recovered"], true, "{name}: {t}");
+    }
+    let null = trials.iter().find(|t| t["injected"].is_null()).unwrap();
+    assert!(null["selected"].as_array().unwrap().is_empty(), "{null}");
+    let rate = j["recovery_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate) && rate >= 3.0 / catalog as f64);
+    assert!(j["noise"].as_array().unwrap().len() == 3);
 }

@@ -4,5 +4,6 @@ mod batch;
 mod cli;
 mod compare;
 mod diagnose;
+mod effect_example;
 mod physics;
 mod vision;

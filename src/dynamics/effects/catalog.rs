@@ -48,7 +48,8 @@ impl std::fmt::Debug for EffectDef {
     }
 }
 
-const fn p(
+/// A parameter's spec (for the entries of [`CATALOG`] and effects' own `DEF`s).
+pub const fn p(
     name: &'static str,
     unit: &'static str,
     lo: f64,
@@ -143,6 +144,7 @@ pub static CATALOG: &[EffectDef] = &[
         params: &[p("mu_n", "kg/s", 0.0, 10.0, 0.0, 0.05), p("mu_t", "kg/s", 0.0, 10.0, 0.0, 0.0)],
         build: |v| Contribution::Force(Box::new(LinearDrag { mu_n: v[0], mu_t: v[1] })),
     },
+    super::wake::DEF,
 ];
 
 pub fn find(name: &str) -> Option<&'static EffectDef> {

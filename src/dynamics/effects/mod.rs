@@ -9,6 +9,7 @@ mod added_mass;
 pub mod catalog;
 mod drag;
 pub mod extra;
+pub mod wake;
 
 pub use added_mass::AddedMass;
 pub use drag::{gauss_legendre, linear_mu, PerpendicularDrag};
