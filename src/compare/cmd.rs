@@ -214,6 +214,9 @@ pub fn compare(
         runs: std::slice::from_ref(run),
         models: vec![model.clone()],
         start: None,
+        tol: super::fit::FIT_TOL,
+        max_evaluations: super::fit::FIT_EVALUATIONS,
+        uncertainties: true,
     };
     let f = fit(&setup)?;
     let c = compare_run(run, &f.models[0], &f.nuisance[0])?;
@@ -304,6 +307,9 @@ pub fn fit_runs(
         runs: train,
         models,
         start: None,
+        tol: super::fit::FIT_TOL,
+        max_evaluations: super::fit::FIT_EVALUATIONS,
+        uncertainties: true,
     };
     let result = fit(&setup)?;
     let train_c: Vec<Comparison> = train
@@ -327,6 +333,9 @@ pub fn fit_runs(
             runs: std::slice::from_ref(r),
             models: vec![m.clone()],
             start: None,
+            tol: super::fit::FIT_TOL,
+            max_evaluations: super::fit::FIT_EVALUATIONS,
+            uncertainties: true,
         };
         let f = fit(&s)?;
         test_c.push(compare_run(r, &m, &f.nuisance[0])?);
