@@ -3,7 +3,7 @@
 //! three gaits, with a hidden current, and `diagnose` over every candidate of the library.
 //! Prints the wall time of the diagnosis alone. `cargo bench --bench diagnose`.
 
-use eeltrack::compare::diagnose::diagnose;
+use eeltrack::compare::diagnose::{diagnose_with, Options};
 use eeltrack::compare::model::Param;
 use eeltrack::compare::run::Run;
 use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
@@ -87,7 +87,18 @@ fn main() {
         runs.push(Run::load(&p("track.csv"), None, None).unwrap());
     }
     let t = std::time::Instant::now();
-    let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
+    // REFIT=all fits every candidate in full (default: those the score test finds could be
+    // decisive).
+    let refit = match std::env::var("REFIT").as_deref() {
+        Ok("all") => usize::MAX,
+        Ok(v) => v.parse().unwrap_or(2),
+        Err(_) => 2,
+    };
+    let opts = Options {
+        max_steps: 2,
+        refit,
+    };
+    let d = diagnose_with(&runs, &[Param::parse("mu_w").unwrap()], &opts).unwrap();
     let wall = t.elapsed().as_secs_f64();
     println!("diagnose: {n} runs of {secs} s, every candidate: {wall:.1} s (target ≤ 10 s); selected {:?}; stages {:?}", d.selected, d.timing_s);
     for s in &d.steps {

@@ -404,14 +404,13 @@ fn delta_bic(a: &Scored, b: &Scored, n: f64) -> f64 {
     n * (b.rss / a.rss).ln() + (b.k as f64 - a.k as f64) * n.ln()
 }
 
-/// The parameters of `def` that diagnose searches: those whose default turns the effect on.
-/// A parameter whose default is its off value is an option of the effect (the servo's
-/// first-order lag, linear drag's tangential part): fitting it alongside trades it against
-/// the others (a lag for a slower slew rate and more drag), so diagnose leaves it off and
-/// `fit --param` takes it when wanted.
+/// The parameters of `def` that diagnose searches: all but the effect's options (the
+/// servo's first-order lag, which a fit trades against the slew rate and μ_w; linear drag's
+/// tangential part; the ellipse's own added inertia C_M, under 2 % of a REEL link's added
+/// inertia). The options stay at their defaults; `fit --param` takes them when wanted.
 fn searched(def: &'static EffectDef) -> Vec<usize> {
     (0..def.params.len())
-        .filter(|&i| def.params[i].default != def.params[i].off)
+        .filter(|&i| def.params[i].search)
         .collect()
 }
 
@@ -544,6 +543,13 @@ fn screen(runs: &[Run], cur: &FitResult, def: &'static EffectDef) -> Option<Scre
                 .enumerate()
                 .map(|(r, run)| {
                     let mut m = cur.models[r].clone();
+                    // The effect at its default in this one parameter's direction: its
+                    // options at their defaults, the other searched parameters off.
+                    for (j, q) in def.params.iter().enumerate() {
+                        if !q.search {
+                            Param::Effect(def, j).set(&mut m, q.default);
+                        }
+                    }
                     Param::Effect(def, i).set(&mut m, v);
                     run_residuals(&m, run, &cur.nuisance[r])
                 })
@@ -753,12 +759,17 @@ pub fn diagnose_with(
         let mut budget = opts.refit.max(1);
         loop {
             cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
-            // Only candidates that could be decisive: a fit lowers the BIC further than
-            // the first-order screen, but not by four times.
+            // Only candidates that could be decisive (a fit lowers the BIC further than the
+            // first-order screen, but not by four times), or every one with `refit` = all.
+            let all = opts.refit == usize::MAX;
             let todo: Vec<usize> = cands
                 .iter()
                 .enumerate()
-                .filter(|(_, c)| c.method == "score" && c.delta_bic < REFIT_BIC)
+                .filter(|(_, c)| {
+                    c.method == "score"
+                        && c.delta_bic.is_finite()
+                        && (all || c.delta_bic < REFIT_BIC)
+                })
                 .map(|(i, _)| i)
                 .take(budget)
                 .collect();

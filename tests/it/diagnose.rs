@@ -175,6 +175,12 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
         first.candidates[0].delta_bic - first.candidates[1].delta_bic < -10.0,
         "{hidden}: no decisive margin"
     );
+    // The effect's options are held at their defaults, not estimated.
+    let def = eeltrack::dynamics::effects::catalog::find(effect).unwrap();
+    for q in def.params.iter().filter(|q| !q.search) {
+        let key = format!("{effect}.{}", q.name);
+        assert!(first.params.get(&key).is_none(), "{key} was estimated");
+    }
     for (name, t) in truth {
         let p = &first.params[*name];
         let v = p["value"].as_f64().unwrap();
@@ -224,13 +230,15 @@ fn a_hidden_asymmetric_body_is_found() {
     );
 }
 
-/// C_M (the ellipse's own added inertia) hardly changes a 5-link swim: its interval is wide
-/// and is only required to cover the truth; C_A is recovered within 15 %.
+/// C_A is recovered within 15 %. C_M (the ellipse's own added inertia) is an option of the
+/// effect that diagnose holds at its potential-flow value 1: on a REEL link it is under 2 % of
+/// the added inertia, which the data cannot see (fitted, it went to its bound with a standard
+/// error of 8).
 #[test]
 fn hidden_added_mass_is_found() {
     found(
         "added_mass:C_A=1,C_M=1",
-        &[("added_mass.C_A", 1.0), ("added_mass.C_M", 1.0)],
+        &[("added_mass.C_A", 1.0)],
         &["added_mass.C_A"],
     );
 }

@@ -21,6 +21,10 @@ pub struct ParamSpec {
     pub off: f64,
     /// The value used when the effect is named without this parameter.
     pub default: f64,
+    /// Whether `diagnose` estimates it. An option of the effect (`false`) stays at its
+    /// default there: the data cannot tell it from the other parameters, or hardly see it at
+    /// all (`fit --param` still takes it).
+    pub search: bool,
 }
 
 /// What an effect contributes to a model.
@@ -64,6 +68,22 @@ pub const fn p(
         hi,
         off,
         default,
+        search: true,
+    }
+}
+
+/// An option of an effect: like [`p`], but `diagnose` holds it at its default.
+pub const fn opt(
+    name: &'static str,
+    unit: &'static str,
+    lo: f64,
+    hi: f64,
+    off: f64,
+    default: f64,
+) -> ParamSpec {
+    ParamSpec {
+        search: false,
+        ..p(name, unit, lo, hi, off, default)
     }
 }
 
@@ -87,7 +107,7 @@ pub static CATALOG: &[EffectDef] = &[
         name: "added_mass",
         description: "added mass normal to each link (and added inertia) in the mass matrix, with its reactive Munk-type forces",
         source: "Kelasidi et al., ICRA 2014; Newman, Marine Hydrodynamics §4",
-        params: &[p("C_A", "-", 0.0, 5.0, 0.0, 1.0), p("C_M", "-", 0.0, 5.0, 0.0, 1.0)],
+        params: &[p("C_A", "-", 0.0, 5.0, 0.0, 1.0), opt("C_M", "-", 0.0, 5.0, 0.0, 1.0)],
         build: |v| Contribution::Force(Box::new(AddedMass { c_a: v[0], c_m: v[1] })),
     },
     EffectDef {
@@ -121,7 +141,7 @@ pub static CATALOG: &[EffectDef] = &[
         description: "joints follow their commands at most at a slew rate, optionally through a first-order lag",
         source: "paper §3 (servos reach 45°/s in water)",
         // rate ≥ 1000 rad/s with tau = 0 is the off value: no limit at all.
-        params: &[p("rate", "rad/s", 0.05, 1e3, 1e3, std::f64::consts::FRAC_PI_4), p("tau", "s", 0.0, 2.0, 0.0, 0.0)],
+        params: &[p("rate", "rad/s", 0.05, 1e3, 1e3, std::f64::consts::FRAC_PI_4), opt("tau", "s", 0.0, 2.0, 0.0, 0.0)],
         build: |v| {
             if v[0] >= 1e3 && v[1] == 0.0 {
                 Contribution::Body(Box::new(|_: &mut Body| {}))
@@ -141,7 +161,7 @@ pub static CATALOG: &[EffectDef] = &[
         name: "linear_drag",
         description: "linear (viscous) drag on each link, normal and tangential",
         source: "paper eq. 2 (linear law); PHYSICS.md §4",
-        params: &[p("mu_n", "kg/s", 0.0, 10.0, 0.0, 0.05), p("mu_t", "kg/s", 0.0, 10.0, 0.0, 0.0)],
+        params: &[p("mu_n", "kg/s", 0.0, 10.0, 0.0, 0.05), opt("mu_t", "kg/s", 0.0, 10.0, 0.0, 0.0)],
         build: |v| Contribution::Force(Box::new(LinearDrag { mu_n: v[0], mu_t: v[1] })),
     },
     super::wake::DEF,
