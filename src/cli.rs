@@ -39,10 +39,12 @@ pub enum Command {
     /// correlations and loud warnings. With --train/--test: fit on the training runs, report
     /// every test run's error with the parameters fixed.
     Fit(FitArgs),
-    /// Find the missing physics: fit the baseline jointly over the runs, then every effect of
-    /// the library, ranked by ΔBIC (naive and autocorrelation-adjusted), refereed by
-    /// leave-one-run-out cross-validation; add the decisive winner and search again. Prints the
-    /// verdict in numbers; --report adds the error ladder and the overlays.
+    /// Find the missing physics: fit the baseline jointly over the runs, screen every effect of
+    /// the library by a score test, fit those that could be decisive with the baseline, rank
+    /// by ΔBIC (naive and autocorrelation-adjusted), referee by leave-one-run-out
+    /// cross-validation; add the decisive winner and search again. Prints the verdict in
+    /// numbers and the residual tests; --report adds the error ladder and the overlays;
+    /// --self-test measures what these experiments can detect.
     Diagnose(DiagnoseArgs),
     /// Track every video of a folder (or of a manifest: one path per line) in parallel, compare
     /// each with its simulation when it has a run description, and write `summary.csv` and
@@ -153,6 +155,17 @@ impl ProcessArgs {
     }
 }
 
+/// `--effect`, shared by every command that builds a model.
+#[derive(Debug, Args)]
+pub struct EffectArgs {
+    /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
+    /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
+    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), fluid_torque
+    /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s), wake_thrust (m_a kg/m).
+    #[arg(long)]
+    pub effect: Vec<String>,
+}
+
 #[derive(Debug, Args)]
 pub struct CompareArgs {
     /// Track CSV written by `process`.
@@ -176,12 +189,8 @@ pub struct CompareArgs {
     /// Ghost overlay video: the simulated body drawn over the run's video.
     #[arg(long)]
     pub overlay: Option<PathBuf>,
-    /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
-    /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
-    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), fluid_torque
-    /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s), wake_thrust (m_a kg/m).
-    #[arg(long)]
-    pub effect: Vec<String>,
+    #[command(flatten)]
+    pub effects: EffectArgs,
 }
 
 #[derive(Debug, Args)]
@@ -205,8 +214,9 @@ pub struct DiagnoseArgs {
     /// Write report.html, report.md, report.json, the error ladder and the overlays here.
     #[arg(long)]
     pub report: Option<PathBuf>,
-    /// Candidates fitted in full per step, the best by the score test first ("all": every
-    /// candidate; the others keep their score-test estimates).
+    /// At most this many candidates fitted in full per step: those whose score-test ΔBIC is
+    /// below −2.5, best first ("all": every candidate). The others keep their score-test
+    /// (first-order) estimates, marked `"method": "score"`.
     #[arg(long, default_value = "2")]
     pub refit: RefitArg,
     /// Instead of diagnosing the runs: inject each effect of the library in turn (at its
@@ -293,12 +303,8 @@ pub struct FitArgs {
     /// Model TOML for every run, overriding the run descriptions'.
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
-    /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
-    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), fluid_torque
-    /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s), wake_thrust (m_a kg/m).
-    #[arg(long)]
-    pub effect: Vec<String>,
+    #[command(flatten)]
+    pub effects: EffectArgs,
 
     #[arg(long, value_enum, default_value = "squared")]
     pub loss: LossArg,
@@ -371,12 +377,8 @@ pub struct GaitArgs {
     /// Gait time at t = 0 [s] (a phase shift of the whole run).
     #[arg(long, allow_hyphen_values = true)]
     pub time_offset: Option<f64>,
-    /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
-    /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
-    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), fluid_torque
-    /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s), wake_thrust (m_a kg/m).
-    #[arg(long)]
-    pub effect: Vec<String>,
+    #[command(flatten)]
+    pub effects: EffectArgs,
     /// Drag evaluation (overrides the model file).
     #[arg(long, value_enum)]
     pub drag: Option<DragArg>,

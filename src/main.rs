@@ -164,7 +164,7 @@ fn run_process(a: ProcessArgs) -> Result<()> {
 
 fn run_compare(a: CompareArgs) -> Result<()> {
     let mut run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
-    for spec in &a.effect {
+    for spec in &a.effects.effect {
         run.effects
             .push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
     }
@@ -428,7 +428,7 @@ fn run_fit(a: FitArgs) -> Result<()> {
     }
     let load = |p: &PathBuf| -> Result<Run> {
         let mut r = Run::load(p, None, a.model.as_deref())?;
-        for spec in &a.effect {
+        for spec in &a.effects.effect {
             r.effects
                 .push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
         }
@@ -518,7 +518,7 @@ fn build_effects(a: &cli::GaitArgs, body: &Body) -> Result<(Body, EffectSet)> {
         Some(p) => eeltrack::dynamics::effects::catalog::effects_from_model_file(p)?,
         None => Vec::new(),
     };
-    for spec in &a.effect {
+    for spec in &a.effects.effect {
         list.push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
     }
     Ok(eeltrack::dynamics::effects::catalog::build(body, &list))
