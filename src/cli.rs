@@ -228,6 +228,10 @@ pub struct DiagnoseArgs {
     /// Noise realisations per injected effect in --self-test.
     #[arg(long, default_value_t = 1)]
     pub repeats: usize,
+    /// The amount of an effect --self-test injects (repeatable), as NAME:P=V,... (SI units,
+    /// as for --effect); effects not named are injected at their defaults.
+    #[arg(long)]
+    pub inject: Vec<String>,
 }
 
 /// `--refit N` or `--refit all`.

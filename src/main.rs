@@ -359,7 +359,12 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         refit: a.refit.0,
     };
     if a.self_test {
-        let st = eeltrack::compare::selftest::self_test(&runs, &params, &opts, a.repeats)
+        let amounts = a
+            .inject
+            .iter()
+            .map(|s| EffectInstance::parse(s).map_err(|e| anyhow::anyhow!("--inject `{s}`: {e}")))
+            .collect::<Result<Vec<_>>>()?;
+        let st = eeltrack::compare::selftest::self_test(&runs, &params, &opts, a.repeats, &amounts)
             .map_err(anyhow::Error::msg)?;
         if let Some(j) = &a.json {
             eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&st)?)?;

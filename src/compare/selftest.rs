@@ -4,7 +4,7 @@
 //! the baseline to the user's runs (μ_w, phase and pose per run), then, for every effect of
 //! the library in turn (and once for none), simulate each run with the fitted baseline plus
 //! the effect at its default value (a small, plausible amount: 1 cm/s of current, 45°/s servos,
-//! ends 50 % longer, …), at the run's own frame times, add Gaussian noise at the level measured
+//! ends 50 % longer, …; `--inject NAME:P=V` sets another), at the run's own frame times, add Gaussian noise at the level measured
 //! on the run's track (position from second differences, heading likewise), and diagnose the
 //! synthetic runs with the baseline. A trial recovers its effect when diagnose selects it; it
 //! raises a false alarm when diagnose selects an effect that was not injected.
@@ -116,12 +116,14 @@ fn synthetic(
 }
 
 /// Run the self-test on `runs` with `baseline_params` fitted, diagnose's `opts`, and
-/// `repeats` noise realisations of every injection.
+/// `repeats` noise realisations of every injection. `amounts` sets the injected values of
+/// the effects it names (the others are injected at their defaults).
 pub fn self_test(
     runs: &[Run],
     baseline_params: &[Param],
     opts: &Options,
     repeats: usize,
+    amounts: &[crate::dynamics::effects::catalog::EffectInstance],
 ) -> Result<SelfTest, String> {
     if runs.len() < 2 {
         return Err("the self-test needs at least two runs (diagnose cross-validates)".into());
@@ -174,11 +176,13 @@ pub fn self_test(
                 .map(|m| {
                     let mut m = m.clone();
                     if let Some(d) = def {
+                        let given = amounts.iter().find(|e| e.def.name == d.name);
                         for (i, spec) in d.params.iter().enumerate() {
-                            Param::Effect(d, i).set(&mut m, spec.default);
+                            let v = given.map(|e| e.values[i]).unwrap_or(spec.default);
+                            Param::Effect(d, i).set(&mut m, v);
                             truth.insert(
                                 format!("{}.{}", d.name, spec.name),
-                                serde_json::json!(spec.default),
+                                serde_json::json!(v),
                             );
                         }
                     }

@@ -292,7 +292,14 @@ fn self_test_injects_every_effect_and_reports_the_rates() {
         .unwrap()
         .arg("diagnose")
         .args(&tracks)
-        .args(["--self-test", "--max-steps", "1", "--json"])
+        .args([
+            "--self-test",
+            "--max-steps",
+            "1",
+            "--inject",
+            "current:V_x=0.012,V_y=-0.004",
+        ])
+        .arg("--json")
         .arg(d.join("st.json"))
         .output()
         .unwrap();
@@ -322,6 +329,15 @@ fn self_test_injects_every_effect_and_reports_the_rates() {
         let t = trials.iter().find(|t| t["injected"] == name).unwrap();
         assert_eq!(t["recovered"], true, "{name}: {t}");
     }
+    let cur = trials.iter().find(|t| t["injected"] == "current").unwrap();
+    assert_eq!(
+        cur["truth"]["current.V_x"], 0.012,
+        "--inject sets the amount"
+    );
+    let est = cur["estimates"]["current.V_x"]["relative_error"]
+        .as_f64()
+        .unwrap();
+    assert!(est.abs() < 0.15, "{cur}");
     let null = trials.iter().find(|t| t["injected"].is_null()).unwrap();
     assert!(null["selected"].as_array().unwrap().is_empty(), "{null}");
     let rate = j["recovery_rate"].as_f64().unwrap();
