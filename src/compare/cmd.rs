@@ -523,8 +523,10 @@ pub fn diagnosis_report(
             .map(|c| {
                 vec![
                     c.effect.clone(),
+                    c.method.to_string(),
                     format!("{:.1}", c.delta_bic),
                     format!("{:.1}", c.delta_bic_naive),
+                    format!("{:.1} %", 100.0 * c.explained),
                     c.cv_position_rmse_m
                         .map(human_length)
                         .unwrap_or_else(|| "—".into()),
@@ -539,8 +541,10 @@ pub fn diagnosis_report(
         page.table(
             &[
                 "effect",
+                "fitted / score test",
                 "ΔBIC (adjusted)",
                 "ΔBIC (naive)",
+                "residual explained",
                 "CV position RMSE",
                 "held-out runs improved",
                 "interval excludes off",
@@ -550,6 +554,44 @@ pub fn diagnosis_report(
         );
         if !s.note.is_empty() {
             page.warning(&s.note);
+        }
+        let tests: Vec<Vec<String>> = s
+            .residual_tests_before
+            .iter()
+            .map(|t| ("before", t))
+            .chain(
+                s.residual_tests_after
+                    .iter()
+                    .map(|t| ("with the best candidate", t)),
+            )
+            .map(|(when, t)| {
+                vec![
+                    t.run.clone(),
+                    when.to_string(),
+                    format!("{:.3}", t.whiteness_p),
+                    format!("{:.2}", t.lag1_autocorrelation),
+                    format!("{:.2} (band {:.2})", t.input_xcorr, t.input_band),
+                    if t.input_correlated {
+                        "follows the gait"
+                    } else {
+                        ""
+                    }
+                    .into(),
+                ]
+            })
+            .collect();
+        if !tests.is_empty() {
+            page.table(
+                &[
+                    "run",
+                    "model",
+                    "whiteness p (Ljung–Box)",
+                    "lag-1 autocorrelation",
+                    "input cross-correlation",
+                    "",
+                ],
+                &tests,
+            );
         }
     }
     page.heading("Error ladder");

@@ -759,16 +759,20 @@ pub fn diagnose_with(
         let mut budget = opts.refit.max(1);
         loop {
             cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
-            // Only candidates that could be decisive (a fit lowers the BIC further than the
-            // first-order screen, but not by four times), or every one with `refit` = all.
+            // Candidates that could be decisive (a fit lowers the BIC further than the
+            // first-order screen, but not by four times), and always the best-screened one:
+            // when the current fit has bent its parameters to make up for the missing effect
+            // (μ_w for a slew limit), the linearisation there can miss it altogether; so the
+            // top of the ranking, while it screens below 0, is refitted until a fitted
+            // candidate heads it. Every one with `refit` = all.
             let all = opts.refit == usize::MAX;
             let todo: Vec<usize> = cands
                 .iter()
                 .enumerate()
-                .filter(|(_, c)| {
+                .filter(|(i, c)| {
                     c.method == "score"
                         && c.delta_bic.is_finite()
-                        && (all || c.delta_bic < REFIT_BIC)
+                        && (all || c.delta_bic < REFIT_BIC || (*i == 0 && c.delta_bic < 0.0))
                 })
                 .map(|(i, _)| i)
                 .take(budget)
@@ -867,7 +871,11 @@ pub fn diagnose_with(
         let cv_now = current.cv_run_rmse_m.clone().unwrap_or_default();
         let best_bic = cands.first().map(|c| c.delta_bic).unwrap_or(f64::INFINITY);
         for (rank, c) in cands.iter_mut().take(2).enumerate() {
-            if c.method != "fit" || (rank == 1 && c.delta_bic - best_bic >= 2.0) {
+            // Only a candidate that can still be decisive is worth a cross-validation.
+            if c.method != "fit"
+                || c.delta_bic >= DECISIVE_BIC
+                || (rank == 1 && c.delta_bic - best_bic >= 2.0)
+            {
                 continue;
             }
             let Some(d) = CATALOG.iter().find(|d| d.name == c.effect) else {

@@ -75,6 +75,20 @@ fn robust(r: f64, loss: Loss) -> f64 {
     }
 }
 
+/// d robust(r) / dr.
+fn robust_slope(r: f64, loss: Loss) -> f64 {
+    match loss {
+        Loss::Squared => 1.0,
+        Loss::Huber(k) => {
+            if r.abs() <= k {
+                1.0
+            } else {
+                k / (2.0 * k * (r.abs() - 0.5 * k)).sqrt()
+            }
+        }
+    }
+}
+
 /// What a fit estimates and how.
 pub struct FitSetup<'a> {
     pub params: Vec<Param>,
@@ -183,6 +197,25 @@ impl<'a> Problem<'a> {
             })
             .collect()
     }
+    /// ∂(robust residual)/∂(initial pose component `c`: 1 = x₀, 2 = y₀, 3 = θ₀) of run `r`
+    /// for a frame-invariant model: shifting the initial pose shifts the prediction, turning
+    /// its heading turns the prediction about (x₀, y₀).
+    fn rigid_column(&self, r: usize, c: usize, base: &[f64]) -> Vec<f64> {
+        let n = self.nuisance(&self.z, r);
+        let [x0, y0, _] = n.initial_pose;
+        let slope = |v: f64| robust_slope(v, self.setup.loss);
+        let mut col = Vec::with_capacity(base.len());
+        for (f, b) in self.setup.runs[r].track.ok().zip(base.chunks(3)) {
+            let (px, py) = (f.pose[0] - b[0], f.pose[1] - b[1]);
+            let d = match c {
+                1 => [-1.0, 0.0, 0.0],
+                2 => [0.0, -1.0, 0.0],
+                _ => [py - y0, -(px - x0), -HEADING_WEIGHT],
+            };
+            col.extend((0..3).map(|i| d[i] * slope(b[i])));
+        }
+        col
+    }
     fn sizes(&self) -> Vec<usize> {
         self.setup
             .runs
@@ -234,10 +267,26 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         let h = self.steps();
         let k = self.k();
         let base: Vec<Vec<f64>> = self.blocks.iter().cloned().collect::<Option<_>>()?;
+        // Runs whose model is the same in any rotated and shifted frame: their initial-pose
+        // columns are those of a rigid motion of the prediction (exact, no simulation).
+        let x = self.phys(&self.z);
+        let rigid: Vec<bool> = (0..self.setup.runs.len())
+            .map(|r| self.model(&x, r).frame_invariant())
+            .collect();
         // One column per parameter; a nuisance column touches only its own run.
         let cols: Vec<Option<Vec<(usize, f64)>>> = (0..self.z.len())
             .into_par_iter()
             .map(|j| {
+                if j >= k && !(j - k).is_multiple_of(4) && rigid[(j - k) / 4] {
+                    let r = (j - k) / 4;
+                    return Some(
+                        self.rigid_column(r, (j - k) % 4, &base[r])
+                            .into_iter()
+                            .enumerate()
+                            .map(|(i, d)| (offsets[r] + i, d))
+                            .collect(),
+                    );
+                }
                 let mut z = self.z.clone();
                 z[j] += h[j];
                 let runs: Vec<usize> = if j < k {

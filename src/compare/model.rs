@@ -26,6 +26,14 @@ impl Model {
     pub fn build(&self) -> (Body, EffectSet) {
         catalog::build(&self.body, &self.effects)
     }
+    /// Whether the model behaves the same in any rotated and shifted frame (no current, no
+    /// effect tied to the pool): a fit may then differentiate the initial pose by moving the
+    /// prediction rigidly instead of simulating again.
+    pub fn frame_invariant(&self) -> bool {
+        let (_, effects) = self.build();
+        effects.fluid_env().current == nalgebra::Vector2::zeros()
+            && effects.effects.iter().all(|e| e.frame_invariant())
+    }
     /// Names of the effects beyond the paper's model.
     pub fn label(&self) -> String {
         if self.effects.is_empty() {

@@ -39,8 +39,14 @@ pub struct Trial {
     pub false_alarms: Vec<String>,
     /// The injected effect's estimates, when recovered: value and relative error.
     pub estimates: serde_json::Map<String, serde_json::Value>,
-    /// The first step's best candidate's adjusted ΔBIC.
+    /// The first step's best candidate and its adjusted ΔBIC.
+    pub best: Option<String>,
     pub best_delta_bic: Option<f64>,
+    /// Position RMSE of the baseline and of the diagnosed model [m].
+    pub baseline_position_rmse_m: Option<f64>,
+    pub final_position_rmse_m: Option<f64>,
+    /// The first step's candidates: name, method, ΔBIC, decisive.
+    pub candidates: Vec<(String, String, f64, bool)>,
     pub seed: u64,
     /// Why the trial could not be run, when it could not.
     pub error: Option<String>,
@@ -196,7 +202,11 @@ pub fn self_test(
                 recovered: false,
                 false_alarms: vec![],
                 estimates: Default::default(),
+                best: None,
+                baseline_position_rmse_m: None,
+                final_position_rmse_m: None,
                 best_delta_bic: None,
+                candidates: vec![],
                 seed: *seed,
                 error: None,
             };
@@ -221,11 +231,25 @@ pub fn self_test(
                 Err(e) => trial.error = Some(e),
                 Ok(d) => {
                     trial.selected = d.selected.clone();
-                    trial.best_delta_bic = d
-                        .steps
-                        .first()
+                    trial.baseline_position_rmse_m = d.ladder.first().map(|l| l.2);
+                    trial.final_position_rmse_m = d.ladder.last().map(|l| l.2);
+                    let first = d.steps.first();
+                    trial.best = first
+                        .and_then(|s| s.candidates.first())
+                        .map(|c| c.effect.clone());
+                    trial.best_delta_bic = first
                         .and_then(|s| s.candidates.first())
                         .map(|c| c.delta_bic);
+                    trial.candidates = first
+                        .map(|s| {
+                            s.candidates
+                                .iter()
+                                .map(|c| {
+                                    (c.effect.clone(), c.method.to_string(), c.delta_bic, c.decisive)
+                                })
+                                .collect()
+                        })
+                        .unwrap_or_default();
                     let name = def.map(|d| d.name);
                     trial.recovered = name.is_some_and(|n| d.selected.iter().any(|s| s == n));
                     trial.false_alarms = d

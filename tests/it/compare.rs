@@ -491,3 +491,72 @@ fn a_hidden_current_is_fitted_through_its_effect_parameters() {
         "RMSE {before} → {after}"
     );
 }
+
+/// The fit's initial-pose Jacobian columns: for a model without a current they are a rigid
+/// motion of the prediction (no simulation); with a current they are simulated. Both must
+/// equal central differences of the residuals (integrator steps replayed, so that the
+/// differences are smooth).
+#[test]
+fn initial_pose_columns_equal_finite_differences() {
+    use eeltrack::compare::fit::{fit, run_residuals_planned, FitSetup, FIT_EVALUATIONS, FIT_TOL};
+    use eeltrack::compare::model::Param;
+    use eeltrack::dynamics::{Plan, StepPlan};
+    let dir = tempfile::tempdir().unwrap();
+    let t = make_run(
+        dir.path(),
+        "r",
+        &Body::reel2(),
+        GaitKind::Circular,
+        [1.5, 1.0, 0.3],
+        0.0,
+        6.0,
+    );
+    let run = Run::load(&t, None, None).unwrap();
+    for effects in [
+        vec![],
+        vec![EffectInstance::parse("current:V_x=0.01,V_y=0.005").unwrap()],
+    ] {
+        let mut model = run.model();
+        model.effects = effects;
+        let rigid = model.frame_invariant();
+        let mu = Param::parse("mu_w").unwrap();
+        let f = fit(&FitSetup {
+            params: vec![mu],
+            initial: vec![mu.get(&model)],
+            loss: Loss::Squared,
+            runs: std::slice::from_ref(&run),
+            models: vec![model],
+            start: None,
+            tol: FIT_TOL,
+            max_evaluations: FIT_EVALUATIONS,
+            uncertainties: true,
+        })
+        .unwrap();
+        let j = f.jacobian.as_ref().unwrap();
+        let n0 = f.nuisance[0];
+        let mut plan = StepPlan::default();
+        run_residuals_planned(&f.models[0], &run, &n0, Plan::Record(&mut plan)).unwrap();
+        for c in 0..3 {
+            let h = 1e-6;
+            let at = |d: f64| {
+                let mut n = n0;
+                n.initial_pose[c] += d;
+                run_residuals_planned(&f.models[0], &run, &n, Plan::Replay(&plan)).unwrap()
+            };
+            let (p, m) = (at(h), at(-h));
+            let col = j.column(2 + c);
+            let scale = col.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+            let err = p
+                .iter()
+                .zip(&m)
+                .zip(col.iter())
+                .map(|((a, b), v)| ((a - b) / (2.0 * h) - v).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                err <= 1e-3 * scale,
+                "rigid {rigid}, pose component {c}: error {err} of {scale}"
+            );
+        }
+        assert_eq!(rigid, f.models[0].effects.is_empty());
+    }
+}

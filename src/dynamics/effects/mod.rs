@@ -45,6 +45,13 @@ pub trait Effect: Send + Sync + std::fmt::Debug {
     fn added_mass(&self, _body: &Body, _k: usize) -> [f64; 3] {
         [0.0; 3]
     }
+    /// Whether the law is the same in any rotated and shifted frame: it uses only the links'
+    /// states relative to each other and to the water. Return false for a force tied to the
+    /// pool (a wall, a slope, a fixed direction other than the water's velocity): fits then
+    /// differentiate the initial pose numerically. Default: true.
+    fn frame_invariant(&self) -> bool {
+        true
+    }
     /// Add this effect's wrench on every link to `out` (same length as `links`).
     fn add_wrenches(&self, body: &Body, env: &FluidEnv, links: &[LinkState], out: &mut [Wrench]);
 }
