@@ -39,6 +39,9 @@ use std::time::Instant;
 /// by then its ΔBIC is known to well under 1.
 pub const SELECT_EVALUATIONS: usize = 120;
 
+/// Refits beyond the first round of a step (see the refit loop).
+pub const EXTRA_REFITS: usize = 3;
+
 /// A candidate is refitted when its score test's ΔBIC is below this (a quarter of the
 /// decisive margin: fits have improved on the screen by up to ~2× in every test).
 pub const REFIT_BIC: f64 = DECISIVE_BIC / 4.0;
@@ -665,6 +668,11 @@ pub fn diagnose_with(
         *timing.entry(stage).or_insert(0.0) += t0.elapsed().as_secs_f64();
     };
     let n_base = baseline_params.len();
+    // Tracking noise floor over the runs [m] (RMS of each run's).
+    let floor = rms(&runs
+        .iter()
+        .map(super::metrics::noise_floor)
+        .collect::<Vec<_>>());
     let mut models: Vec<Model> = runs.iter().map(Run::model).collect();
     let mut params = baseline_params.to_vec();
     let mut selected: Vec<String> = Vec::new();
@@ -696,7 +704,6 @@ pub fn diagnose_with(
         let Some(cur_fit) = current.fit.clone() else {
             break;
         };
-        let warm = cur_fit.nuisance.clone();
         // Screen every candidate.
         let t0 = Instant::now();
         let screens: Vec<Option<Screen>> =
@@ -756,39 +763,53 @@ pub fn diagnose_with(
         // Refit the best-screened candidates; refit more while an unfitted one still
         // screens better than the best fitted one.
         let t0 = Instant::now();
-        let mut budget = opts.refit.max(1);
+        // First round: the candidates that could be decisive (a fit lowers the BIC further
+        // than the first-order screen, but not by four times), at most `refit`, and the
+        // best-screened one if it screens below 0 (every one with `refit` = all). Then, one
+        // at a time and at most EXTRA_REFITS times, the best unfitted candidate screening
+        // below 0 while it heads the ranking or no fitted candidate can be decisive: when
+        // the current fit has bent its parameters to make up for the missing effect (μ_w
+        // for a slew limit), the linearisation there can miss it altogether.
+        let all = opts.refit == usize::MAX;
+        let mut extra = EXTRA_REFITS;
+        let mut first_round = true;
         loop {
             cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
-            // Candidates that could be decisive (a fit lowers the BIC further than the
-            // first-order screen, but not by four times), and always the best-screened one:
-            // when the current fit has bent its parameters to make up for the missing effect
-            // (μ_w for a slew limit), the linearisation there can miss it altogether; so the
-            // top of the ranking, while it screens below 0, is refitted until a fitted
-            // candidate heads it. Every one with `refit` = all.
-            let all = opts.refit == usize::MAX;
-            let todo: Vec<usize> = cands
-                .iter()
-                .enumerate()
-                .filter(|(i, c)| {
-                    c.method == "score"
-                        && c.delta_bic.is_finite()
-                        && (all || c.delta_bic < REFIT_BIC || (*i == 0 && c.delta_bic < 0.0))
-                })
-                .map(|(i, _)| i)
-                .take(budget)
-                .collect();
             let best_fitted = cands
                 .iter()
                 .find(|c| c.method == "fit")
-                .map(|c| c.delta_bic);
-            let needed = match (best_fitted, todo.first()) {
-                (_, None) => false,
-                (None, Some(_)) => true,
-                (Some(b), Some(&i)) => cands[i].delta_bic < b && budget > 0,
+                .map(|c| c.delta_bic)
+                .unwrap_or(f64::INFINITY);
+            let unfitted = cands
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.method == "score" && c.delta_bic.is_finite());
+            let todo: Vec<usize> = if first_round {
+                unfitted
+                    .filter(|(i, c)| {
+                        all || c.delta_bic < REFIT_BIC || (*i == 0 && c.delta_bic < 0.0)
+                    })
+                    .map(|(i, _)| i)
+                    .take(if all { usize::MAX } else { opts.refit.max(1) })
+                    .collect()
+            } else {
+                unfitted
+                    .take(1)
+                    .filter(|(_, c)| {
+                        extra > 0
+                            && c.delta_bic < 0.0
+                            && (c.delta_bic < best_fitted || best_fitted >= DECISIVE_BIC)
+                    })
+                    .map(|(i, _)| i)
+                    .collect()
             };
-            if !needed {
+            if todo.is_empty() {
                 break;
             }
+            if !first_round {
+                extra -= 1;
+            }
+            first_round = false;
             let jobs: Vec<(usize, &'static EffectDef)> = todo
                 .iter()
                 .filter_map(|&i| {
@@ -805,6 +826,7 @@ pub fn diagnose_with(
                     // first step), not the current fit's: that fit bent them to make up for
                     // the missing effect, and a candidate started there can settle in the
                     // valley where the two trade off (μ_w twice its value with a slew limit).
+                    // Phases and poses start warm; the polish tries a fresh grid too.
                     let ms: Vec<Model> = models
                         .iter()
                         .map(|m| {
@@ -819,7 +841,10 @@ pub fn diagnose_with(
                     ps.extend(effect_params(d));
                     let mut names = selected.clone();
                     names.push(d.name.to_string());
-                    (i, score(runs, &ms, &ps, names, Some(warm.clone())))
+                    (
+                        i,
+                        score(runs, &ms, &ps, names, Some(cur_fit.nuisance.clone())),
+                    )
                 })
                 .collect();
             for (i, res) in fits {
@@ -851,15 +876,6 @@ pub fn diagnose_with(
                         c.delta_bic = f64::INFINITY;
                         c.delta_bic_naive = f64::INFINITY;
                     }
-                }
-            }
-            budget = budget.saturating_sub(jobs.len());
-            if budget == 0 {
-                // One more only if an unfitted candidate still screens ahead.
-                budget = 1;
-                cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
-                if cands.first().is_none_or(|c| c.method == "fit") {
-                    break;
                 }
             }
         }
@@ -952,26 +968,65 @@ pub fn diagnose_with(
         ) {
             let mut ps = params.clone();
             ps.extend(effect_params(d));
-            // From the selection fit, and from a fresh phase grid search with its
-            // physical values (the selection started from the previous model's phases and
-            // poses, which compensated for the missing effect: another valley, sometimes).
-            let tries: Vec<Result<Scored, String>> = [Some(f.nuisance.clone()), None]
-                .into_par_iter()
-                .map(|start| {
-                    score_to(
-                        runs,
-                        &f.models,
-                        &ps,
-                        best.scored.effects.clone(),
-                        start,
-                        true,
-                    )
+            // Up to three starts, the best kept: the selection fit; the effect's defaults on the
+            // current fit's own values; and on the adopted model's values with phases and
+            // poses from a fresh grid search (the selection started from the previous model's
+            // phases and poses, which compensated for the missing effect).
+            // With several correlated parameters (the asymmetric body's three factors and
+            // μ_w) a fit from the bent phases can settle in a valley the others do not share
+            // (drag factor 1.05 instead of 1.5 in a self-test).
+            let on_current: Vec<Model> = cur_fit
+                .models
+                .iter()
+                .map(|m| {
+                    let mut m = m.clone();
+                    for (j, v) in refit_start(d).iter().enumerate() {
+                        Param::Effect(d, j).set(&mut m, *v);
+                    }
+                    m
                 })
                 .collect();
+            let on_adopted: Vec<Model> = models
+                .iter()
+                .map(|m| {
+                    let mut m = m.clone();
+                    for (j, v) in refit_start(d).iter().enumerate() {
+                        Param::Effect(d, j).set(&mut m, *v);
+                    }
+                    m
+                })
+                .collect();
+            // The other starts only when the fit leaves more than twice the tracking noise
+            // floor: a fit at the floor has nothing left to find.
+            let mut starts: Vec<(&[Model], Option<Vec<Nuisance>>)> =
+                vec![(&f.models, Some(f.nuisance.clone()))];
+            if best.scored.total_rmse() > 2.0 * floor {
+                starts.push((&on_current, Some(cur_fit.nuisance.clone())));
+                starts.push((&on_adopted, None));
+            }
+            let tries: Vec<Result<Scored, String>> = starts
+                .into_par_iter()
+                .map(|(ms, start)| {
+                    score_to(runs, ms, &ps, best.scored.effects.clone(), start, false)
+                })
+                .collect();
+            // The best of them, then to `fit`'s tolerance from there.
             let polished = tries
                 .into_iter()
                 .filter_map(Result::ok)
-                .min_by(|a, b| a.rss.total_cmp(&b.rss));
+                .min_by(|a, b| a.rss.total_cmp(&b.rss))
+                .and_then(|t| {
+                    let f = t.fit.as_ref()?;
+                    let p = score_to(
+                        runs,
+                        &f.models,
+                        &ps,
+                        t.effects.clone(),
+                        Some(f.nuisance.clone()),
+                        true,
+                    );
+                    Some(p.unwrap_or(t))
+                });
             if let Some(mut p) = polished {
                 if p.rss <= best.scored.rss {
                     p.cv_run_rmse_m = best.scored.cv_run_rmse_m.clone();

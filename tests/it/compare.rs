@@ -515,7 +515,9 @@ fn initial_pose_columns_equal_finite_differences() {
     for effects in [
         vec![],
         vec![EffectInstance::parse("current:V_x=0.01,V_y=0.005").unwrap()],
+        vec![EffectInstance::parse("asymmetric").unwrap()],
     ] {
+        let has_current = effects.iter().any(|e| e.def.name == "current");
         let mut model = run.model();
         model.effects = effects;
         let rigid = model.frame_invariant();
@@ -557,6 +559,6 @@ fn initial_pose_columns_equal_finite_differences() {
                 "rigid {rigid}, pose component {c}: error {err} of {scale}"
             );
         }
-        assert_eq!(rigid, f.models[0].effects.is_empty());
+        assert_eq!(rigid, !has_current);
     }
 }

@@ -344,20 +344,3 @@ fn self_test_injects_every_effect_and_reports_the_rates() {
     assert!((0.0..=1.0).contains(&rate) && rate >= 3.0 / catalog as f64);
     assert!(j["noise"].as_array().unwrap().len() == 3);
 }
-
-#[test]
-fn zz_servo_probe() {
-    use eeltrack::compare::model::{predict, Nuisance};
-    let run = Run::load(Path::new("/tmp/bench/runs10x20/r0.track.csv"), None, None).unwrap();
-    let mut m = run.model();
-    let times: Vec<f64> = run.track.ok().map(|f| f.t).collect();
-    let n = Nuisance {
-        time_offset_s: 0.0,
-        initial_pose: [0.5, 0.6, 0.2],
-    };
-    let a = predict(&m, &run.gait, &n, &times).unwrap();
-    Param::parse("servo_limit.rate").unwrap().set(&mut m, 0.785);
-    eprintln!("effects {:?}", m.effects);
-    let b = predict(&m, &run.gait, &n, &times).unwrap();
-    eprintln!("end a {:?} b {:?}", a.last(), b.last());
-}
