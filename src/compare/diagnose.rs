@@ -592,12 +592,21 @@ fn screen(runs: &[Run], cur: &FitResult, def: &'static EffectDef) -> Option<Scre
     })
 }
 
-/// Start values for a refit: the effect's defaults (a plausible amount of it). The screen's
-/// linearised estimates are no safer guide: its columns were probed one at a time, and for a
-/// nonlinear effect (a slew limit against a lag) their combination can start the fit in the
-/// wrong valley.
-fn refit_start(def: &'static EffectDef) -> Vec<f64> {
-    def.params.iter().map(|spec| spec.default).collect()
+/// `models` with `def` at its defaults (a plausible amount of it): where a refit starts. The
+/// screen's linearised estimates are no safer guide: its columns were probed one at a time,
+/// and for a nonlinear effect (a slew limit against a lag) their combination can start the fit
+/// in the wrong valley.
+fn with_defaults(models: &[Model], def: &'static EffectDef) -> Vec<Model> {
+    models
+        .iter()
+        .map(|m| {
+            let mut m = m.clone();
+            for (j, spec) in def.params.iter().enumerate() {
+                Param::Effect(def, j).set(&mut m, spec.default);
+            }
+            m
+        })
+        .collect()
 }
 
 /// Correlations of the candidate's parameters with the baseline's, from a fit.
@@ -821,22 +830,12 @@ pub fn diagnose_with(
             let fits: Vec<(usize, Result<Scored, String>)> = jobs
                 .par_iter()
                 .map(|&(i, d)| {
-                    let start = refit_start(d);
                     // Physical values from the model as adopted so far (the user's at the
                     // first step), not the current fit's: that fit bent them to make up for
                     // the missing effect, and a candidate started there can settle in the
                     // valley where the two trade off (μ_w twice its value with a slew limit).
                     // Phases and poses start warm; the polish tries a fresh grid too.
-                    let ms: Vec<Model> = models
-                        .iter()
-                        .map(|m| {
-                            let mut m = m.clone();
-                            for (j, v) in start.iter().enumerate() {
-                                Param::Effect(d, j).set(&mut m, *v);
-                            }
-                            m
-                        })
-                        .collect();
+                    let ms = with_defaults(&models, d);
                     let mut ps = params.clone();
                     ps.extend(effect_params(d));
                     let mut names = selected.clone();
@@ -975,39 +974,21 @@ pub fn diagnose_with(
             // With several correlated parameters (the asymmetric body's three factors and
             // μ_w) a fit from the bent phases can settle in a valley the others do not share
             // (drag factor 1.05 instead of 1.5 in a self-test).
-            let on_current: Vec<Model> = cur_fit
-                .models
-                .iter()
-                .map(|m| {
-                    let mut m = m.clone();
-                    for (j, v) in refit_start(d).iter().enumerate() {
-                        Param::Effect(d, j).set(&mut m, *v);
-                    }
-                    m
-                })
-                .collect();
-            let on_adopted: Vec<Model> = models
-                .iter()
-                .map(|m| {
-                    let mut m = m.clone();
-                    for (j, v) in refit_start(d).iter().enumerate() {
-                        Param::Effect(d, j).set(&mut m, *v);
-                    }
-                    m
-                })
-                .collect();
             // The other starts only when the fit leaves more than twice the tracking noise
             // floor: a fit at the floor has nothing left to find.
-            let mut starts: Vec<(&[Model], Option<Vec<Nuisance>>)> =
-                vec![(&f.models, Some(f.nuisance.clone()))];
+            let mut starts: Vec<(Vec<Model>, Option<Vec<Nuisance>>)> =
+                vec![(f.models.clone(), Some(f.nuisance.clone()))];
             if best.scored.total_rmse() > 2.0 * floor {
-                starts.push((&on_current, Some(cur_fit.nuisance.clone())));
-                starts.push((&on_adopted, None));
+                starts.push((
+                    with_defaults(&cur_fit.models, d),
+                    Some(cur_fit.nuisance.clone()),
+                ));
+                starts.push((with_defaults(&models, d), None));
             }
             let tries: Vec<Result<Scored, String>> = starts
                 .into_par_iter()
                 .map(|(ms, start)| {
-                    score_to(runs, ms, &ps, best.scored.effects.clone(), start, false)
+                    score_to(runs, &ms, &ps, best.scored.effects.clone(), start, false)
                 })
                 .collect();
             // The best of them, then to `fit`'s tolerance from there.

@@ -59,6 +59,19 @@ pub struct Comparison {
     pub simulated_path: Vec<(f64, [f64; 3])>,
 }
 
+/// σ of white noise from its second differences v (x_{k+1} − 2x_k + x_{k−1}, variance 6σ²),
+/// robustly: the median absolute deviation / 0.6745 / √6. Sorts `v`; 0 when it is empty.
+pub fn second_difference_sigma(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let med = v[v.len() / 2];
+    let mut d: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
+    d.sort_by(f64::total_cmp);
+    d[d.len() / 2] / 0.6745 / 6f64.sqrt()
+}
+
 /// Tracking noise floor: the robust spread of second differences of consecutive ok positions,
 /// σ ≈ MAD/0.6745/√6 per axis (the smooth motion contributes little at video rates).
 pub fn noise_floor(run: &Run) -> f64 {
@@ -71,17 +84,7 @@ pub fn noise_floor(run: &Run) -> f64 {
             dy.push(w[2].pose[1] - 2.0 * w[1].pose[1] + w[0].pose[1]);
         }
     }
-    let mad = |v: &mut Vec<f64>| {
-        if v.is_empty() {
-            return 0.0;
-        }
-        v.sort_by(f64::total_cmp);
-        let med = v[v.len() / 2];
-        let mut d: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
-        d.sort_by(f64::total_cmp);
-        d[d.len() / 2] / 0.6745 / 6f64.sqrt()
-    };
-    (mad(&mut dx).powi(2) + mad(&mut dy).powi(2)).sqrt()
+    (second_difference_sigma(&mut dx).powi(2) + second_difference_sigma(&mut dy).powi(2)).sqrt()
 }
 
 /// Mean speed and mean |turn rate| over windows of one period.

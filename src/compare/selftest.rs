@@ -79,14 +79,7 @@ fn heading_noise(run: &Run) -> f64 {
             c - 2.0 * b + a
         })
         .collect();
-    if d.is_empty() {
-        return 0.0;
-    }
-    d.sort_by(f64::total_cmp);
-    let med = d[d.len() / 2];
-    let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
-    dev.sort_by(f64::total_cmp);
-    dev[dev.len() / 2] / 0.6745 / 6f64.sqrt()
+    super::metrics::second_difference_sigma(&mut d)
 }
 
 /// `run` with its ok poses replaced by `model`'s prediction plus noise.

@@ -25,6 +25,14 @@ pub fn dataset(dir: &Path, hidden: &[&str], secs: f64) -> Vec<Run> {
         .collect()
 }
 
+/// The track CSVs [`dataset`] wrote in `dir`, as command-line arguments.
+fn track_paths(dir: &Path) -> Vec<String> {
+    ["f", "c", "b"]
+        .iter()
+        .map(|n| dir.join(format!("{n}.track.csv")).display().to_string())
+        .collect()
+}
+
 /// A hidden water current over three gaits: ranked first, decisively; its parameters
 /// recovered within 15 %; the cross-validated error falls at least 5× or to the noise floor;
 /// and then nothing more is declared.
@@ -106,10 +114,7 @@ fn diagnose_command_writes_json_and_report() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let _ = dataset(d, &["current:V_x=0.01,V_y=0.0"], 8.0);
-    let tracks: Vec<String> = ["f", "c", "b"]
-        .iter()
-        .map(|n| d.join(format!("{n}.track.csv")).display().to_string())
-        .collect();
+    let tracks = track_paths(d);
     let out = assert_cmd::Command::cargo_bin("eeltrack")
         .unwrap()
         .args([
@@ -284,10 +289,7 @@ fn self_test_injects_every_effect_and_reports_the_rates() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let _ = dataset(d, &[], 8.0);
-    let tracks: Vec<String> = ["f", "c", "b"]
-        .iter()
-        .map(|n| d.join(format!("{n}.track.csv")).display().to_string())
-        .collect();
+    let tracks = track_paths(d);
     let out = assert_cmd::Command::cargo_bin("eeltrack")
         .unwrap()
         .arg("diagnose")
