@@ -77,6 +77,7 @@ fn main() {
                 ..Default::default()
             },
             fps: None,
+            run: None,
         };
         process(&job, &|_| {}).unwrap();
         std::fs::write(

@@ -1,6 +1,7 @@
 //! Vision benchmark (issue 2): frames/s of `process` on a 640×480 MJPG video of 301 frames and
 //! the decode-only frames/s of the same file (an OpenCV read loop), in the same run. The target
-//! is process ≥ 0.8 × decode-only on 2 cores.
+//! is process ≥ 0.8 × decode-only on 2 cores. The same pair on practice run p1 (independent
+//! footage, `../shared/practice`), when it is there.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use eeltrack::dynamics::effects::EffectSet;
@@ -50,6 +51,7 @@ fn vision(c: &mut Criterion) {
         edges: EdgeParams::default(),
         track: TrackParams::default(),
         fps: None,
+        run: None,
     };
     let mut g = c.benchmark_group("video_640x480_mjpg");
     g.throughput(Throughput::Elements(n));
@@ -66,6 +68,39 @@ fn vision(c: &mut Criterion) {
     });
     g.bench_function("process", |b| b.iter(|| process(&job, &|_| {}).unwrap()));
     g.finish();
+
+    // Independent footage (issue 10): practice run p1 (180 frames, tiled floor, caustics,
+    // shadow, blur), processed as `eeltrack process p1.avi` does (its run description sizes
+    // the detector and tells head from tail), beside the decode-only loop of the same file.
+    let pdir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/practice/p1");
+    let pvideo = pdir.join("p1.avi");
+    if pvideo.is_file() {
+        let pn = FrameSource::open(&pvideo).unwrap().1.frame_count as u64;
+        let pjob = ProcessJob {
+            input: pvideo.clone(),
+            calib: pdir.join("p1.calib.toml"),
+            output: dir.path().join("p1.track.csv"),
+            overlay: None,
+            edges: EdgeParams::default(),
+            track: TrackParams {
+                travel: eeltrack::vision::track::Travel::Unknown,
+                ..TrackParams::default()
+            },
+            fps: None,
+            run: Some(pdir.join("p1.run.toml")),
+        };
+        let mut g = c.benchmark_group("practice_p1_640x480_mjpg");
+        g.throughput(Throughput::Elements(pn));
+        g.sample_size(10);
+        g.bench_function("decode_only", |b| {
+            b.iter(|| {
+                let (mut src, _) = FrameSource::open(&pvideo).unwrap();
+                while let Some(_f) = src.next_frame().unwrap() {}
+            })
+        });
+        g.bench_function("process", |b| b.iter(|| process(&pjob, &|_| {}).unwrap()));
+        g.finish();
+    }
 }
 
 criterion_group!(benches, vision);

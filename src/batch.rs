@@ -274,6 +274,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         edges: job.config.edges,
         track,
         fps: None,
+        run: run.clone(),
     };
     let frames = crate::vision::pipeline::probe(video)
         .map(|i| i.frame_count)
@@ -316,13 +317,10 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
                 e.speed_ratio = m.speed_ratio;
                 e.noise_floor_m = Some(m.noise_floor_m);
             }
+            // Tracking succeeded and its outputs are written: the video is not failed
+            // because its comparison could not run; the summary says why there is none.
             Err(r) => {
-                e.reason = format!("tracked, but the comparison failed: {r}");
-                let _ = atomic_write_str(
-                    &stamp,
-                    &serde_json::to_string_pretty(&e).unwrap_or_default(),
-                );
-                return e;
+                e.reason = format!("tracked; the comparison was not made: {r}");
             }
         }
     }

@@ -45,6 +45,15 @@ struct CalibFile {
     units: String,
     #[serde(default)]
     point: Vec<PointSpec>,
+    #[serde(default)]
+    pool: Option<PoolSpec>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoolSpec {
+    /// Corners of the region the robot can be in, world `units`, in order around it.
+    outline: Vec<[f64; 2]>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -80,6 +89,26 @@ pub struct Calibration {
     pub reprojection_rms_mm: f64,
     /// Points RANSAC left out (empty with 4 points or when all agree).
     pub outliers: Vec<String>,
+    /// Where the robot can be, pool frame [m], in order around it: the file's `[pool]
+    /// outline`, or the reference points' convex hull grown by [`HULL_MARGIN_M`].
+    pub pool_outline_m: Vec<[f64; 2]>,
+    /// `"file"` or `"reference points"`.
+    pub outline_source: &'static str,
+    /// The clicked points refined to the markers' centres in the video, when that was done.
+    pub marker_refinement: Option<MarkerRefinement>,
+}
+
+/// The default region reaches this far beyond the reference points' hull [m]: markers sit
+/// near the walls, and a robot brushing past one is still inside.
+pub const HULL_MARGIN_M: f64 = 0.05;
+
+/// What refining the clicked reference points did.
+#[derive(Debug, Clone, Serialize)]
+pub struct MarkerRefinement {
+    /// RMS reprojection error with the clicked pixels [px].
+    pub clicked_reprojection_rms_px: f64,
+    /// Per point: name, shift from the click [px] (None: kept as clicked), dark core radius [px].
+    pub points: Vec<(String, Option<f64>, Option<f64>)>,
 }
 
 /// Apply a homography to a point.
@@ -91,6 +120,50 @@ pub fn apply(h: &Matrix3<f64>, p: Vector2<f64>) -> Vector2<f64> {
 
 fn cross(o: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
     (a - o).perp(&(b - o))
+}
+
+/// Convex hull of points (Andrew's monotone chain), counter-clockwise, grown outwards by
+/// [`HULL_MARGIN_M`] (each vertex moved along its corner's bisector).
+fn grown_hull(pts: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut p: Vec<Vector2<f64>> = pts.iter().map(|q| Vector2::new(q[0], q[1])).collect();
+    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    p.dedup();
+    if p.len() < 3 {
+        return pts.to_vec();
+    }
+    let mut hull: Vec<Vector2<f64>> = Vec::new();
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &Vector2<f64>>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for q in iter {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], *q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(*q);
+        }
+        hull.pop();
+    }
+    let n = hull.len();
+    (0..n)
+        .map(|i| {
+            let (a, b, c) = (hull[(i + n - 1) % n], hull[i], hull[(i + 1) % n]);
+            let out = |e: Vector2<f64>| Vector2::new(e.y, -e.x).normalize();
+            let bis = out(b - a) + out(c - b);
+            let k = bis.norm_squared();
+            let g = if k > 1e-12 {
+                b + bis * (2.0 * HULL_MARGIN_M / k)
+            } else {
+                b
+            };
+            [g.x, g.y]
+        })
+        .collect()
 }
 
 impl Calibration {
@@ -152,7 +225,28 @@ impl Calibration {
                 world_m: [p.world[0] * scale, p.world[1] * scale],
             })
             .collect();
-        Calibration::from_points(points, path)
+        let mut c = Calibration::from_points(points, path)?;
+        if let Some(pool) = file.pool {
+            if pool.outline.len() < 3 {
+                return Err(CalibError::Parse {
+                    path: path.to_path_buf(),
+                    message: "[pool] outline needs at least 3 corners".into(),
+                });
+            }
+            if pool.outline.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(CalibError::Parse {
+                    path: path.to_path_buf(),
+                    message: "[pool] outline has a non-finite coordinate".into(),
+                });
+            }
+            c.pool_outline_m = pool
+                .outline
+                .iter()
+                .map(|p| [p[0] * scale, p[1] * scale])
+                .collect();
+            c.outline_source = "file";
+        }
+        Ok(c)
     }
 
     /// Validate the points and estimate the homography.
@@ -275,13 +369,82 @@ impl Calibration {
         }
         Ok(Calibration {
             path: path.to_path_buf(),
-            points,
             image_from_pool: h,
             pool_from_image: inv,
             reprojection_rms_px: (e_px / count as f64).sqrt(),
             reprojection_rms_mm: 1000.0 * (e_m / count as f64).sqrt(),
             outliers,
+            pool_outline_m: grown_hull(&points.iter().map(|p| p.world_m).collect::<Vec<_>>()),
+            outline_source: "reference points",
+            marker_refinement: None,
+            points,
         })
+    }
+
+    /// The region the robot can be in, as an image polygon [px].
+    pub fn region_px(&self) -> Vec<Vector2<f64>> {
+        self.pool_outline_m
+            .iter()
+            .map(|p| self.pixel_from_pool(Vector2::new(p[0], p[1])))
+            .collect()
+    }
+
+    /// The reference markers in the image [px], each with the radius to mask around it [px]
+    /// when the refinement measured the marker (twice its dark core, which covers a light
+    /// ring around it, plus 2 px).
+    pub fn markers_px(&self) -> Vec<(Vector2<f64>, Option<f64>)> {
+        let radii = self.marker_refinement.as_ref().map(|r| &r.points);
+        self.points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let r = radii
+                    .and_then(|v| v.get(i))
+                    .and_then(|q| q.2)
+                    .map(|r| 2.0 * r + 2.0);
+                (Vector2::new(p.pixel[0], p.pixel[1]), r)
+            })
+            .collect()
+    }
+
+    /// The calibration with every clicked point moved to the centre of the dark marker under
+    /// it in `gray` (when one is found within 2 px of the click), if that makes the points
+    /// agree better with one homography; otherwise this calibration, with the markers' sizes.
+    pub fn with_refined_markers(&self, gray: &opencv::core::Mat) -> Calibration {
+        let mut moved = self.points.clone();
+        let mut report = Vec::new();
+        for p in moved.iter_mut() {
+            let click = Vector2::new(p.pixel[0], p.pixel[1]);
+            let found = cv::refine_marker(gray, click, 14).ok().flatten();
+            match found {
+                Some((c, r)) if (c - click).norm() <= 2.0 => {
+                    report.push((p.name.clone(), Some((c - click).norm()), Some(r)));
+                    p.pixel = [c.x, c.y];
+                }
+                other => report.push((p.name.clone(), None, other.map(|o| o.1))),
+            }
+        }
+        let refined = Calibration::from_points(moved, &self.path)
+            .ok()
+            .filter(|c| c.reprojection_rms_px <= self.reprojection_rms_px);
+        let mut out = match refined {
+            Some(mut c) => {
+                c.pool_outline_m = self.pool_outline_m.clone();
+                c.outline_source = self.outline_source;
+                c
+            }
+            None => {
+                for r in report.iter_mut() {
+                    r.1 = None;
+                }
+                self.clone()
+            }
+        };
+        out.marker_refinement = Some(MarkerRefinement {
+            clicked_reprojection_rms_px: self.reprojection_rms_px,
+            points: report,
+        });
+        out
     }
 
     /// Write a calibration file for these points (metres).

@@ -107,6 +107,7 @@ fn run_process(a: ProcessArgs) -> Result<()> {
         edges: file_cfg.edges,
         track: file_cfg.track,
         fps: a.fps,
+        run: run_file.clone(),
     };
     let total = eeltrack::vision::pipeline::probe(&input)
         .map(|i| i.frame_count)
@@ -133,32 +134,47 @@ fn run_process(a: ProcessArgs) -> Result<()> {
         done.calibration.reprojection_rms_mm
     );
     println!("{}", job.output.display());
-    // With a run description, compare with the simulation of its gait.
+    // With a run description, compare with the simulation of its gait. Tracking has
+    // succeeded and its outputs are written: a comparison that cannot run is a warning.
     if let Some(run_file) = run_file {
-        let run = Run::load(&job.output, Some(&run_file), None)?;
-        let residuals = cmpcmd::default_residuals(&job.output);
-        let out = cmpcmd::compare(&run, &residuals, None).map_err(anyhow::Error::msg)?;
-        let json_path = job.output.with_file_name(format!(
-            "{}.compare.json",
-            eeltrack::compare::run::run_stem(&job.output)
-        ));
-        eeltrack::output::atomic_write_str(&json_path, &serde_json::to_string_pretty(&out.json)?)?;
-        let figs = eeltrack::compare::report::run_figures(&out.comparison);
-        let dir = job.output.parent().unwrap_or(Path::new("."));
-        let png = eeltrack::compare::report::write_figure(dir, &figs[0].0, &figs[0].1)
-            .map_err(anyhow::Error::msg)?;
-        eprint!(
-            "{}",
-            cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics))
-        );
+        if let Err(e) = process_compare(&job.output, &run_file) {
+            eprintln!("eeltrack: warning: the track is written, but the comparison with {} was not made: {e:#}", run_file.display());
+        }
+    }
+    Ok(())
+}
+
+/// `process`'s comparison of a fresh track with its run's simulation.
+fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
+    let run = Run::load(track, Some(run_file), None)?;
+    let residuals = cmpcmd::default_residuals(track);
+    let out = cmpcmd::compare(&run, &residuals, None).map_err(anyhow::Error::msg)?;
+    let json_path = track.with_file_name(format!(
+        "{}.compare.json",
+        eeltrack::compare::run::run_stem(track)
+    ));
+    eeltrack::output::atomic_write_str(&json_path, &serde_json::to_string_pretty(&out.json)?)?;
+    let figs = eeltrack::compare::report::run_figures(&out.comparison);
+    let dir = track.parent().unwrap_or(Path::new("."));
+    let png = eeltrack::compare::report::write_figure(dir, &figs[0].0, &figs[0].1)
+        .map_err(anyhow::Error::msg)?;
+    eprint!(
+        "{}",
+        cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics))
+    );
+    if run.clipped_s > 0.0 {
         eprintln!(
-            "compared with {} ({}): {}, {}",
-            run_file.display(),
-            run.gait_name,
-            json_path.display(),
-            png.display()
+            "note: the last {:.2} s of the track lie past the end of the replayed commands and were not compared",
+            run.clipped_s
         );
     }
+    eprintln!(
+        "compared with {} ({}): {}, {}",
+        run_file.display(),
+        run.gait_name,
+        json_path.display(),
+        png.display()
+    );
     Ok(())
 }
 

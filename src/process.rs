@@ -9,8 +9,8 @@
 use crate::calib::Calibration;
 use crate::output::{atomic_write, atomic_write_str, commit, sha256_file, temp_sibling};
 use crate::vision::cv::{Canvas, EdgeParams, FrameSource, VideoOut};
-use crate::vision::pipeline::{detect, DetectConfig, Detections, VisionError};
-use crate::vision::track::{track, Status, Track, TrackParams};
+use crate::vision::pipeline::{detect, BodyPrior, DetectConfig, Detections, VisionError};
+use crate::vision::track::{track, Status, Track, TrackParams, Travel};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -43,6 +43,9 @@ pub struct ProcessJob {
     pub edges: EdgeParams,
     pub track: TrackParams,
     pub fps: Option<f64>,
+    /// The run description, when the video has one: its model's body sizes the detector and
+    /// the gates, and (with no travel direction known) its simulation tells head from tail.
+    pub run: Option<PathBuf>,
 }
 
 impl ProcessJob {
@@ -71,6 +74,8 @@ pub struct Sidecar {
     pub counts: BTreeMap<&'static str, usize>,
     pub dropped_frames: Vec<usize>,
     pub flips_resolved: usize,
+    /// How head and tail were told apart when the run's gait gives no direction of travel.
+    pub head_tail: Option<HeadTail>,
     pub issues: Vec<Issue>,
     pub output: PathBuf,
 }
@@ -89,6 +94,8 @@ pub struct InputInfo {
 pub struct Parameters {
     pub edges: EdgeParams,
     pub track: TrackParams,
+    /// The robot's size the detector and the gates used (from the run's model, else `reel2`).
+    pub body: BodyPrior,
     pub fps_override: Option<f64>,
 }
 
@@ -169,7 +176,23 @@ pub fn process_with_workers(
             )));
         }
     }
-    let calibration = Calibration::load(&job.calib)?;
+    let mut calibration = Calibration::load(&job.calib)?;
+    if job.edges.refine_markers {
+        if let Ok(Some(gray)) = crate::vision::cv::first_gray_frame(&job.input) {
+            calibration = calibration.with_refined_markers(&gray);
+        }
+    }
+    let body = match &job.run {
+        Some(r) => {
+            crate::compare::run::body_of_run(r).map_err(|e| VisionError::Other(e.to_string()))?
+        }
+        None => crate::dynamics::Body::reel2(),
+    };
+    let prior = BodyPrior::of(&body);
+    let mut track_params = job.track;
+    if track_params.body_area_m2.is_none() {
+        track_params.body_area_m2 = Some(prior.area_m2);
+    }
     let cfg = DetectConfig {
         edges: job.edges,
         fps: job.fps,
@@ -178,6 +201,7 @@ pub fn process_with_workers(
         min_area_m2: job.track.min_area_m2,
         max_area_m2: job.track.max_area_m2,
         min_elongation: job.track.min_elongation,
+        body: prior,
     };
     // The input's hash (provenance) is computed while the video is decoded.
     let (detections, sha) = std::thread::scope(|scope| {
@@ -186,7 +210,29 @@ pub fn process_with_workers(
         (det, hasher.join())
     });
     let detections = detections?;
-    let track = track(&detections.frames, &job.track);
+    let mut track = track(&detections.frames, &track_params);
+    let head_tail = match (&job.run, track_params.travel, track_params.initial_heading) {
+        (Some(run), Travel::Unknown, None) => {
+            let choice = head_tail_from_dynamics(&track, &job.output, run);
+            if let Ok(c) = &choice {
+                match c.travel {
+                    Some(travel) => {
+                        track_params.travel = travel;
+                        track = crate::vision::track::track(&detections.frames, &track_params);
+                    }
+                    None if c.flipped => flip_track(&mut track),
+                    None => {}
+                }
+            }
+            Some(choice.unwrap_or_else(|e| HeadTail {
+                method: "none",
+                travel: None,
+                flipped: false,
+                detail: format!("could not simulate the run ({e}); continuity only"),
+            }))
+        }
+        _ => None,
+    };
     let mut counts = BTreeMap::new();
     for s in ["ok", "missing", "rejected", "interpolated"] {
         counts.insert(s, 0);
@@ -222,12 +268,14 @@ pub fn process_with_workers(
         calibration: calibration.clone(),
         parameters: Parameters {
             edges: job.edges,
-            track: job.track,
+            track: track_params,
+            body: prior,
             fps_override: job.fps,
         },
         counts,
         dropped_frames: detections.dropped.iter().map(|d| d.0).collect(),
         flips_resolved: track.flips_resolved,
+        head_tail,
         issues,
         output: job.output.clone(),
     };
@@ -355,4 +403,134 @@ pub fn write_overlay(
     }
     commit(&tmp, path)?;
     Ok(())
+}
+
+/// How the head was told from the tail by the run's simulation.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeadTail {
+    /// `"simulated travel"` (the simulated body swims mostly head or tail first),
+    /// `"comparison"` (both assignments compared with the simulation, the better kept), or
+    /// `"none"`.
+    pub method: &'static str,
+    /// The direction of travel the simulation showed, when it showed one.
+    pub travel: Option<Travel>,
+    /// With `"comparison"`: the track's headings were turned by π.
+    pub flipped: bool,
+    /// The numbers behind the choice, in words.
+    pub detail: String,
+}
+
+/// Turn every heading of a track by π (head ↔ tail).
+fn flip_track(track: &mut Track) {
+    for r in &mut track.rows {
+        if let Some(p) = r.pose.as_mut() {
+            p[2] += std::f64::consts::PI;
+        }
+    }
+}
+
+/// The track as the comparison reads it (ok and interpolated rows with a pose).
+fn measured(track: &Track, path: &Path) -> crate::compare::run::MeasuredTrack {
+    crate::compare::run::MeasuredTrack {
+        path: path.to_path_buf(),
+        fixes: track
+            .rows
+            .iter()
+            .filter(|r| matches!(r.status, Status::Ok | Status::Interpolated))
+            .filter_map(|r| {
+                r.pose.map(|pose| crate::compare::run::Fix {
+                    frame: r.frame,
+                    t: r.t,
+                    pose,
+                    status: r.status,
+                })
+            })
+            .collect(),
+        rows: track.rows.len(),
+    }
+}
+
+/// Head or tail, decided by the dynamics. The simulated body is observed as the camera sees
+/// it; the share of its path travelled along its own heading, s = Σ Δp·ĥ / Σ |Δp|, says how
+/// it swims: |s| ≥ ½ is a direction of travel (forward and backward gaits, replays of them).
+/// Otherwise (turning in place, swimming sideways) both assignments are compared with the
+/// simulation (phase and initial pose fitted for each) and the one with the smaller residual
+/// is kept.
+fn head_tail_from_dynamics(
+    track: &Track,
+    output: &Path,
+    run_file: &Path,
+) -> Result<HeadTail, String> {
+    use crate::compare::fit::{fit, FitSetup, Loss, FIT_EVALUATIONS, FIT_TOL};
+    use crate::compare::model::{predict, Nuisance};
+    use crate::compare::run::Run;
+    let run = Run::with_track(measured(track, output), Some(run_file), None)
+        .map_err(|e| e.to_string())?;
+    let model = run.model();
+    let times: Vec<f64> = run.track.fixes.iter().map(|f| f.t).collect();
+    if times.len() < 3 {
+        return Err("too few fixes".into());
+    }
+    let sim = predict(
+        &model,
+        &run.gait,
+        &Nuisance {
+            time_offset_s: 0.0,
+            initial_pose: [0.0, 0.0, 0.0],
+        },
+        &times,
+    )
+    .map_err(|e| e.to_string())?;
+    let (mut along, mut total) = (0.0, 0.0);
+    for w in sim.windows(2) {
+        let d = Vector2::new(w[1][0] - w[0][0], w[1][1] - w[0][1]);
+        let h = 0.5 * (w[0][2] + w[1][2]);
+        along += d.dot(&Vector2::new(h.cos(), h.sin()));
+        total += d.norm();
+    }
+    let share = if total > 0.0 { along / total } else { 0.0 };
+    if share.abs() >= 0.5 {
+        let travel = if share > 0.0 {
+            Travel::HeadFirst
+        } else {
+            Travel::TailFirst
+        };
+        return Ok(HeadTail {
+            method: "simulated travel",
+            travel: Some(travel),
+            flipped: false,
+            detail: format!(
+                "the simulated body travels {:.0} % of its path along its heading",
+                100.0 * share
+            ),
+        });
+    }
+    let mut flipped = track.clone();
+    flip_track(&mut flipped);
+    let cost = |t: &Track| -> Result<f64, String> {
+        let r = Run::with_track(measured(t, output), Some(run_file), None)
+            .map_err(|e| e.to_string())?;
+        let setup = FitSetup {
+            params: vec![],
+            initial: vec![],
+            loss: Loss::Squared,
+            runs: std::slice::from_ref(&r),
+            models: vec![r.model()],
+            start: None,
+            tol: FIT_TOL,
+            max_evaluations: FIT_EVALUATIONS,
+            uncertainties: false,
+        };
+        Ok(fit(&setup)?.rss)
+    };
+    let (a, b) = (cost(track)?, cost(&flipped)?);
+    Ok(HeadTail {
+        method: "comparison",
+        travel: None,
+        flipped: b < a,
+        detail: format!(
+            "the simulated body travels {:.0} % of its path along its heading; residual sum of squares {a:.4} as tracked, {b:.4} turned by π",
+            100.0 * share
+        ),
+    })
 }

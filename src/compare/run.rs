@@ -177,6 +177,9 @@ pub struct Run {
     pub model_label: String,
     /// The video the track came from, with its calibration, when its JSON sidecar says so.
     pub video: Option<(PathBuf, PathBuf)>,
+    /// How much of the track lies past the end of a replayed command log and is left out of
+    /// the comparison [s].
+    pub clipped_s: f64,
 }
 
 /// The direction of travel a gait swims in, for the tracker's head/tail choice: head first
@@ -210,6 +213,14 @@ pub fn run_stem(track: &Path) -> String {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or(name)
+}
+
+/// The body of a run description's model (the built-in `reel2` when it names none).
+pub fn body_of_run(run_path: &Path) -> Result<Body, RunError> {
+    let file = RunFile::load(run_path)?;
+    let base = run_path.parent().unwrap_or(Path::new("."));
+    let model = file.model.file.as_ref().map(|f| base.join(f));
+    Ok(Body::load(model.as_deref())?)
 }
 
 /// Find the run description of a track or video: explicit, `<stem>.run.toml`, `run.toml`.
@@ -302,6 +313,17 @@ impl Run {
     /// Load a run from its track CSV; `run` and `model` override the lookups.
     pub fn load(track: &Path, run: Option<&Path>, model: Option<&Path>) -> Result<Run, RunError> {
         let track_data = MeasuredTrack::read(track)?;
+        Run::with_track(track_data, run, model)
+    }
+
+    /// A run from a track already in memory (its `path` names where it is, or will be, written).
+    pub fn with_track(
+        track_data: MeasuredTrack,
+        run: Option<&Path>,
+        model: Option<&Path>,
+    ) -> Result<Run, RunError> {
+        let track = track_data.path.clone();
+        let track = track.as_path();
         let run_path = locate_run(track, run)?;
         let file = RunFile::load(&run_path)?;
         let base = run_path.parent().unwrap_or(Path::new("."));
@@ -314,6 +336,16 @@ impl Run {
             None => Vec::new(),
         };
         let (gait_name, gait) = file.gait(&run_path, &body)?;
+        // A replay ends where its log ends: the simulation never runs past the commands, so
+        // the comparison stops there (a track may run a frame or two longer).
+        let mut track_data = track_data;
+        let mut clipped_s = 0.0;
+        if let Gait::Replay(_) = &gait {
+            let end = gait.duration();
+            let last = track_data.fixes.last().map_or(0.0, |f| f.t);
+            track_data.fixes.retain(|f| f.t <= end + 1e-9);
+            clipped_s = (last - end).max(0.0);
+        }
         // The video and calibration, from the track's sidecar (for the ghost overlay).
         let sidecar = track.with_extension("json");
         let video = std::fs::read_to_string(&sidecar)
@@ -334,6 +366,7 @@ impl Run {
             effects,
             model_label: crate::dynamics::body::model_label(model_path.as_deref()),
             video,
+            clipped_s,
         })
     }
 }

@@ -208,12 +208,14 @@ impl Gait {
             }
         }
     }
-    /// The gait's period [s] (2π/ω; for a replay, its duration).
+    /// The gait's period [s] (2π/ω; for a replay, its commands' dominant period, else its
+    /// duration).
     pub fn period(&self) -> f64 {
         match self {
             Gait::Wave(w) if w.params.omega.abs() > 0.0 => {
                 std::f64::consts::TAU / w.params.omega.abs()
             }
+            Gait::Replay(r) => r.dominant_period().unwrap_or_else(|| self.duration()),
             _ => self.duration(),
         }
     }
@@ -234,6 +236,22 @@ impl Replay {
     }
     pub fn t_end(&self) -> f64 {
         *self.splines[0].t.last().unwrap_or(&0.0)
+    }
+
+    /// The commands' dominant period [s]: the mean interval between upward crossings of its
+    /// mean by the first joint's command (a replayed wave gait repeats at 2π/ω, not at the
+    /// log's length). `None` with fewer than two crossings.
+    pub fn dominant_period(&self) -> Option<f64> {
+        let s = &self.splines[0];
+        let mean = s.y.iter().sum::<f64>() / s.y.len().max(1) as f64;
+        let mut ups = Vec::new();
+        for i in 1..s.y.len() {
+            let (a, b) = (s.y[i - 1] - mean, s.y[i] - mean);
+            if a < 0.0 && b >= 0.0 {
+                ups.push(s.t[i - 1] + (s.t[i] - s.t[i - 1]) * (-a / (b - a)));
+            }
+        }
+        (ups.len() >= 2).then(|| (ups[ups.len() - 1] - ups[0]) / (ups.len() - 1) as f64)
     }
     fn eval(&self, t: f64, out: &mut JointState) {
         let t = t + self.t0() + self.time_offset;

@@ -224,9 +224,33 @@ pub fn pixels(m: &Mat) -> Option<&[u8]> {
     m.data_bytes().ok()
 }
 
-/// Settings of the edge → blob stage. Pixels are image pixels.
+/// Which detector finds the robot's blob.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum DetectorKind {
+    /// Darkness against the video's own background (the default; see `vision::detect`).
+    Background,
+    /// The first version's edge pipeline: Canny → closing → contours (plain floors only).
+    Edges,
+}
+
+/// Settings of the blob stage. Pixels are image pixels.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct EdgeParams {
+    /// The detector (default `background`).
+    pub detector: DetectorKind,
+    /// Background detector: frames within ± this time lend their uncovered pixels to a
+    /// frame's background [s].
+    pub background_half_window_s: f64,
+    /// Background detector: the faintest robot, darkness against the background [gray levels].
+    pub min_contrast: f64,
+    /// Radius masked around a reference marker whose size could not be measured [m].
+    pub marker_mask_m: f64,
+    /// Refine the clicked reference points to the markers' centres in the first frame.
+    pub refine_markers: bool,
     /// σ of the Gaussian blur before Canny [px] (0: none).
     pub blur_sigma: f64,
     /// Canny hysteresis thresholds (gray levels of gradient).
@@ -243,6 +267,11 @@ pub struct EdgeParams {
 impl Default for EdgeParams {
     fn default() -> Self {
         EdgeParams {
+            detector: DetectorKind::Background,
+            background_half_window_s: 1.0,
+            min_contrast: 12.0,
+            marker_mask_m: 0.05,
+            refine_markers: true,
             blur_sigma: 1.0,
             canny_low: 20.0,
             canny_high: 60.0,
@@ -805,5 +834,413 @@ impl VideoOut {
     }
     pub fn finish(mut self) -> CvResult<()> {
         self.writer.release().map_err(msg)
+    }
+}
+
+/// Per-thread images of the background detector, reused from frame to frame (OpenCV only
+/// reallocates a `Mat` whose size or type changes).
+#[derive(Default)]
+pub struct Scratch {
+    gray: Mat,
+    half: Mat,
+    blackhat: Mat,
+    masked: Mat,
+    binary: Mat,
+    dilated: Mat,
+    labels: Mat,
+    stats: Mat,
+    centroids: Mat,
+}
+
+/// What the coarse stage needs of a video, fixed for the whole video.
+pub struct CoarseSpec {
+    /// Where the robot can be, at half resolution (255 inside; markers cut out).
+    pub region_half: Mat,
+    /// Side of the square black-hat kernel at half resolution [px]: wider than the body.
+    pub kernel_half_px: i32,
+    /// Diameter of the dilation that turns the blobs into a background exclusion mask [px,
+    /// half resolution].
+    pub dilate_half_px: i32,
+    /// Smallest darkness of a robot against its surroundings [gray levels].
+    pub min_contrast: f64,
+}
+
+/// One dark blob of the coarse stage: bounding box in full-resolution pixels (x0, y0
+/// inclusive; x1, y1 exclusive) and area [px², full resolution].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoarseBlob {
+    pub bbox: [i32; 4],
+    pub area_px: f64,
+}
+
+/// A frame after the coarse stage: its gray levels and where it has dark blobs.
+pub struct CoarseFrame {
+    pub width: i32,
+    pub height: i32,
+    pub gray: Vec<u8>,
+    /// Half-resolution masks: the blobs (`own_half`) and the blobs dilated (`mask_half`, the
+    /// pixels this frame cannot lend to the background).
+    pub half_width: i32,
+    pub own_half: Vec<u8>,
+    pub mask_half: Vec<u8>,
+    pub blobs: Vec<CoarseBlob>,
+}
+
+fn copy_bytes(m: &Mat, out: &mut Vec<u8>) -> CvResult<()> {
+    out.clear();
+    out.extend_from_slice(m.data_bytes().map_err(msg)?);
+    Ok(())
+}
+
+/// Half-resolution size of a frame.
+pub fn half_size(width: i32, height: i32) -> Size {
+    Size::new((width / 2).max(1), (height / 2).max(1))
+}
+
+/// The region mask at half resolution: the polygon (image px, full resolution) filled, minus
+/// discs of `cut_radius_px` around every `cuts` point.
+pub fn region_mask_half(
+    width: i32,
+    height: i32,
+    polygon_px: &[Vector2<f64>],
+    cuts: &[(Vector2<f64>, f64)],
+) -> CvResult<Mat> {
+    init();
+    let s = half_size(width, height);
+    let mut m = Mat::new_size_with_default(s, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
+    let poly: Vector<Vector<Point>> = std::iter::once(
+        polygon_px
+            .iter()
+            .map(|p| fixed(Vector2::new(p.x * 0.5, p.y * 0.5)))
+            .collect(),
+    )
+    .collect();
+    imgproc::fill_poly(
+        &mut m,
+        &poly,
+        Scalar::all(255.0),
+        imgproc::LINE_8,
+        SHIFT,
+        Point::new(0, 0),
+    )
+    .map_err(msg)?;
+    for (c, r) in cuts {
+        imgproc::circle(
+            &mut m,
+            fixed(c * 0.5),
+            ((r * 0.5) * (1 << SHIFT) as f64).round() as i32,
+            Scalar::all(0.0),
+            -1,
+            imgproc::LINE_8,
+            SHIFT,
+        )
+        .map_err(msg)?;
+    }
+    Ok(m)
+}
+
+/// The coarse stage of the background detector, one frame: gray levels at full resolution,
+/// then at half resolution a black-hat (closing minus image: dark structures narrower than
+/// the kernel, i.e. the body, stand out; the tiles' brightness, caustics and lighting do
+/// not), restricted to the region, thresholded at half its peak, and its connected components.
+pub fn coarse_detect(frame: &Mat, spec: &CoarseSpec, s: &mut Scratch) -> CvResult<CoarseFrame> {
+    init();
+    if frame.channels() == 3 {
+        imgproc::cvt_color(frame, &mut s.gray, imgproc::COLOR_BGR2GRAY, 0).map_err(msg)?;
+    } else {
+        frame.copy_to(&mut s.gray).map_err(msg)?;
+    }
+    let (width, height) = (s.gray.cols(), s.gray.rows());
+    let hs = half_size(width, height);
+    if spec.region_half.size().map_err(msg)? != hs {
+        return Err(format!(
+            "the frame is {width}×{height} px, but the video started at another size"
+        ));
+    }
+    imgproc::resize(&s.gray, &mut s.half, hs, 0.0, 0.0, imgproc::INTER_AREA).map_err(msg)?;
+    let k = spec.kernel_half_px.max(3) | 1;
+    let kernel =
+        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(k, k), Point::new(-1, -1))
+            .map_err(msg)?;
+    imgproc::morphology_ex(
+        &s.half,
+        &mut s.blackhat,
+        imgproc::MORPH_BLACKHAT,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_REPLICATE,
+        imgproc::morphology_default_border_value().map_err(msg)?,
+    )
+    .map_err(msg)?;
+    core::bitwise_and(
+        &s.blackhat,
+        &spec.region_half,
+        &mut s.masked,
+        &core::no_array(),
+    )
+    .map_err(msg)?;
+    let mut peak = 0.0;
+    core::min_max_loc(
+        &s.masked,
+        None,
+        Some(&mut peak),
+        None,
+        None,
+        &core::no_array(),
+    )
+    .map_err(msg)?;
+    let thr = (0.5 * peak).max(spec.min_contrast);
+    imgproc::threshold(&s.masked, &mut s.binary, thr, 255.0, imgproc::THRESH_BINARY)
+        .map_err(msg)?;
+    let n = imgproc::connected_components_with_stats(
+        &s.binary,
+        &mut s.labels,
+        &mut s.stats,
+        &mut s.centroids,
+        8,
+        core::CV_32S,
+    )
+    .map_err(msg)?;
+    let mut blobs = Vec::new();
+    for i in 1..n {
+        let g = |c: i32| s.stats.at_2d::<i32>(i, c).copied().map_err(msg);
+        let (x, y, w, h, a) = (
+            g(imgproc::CC_STAT_LEFT)?,
+            g(imgproc::CC_STAT_TOP)?,
+            g(imgproc::CC_STAT_WIDTH)?,
+            g(imgproc::CC_STAT_HEIGHT)?,
+            g(imgproc::CC_STAT_AREA)?,
+        );
+        blobs.push(CoarseBlob {
+            bbox: [
+                2 * x,
+                2 * y,
+                (2 * (x + w)).min(width),
+                (2 * (y + h)).min(height),
+            ],
+            area_px: 4.0 * a as f64,
+        });
+    }
+    let d = spec.dilate_half_px.max(1) | 1;
+    let dk = imgproc::get_structuring_element(
+        imgproc::MORPH_ELLIPSE,
+        Size::new(d, d),
+        Point::new(-1, -1),
+    )
+    .map_err(msg)?;
+    imgproc::dilate(
+        &s.binary,
+        &mut s.dilated,
+        &dk,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value().map_err(msg)?,
+    )
+    .map_err(msg)?;
+    let mut out = CoarseFrame {
+        width,
+        height,
+        gray: Vec::new(),
+        half_width: hs.width,
+        own_half: Vec::new(),
+        mask_half: Vec::new(),
+        blobs,
+    };
+    copy_bytes(&s.gray, &mut out.gray)?;
+    copy_bytes(&s.binary, &mut out.own_half)?;
+    copy_bytes(&s.dilated, &mut out.mask_half)?;
+    Ok(out)
+}
+
+/// Morphological closing of a gray patch (row-major `w`×`h`) with an elliptical kernel of
+/// diameter `k` px: the patch with its dark structures narrower than `k` filled in from
+/// around them (the spatial stand-in for a background no frame shows).
+pub fn closing_of(patch: &[u8], w: i32, h: i32, k: i32) -> CvResult<Vec<u8>> {
+    init();
+    let src = Mat::new_rows_cols_with_data(h, w, patch).map_err(msg)?;
+    let k = k.max(3) | 1;
+    let kernel = imgproc::get_structuring_element(
+        imgproc::MORPH_ELLIPSE,
+        Size::new(k, k),
+        Point::new(-1, -1),
+    )
+    .map_err(msg)?;
+    let mut dst = Mat::default();
+    imgproc::morphology_ex(
+        &src,
+        &mut dst,
+        imgproc::MORPH_CLOSE,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_REPLICATE,
+        imgproc::morphology_default_border_value().map_err(msg)?,
+    )
+    .map_err(msg)?;
+    Ok(dst.data_bytes().map_err(msg)?.to_vec())
+}
+
+/// Outer outlines of a binary patch (row-major `w`×`h`, non-zero = inside), shifted by
+/// `offset` into frame pixels; the largest first.
+pub fn outlines_of(
+    binary: &[u8],
+    w: i32,
+    h: i32,
+    offset: (i32, i32),
+) -> CvResult<Vec<Vec<Vector2<f64>>>> {
+    init();
+    let src = Mat::new_rows_cols_with_data(h, w, binary)
+        .map_err(msg)?
+        .try_clone()
+        .map_err(msg)?;
+    let mut contours: Vector<Vector<Point>> = Vector::new();
+    imgproc::find_contours(
+        &src,
+        &mut contours,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_NONE,
+        Point::new(offset.0, offset.1),
+    )
+    .map_err(msg)?;
+    let mut out: Vec<(f64, Vec<Vector2<f64>>)> = contours
+        .iter()
+        .map(|c| {
+            let a = imgproc::contour_area(&c, false).unwrap_or(0.0);
+            (
+                a,
+                c.iter()
+                    .map(|q| Vector2::new(q.x as f64, q.y as f64))
+                    .collect(),
+            )
+        })
+        .collect();
+    out.sort_by(|a, b| b.0.total_cmp(&a.0));
+    Ok(out.into_iter().map(|c| c.1).collect())
+}
+
+/// Sub-pixel centre of a dark reference marker near a clicked pixel, and the radius of its
+/// dark core [px]: within a window of
+/// `radius` px, Otsu's threshold splits dark from light, the dark component nearest the click
+/// is the marker, and its darkness-weighted centroid (coverage between the marker's core level
+/// and its surroundings') is the centre. `None` when nothing marker-like is there.
+pub fn refine_marker(
+    gray: &Mat,
+    click: Vector2<f64>,
+    radius: i32,
+) -> CvResult<Option<(Vector2<f64>, f64)>> {
+    init();
+    let (u0, v0) = (click.x.round() as i32, click.y.round() as i32);
+    let (x0, y0) = (u0 - radius, v0 - radius);
+    let side = 2 * radius + 1;
+    if x0 < 0 || y0 < 0 || x0 + side > gray.cols() || y0 + side > gray.rows() {
+        return Ok(None);
+    }
+    let roi = Mat::roi(gray, core::Rect::new(x0, y0, side, side))
+        .map_err(msg)?
+        .try_clone()
+        .map_err(msg)?;
+    let mut dark = Mat::default();
+    imgproc::threshold(
+        &roi,
+        &mut dark,
+        0.0,
+        255.0,
+        imgproc::THRESH_BINARY_INV | imgproc::THRESH_OTSU,
+    )
+    .map_err(msg)?;
+    let (mut labels, mut stats, mut cents) = (Mat::default(), Mat::default(), Mat::default());
+    let n = imgproc::connected_components_with_stats(
+        &dark,
+        &mut labels,
+        &mut stats,
+        &mut cents,
+        8,
+        core::CV_32S,
+    )
+    .map_err(msg)?;
+    let mut best: Option<(i32, f64)> = None;
+    for i in 1..n {
+        let cx = *cents.at_2d::<f64>(i, 0).map_err(msg)?;
+        let cy = *cents.at_2d::<f64>(i, 1).map_err(msg)?;
+        let area = *stats.at_2d::<i32>(i, imgproc::CC_STAT_AREA).map_err(msg)?;
+        let dist = ((cx - radius as f64).powi(2) + (cy - radius as f64).powi(2)).sqrt();
+        if area >= 4 && dist < 0.6 * radius as f64 && best.is_none_or(|b| dist < b.1) {
+            best = Some((i, dist));
+        }
+    }
+    let Some((label, _)) = best else {
+        return Ok(None);
+    };
+    let g = roi.data_bytes().map_err(msg)?;
+    let lab: &[i32] = labels.data_typed().map_err(msg)?;
+    let s = side as usize;
+    let inside: Vec<bool> = lab.iter().map(|&l| l == label).collect();
+    // Rings of 2 px (region) and 4 px (surroundings) around the component.
+    let near = |i: usize, r: i64| {
+        let (y, x) = ((i / s) as i64, (i % s) as i64);
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (yy, xx) = (y + dy, x + dx);
+                if yy >= 0
+                    && xx >= 0
+                    && (yy as usize) < s
+                    && (xx as usize) < s
+                    && inside[yy as usize * s + xx as usize]
+                {
+                    return true;
+                }
+            }
+        }
+        false
+    };
+    let mut core_levels = Vec::new();
+    let mut around = Vec::new();
+    let mut region = vec![false; s * s];
+    for i in 0..s * s {
+        if inside[i] {
+            core_levels.push(g[i]);
+            region[i] = true;
+        } else if near(i, 2) {
+            region[i] = true;
+        } else if near(i, 4) {
+            around.push(g[i]);
+        }
+    }
+    let (Some(lo), Some(hi)) = (median_u8(&mut core_levels), median_u8(&mut around)) else {
+        return Ok(None);
+    };
+    if hi - lo < 20.0 {
+        return Ok(None);
+    }
+    let (mut a, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for i in 0..s * s {
+        if !region[i] {
+            continue;
+        }
+        let w = ((hi - g[i] as f64) / (hi - lo)).clamp(0.0, 1.0);
+        a += w;
+        sx += w * (i % s) as f64;
+        sy += w * (i / s) as f64;
+    }
+    if a <= 0.0 {
+        return Ok(None);
+    }
+    let r = (core_levels.len() as f64 / std::f64::consts::PI).sqrt();
+    Ok(Some((
+        Vector2::new(x0 as f64 + sx / a, y0 as f64 + sy / a),
+        r,
+    )))
+}
+
+/// The first frame of a video (or image folder), in gray levels, for the marker refinement.
+pub fn first_gray_frame(path: &Path) -> CvResult<Option<Mat>> {
+    let Ok((mut src, _)) = FrameSource::open(path) else {
+        return Ok(None);
+    };
+    match src.next_frame() {
+        Ok(Some(f)) => Ok(Some(to_gray(&f.image)?)),
+        _ => Ok(None),
     }
 }

@@ -7,11 +7,13 @@
 //! when they drop one), a gap in the container's timestamps, or a gap in an image folder's
 //! numbering.
 
-use super::cv::{self, EdgeParams, FrameSource, SourceError, SourceInfo};
+use super::cv::{self, DetectorKind, EdgeParams, FrameSource, SourceError, SourceInfo};
+use super::detect;
 use super::track::{Candidate, FrameObs};
 use crate::calib::{apply, CalibError, Calibration};
 use crate::geometry::polygon_moments;
 use crate::output::WriteError;
+use nalgebra::Vector2;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -60,6 +62,33 @@ pub struct DetectConfig {
     pub min_area_m2: f64,
     pub max_area_m2: f64,
     pub min_elongation: f64,
+    /// What the robot looks like (from the model): its size sets the kernels and the gates.
+    pub body: BodyPrior,
+}
+
+/// The robot's size as the camera sees it from above, from the model's links.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BodyPrior {
+    /// Widest link [m].
+    pub width_m: f64,
+    /// Sum of the links' lengths [m].
+    pub length_m: f64,
+    /// Σ length × width of the links [m²]: the straight body's silhouette.
+    pub area_m2: f64,
+}
+
+impl BodyPrior {
+    pub fn of(body: &crate::dynamics::Body) -> BodyPrior {
+        BodyPrior {
+            width_m: body.links.iter().map(|l| l.width).fold(0.0, f64::max),
+            length_m: body.total_length(),
+            area_m2: body
+                .links
+                .iter()
+                .map(|l| 2.0 * l.half_length * l.width)
+                .sum(),
+        }
+    }
 }
 
 /// Everything decoding and detection found.
@@ -153,6 +182,13 @@ pub fn probe(path: &Path) -> Result<SourceInfo, VisionError> {
 }
 
 /// Detect blob candidates in every frame of `path`, in pool coordinates.
+///
+/// Frames are decoded on one thread and handed over in order; the main thread cuts them into
+/// batches. Each batch's frames go through the first stage in parallel (the background
+/// detector's coarse stage, or the whole edge pipeline); with the background detector, a
+/// frame's fine stage runs once the `half_window` frames after it have had their coarse stage,
+/// again in parallel, and frames leave the window when no later frame needs them. Memory is
+/// bounded by the batch plus the window, whatever the video's length.
 pub fn detect(
     path: &Path,
     calib: &Calibration,
@@ -170,137 +206,172 @@ pub fn detect(
             })
         }
     };
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Item>(32);
-    let mut dropped: Vec<(usize, String)> = Vec::new();
-    let mut decoded_numbers: Vec<usize> = Vec::new();
+    let background = match cfg.edges.detector {
+        DetectorKind::Background => Some(BackgroundSetup::new(calib, cfg, &info)?),
+        DetectorKind::Edges => None,
+    };
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Item>(48);
     type DecoderOut = (usize, Vec<(usize, String)>, Vec<usize>);
-    let decoded = std::thread::scope(|scope| -> Result<(usize, Vec<FrameObs>), VisionError> {
-        let decoder = scope.spawn(|| -> Result<DecoderOut, VisionError> {
-            let mut drops = Vec::new();
-            let mut numbers = Vec::new();
-            let mut expected = 0usize; // next frame number
-            let mut count = 0usize;
-            let mut last_t: Option<f64> = None;
-            while let Some(f) = source.next_frame().map_err(|e| source_error(path, e))? {
-                count += 1;
-                // Frame number: from the folder's numbering, the container's clock, or order.
-                let number = if is_folder {
-                    f.index
-                } else {
-                    match f.timestamp {
-                        Some(ts) if cfg.fps.is_none() && last_t.is_some_and(|l| ts > l) => {
-                            (ts * fps).round() as usize
-                        }
-                        _ => expected,
-                    }
-                };
-                let number = number.max(expected);
-                for gap in expected..number {
-                    let why = "dropped (gap in the frame sequence)".to_string();
-                    drops.push((gap, why.clone()));
-                    if tx
-                        .send(Item::Lost {
-                            frame: gap,
-                            t: gap as f64 / fps,
-                            why,
-                        })
-                        .is_err()
-                    {
-                        return Ok((count, drops, numbers));
-                    }
-                }
-                numbers.push(number);
-                let t = number as f64 / fps;
-                last_t = f.timestamp.or(Some(t));
-                expected = number + 1;
-                let item = Item::Frame {
-                    frame: number,
-                    t,
-                    image: f.image,
-                };
-                if tx.send(item).is_err() {
-                    break;
-                }
-            }
-            drop(tx);
-            Ok((count, drops, numbers))
-        });
-        // (observation, fingerprint of the decoded pixels; None for frames never decoded)
-        type Obs = Result<(FrameObs, Option<u64>), VisionError>;
-        // One detector per core: decoding itself is partly multi-threaded (FFmpeg), and the
-        // detectors fill what it leaves (measured: 2 workers beat 1 on 2 cores by ~10 %).
-        let workers = cfg.workers.unwrap_or_else(|| {
-            std::thread::available_parallelism()
-                .map_or(1, |n| n.get().saturating_sub(1))
-                .max(1)
-        });
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(workers)
-            .build()
-            .map_err(|e| VisionError::Other(format!("cannot start the detector threads: {e}")))?;
-        let mut obs: Vec<Obs> = pool.install(|| {
-            rx.into_iter()
-                .par_bridge()
-                .map(|item| {
-                    let r = match item {
-                        Item::Lost { frame, t, why } => Ok((
-                            FrameObs {
-                                frame,
-                                t,
-                                lost: Some(why),
-                                candidates: vec![],
-                            },
-                            None,
-                        )),
-                        Item::Frame { frame, t, image } => {
-                            let fp = cv::pixels(&image).map(fingerprint);
-                            detect_frame(&image, calib, cfg)
-                                .map(|candidates| {
-                                    let f = FrameObs {
-                                        frame,
-                                        t,
-                                        lost: None,
-                                        candidates,
-                                    };
-                                    (f, fp)
-                                })
-                                .map_err(|message| VisionError::Frame {
-                                    path: path.to_path_buf(),
-                                    frame,
-                                    message,
-                                })
+    let workers = cfg.workers.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .max(1)
+    });
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(workers)
+        .build()
+        .map_err(|e| VisionError::Other(format!("cannot start the detector threads: {e}")))?;
+    let half_window = background.as_ref().map_or(0, |_| {
+        (cfg.edges.background_half_window_s * fps).round().max(2.0) as usize
+    });
+    let decoded = std::thread::scope(
+        |scope| -> Result<(DecoderOut, Vec<FrameObs>), VisionError> {
+            let decoder = scope.spawn(|| -> Result<DecoderOut, VisionError> {
+                let mut drops = Vec::new();
+                let mut numbers = Vec::new();
+                let mut expected = 0usize; // next frame number
+                let mut count = 0usize;
+                let mut last_t: Option<f64> = None;
+                while let Some(f) = source.next_frame().map_err(|e| source_error(path, e))? {
+                    count += 1;
+                    // Frame number: from the folder's numbering, the container's clock, or order.
+                    let number = if is_folder {
+                        f.index
+                    } else {
+                        match f.timestamp {
+                            Some(ts) if cfg.fps.is_none() && last_t.is_some_and(|l| ts > l) => {
+                                (ts * fps).round() as usize
+                            }
+                            _ => expected,
                         }
                     };
-                    progress(1);
-                    r
-                })
-                .collect()
-        });
-        let (count, drops, numbers) = decoder
-            .join()
-            .map_err(|_| VisionError::Other("the decoder thread panicked".into()))??;
-        dropped = drops;
-        decoded_numbers = numbers;
-        obs.sort_by_key(|r| r.as_ref().map(|f| f.0.frame).unwrap_or(0));
-        let mut frames = Vec::with_capacity(obs.len());
-        let mut last_fp: Option<u64> = None;
-        for o in obs {
-            let (mut f, fp) = o?;
-            // A frame identical to the previous decoded one is a repeat: the camera dropped it.
-            if fp.is_some() && fp == last_fp {
-                let why = "dropped (repeats the previous frame)".to_string();
-                dropped.push((f.frame, why.clone()));
-                f.lost = Some(why);
-                f.candidates.clear();
-            }
-            if fp.is_some() {
-                last_fp = fp;
-            }
-            frames.push(f);
-        }
-        Ok((count, frames))
-    })?;
-    let (count, mut frames) = decoded;
+                    let number = number.max(expected);
+                    for gap in expected..number {
+                        let why = "dropped (gap in the frame sequence)".to_string();
+                        drops.push((gap, why.clone()));
+                        if tx
+                            .send(Item::Lost {
+                                frame: gap,
+                                t: gap as f64 / fps,
+                                why,
+                            })
+                            .is_err()
+                        {
+                            return Ok((count, drops, numbers));
+                        }
+                    }
+                    numbers.push(number);
+                    let t = number as f64 / fps;
+                    last_t = f.timestamp.or(Some(t));
+                    expected = number + 1;
+                    let item = Item::Frame {
+                        frame: number,
+                        t,
+                        image: f.image,
+                    };
+                    if tx.send(item).is_err() {
+                        break;
+                    }
+                }
+                drop(tx);
+                Ok((count, drops, numbers))
+            });
+            let mut out: Vec<FrameObs> = Vec::new();
+            let consumed = (|| -> Result<(), VisionError> {
+                let mut window: std::collections::VecDeque<Staged> =
+                    std::collections::VecDeque::new();
+                // Index (in `window`) of the first frame whose fine stage has not run.
+                let mut next_fine = 0usize;
+                let mut last_fp: Option<u64> = None;
+                let mut batch: Vec<Item> = Vec::with_capacity(BATCH);
+                let mut rx_iter = rx.into_iter();
+                loop {
+                    batch.clear();
+                    for item in rx_iter.by_ref() {
+                        batch.push(item);
+                        if batch.len() == BATCH {
+                            break;
+                        }
+                    }
+                    let finished = batch.len() < BATCH;
+                    // First stage, in parallel; results in decode order.
+                    let staged: Vec<Result<StagedItem, VisionError>> = pool.install(|| {
+                        std::mem::take(&mut batch)
+                            .into_par_iter()
+                            .map(|item| first_stage(item, path, calib, cfg, background.as_ref()))
+                            .collect()
+                    });
+                    for st in staged {
+                        match st? {
+                            StagedItem::Lost(obs) => {
+                                progress(1);
+                                out.push(obs);
+                            }
+                            StagedItem::Frame(mut f) => {
+                                // A frame identical to the previous decoded one is a repeat: the
+                                // camera dropped it.
+                                if f.fingerprint.is_some() && f.fingerprint == last_fp {
+                                    f.repeat = true;
+                                }
+                                if f.fingerprint.is_some() {
+                                    last_fp = f.fingerprint;
+                                }
+                                window.push_back(f);
+                            }
+                        }
+                    }
+                    // Fine stage for every frame whose window is complete.
+                    let ready_end = if finished {
+                        window.len()
+                    } else {
+                        window.len().saturating_sub(half_window)
+                    };
+                    if ready_end > next_fine {
+                        let frames: Vec<&Staged> = window.iter().collect();
+                        let done: Vec<Result<FrameObs, VisionError>> = pool.install(|| {
+                            (next_fine..ready_end)
+                                .into_par_iter()
+                                .map(|i| {
+                                    let r = second_stage(
+                                        &frames,
+                                        i,
+                                        half_window,
+                                        path,
+                                        calib,
+                                        cfg,
+                                        background.as_ref(),
+                                    );
+                                    progress(1);
+                                    r
+                                })
+                                .collect()
+                        });
+                        for d in done {
+                            out.push(d?);
+                        }
+                        next_fine = ready_end;
+                    }
+                    // Frames no later frame's window reaches.
+                    let keep_from = next_fine.saturating_sub(half_window);
+                    for _ in 0..keep_from {
+                        window.pop_front();
+                    }
+                    next_fine -= keep_from;
+                    if finished {
+                        break;
+                    }
+                }
+                Ok(())
+            })();
+            // The receiver is gone with the closure: a decoder still sending stops.
+            let dec = decoder
+                .join()
+                .map_err(|_| VisionError::Other("the decoder thread panicked".into()))?;
+            consumed?;
+            Ok((dec?, out))
+        },
+    )?;
+    let ((count, mut dropped, decoded_numbers), mut frames) = decoded;
     if count == 0 {
         return Err(VisionError::NoFrames {
             path: path.to_path_buf(),
@@ -313,6 +384,11 @@ pub fn detect(
             decoded: count,
         });
     }
+    for f in &frames {
+        if f.lost.as_deref() == Some(REPEAT) {
+            dropped.push((f.frame, REPEAT.to_string()));
+        }
+    }
     frames.sort_by_key(|f| f.frame);
     dropped.sort();
     Ok(Detections {
@@ -322,6 +398,193 @@ pub fn detect(
         dropped,
         decoded_numbers,
     })
+}
+
+/// Frames per batch of the first stage.
+const BATCH: usize = 16;
+const REPEAT: &str = "dropped (repeats the previous frame)";
+
+/// A frame after the first stage.
+struct Staged {
+    frame: usize,
+    t: f64,
+    fingerprint: Option<u64>,
+    repeat: bool,
+    /// Background detector: the coarse frame.
+    coarse: Option<cv::CoarseFrame>,
+    /// Edge detector: the finished candidates.
+    candidates: Vec<Candidate>,
+}
+
+enum StagedItem {
+    Lost(FrameObs),
+    Frame(Staged),
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<(cv::Scratch, detect::FineScratch)> =
+        std::cell::RefCell::new(Default::default());
+}
+
+fn first_stage(
+    item: Item,
+    path: &Path,
+    calib: &Calibration,
+    cfg: &DetectConfig,
+    bg: Option<&BackgroundSetup>,
+) -> Result<StagedItem, VisionError> {
+    match item {
+        Item::Lost { frame, t, why } => Ok(StagedItem::Lost(FrameObs {
+            frame,
+            t,
+            lost: Some(why),
+            candidates: vec![],
+        })),
+        Item::Frame { frame, t, image } => {
+            let fingerprint = cv::pixels(&image).map(fingerprint);
+            let frame_err = |message: String| VisionError::Frame {
+                path: path.to_path_buf(),
+                frame,
+                message,
+            };
+            let (coarse, candidates) = match bg {
+                Some(b) => {
+                    let c = SCRATCH
+                        .with(|s| cv::coarse_detect(&image, &b.coarse, &mut s.borrow_mut().0))
+                        .map_err(frame_err)?;
+                    (Some(c), Vec::new())
+                }
+                None => (None, detect_frame(&image, calib, cfg).map_err(frame_err)?),
+            };
+            Ok(StagedItem::Frame(Staged {
+                frame,
+                t,
+                fingerprint,
+                repeat: false,
+                coarse,
+                candidates,
+            }))
+        }
+    }
+}
+
+fn second_stage(
+    frames: &[&Staged],
+    i: usize,
+    half_window: usize,
+    path: &Path,
+    calib: &Calibration,
+    cfg: &DetectConfig,
+    bg: Option<&BackgroundSetup>,
+) -> Result<FrameObs, VisionError> {
+    let f = frames[i];
+    let mut obs = FrameObs {
+        frame: f.frame,
+        t: f.t,
+        lost: None,
+        candidates: Vec::new(),
+    };
+    if f.repeat {
+        obs.lost = Some(REPEAT.to_string());
+        return Ok(obs);
+    }
+    let (Some(b), Some(coarse)) = (bg, f.coarse.as_ref()) else {
+        obs.candidates = f.candidates.clone();
+        return Ok(obs);
+    };
+    let lo = i.saturating_sub(half_window);
+    let hi = (i + half_window + 1).min(frames.len());
+    let window: Vec<&cv::CoarseFrame> = frames[lo..hi]
+        .iter()
+        .filter(|s| !s.repeat || std::ptr::eq(**s, f))
+        .filter_map(|s| s.coarse.as_ref())
+        .collect();
+    let center = window
+        .iter()
+        .position(|c| std::ptr::eq(*c, coarse))
+        .unwrap_or(0);
+    for blob in detect::cluster(&coarse.blobs, b.cluster_gap_px) {
+        // Only clusters that could be the robot are worth the fine stage.
+        let c = Vector2::new(
+            0.5 * (blob.bbox[0] + blob.bbox[2]) as f64,
+            0.5 * (blob.bbox[1] + blob.bbox[3]) as f64,
+        );
+        let area_m2 = blob.area_px * pixel_area_m2(&calib.pool_from_image, c);
+        if area_m2 < 0.2 * cfg.body.area_m2 || area_m2 > 4.0 * cfg.body.area_m2 {
+            continue;
+        }
+        let r = SCRATCH.with(|s| {
+            detect::refine(
+                &window,
+                center,
+                &blob,
+                &calib.pool_from_image,
+                &b.fine,
+                &mut s.borrow_mut().1,
+            )
+        });
+        match r {
+            Ok(Some(cand)) => obs.candidates.push(cand),
+            Ok(None) => {}
+            Err(message) => {
+                return Err(VisionError::Frame {
+                    path: path.to_path_buf(),
+                    frame: f.frame,
+                    message,
+                })
+            }
+        }
+    }
+    Ok(obs)
+}
+
+/// Area of one image pixel in the pool at image point `p` [m²]: |det J| of the homography.
+pub fn pixel_area_m2(pool_from_image: &nalgebra::Matrix3<f64>, p: Vector2<f64>) -> f64 {
+    let q = pool_from_image * nalgebra::Vector3::new(p.x, p.y, 1.0);
+    pool_from_image.determinant().abs() / q.z.abs().powi(3)
+}
+
+/// The background detector's fixed inputs for one video.
+struct BackgroundSetup {
+    coarse: cv::CoarseSpec,
+    fine: detect::FineSpec,
+    cluster_gap_px: i32,
+}
+
+impl BackgroundSetup {
+    fn new(
+        calib: &Calibration,
+        cfg: &DetectConfig,
+        info: &SourceInfo,
+    ) -> Result<Self, VisionError> {
+        let region = calib.region_px();
+        let centre =
+            region.iter().fold(Vector2::zeros(), |a, p| a + p) / region.len().max(1) as f64;
+        let m_per_px = pixel_area_m2(&calib.pool_from_image, centre).sqrt();
+        let width_px = (cfg.body.width_m / m_per_px).max(1.0);
+        let cuts: Vec<(Vector2<f64>, f64)> = calib
+            .markers_px()
+            .into_iter()
+            .map(|(c, r)| (c, r.unwrap_or(cfg.edges.marker_mask_m / m_per_px)))
+            .collect();
+        let region_half = cv::region_mask_half(info.width, info.height, &region, &cuts)
+            .map_err(|m| VisionError::Other(format!("region mask: {m}")))?;
+        Ok(BackgroundSetup {
+            coarse: cv::CoarseSpec {
+                region_half,
+                kernel_half_px: (1.25 * width_px).round() as i32,
+                dilate_half_px: (0.5 * width_px).round() as i32 + 3,
+                min_contrast: cfg.edges.min_contrast,
+            },
+            fine: detect::FineSpec {
+                body_width_px: width_px,
+                min_contrast: cfg.edges.min_contrast,
+                glare_share: 0.01,
+                keep_contours: cfg.keep_contours,
+            },
+            cluster_gap_px: (1.5 * width_px).ceil() as i32 + 2,
+        })
+    }
 }
 
 /// Blobs of one frame as candidates with world moments.
@@ -364,6 +627,7 @@ pub fn detect_frame(
         out.push(Candidate {
             moments: refined.unwrap_or(outline),
             contour_px: if cfg.keep_contours { c } else { Vec::new() },
+            glare: false,
         });
     }
     Ok(out)

@@ -26,6 +26,9 @@ pub struct Candidate {
     pub moments: Moments,
     /// Outline in image pixels (kept for the QA overlay only when asked).
     pub contour_px: Vec<Vector2<f64>>,
+    /// Glare (pixels much brighter than the floor) lies over the blob: its moments are not
+    /// trustworthy.
+    pub glare: bool,
 }
 
 impl Candidate {
@@ -62,9 +65,12 @@ pub enum Travel {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackParams {
-    /// Smallest and largest plausible robot silhouette [m²].
+    /// Smallest and largest plausible robot silhouette [m²] (absolute bounds).
     pub min_area_m2: f64,
     pub max_area_m2: f64,
+    /// The model's silhouette area [m²] (Σ link length × width; `process` fills it from the
+    /// run's model): blobs outside 0.5–1.8 × this are not the robot.
+    pub body_area_m2: Option<f64>,
     /// Allowed relative deviation from the running median area of accepted fixes [-].
     pub area_tolerance: f64,
     /// Smallest ratio of principal axes' lengths (√ of the second-moment eigenvalues) [-].
@@ -88,6 +94,7 @@ impl Default for TrackParams {
         TrackParams {
             min_area_m2: 0.003,
             max_area_m2: 0.2,
+            body_area_m2: None,
             area_tolerance: 0.35,
             min_elongation: 2.0,
             max_speed: 0.6,
@@ -204,6 +211,16 @@ fn select(frames: &[FrameObs], p: &TrackParams) -> Vec<TrackRow> {
             let m = &c.moments;
             if m.area < p.min_area_m2 || m.area > p.max_area_m2 {
                 why.push("area");
+                continue;
+            }
+            if let Some(a0) = p.body_area_m2 {
+                if m.area < 0.5 * a0 || m.area > 1.8 * a0 {
+                    why.push("area against the model's body");
+                    continue;
+                }
+            }
+            if c.glare {
+                why.push("glare over the robot");
                 continue;
             }
             if m.elongation() < p.min_elongation {
@@ -429,6 +446,7 @@ mod tests {
         Candidate {
             moments: polygon_moments(&poly).unwrap(),
             contour_px: vec![],
+            glare: false,
         }
     }
 

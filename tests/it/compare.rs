@@ -85,6 +85,7 @@ pub fn make_run_with(
             ..TrackParams::default()
         },
         fps: None,
+        run: None,
     };
     process(&job, &|_| {}).unwrap();
     std::fs::write(

@@ -6,4 +6,5 @@ mod compare;
 mod diagnose;
 mod effect_example;
 mod physics;
+mod practice;
 mod vision;

@@ -59,6 +59,7 @@ pub fn scenario(
             ..Default::default()
         },
         fps: None,
+        run: None,
     };
     let done = process(&job, &|_| {}).unwrap();
     Outcome {
@@ -195,6 +196,7 @@ fn shipped_sample_tracks_to_its_ground_truth() {
         edges: EdgeParams::default(),
         track: TrackParams::default(),
         fps: None,
+        run: None,
     };
     let done = process(&job, &|_| {}).unwrap();
     let mut rdr = csv::Reader::from_path(root.join("fixtures/pool_run.truth.csv")).unwrap();

@@ -1,0 +1,392 @@
+//! The background detector's fine stage: for one frame, the robot's silhouette measured against
+//! a background that the video itself shows.
+//!
+//! Why: on a real pool floor (tiles with grout, caustics, the robot's shadow) the edges of the
+//! floor are as strong as the robot's, and a local background level cannot follow the texture.
+//! The camera is fixed and the robot moves, so every floor pixel is seen uncovered in some
+//! frames: the background of a pixel is the median of its gray levels over the frames within
+//! ±`half_window` in which the coarse stage saw no blob there (each frame's blobs, dilated,
+//! lend nothing). Slowly moving caustics stay in that median; where no frame of the window
+//! shows the floor (a robot turning in place always covers its pivot), the patch's closing
+//! stands in (dark structures narrower than the kernel filled from around them).
+//!
+//! With the background B and the frame I, darkness d = B − I. The robot's contrast C is the
+//! median darkness of its core; a pixel's coverage is the ramp w = (d/C − ¼)/½ clamped to
+//! [0, 1] (half-dark pixels are half covered, which is what blur and anti-aliasing make of an
+//! edge; a lighter shadow, a grout line and caustic residue stay below a quarter of C). The
+//! moments are Σ w·|det J|·(1, X, X Xᵀ) with X the pixel centre in the pool and |det J| its
+//! area there. Pixels much brighter than their background within the blob's vicinity are
+//! glare; a blob with glare over it is marked, and the tracker does not take it.
+//!
+//! Pure Rust on gray bytes; the only OpenCV call (the closing) goes through `cv`.
+
+use super::cv::{self, CoarseBlob, CoarseFrame};
+use super::track::Candidate;
+use crate::geometry::Moments;
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+/// What the fine stage knows of the robot and the video.
+#[derive(Debug, Clone, Copy)]
+pub struct FineSpec {
+    /// The body's width in the image [px] (the widest link, at the pool's centre).
+    pub body_width_px: f64,
+    /// Smallest robot contrast [gray levels].
+    pub min_contrast: f64,
+    /// A blob with at least this share of glare pixels (relative to its area) is marked.
+    pub glare_share: f64,
+    /// Keep the outline (for the QA overlay).
+    pub keep_contours: bool,
+}
+
+/// Groups of coarse blobs that belong together (a body split at a thin joint): blobs whose
+/// bounding boxes, grown by `gap` px, overlap.
+pub fn cluster(blobs: &[CoarseBlob], gap: i32) -> Vec<CoarseBlob> {
+    let mut out: Vec<CoarseBlob> = Vec::new();
+    for b in blobs {
+        let mut cur = *b;
+        loop {
+            let hit = out.iter().position(|o| {
+                cur.bbox[0] - gap < o.bbox[2]
+                    && o.bbox[0] - gap < cur.bbox[2]
+                    && cur.bbox[1] - gap < o.bbox[3]
+                    && o.bbox[1] - gap < cur.bbox[3]
+            });
+            match hit {
+                Some(i) => {
+                    let o = out.swap_remove(i);
+                    cur = CoarseBlob {
+                        bbox: [
+                            cur.bbox[0].min(o.bbox[0]),
+                            cur.bbox[1].min(o.bbox[1]),
+                            cur.bbox[2].max(o.bbox[2]),
+                            cur.bbox[3].max(o.bbox[3]),
+                        ],
+                        area_px: cur.area_px + o.area_px,
+                    };
+                }
+                None => break,
+            }
+        }
+        out.push(cur);
+    }
+    out
+}
+
+fn median_in_place(v: &mut [u8]) -> f64 {
+    let mid = v.len() / 2;
+    *v.select_nth_unstable(mid).1 as f64
+}
+
+fn median_f32(v: &mut [f32]) -> f64 {
+    let mid = v.len() / 2;
+    *v.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
+}
+
+/// Reusable buffers of the fine stage (one per worker thread).
+#[derive(Default)]
+pub struct FineScratch {
+    samples: Vec<u8>,
+    background: Vec<f32>,
+    missing: Vec<bool>,
+    darkness: Vec<f32>,
+    vicinity: Vec<bool>,
+    levels: Vec<f32>,
+}
+
+/// Measure one cluster of frame `window[center]` against the background of `window`.
+/// `Ok(None)`: nothing robot-like there (too faint).
+pub fn refine(
+    window: &[&CoarseFrame],
+    center: usize,
+    blob: &CoarseBlob,
+    pool_from_image: &Matrix3<f64>,
+    spec: &FineSpec,
+    s: &mut FineScratch,
+) -> Result<Option<Candidate>, String> {
+    let f = window[center];
+    let (wf, hf) = (f.width, f.height);
+    let pad = (2.0 * spec.body_width_px).ceil() as i32 + 3;
+    let x0 = (blob.bbox[0] - pad).max(0);
+    let y0 = (blob.bbox[1] - pad).max(0);
+    let x1 = (blob.bbox[2] + pad).min(wf);
+    let y1 = (blob.bbox[3] + pad).min(hf);
+    let (w, h) = (x1 - x0, y1 - y0);
+    if w <= 2 || h <= 2 {
+        return Ok(None);
+    }
+    let n = (w * h) as usize;
+    let hw = f.half_width as usize;
+    let half = |u: i32, v: i32| (v as usize / 2) * hw + (u as usize / 2).min(hw - 1);
+    // 1. Background: per pixel, the median over the frames that do not cover it.
+    s.background.clear();
+    s.background.resize(n, 0.0);
+    s.missing.clear();
+    s.missing.resize(n, false);
+    let mut any_missing = false;
+    for row in 0..h {
+        for col in 0..w {
+            let (u, v) = (x0 + col, y0 + row);
+            let pi = (v * wf + u) as usize;
+            let hi = half(u, v);
+            s.samples.clear();
+            for (j, o) in window.iter().enumerate() {
+                if j != center && o.mask_half.get(hi).is_some_and(|&m| m == 0) {
+                    s.samples.push(o.gray[pi]);
+                }
+            }
+            let i = (row * w + col) as usize;
+            if s.samples.len() >= 3 {
+                s.background[i] = median_in_place(&mut s.samples) as f32;
+            } else {
+                s.missing[i] = true;
+                any_missing = true;
+            }
+        }
+    }
+    if any_missing {
+        let mut patch = Vec::with_capacity(n);
+        for row in 0..h {
+            let start = ((y0 + row) * wf + x0) as usize;
+            patch.extend_from_slice(&f.gray[start..start + w as usize]);
+        }
+        let k = (2.5 * spec.body_width_px).round() as i32;
+        let closed = cv::closing_of(&patch, w, h, k)?;
+        for i in 0..n {
+            if s.missing[i] {
+                s.background[i] = closed[i] as f32;
+            }
+        }
+    }
+    // 2. Darkness, the vicinity of this blob (the frame's own dilated mask within the box),
+    //    and the robot's contrast from its core.
+    s.darkness.clear();
+    s.vicinity.clear();
+    s.levels.clear();
+    for row in 0..h {
+        for col in 0..w {
+            let (u, v) = (x0 + col, y0 + row);
+            let i = (row * w + col) as usize;
+            let g = f.gray[(v * wf + u) as usize] as f32;
+            let d = s.background[i] - g;
+            s.darkness.push(d);
+            let hi = half(u, v);
+            s.vicinity
+                .push(f.mask_half.get(hi).is_some_and(|&m| m != 0));
+            if f.own_half.get(hi).is_some_and(|&m| m != 0) {
+                s.levels.push(d);
+            }
+        }
+    }
+    if s.levels.len() < 4 {
+        return Ok(None);
+    }
+    let c0 = median_f32(&mut s.levels);
+    if c0 < spec.min_contrast {
+        return Ok(None);
+    }
+    s.levels.clear();
+    for i in 0..n {
+        if s.vicinity[i] && s.darkness[i] as f64 > 0.5 * c0 {
+            s.levels.push(s.darkness[i]);
+        }
+    }
+    if s.levels.len() < 4 {
+        return Ok(None);
+    }
+    let c = {
+        let k = ((s.levels.len() - 1) as f64 * 0.75) as usize;
+        *s.levels.select_nth_unstable_by(k, f32::total_cmp).1 as f64
+    };
+    if c < spec.min_contrast {
+        return Ok(None);
+    }
+    // 3. Coverage-weighted moments in the pool, glare count.
+    let det_h = pool_from_image.determinant().abs();
+    let o = crate::calib::apply(
+        pool_from_image,
+        Vector2::new((x0 + w / 2) as f64, (y0 + h / 2) as f64),
+    );
+    let (mut a, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut covered_px, mut glare_px) = (0.0, 0usize);
+    let mut binary = if spec.keep_contours {
+        vec![0u8; n]
+    } else {
+        Vec::new()
+    };
+    for row in 0..h {
+        for col in 0..w {
+            let i = (row * w + col) as usize;
+            if !s.vicinity[i] {
+                continue;
+            }
+            let d = s.darkness[i] as f64;
+            let g = f.gray[((y0 + row) * wf + x0 + col) as usize];
+            if -d > 0.25 * c || g >= 250 {
+                glare_px += 1;
+            }
+            let cover = ((d / c - 0.25) / 0.5).clamp(0.0, 1.0);
+            if cover <= 0.0 {
+                continue;
+            }
+            if spec.keep_contours && cover >= 0.5 {
+                binary[i] = 255;
+            }
+            covered_px += cover;
+            let (u, v) = ((x0 + col) as f64, (y0 + row) as f64);
+            let q = pool_from_image * Vector3::new(u, v, 1.0);
+            let x = Vector2::new(q.x / q.z, q.y / q.z) - o;
+            let da = cover * det_h / q.z.abs().powi(3);
+            a += da;
+            sx += da * x.x;
+            sy += da * x.y;
+            sxx += da * x.x * x.x;
+            syy += da * x.y * x.y;
+            sxy += da * x.x * x.y;
+        }
+    }
+    if a <= 0.0 {
+        return Ok(None);
+    }
+    let (cx, cy) = (sx / a, sy / a);
+    let moments = Moments {
+        area: a,
+        centroid: Vector2::new(cx, cy) + o,
+        mu20: sxx - a * cx * cx,
+        mu02: syy - a * cy * cy,
+        mu11: sxy - a * cx * cy,
+    };
+    let contour_px = if spec.keep_contours {
+        cv::outlines_of(&binary, w, h, (x0, y0))?
+            .into_iter()
+            .next()
+            .unwrap_or_default()
+    } else {
+        Vec::new()
+    };
+    Ok(Some(Candidate {
+        moments,
+        contour_px,
+        glare: glare_px as f64 >= (spec.glare_share * covered_px).max(6.0),
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clusters_merge_nearby_boxes_only() {
+        let b = |x0, y0, x1, y1| CoarseBlob {
+            bbox: [x0, y0, x1, y1],
+            area_px: 1.0,
+        };
+        let c = cluster(
+            &[b(0, 0, 10, 10), b(12, 0, 20, 10), b(100, 100, 110, 110)],
+            4,
+        );
+        assert_eq!(c.len(), 2);
+        assert!(c
+            .iter()
+            .any(|o| o.bbox == [0, 0, 20, 10] && o.area_px == 2.0));
+    }
+
+    /// A dark bar on a textured floor (contrast 110 or 140 from tile to tile), the same floor
+    /// in the other frames without the bar: the moments are the bar's within 0.01 px and 1 %
+    /// of area (the one contrast C weighs the half-covered end pixels on light and dark
+    /// tiles slightly differently; a plain local background is off by whole pixels here).
+    #[test]
+    fn bar_on_texture_is_measured_exactly() {
+        let (w, h) = (80, 60);
+        let floor = |u: i32, v: i32| 150.0 + 30.0 * (((u / 7 + v / 5) % 2) as f64);
+        let frame = |bar: bool| {
+            let mut gray = vec![0u8; (w * h) as usize];
+            let hw = w / 2;
+            let mut own = vec![0u8; (hw * (h / 2)) as usize];
+            for v in 0..h {
+                for u in 0..w {
+                    // Bar covering u ∈ [20.5, 60.5), v ∈ [28, 33): exact half pixels at the ends.
+                    let mut cover: f64 = 0.0;
+                    if bar && (28..33).contains(&v) {
+                        cover = if (21..60).contains(&u) {
+                            1.0
+                        } else if u == 20 || u == 60 {
+                            0.5
+                        } else {
+                            0.0
+                        };
+                    }
+                    let b = floor(u, v);
+                    gray[(v * w + u) as usize] = (b - cover * (b - 40.0)).round() as u8;
+                    if cover > 0.0 {
+                        own[((v / 2) * hw + u / 2) as usize] = 255;
+                    }
+                }
+            }
+            let mut mask = own.clone();
+            // dilate by 2 half-px
+            for v in 0..h / 2 {
+                for u in 0..hw {
+                    let hit = (-2..=2).any(|dv: i32| {
+                        (-2..=2).any(|du: i32| {
+                            let (uu, vv) = (u + du, v + dv);
+                            uu >= 0
+                                && vv >= 0
+                                && uu < hw
+                                && vv < h / 2
+                                && own[(vv * hw + uu) as usize] != 0
+                        })
+                    });
+                    if hit {
+                        mask[(v * hw + u) as usize] = 255;
+                    }
+                }
+            }
+            CoarseFrame {
+                width: w,
+                height: h,
+                gray,
+                half_width: hw,
+                own_half: own,
+                mask_half: mask,
+                blobs: vec![CoarseBlob {
+                    bbox: [20, 28, 61, 33],
+                    area_px: 200.0,
+                }],
+            }
+        };
+        let with = frame(true);
+        let without: Vec<CoarseFrame> = (0..4).map(|_| frame(false)).collect();
+        let mut window: Vec<&CoarseFrame> = without.iter().collect();
+        window.insert(2, &with);
+        let spec = FineSpec {
+            body_width_px: 5.0,
+            min_contrast: 10.0,
+            glare_share: 0.05,
+            keep_contours: true,
+        };
+        let c = refine(
+            &window,
+            2,
+            &with.blobs[0],
+            &Matrix3::identity(),
+            &spec,
+            &mut FineScratch::default(),
+        )
+        .unwrap()
+        .unwrap();
+        // Pixel centres: u from 20 (half) to 60 (half) → centroid 40, area 40 × 5.
+        assert!(
+            (c.moments.centroid.x - 40.0).abs() < 0.01,
+            "{:?}",
+            c.moments
+        );
+        assert!(
+            (c.moments.centroid.y - 30.0).abs() < 0.01,
+            "{:?}",
+            c.moments
+        );
+        assert!((c.moments.area - 200.0).abs() < 2.0, "{:?}", c.moments);
+        assert!(!c.glare);
+        assert!(!c.contour_px.is_empty());
+    }
+}
