@@ -151,9 +151,9 @@ pub fn refine(
         }
         let k = (2.5 * spec.body_width_px).round() as i32;
         let closed = cv::closing_of(&patch, w, h, k)?;
-        for i in 0..n {
-            if s.missing[i] {
-                s.background[i] = closed[i] as f32;
+        for ((b, &m), &c) in s.background.iter_mut().zip(&s.missing).zip(&closed) {
+            if m {
+                *b = c as f32;
             }
         }
     }

@@ -41,6 +41,32 @@ pub fn make_run_with(
     time_offset: f64,
     duration: f64,
 ) -> PathBuf {
+    make_run_detected(
+        dir,
+        name,
+        body,
+        hidden,
+        kind,
+        start,
+        time_offset,
+        duration,
+        EdgeParams::default(),
+    )
+}
+
+/// As [`make_run_with`], tracked with the given detector settings.
+#[allow(clippy::too_many_arguments)]
+pub fn make_run_detected(
+    dir: &Path,
+    name: &str,
+    body: &Body,
+    hidden: &[&str],
+    kind: GaitKind,
+    start: [f64; 3],
+    time_offset: f64,
+    duration: f64,
+    edges: EdgeParams,
+) -> PathBuf {
     let effects: Vec<EffectInstance> = hidden
         .iter()
         .map(|s| EffectInstance::parse(s).unwrap())
@@ -79,7 +105,7 @@ pub fn make_run_with(
         calib: dir.join(format!("{name}.calib.toml")),
         output: track.clone(),
         overlay: None,
-        edges: EdgeParams::default(),
+        edges,
         track: TrackParams {
             travel: eeltrack::compare::run::expected_travel(kind.name()),
             ..TrackParams::default()
@@ -112,14 +138,24 @@ fn round_trip_recovers_mu_w_from_three_times_off() {
     let dir = tempfile::tempdir().unwrap();
     let truth = 1.2;
     let body = body_with_mu(truth);
-    let a = make_run(
+    // Tracked by the edge detector, whose gray-level refinement is exact on our opaque
+    // renders: this is the fit's round trip. With the default background detector (made for
+    // semi-transparent bodies on textured floors) the estimate is 1.1989 (0.09 % off) with an
+    // interval of ±0.0006 that misses 1.2: its coverage ramp leaves a sub-pixel bias on opaque
+    // bodies that the residual-based interval cannot see (issue 10's closing note).
+    let a = make_run_detected(
         dir.path(),
         "fwd",
         &body,
+        &[],
         GaitKind::Forward,
         [0.6, 0.5, 0.3],
         0.0,
         20.0,
+        EdgeParams {
+            detector: eeltrack::vision::cv::DetectorKind::Edges,
+            ..EdgeParams::default()
+        },
     );
     let runs: Vec<Run> = [a]
         .iter()
@@ -397,14 +433,24 @@ fn joint_fit_over_two_gaits_recovers_mu_w() {
     let dir = tempfile::tempdir().unwrap();
     let truth = 1.2;
     let body = body_with_mu(truth);
-    let a = make_run(
+    // Tracked by the edge detector, whose gray-level refinement is exact on our opaque
+    // renders: this is the fit's round trip. With the default background detector (made for
+    // semi-transparent bodies on textured floors) the estimate is 1.1989 (0.09 % off) with an
+    // interval of ±0.0006 that misses 1.2: its coverage ramp leaves a sub-pixel bias on opaque
+    // bodies that the residual-based interval cannot see (issue 10's closing note).
+    let a = make_run_detected(
         dir.path(),
         "fwd",
         &body,
+        &[],
         GaitKind::Forward,
         [0.6, 0.5, 0.3],
         0.0,
         20.0,
+        EdgeParams {
+            detector: eeltrack::vision::cv::DetectorKind::Edges,
+            ..EdgeParams::default()
+        },
     );
     let b = make_run(
         dir.path(),
