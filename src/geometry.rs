@@ -33,6 +33,56 @@ impl Moments {
     }
 }
 
+/// Weighted sums of pixel moments in the pool: each image pixel adds its weight (its
+/// coverage) times its area in the pool, |det J| = |det H| / |h₃·p̃|³, at its centre mapped
+/// through `pool_from_image`. Sums are about `origin` (a point near the blob) for precision.
+pub struct MomentSum {
+    h: nalgebra::Matrix3<f64>,
+    det_h: f64,
+    origin: Vector2<f64>,
+    s: [f64; 6],
+}
+
+impl MomentSum {
+    pub fn new(pool_from_image: &nalgebra::Matrix3<f64>, origin_px: Vector2<f64>) -> MomentSum {
+        let q = pool_from_image * nalgebra::Vector3::new(origin_px.x, origin_px.y, 1.0);
+        MomentSum {
+            h: *pool_from_image,
+            det_h: pool_from_image.determinant().abs(),
+            origin: Vector2::new(q.x / q.z, q.y / q.z),
+            s: [0.0; 6],
+        }
+    }
+    /// Add pixel (u, v) [px] with weight `w`.
+    #[inline]
+    pub fn add(&mut self, u: f64, v: f64, w: f64) {
+        let q = self.h * nalgebra::Vector3::new(u, v, 1.0);
+        let x = Vector2::new(q.x / q.z, q.y / q.z) - self.origin;
+        let da = w * self.det_h / q.z.abs().powi(3);
+        self.s[0] += da;
+        self.s[1] += da * x.x;
+        self.s[2] += da * x.y;
+        self.s[3] += da * x.x * x.x;
+        self.s[4] += da * x.y * x.y;
+        self.s[5] += da * x.x * x.y;
+    }
+    /// The moments, or `None` when the total weight is not positive.
+    pub fn moments(&self) -> Option<Moments> {
+        let [a, sx, sy, sxx, syy, sxy] = self.s;
+        if a <= 0.0 {
+            return None;
+        }
+        let (cx, cy) = (sx / a, sy / a);
+        Some(Moments {
+            area: a,
+            centroid: Vector2::new(cx, cy) + self.origin,
+            mu20: sxx - a * cx * cx,
+            mu02: syy - a * cy * cy,
+            mu11: sxy - a * cx * cy,
+        })
+    }
+}
+
 /// Exact moments of a simple polygon (Green's theorem). Returns `None` for a degenerate one.
 pub fn polygon_moments(poly: &[Vector2<f64>]) -> Option<Moments> {
     let n = poly.len();

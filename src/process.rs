@@ -507,14 +507,12 @@ fn head_tail_from_dynamics(
     }
     let mut flipped = track.clone();
     flip_track(&mut flipped);
-    let cost = |t: &Track| -> Result<f64, String> {
-        let r = Run::with_track(measured(t, output), Some(run_file), None)
-            .map_err(|e| e.to_string())?;
+    let cost = |r: &Run| -> Result<f64, String> {
         let setup = FitSetup {
             params: vec![],
             initial: vec![],
             loss: Loss::Squared,
-            runs: std::slice::from_ref(&r),
+            runs: std::slice::from_ref(r),
             models: vec![r.model()],
             start: None,
             tol: FIT_TOL,
@@ -523,7 +521,9 @@ fn head_tail_from_dynamics(
         };
         Ok(fit(&setup)?.rss)
     };
-    let (a, b) = (cost(track)?, cost(&flipped)?);
+    let mut turned = run.clone();
+    turned.track = measured(&flipped, output);
+    let (a, b) = (cost(&run)?, cost(&turned)?);
     Ok(HeadTail {
         method: "comparison",
         travel: None,

@@ -522,10 +522,7 @@ pub fn refine_moments(
     if (i_obj - i_bg).abs() < 10.0 {
         return Ok(None);
     }
-    let det_h = pool_from_image.determinant().abs();
-    let (mut a, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    // Accumulate about a local origin for precision.
-    let o = crate::calib::apply(
+    let mut sum = crate::geometry::MomentSum::new(
         pool_from_image,
         Vector2::new((x0 + w / 2) as f64, (y0 + h / 2) as f64),
     );
@@ -544,29 +541,10 @@ pub fn refine_moments(
                 continue;
             }
             let cover = ((g[i] as f64 - b) / (i_obj - b)).clamp(-0.5, 1.5);
-            let (u, v) = ((x0 + col) as f64, (y0 + row) as f64);
-            let q = pool_from_image * nalgebra::Vector3::new(u, v, 1.0);
-            let x = Vector2::new(q.x / q.z, q.y / q.z) - o;
-            let da = cover * det_h / q.z.abs().powi(3);
-            a += da;
-            sx += da * x.x;
-            sy += da * x.y;
-            sxx += da * x.x * x.x;
-            syy += da * x.y * x.y;
-            sxy += da * x.x * x.y;
+            sum.add((x0 + col) as f64, (y0 + row) as f64, cover);
         }
     }
-    if a <= 0.0 {
-        return Ok(None);
-    }
-    let (cx, cy) = (sx / a, sy / a);
-    Ok(Some(crate::geometry::Moments {
-        area: a,
-        centroid: Vector2::new(cx, cy) + o,
-        mu20: sxx - a * cx * cx,
-        mu02: syy - a * cy * cy,
-        mu11: sxy - a * cx * cy,
-    }))
+    Ok(sum.moments())
 }
 
 /// An 8-bit BGR image to draw on, with sub-pixel anti-aliased primitives.

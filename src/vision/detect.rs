@@ -22,8 +22,8 @@
 
 use super::cv::{self, CoarseBlob, CoarseFrame};
 use super::track::Candidate;
-use crate::geometry::Moments;
-use nalgebra::{Matrix3, Vector2, Vector3};
+use crate::geometry::MomentSum;
+use nalgebra::{Matrix3, Vector2};
 
 /// What the fine stage knows of the robot and the video.
 #[derive(Debug, Clone, Copy)]
@@ -201,12 +201,10 @@ pub fn refine(
         return Ok(None);
     }
     // 3. Coverage-weighted moments in the pool, glare count.
-    let det_h = pool_from_image.determinant().abs();
-    let o = crate::calib::apply(
+    let mut sum = MomentSum::new(
         pool_from_image,
         Vector2::new((x0 + w / 2) as f64, (y0 + h / 2) as f64),
     );
-    let (mut a, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     let (mut covered_px, mut glare_px) = (0.0, 0usize);
     let mut binary = if spec.keep_contours {
         vec![0u8; n]
@@ -232,28 +230,11 @@ pub fn refine(
                 binary[i] = 255;
             }
             covered_px += cover;
-            let (u, v) = ((x0 + col) as f64, (y0 + row) as f64);
-            let q = pool_from_image * Vector3::new(u, v, 1.0);
-            let x = Vector2::new(q.x / q.z, q.y / q.z) - o;
-            let da = cover * det_h / q.z.abs().powi(3);
-            a += da;
-            sx += da * x.x;
-            sy += da * x.y;
-            sxx += da * x.x * x.x;
-            syy += da * x.y * x.y;
-            sxy += da * x.x * x.y;
+            sum.add((x0 + col) as f64, (y0 + row) as f64, cover);
         }
     }
-    if a <= 0.0 {
+    let Some(moments) = sum.moments() else {
         return Ok(None);
-    }
-    let (cx, cy) = (sx / a, sy / a);
-    let moments = Moments {
-        area: a,
-        centroid: Vector2::new(cx, cy) + o,
-        mu20: sxx - a * cx * cx,
-        mu02: syy - a * cy * cy,
-        mu11: sxy - a * cx * cy,
     };
     let contour_px = if spec.keep_contours {
         cv::outlines_of(&binary, w, h, (x0, y0))?
