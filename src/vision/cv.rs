@@ -173,9 +173,15 @@ impl FrameSource {
 
     /// The next frame, or `None` at the end.
     pub fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        self.next_frame_into(Mat::default())
+    }
+
+    /// As [`FrameSource::next_frame`], decoding into `image`'s buffer when it has the frame's
+    /// size (a `Mat` handed back by a consumer: no allocation per frame).
+    pub fn next_frame_into(&mut self, image: Mat) -> Result<Option<Frame>, SourceError> {
         match self {
             FrameSource::Video { cap, next } => {
-                let mut image = Mat::default();
+                let mut image = image;
                 let ok = cap.read(&mut image).map_err(|e| SourceError::Decode {
                     frame: *next,
                     message: msg(e),
@@ -921,7 +927,13 @@ pub fn region_mask_half(
 /// then at half resolution a black-hat (closing minus image: dark structures narrower than
 /// the kernel, i.e. the body, stand out; the tiles' brightness, caustics and lighting do
 /// not), restricted to the region, thresholded at half its peak, and its connected components.
-pub fn coarse_detect(frame: &Mat, spec: &CoarseSpec, s: &mut Scratch) -> CvResult<CoarseFrame> {
+/// `reuse` is a finished frame whose buffers are filled anew (no allocation once warm).
+pub fn coarse_detect(
+    frame: &Mat,
+    spec: &CoarseSpec,
+    s: &mut Scratch,
+    reuse: Option<CoarseFrame>,
+) -> CvResult<CoarseFrame> {
     init();
     if frame.channels() == 3 {
         imgproc::cvt_color(frame, &mut s.gray, imgproc::COLOR_BGR2GRAY, 0).map_err(msg)?;
@@ -980,7 +992,19 @@ pub fn coarse_detect(frame: &Mat, spec: &CoarseSpec, s: &mut Scratch) -> CvResul
         core::CV_32S,
     )
     .map_err(msg)?;
-    let mut blobs = Vec::new();
+    let mut out = reuse.unwrap_or(CoarseFrame {
+        width,
+        height,
+        gray: Vec::new(),
+        half_width: hs.width,
+        own_half: Vec::new(),
+        mask_half: Vec::new(),
+        blobs: Vec::new(),
+    });
+    out.width = width;
+    out.height = height;
+    out.half_width = hs.width;
+    out.blobs.clear();
     for i in 1..n {
         let g = |c: i32| s.stats.at_2d::<i32>(i, c).copied().map_err(msg);
         let (x, y, w, h, a) = (
@@ -990,7 +1014,7 @@ pub fn coarse_detect(frame: &Mat, spec: &CoarseSpec, s: &mut Scratch) -> CvResul
             g(imgproc::CC_STAT_HEIGHT)?,
             g(imgproc::CC_STAT_AREA)?,
         );
-        blobs.push(CoarseBlob {
+        out.blobs.push(CoarseBlob {
             bbox: [
                 2 * x,
                 2 * y,
@@ -1017,15 +1041,6 @@ pub fn coarse_detect(frame: &Mat, spec: &CoarseSpec, s: &mut Scratch) -> CvResul
         imgproc::morphology_default_border_value().map_err(msg)?,
     )
     .map_err(msg)?;
-    let mut out = CoarseFrame {
-        width,
-        height,
-        gray: Vec::new(),
-        half_width: hs.width,
-        own_half: Vec::new(),
-        mask_half: Vec::new(),
-        blobs,
-    };
     copy_bytes(&s.gray, &mut out.gray)?;
     copy_bytes(&s.binary, &mut out.own_half)?;
     copy_bytes(&s.dilated, &mut out.mask_half)?;

@@ -117,7 +117,8 @@ pub fn refine(
     let n = (w * h) as usize;
     let hw = f.half_width as usize;
     let half = |u: i32, v: i32| (v as usize / 2) * hw + (u as usize / 2).min(hw - 1);
-    // 1. Background: per pixel, the median over the frames that do not cover it.
+    // 1. Background: per pixel of the blob's vicinity (the frame's own dilated mask: nothing
+    //    outside it is read below), the median over the frames that do not cover it.
     s.background.clear();
     s.background.resize(n, 0.0);
     s.missing.clear();
@@ -128,6 +129,9 @@ pub fn refine(
             let (u, v) = (x0 + col, y0 + row);
             let pi = (v * wf + u) as usize;
             let hi = half(u, v);
+            if f.mask_half.get(hi).is_none_or(|&m| m == 0) {
+                continue;
+            }
             s.samples.clear();
             for (j, o) in window.iter().enumerate() {
                 if j != center && o.mask_half.get(hi).is_some_and(|&m| m == 0) {

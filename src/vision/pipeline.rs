@@ -211,6 +211,10 @@ pub fn detect(
         DetectorKind::Edges => None,
     };
     let (tx, rx) = std::sync::mpsc::sync_channel::<Item>(48);
+    // Decoded images go back to the decoder once the first stage is done with them, and
+    // finished coarse frames back to the first stage: buffers are reused, not reallocated.
+    let (recycle_tx, recycle_rx) = std::sync::mpsc::channel::<opencv::core::Mat>();
+    let spare: std::sync::Mutex<Vec<cv::CoarseFrame>> = std::sync::Mutex::new(Vec::new());
     type DecoderOut = (usize, Vec<(usize, String)>, Vec<usize>);
     let workers = cfg.workers.unwrap_or_else(|| {
         std::thread::available_parallelism()
@@ -226,13 +230,16 @@ pub fn detect(
     });
     let decoded = std::thread::scope(
         |scope| -> Result<(DecoderOut, Vec<FrameObs>), VisionError> {
-            let decoder = scope.spawn(|| -> Result<DecoderOut, VisionError> {
+            let decoder = scope.spawn(move || -> Result<DecoderOut, VisionError> {
                 let mut drops = Vec::new();
                 let mut numbers = Vec::new();
                 let mut expected = 0usize; // next frame number
                 let mut count = 0usize;
                 let mut last_t: Option<f64> = None;
-                while let Some(f) = source.next_frame().map_err(|e| source_error(path, e))? {
+                while let Some(f) = source
+                    .next_frame_into(recycle_rx.try_recv().unwrap_or_default())
+                    .map_err(|e| source_error(path, e))?
+                {
                     count += 1;
                     // Frame number: from the folder's numbering, the container's clock, or order.
                     let number = if is_folder {
@@ -298,7 +305,17 @@ pub fn detect(
                     let staged: Vec<Result<StagedItem, VisionError>> = pool.install(|| {
                         std::mem::take(&mut batch)
                             .into_par_iter()
-                            .map(|item| first_stage(item, path, calib, cfg, background.as_ref()))
+                            .map(|item| {
+                                first_stage(
+                                    item,
+                                    path,
+                                    calib,
+                                    cfg,
+                                    background.as_ref(),
+                                    &recycle_tx,
+                                    &spare,
+                                )
+                            })
                             .collect()
                     });
                     for st in staged {
@@ -432,6 +449,8 @@ fn first_stage(
     calib: &Calibration,
     cfg: &DetectConfig,
     bg: Option<&BackgroundSetup>,
+    recycle: &std::sync::mpsc::Sender<opencv::core::Mat>,
+    spare: &std::sync::Mutex<Vec<cv::CoarseFrame>>,
 ) -> Result<StagedItem, VisionError> {
     match item {
         Item::Lost { frame, t, why } => Ok(StagedItem::Lost(FrameObs {
@@ -449,13 +468,18 @@ fn first_stage(
             };
             let (coarse, candidates) = match bg {
                 Some(b) => {
+                    let reuse = spare.lock().ok().and_then(|mut v| v.pop());
                     let c = SCRATCH
-                        .with(|s| cv::coarse_detect(&image, &b.coarse, &mut s.borrow_mut().0))
+                        .with(|s| {
+                            cv::coarse_detect(&image, &b.coarse, &mut s.borrow_mut().0, reuse)
+                        })
                         .map_err(frame_err)?;
                     (Some(c), Vec::new())
                 }
                 None => (None, detect_frame(&image, calib, cfg).map_err(frame_err)?),
             };
+            // The decoder may fill this buffer again (it is gone when decoding has ended).
+            let _ = recycle.send(image);
             Ok(StagedItem::Frame(Staged {
                 frame,
                 t,
