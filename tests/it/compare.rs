@@ -140,9 +140,9 @@ fn round_trip_recovers_mu_w_from_three_times_off() {
     let body = body_with_mu(truth);
     // Tracked by the edge detector, whose gray-level refinement is exact on our opaque
     // renders: this is the fit's round trip. With the default background detector (made for
-    // semi-transparent bodies on textured floors) the estimate is 1.1989 (0.09 % off) with an
-    // interval of ±0.0006 that misses 1.2: its coverage ramp leaves a sub-pixel bias on opaque
-    // bodies that the residual-based interval cannot see (issue 10's closing note).
+    // semi-transparent bodies on textured floors) the estimate is 1.1991 (0.075 % off) with an
+    // interval of ±0.0005 that misses 1.2: a sub-pixel bias on these renders that the
+    // residual-based interval cannot see (issue 10's closing note).
     let a = make_run_detected(
         dir.path(),
         "fwd",
@@ -435,9 +435,9 @@ fn joint_fit_over_two_gaits_recovers_mu_w() {
     let body = body_with_mu(truth);
     // Tracked by the edge detector, whose gray-level refinement is exact on our opaque
     // renders: this is the fit's round trip. With the default background detector (made for
-    // semi-transparent bodies on textured floors) the estimate is 1.1989 (0.09 % off) with an
-    // interval of ±0.0006 that misses 1.2: its coverage ramp leaves a sub-pixel bias on opaque
-    // bodies that the residual-based interval cannot see (issue 10's closing note).
+    // semi-transparent bodies on textured floors) the estimate is 1.1991 (0.075 % off) with an
+    // interval of ±0.0005 that misses 1.2: a sub-pixel bias on these renders that the
+    // residual-based interval cannot see (issue 10's closing note).
     let a = make_run_detected(
         dir.path(),
         "fwd",

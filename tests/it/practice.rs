@@ -119,20 +119,8 @@ fn practice_p4_sideways() {
 }
 
 #[test]
-#[ignore = "issue 10 still open here: position RMSE 2.09 mm against the 2 mm target (coverage, heading and head/tail are met: see practice_p5_all_but_position)"]
 fn practice_p5_forward_slew_limited() {
     assert_issue_figures("p5");
-}
-
-/// p5 meets every figure but the position RMSE (2.09 mm measured): those are asserted here
-/// so that they cannot regress while the last 5 % are open.
-#[test]
-fn practice_p5_all_but_position() {
-    let f = track_practice("p5");
-    assert!(f.coverage >= 0.98, "{f:?}");
-    assert_eq!(f.flips, 0, "{f:?}");
-    assert!(f.heading_rmse_rad <= 0.5f64.to_radians(), "{f:?}");
-    assert!(f.position_rmse_m <= 0.0025, "{f:?}");
 }
 
 #[test]
