@@ -454,4 +454,10 @@ pub struct RenderArgs {
     /// Seed of the scene's randomness.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Render what real pool footage has: tiles 0.15 m with 8 mm grout, sharp moving
+    /// caustics, the robot's shadow (offset 2.5 cm, 15 %), motion blur (1/30 s exposure), joint
+    /// housings (r 0.014 m, part of the ground truth), a semi-transparent body (80 %), click
+    /// noise of 0.3 px on the calibration's pixels, re-encoded repeats for dropped frames.
+    #[arg(long)]
+    pub realistic: bool,
 }

@@ -654,6 +654,11 @@ fn run_render(a: RenderArgs) -> Result<()> {
         noise_sigma: a.noise,
         seed: a.seed,
         quality: a.quality,
+        realism: if a.realistic {
+            eeltrack::render::Realism::pool()
+        } else {
+            eeltrack::render::Realism::default()
+        },
         ..Scene::default()
     };
     let cfg = sim_config(&a.gait, &gait, scene.fps);

@@ -57,6 +57,56 @@ pub struct Scene {
     /// JPEG quality of the MJPG stream (0–100).
     pub quality: i32,
     pub seed: u64,
+    /// What real pool footage has and a plain render lacks (all off by default).
+    pub realism: Realism,
+}
+
+/// Conditions of real pool footage, each off at its default (`Realism::pool()` switches all
+/// on with values like the independent practice footage's).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Realism {
+    /// Tiles of this side [m] with dark grout lines between them (0: none).
+    pub tile_m: f64,
+    /// Grout line width [m] and darkness [gray levels].
+    pub grout_m: f64,
+    pub grout_darkness: f64,
+    /// Caustics as sharp bright lines of this contrast [gray levels] (0: the plain render's
+    /// soft ripples of `Scene::caustics`).
+    pub caustic_lines: f64,
+    /// The robot's shadow on the floor: offset [m] and opacity (0: none).
+    pub shadow_offset_m: [f64; 2],
+    pub shadow_opacity: f64,
+    /// Exposure time centred on the frame's time [s]: motion blur (0: none).
+    pub exposure_s: f64,
+    /// Round joint housings of this radius [m] (0: none); they are part of the silhouette
+    /// and of the ground truth.
+    pub housing_radius_m: f64,
+    /// Body opacity (0: the plain render's opaque body); below 1 the floor shows through.
+    pub body_opacity: f64,
+    /// σ of the noise added to the calibration file's pixels, like a user's clicks [px].
+    pub click_noise_px: f64,
+    /// A dropped frame repeats the previous one re-encoded (not bit-exact), as capture
+    /// pipelines that re-compress do.
+    pub reencode_drops: bool,
+}
+
+impl Realism {
+    /// Every condition on.
+    pub fn pool() -> Realism {
+        Realism {
+            tile_m: 0.15,
+            grout_m: 0.008,
+            grout_darkness: 22.0,
+            caustic_lines: 40.0,
+            shadow_offset_m: [0.02, -0.015],
+            shadow_opacity: 0.15,
+            exposure_s: 1.0 / 30.0,
+            housing_radius_m: 0.014,
+            body_opacity: 0.8,
+            click_noise_px: 0.3,
+            reencode_drops: true,
+        }
+    }
 }
 
 impl Default for Scene {
@@ -92,6 +142,7 @@ impl Default for Scene {
             dropped_frames: vec![],
             quality: 80,
             seed: 1,
+            realism: Realism::default(),
         }
     }
 }
@@ -123,9 +174,19 @@ impl Scene {
             .collect())
     }
 
-    /// The calibration file text for this scene.
+    /// The calibration file text for this scene (with click noise when the realism asks).
     pub fn calibration_toml(&self) -> Result<String, RenderError> {
-        Ok(Calibration::to_toml(&self.reference_points()?))
+        let mut pts = self.reference_points()?;
+        let sigma = self.realism.click_noise_px;
+        if sigma > 0.0 {
+            let mut rng = Rng(self.seed ^ 0xC11C);
+            for p in &mut pts {
+                for v in &mut p.pixel {
+                    *v += sigma * rng.gauss();
+                }
+            }
+        }
+        Ok(Calibration::to_toml(&pts))
     }
 }
 
@@ -161,6 +222,12 @@ impl Rng {
         z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
         ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
     }
+    /// Standard normal (Box–Muller).
+    fn gauss(&mut self) -> f64 {
+        let u = self.next().max(1e-12);
+        let v = self.next();
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
 }
 
 /// Link states of the body for every video frame, from a simulation sampled at the video's
@@ -180,7 +247,13 @@ pub fn frames_from_simulation(body: &Body, sim: &SimResult) -> Vec<(f64, Vec<Lin
 }
 
 /// Gray background (deck, pool floor texture, caustics at time t, lighting gradient).
-fn background(scene: &Scene, pool_from_image: &Matrix3<f64>, t: f64, phase: [f64; 4]) -> Vec<f32> {
+fn background(
+    scene: &Scene,
+    pool_from_image: &Matrix3<f64>,
+    t: f64,
+    phase: [f64; 4],
+    mpp: &[f64],
+) -> Vec<f32> {
     let [wpx, hpx] = scene.image_px;
     let [l, w] = scene.pool_m;
     let mut buf = vec![0f32; (wpx * hpx) as usize];
@@ -196,10 +269,37 @@ fn background(scene: &Scene, pool_from_image: &Matrix3<f64>, t: f64, phase: [f64
                 } else {
                     // Floor: faint fixed texture plus slow moving caustic ripples (wavelength ≈ 0.3 m).
                     let tex = 2.5 * ((37.0 * p.x + phase[0]).sin() * (29.0 * p.y + phase[1]).sin());
-                    let c1 = (21.0 * p.x + 13.0 * p.y + 1.3 * t + phase[2]).sin();
-                    let c2 = (-11.0 * p.x + 19.0 * p.y - 0.9 * t + phase[3]).sin();
-                    let caustic = scene.caustics * (0.5 * (c1 + c2)).powi(2);
-                    150.0 + tex + caustic + light
+                    let r = &scene.realism;
+                    // Caustic lines drift three times slower than the soft ripples: real
+                    // caustics change over 1–2 s (the practice footage's decorrelation time).
+                    let tc = if r.caustic_lines > 0.0 { t / 3.0 } else { t };
+                    let c1 = (21.0 * p.x + 13.0 * p.y + 1.3 * tc + phase[2]).sin();
+                    let c2 = (-11.0 * p.x + 19.0 * p.y - 0.9 * tc + phase[3]).sin();
+                    let caustic = if r.caustic_lines > 0.0 {
+                        // Bright lines where the two ripples cancel: the net of real caustics.
+                        r.caustic_lines * (1.0 - (0.5 * (c1 + c2)).abs()).powi(6)
+                    } else {
+                        scene.caustics * (0.5 * (c1 + c2)).powi(2)
+                    };
+                    let grout = if r.tile_m > 0.0 {
+                        // Distance to the nearest grout line, anti-aliased over one pixel.
+                        let px_m = mpp[(v * wpx as usize + u).min(mpp.len() - 1)];
+                        let dist = |q: f64| {
+                            let f = (q / r.tile_m).rem_euclid(1.0);
+                            f.min(1.0 - f) * r.tile_m
+                        };
+                        let d = dist(p.x).min(dist(p.y));
+                        let cover = ((0.5 * r.grout_m - d) / px_m + 0.5).clamp(0.0, 1.0);
+                        let (i, j) = (
+                            (p.x / r.tile_m).floor() as i64,
+                            (p.y / r.tile_m).floor() as i64,
+                        );
+                        let shade = (((i * 73 + j * 151) % 7) as f64 - 3.0) * 1.5;
+                        shade - r.grout_darkness * cover
+                    } else {
+                        0.0
+                    };
+                    150.0 + tex + caustic + light + grout
                 };
                 *px = value as f32;
             }
@@ -235,11 +335,79 @@ pub fn render(
         .map_err(RenderError::Cv)?;
     let mut truth = Vec::with_capacity(frames.len());
     let mut last: Option<opencv::core::Mat> = None;
+    let real = scene.realism;
+    // Metres per pixel at every pixel (the grout's anti-aliasing needs it).
+    let mpp: Vec<f64> = if real.tile_m > 0.0 {
+        (0..(wpx * hpx) as usize)
+            .map(|i| {
+                let (u, v) = ((i % wpx as usize) as f64, (i / wpx as usize) as f64);
+                let q = inv * nalgebra::Vector3::new(u, v, 1.0);
+                (inv.determinant().abs() / q.z.abs().powi(3)).sqrt()
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    // The silhouette's polygons at one instant: the outline and the joint housings [m].
+    let silhouette = |links: &[LinkState]| -> Vec<Vec<Vector2<f64>>> {
+        let mut polys = vec![body_outline(body, links)];
+        if real.housing_radius_m > 0.0 {
+            for (l, spec) in links.iter().zip(&body.links).take(links.len() - 1) {
+                let joint = l.pos - spec.half_length * l.axis;
+                polys.push(
+                    (0..32)
+                        .map(|j| {
+                            let a = j as f64 * std::f64::consts::TAU / 32.0;
+                            joint + real.housing_radius_m * Vector2::new(a.cos(), a.sin())
+                        })
+                        .collect(),
+                );
+            }
+        }
+        polys
+    };
+    // Link states at time `t` between frames (linear in position and angle).
+    let at_time = |t: f64| -> Vec<LinkState> {
+        let k = frames
+            .partition_point(|f| f.0 <= t)
+            .clamp(1, frames.len().max(2) - 1);
+        let (a, b) = (&frames[k - 1], &frames[k.min(frames.len() - 1)]);
+        let s = if b.0 > a.0 {
+            ((t - a.0) / (b.0 - a.0)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        a.1.iter()
+            .zip(&b.1)
+            .map(|(p, q)| {
+                let theta = p.theta + s * (q.theta - p.theta);
+                let axis = Vector2::new(theta.cos(), theta.sin());
+                LinkState {
+                    theta,
+                    pos: p.pos + s * (q.pos - p.pos),
+                    axis,
+                    normal: Vector2::new(-axis.y, axis.x),
+                    ..*p
+                }
+            })
+            .collect()
+    };
     let mut prev_theta = None;
     let result = (|| -> Result<(), RenderError> {
         for (i, (t, links)) in frames.iter().enumerate() {
-            let outline = body_outline(body, links);
-            let (obs, m) = observe(body, links, prev_theta);
+            let polys = silhouette(links);
+            let (mut obs, mut m) = observe(body, links, prev_theta);
+            if polys.len() > 1 {
+                // Housings make the silhouette a union: its moments by fine rasterisation.
+                if let Some(u) = cv::union_moments(&polys, 0.0005).map_err(RenderError::Cv)? {
+                    obs = [
+                        u.centroid.x,
+                        u.centroid.y,
+                        crate::geometry::unwrap_near(u.axis_angle(), obs[2], std::f64::consts::PI),
+                    ];
+                    m = u;
+                }
+            }
             prev_theta = Some(obs[2]);
             let m_mid = &links[body.middle()];
             let dropped = scene.dropped_frames.contains(&i) && last.is_some();
@@ -259,11 +427,25 @@ pub fn render(
             });
             if dropped {
                 if let Some(prev) = &last {
-                    out.write(prev).map_err(RenderError::Cv)?;
+                    if real.reencode_drops {
+                        // Re-compressed: the same picture, not the same bytes.
+                        let mut again = Canvas::from_frame(prev);
+                        again
+                            .add_noise(
+                                0.8,
+                                (scene.seed as i32)
+                                    .wrapping_mul(104729)
+                                    .wrapping_add(i as i32),
+                            )
+                            .map_err(RenderError::Cv)?;
+                        out.write(&again.mat).map_err(RenderError::Cv)?;
+                    } else {
+                        out.write(prev).map_err(RenderError::Cv)?;
+                    }
                 }
                 continue;
             }
-            let bg = background(scene, &inv, *t, phase);
+            let bg = background(scene, &inv, *t, phase, &mpp);
             let mut canvas = Canvas::from_gray(wpx, hpx, &bg).map_err(RenderError::Cv)?;
             for (_, w) in &scene.markers {
                 let c = Vector2::new(w[0], w[1]);
@@ -277,9 +459,37 @@ pub fn render(
                     .fill_poly(&circle, [40.0, 40.0, 40.0])
                     .map_err(RenderError::Cv)?;
             }
-            let px: Vec<_> = outline.iter().map(to_px).collect();
+            // The silhouette at the instants of the exposure (one without blur).
+            let instants: Vec<Vec<Vec<Vector2<f64>>>> = if real.exposure_s > 0.0 {
+                (0..5)
+                    .map(|j| silhouette(&at_time(*t + (j as f64 / 4.0 - 0.5) * real.exposure_s)))
+                    .collect()
+            } else {
+                vec![polys.clone()]
+            };
+            let project = |shift: Vector2<f64>| -> Vec<Vec<Vec<Vector2<f64>>>> {
+                instants
+                    .iter()
+                    .map(|l| {
+                        l.iter()
+                            .map(|p| p.iter().map(|q| to_px(&(q + shift))).collect())
+                            .collect()
+                    })
+                    .collect()
+            };
+            if real.shadow_opacity > 0.0 {
+                let off = Vector2::new(real.shadow_offset_m[0], real.shadow_offset_m[1]);
+                canvas
+                    .fill_layers(&project(off), [30.0, 30.0, 30.0], real.shadow_opacity)
+                    .map_err(RenderError::Cv)?;
+            }
+            let opacity = if real.body_opacity > 0.0 {
+                real.body_opacity
+            } else {
+                1.0
+            };
             canvas
-                .fill_poly(&px, [58.0, 52.0, 45.0])
+                .fill_layers(&project(Vector2::zeros()), [58.0, 52.0, 45.0], opacity)
                 .map_err(RenderError::Cv)?;
             if glare {
                 // A glare spot on the water, at least 0.3 m from the robot.

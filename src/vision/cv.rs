@@ -587,14 +587,30 @@ impl Canvas {
     /// coverage is averaged down (INTER_AREA) and blended. (OpenCV's LINE_AA fill grows a
     /// polygon by about half a pixel, which would bias every ground truth.)
     pub fn fill_poly(&mut self, poly: &[Vector2<f64>], color: [f64; 3]) -> CvResult<()> {
+        self.fill_layers(&[vec![poly.to_vec()]], color, 1.0)
+    }
+
+    /// Blend `color` with `opacity` over the mean coverage of `layers`, each layer the union
+    /// of its polygons, rasterised with exact-area anti-aliasing like [`Canvas::fill_poly`].
+    /// One layer per instant of an exposure gives motion blur; a layer's polygons (links,
+    /// joint housings) are one silhouette, blended once however they overlap.
+    pub fn fill_layers(
+        &mut self,
+        layers: &[Vec<Vec<Vector2<f64>>>],
+        color: [f64; 3],
+        opacity: f64,
+    ) -> CvResult<()> {
         const SS: i32 = 8;
         let (mut lo, mut hi) = (
             Vector2::new(f64::MAX, f64::MAX),
             Vector2::new(f64::MIN, f64::MIN),
         );
-        for p in poly {
+        for p in layers.iter().flatten().flatten() {
             lo = lo.inf(p);
             hi = hi.sup(p);
+        }
+        if layers.is_empty() || lo.x > hi.x {
+            return Ok(());
         }
         let x0 = (lo.x.floor() as i32 - 1).max(0);
         let y0 = (lo.y.floor() as i32 - 1).max(0);
@@ -604,46 +620,64 @@ impl Canvas {
         if w <= 0 || h <= 0 {
             return Ok(());
         }
-        let mut big =
-            Mat::new_rows_cols_with_default(h * SS, w * SS, core::CV_8UC1, Scalar::all(0.0))
-                .map_err(msg)?;
         // Pixel centre (i, j) covers [i − ½, i + ½]; at SS× the sub-pixel centres sit at
         // SS·(x − x0 + ½) − ½.
         let s = (1 << SHIFT) as f64;
-        let pts: Vector<Vector<Point>> = std::iter::once(
-            poly.iter()
-                .map(|p| {
-                    let q = (p - Vector2::new(x0 as f64, y0 as f64) + Vector2::new(0.5, 0.5))
-                        * SS as f64
-                        - Vector2::new(0.5, 0.5);
-                    Point::new((q.x * s).round() as i32, (q.y * s).round() as i32)
+        let mut alpha =
+            Mat::new_rows_cols_with_default(h, w, core::CV_32F, Scalar::all(0.0)).map_err(msg)?;
+        for layer in layers {
+            let mut big =
+                Mat::new_rows_cols_with_default(h * SS, w * SS, core::CV_8UC1, Scalar::all(0.0))
+                    .map_err(msg)?;
+            let pts: Vector<Vector<Point>> = layer
+                .iter()
+                .map(|poly| {
+                    poly.iter()
+                        .map(|p| {
+                            let q = (p - Vector2::new(x0 as f64, y0 as f64)
+                                + Vector2::new(0.5, 0.5))
+                                * SS as f64
+                                - Vector2::new(0.5, 0.5);
+                            Point::new((q.x * s).round() as i32, (q.y * s).round() as i32)
+                        })
+                        .collect()
                 })
-                .collect(),
-        )
-        .collect();
-        imgproc::fill_poly(
-            &mut big,
-            &pts,
-            Scalar::all(255.0),
-            imgproc::LINE_8,
-            SHIFT,
-            Point::new(0, 0),
-        )
-        .map_err(msg)?;
-        let mut cover = Mat::default();
-        imgproc::resize(
-            &big,
-            &mut cover,
-            Size::new(w, h),
-            0.0,
-            0.0,
-            imgproc::INTER_AREA,
-        )
-        .map_err(msg)?;
-        let mut alpha = Mat::default();
-        cover
-            .convert_to(&mut alpha, core::CV_32F, 1.0 / 255.0, 0.0)
+                .collect();
+            for one in pts.iter() {
+                let single: Vector<Vector<Point>> = std::iter::once(one).collect();
+                imgproc::fill_poly(
+                    &mut big,
+                    &single,
+                    Scalar::all(255.0),
+                    imgproc::LINE_8,
+                    SHIFT,
+                    Point::new(0, 0),
+                )
+                .map_err(msg)?;
+            }
+            let mut cover = Mat::default();
+            imgproc::resize(
+                &big,
+                &mut cover,
+                Size::new(w, h),
+                0.0,
+                0.0,
+                imgproc::INTER_AREA,
+            )
             .map_err(msg)?;
+            let mut cover_f = Mat::default();
+            cover
+                .convert_to(
+                    &mut cover_f,
+                    core::CV_32F,
+                    opacity / (255.0 * layers.len() as f64),
+                    0.0,
+                )
+                .map_err(msg)?;
+            let mut sum = Mat::default();
+            core::add(&alpha, &cover_f, &mut sum, &core::no_array(), -1).map_err(msg)?;
+            alpha = sum;
+        }
         let mut roi = Mat::roi_mut(&mut self.mat, core::Rect::new(x0, y0, w, h)).map_err(msg)?;
         for r in 0..h {
             for c in 0..w {
@@ -1236,4 +1270,64 @@ pub fn first_gray_frame(path: &Path) -> CvResult<Option<Mat>> {
         Ok(Some(f)) => Ok(Some(to_gray(&f.image)?)),
         _ => Ok(None),
     }
+}
+
+/// Moments of the union of `polys` (pool metres), rasterised on a grid of `cell` m with
+/// sub-cell vertex precision: the ground truth of a silhouette that is not one simple polygon
+/// (links and round joint housings). Its error is a small fraction of `cell`.
+pub fn union_moments(
+    polys: &[Vec<Vector2<f64>>],
+    cell: f64,
+) -> CvResult<Option<crate::geometry::Moments>> {
+    init();
+    let (mut lo, mut hi) = (
+        Vector2::new(f64::MAX, f64::MAX),
+        Vector2::new(f64::MIN, f64::MIN),
+    );
+    for p in polys.iter().flatten() {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    if lo.x > hi.x {
+        return Ok(None);
+    }
+    let w = ((hi.x - lo.x) / cell).ceil() as i32 + 2;
+    let h = ((hi.y - lo.y) / cell).ceil() as i32 + 2;
+    let mut m =
+        Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
+    let s = (1 << SHIFT) as f64;
+    for poly in polys {
+        let pts: Vector<Vector<Point>> = std::iter::once(
+            poly.iter()
+                .map(|p| {
+                    // Cell (i, j) is centred at lo + (i, j)·cell.
+                    let q = (p - lo) / cell;
+                    Point::new((q.x * s).round() as i32, (q.y * s).round() as i32)
+                })
+                .collect(),
+        )
+        .collect();
+        imgproc::fill_poly(
+            &mut m,
+            &pts,
+            Scalar::all(1.0),
+            imgproc::LINE_8,
+            SHIFT,
+            Point::new(0, 0),
+        )
+        .map_err(msg)?;
+    }
+    let mo = imgproc::moments(&m, true).map_err(msg)?;
+    if mo.m00 <= 0.0 {
+        return Ok(None);
+    }
+    let a = cell * cell;
+    let (cx, cy) = (mo.m10 / mo.m00, mo.m01 / mo.m00);
+    Ok(Some(crate::geometry::Moments {
+        area: mo.m00 * a,
+        centroid: lo + Vector2::new(cx, cy) * cell,
+        mu20: mo.mu20 * a * cell * cell,
+        mu02: mo.mu02 * a * cell * cell,
+        mu11: mo.mu11 * a * cell * cell,
+    }))
 }

@@ -19,8 +19,10 @@
 //! a quarter). Without D(B), caustics passing under the head or the tail pulled the centroid
 //! along the body: position RMSE 1.3–2.1 mm on the practice runs, 0.8–1.4 mm with it. The
 //! moments are Σ w·|det J|·(1, X, X Xᵀ) with X the pixel centre in the pool and |det J| its
-//! area there. Pixels much brighter than their background within the blob's vicinity are
-//! glare; a blob with glare over it is marked, and the tracker does not take it.
+//! area there. Pixels within the blob's vicinity brighter by a quarter of C than the window
+//! ever shows them (frames within 2 of this one left out: a glare lasts a frame or two;
+//! caustics sweeping past come back) are glare; a blob
+//! with glare over it is marked, and the tracker does not take it.
 //!
 //! Pure Rust on gray bytes; the only OpenCV call (the closing) goes through `cv`.
 
@@ -91,6 +93,9 @@ fn median_f32(v: &mut [f32]) -> f64 {
 pub struct FineScratch {
     samples: Vec<u8>,
     background: Vec<f32>,
+    /// The brightest the window shows each pixel, frames next to this one left out (NaN
+    /// where no frame shows the floor).
+    upper: Vec<f32>,
     missing: Vec<bool>,
     darkness: Vec<f32>,
     vicinity: Vec<bool>,
@@ -127,6 +132,8 @@ pub fn refine(
     s.background.resize(n, 0.0);
     s.missing.clear();
     s.missing.resize(n, false);
+    s.upper.clear();
+    s.upper.resize(n, f32::NAN);
     let mut any_missing = false;
     for row in 0..h {
         for col in 0..w {
@@ -137,14 +144,22 @@ pub fn refine(
                 continue;
             }
             s.samples.clear();
+            let mut top = 0u8;
             for (j, o) in window.iter().enumerate() {
                 if j != center && o.mask_half.get(hi).is_some_and(|&m| m == 0) {
-                    s.samples.push(o.gray[pi]);
+                    let g = o.gray[pi];
+                    s.samples.push(g);
+                    // A glare lasts a frame or two: its neighbours do not vouch for it.
+                    if j.abs_diff(center) > 2 {
+                        top = top.max(g);
+                    }
                 }
             }
             let i = (row * w + col) as usize;
             if s.samples.len() >= 3 {
                 s.background[i] = median_in_place(&mut s.samples) as f32;
+                // What the pixel shows at its brightest in the window (caustics passing).
+                s.upper[i] = top as f32;
             } else {
                 s.missing[i] = true;
                 any_missing = true;
@@ -248,7 +263,13 @@ pub fn refine(
             }
             let d = s.darkness[i] as f64;
             let g = f.gray[((y0 + row) * wf + x0 + col) as usize];
-            if -d > 0.25 * c || g >= 250 {
+            // Glare: brighter than the pixel ever is in the window (moving caustics are not).
+            let top = if s.upper[i].is_nan() {
+                s.background[i]
+            } else {
+                s.upper[i]
+            };
+            if g as f64 - top as f64 > 0.25 * c || g >= 250 {
                 glare_px += 1;
             }
             let full = slope * s.background[i] as f64 + icpt;

@@ -290,6 +290,8 @@ pub fn detect(
                 // Index (in `window`) of the first frame whose fine stage has not run.
                 let mut next_fine = 0usize;
                 let mut last_fp: Option<u64> = None;
+                // Recent mean absolute differences between consecutive decoded frames [gray levels].
+                let mut diffs: Vec<f64> = Vec::new();
                 let mut batch: Vec<Item> = Vec::with_capacity(BATCH);
                 let mut rx_iter = rx.into_iter();
                 loop {
@@ -329,6 +331,29 @@ pub fn detect(
                                 // camera dropped it.
                                 if f.fingerprint.is_some() && f.fingerprint == last_fp {
                                     f.repeat = true;
+                                }
+                                // A re-compressed repeat is not bit-exact, but it differs from
+                                // the previous frame far less than consecutive frames do
+                                // (noise, caustics and the robot all move between two
+                                // captures): below half the running median difference.
+                                if let (Some(c), Some(p)) = (
+                                    f.coarse.as_ref(),
+                                    window.back().and_then(|b| b.coarse.as_ref()),
+                                ) {
+                                    let d = mean_abs_difference(&c.gray, &p.gray);
+                                    if diffs.len() >= 8 {
+                                        let mut sorted = diffs.clone();
+                                        sorted.sort_by(f64::total_cmp);
+                                        if d < 0.5 * sorted[sorted.len() / 2] {
+                                            f.repeat = true;
+                                        }
+                                    }
+                                    if !f.repeat {
+                                        diffs.push(d);
+                                        if diffs.len() > 64 {
+                                            diffs.remove(0);
+                                        }
+                                    }
                                 }
                                 if f.fingerprint.is_some() {
                                     last_fp = f.fingerprint;
@@ -415,6 +440,19 @@ pub fn detect(
         dropped,
         decoded_numbers,
     })
+}
+
+/// Mean absolute difference of two gray images of one size, over every third pixel.
+fn mean_abs_difference(a: &[u8], b: &[u8]) -> f64 {
+    if a.len() != b.len() || a.is_empty() {
+        return f64::INFINITY;
+    }
+    let (mut sum, mut n) = (0u64, 0u64);
+    for (x, y) in a.iter().step_by(3).zip(b.iter().step_by(3)) {
+        sum += x.abs_diff(*y) as u64;
+        n += 1;
+    }
+    sum as f64 / n as f64
 }
 
 /// Frames per batch of the first stage.

@@ -7,4 +7,5 @@ mod diagnose;
 mod effect_example;
 mod physics;
 mod practice;
+mod realism;
 mod vision;
