@@ -144,17 +144,20 @@ pub fn refine(
                 continue;
             }
             s.samples.clear();
-            let mut top = 0u8;
+            let (mut top_far, mut top_any) = (None::<u8>, 0u8);
             for (j, o) in window.iter().enumerate() {
                 if j != center && o.mask_half.get(hi).is_some_and(|&m| m == 0) {
                     let g = o.gray[pi];
                     s.samples.push(g);
+                    top_any = top_any.max(g);
                     // A glare lasts a frame or two: its neighbours do not vouch for it.
                     if j.abs_diff(center) > 2 {
-                        top = top.max(g);
+                        top_far = Some(top_far.map_or(g, |t| t.max(g)));
                     }
                 }
             }
+            // Without frames farther away (a short window), the neighbours must do.
+            let top = top_far.unwrap_or(top_any);
             let i = (row * w + col) as usize;
             if s.samples.len() >= 3 {
                 s.background[i] = median_in_place(&mut s.samples) as f32;
