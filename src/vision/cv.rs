@@ -866,8 +866,7 @@ pub struct Scratch {
     binary: Mat,
     dilated: Mat,
     labels: Mat,
-    stats: Mat,
-    centroids: Mat,
+    boxes: Vec<[i32; 5]>,
 }
 
 /// What the coarse stage needs of a video, fixed for the whole video.
@@ -1017,13 +1016,15 @@ pub fn coarse_detect(
     let thr = (0.5 * peak).max(spec.min_contrast);
     imgproc::threshold(&s.masked, &mut s.binary, thr, 255.0, imgproc::THRESH_BINARY)
         .map_err(msg)?;
-    let n = imgproc::connected_components_with_stats(
+    // Labels only: OpenCV's statistics pass visits every pixel for every label including the
+    // background and costs four times the labelling; the blobs' boxes and areas are gathered
+    // here in one pass over the labels instead.
+    let n = imgproc::connected_components_with_algorithm(
         &s.binary,
         &mut s.labels,
-        &mut s.stats,
-        &mut s.centroids,
         8,
         core::CV_32S,
+        imgproc::CCL_DEFAULT,
     )
     .map_err(msg)?;
     let mut out = reuse.unwrap_or(CoarseFrame {
@@ -1039,23 +1040,35 @@ pub fn coarse_detect(
     out.height = height;
     out.half_width = hs.width;
     out.blobs.clear();
-    for i in 1..n {
-        let g = |c: i32| s.stats.at_2d::<i32>(i, c).copied().map_err(msg);
-        let (x, y, w, h, a) = (
-            g(imgproc::CC_STAT_LEFT)?,
-            g(imgproc::CC_STAT_TOP)?,
-            g(imgproc::CC_STAT_WIDTH)?,
-            g(imgproc::CC_STAT_HEIGHT)?,
-            g(imgproc::CC_STAT_AREA)?,
-        );
+    // Per label: x0, y0, x1, y1 (inclusive, half resolution) and the pixel count.
+    let n = n.max(1) as usize;
+    s.boxes.clear();
+    s.boxes
+        .resize(n, [i32::MAX, i32::MAX, i32::MIN, i32::MIN, 0]);
+    let labels: &[i32] = s.labels.data_typed().map_err(msg)?;
+    let hw = hs.width as usize;
+    for (y, row) in labels.chunks_exact(hw).enumerate() {
+        for (x, &l) in row.iter().enumerate() {
+            if l > 0 {
+                let b = &mut s.boxes[l as usize];
+                let (x, y) = (x as i32, y as i32);
+                b[0] = b[0].min(x);
+                b[1] = b[1].min(y);
+                b[2] = b[2].max(x);
+                b[3] = b[3].max(y);
+                b[4] += 1;
+            }
+        }
+    }
+    for b in s.boxes.iter().skip(1).filter(|b| b[4] > 0) {
         out.blobs.push(CoarseBlob {
             bbox: [
-                2 * x,
-                2 * y,
-                (2 * (x + w)).min(width),
-                (2 * (y + h)).min(height),
+                2 * b[0],
+                2 * b[1],
+                (2 * (b[2] + 1)).min(width),
+                (2 * (b[3] + 1)).min(height),
             ],
-            area_px: 4.0 * a as f64,
+            area_px: 4.0 * b[4] as f64,
         });
     }
     let d = spec.dilate_half_px.max(1) | 1;

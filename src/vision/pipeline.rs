@@ -498,7 +498,6 @@ fn first_stage(
             candidates: vec![],
         })),
         Item::Frame { frame, t, image } => {
-            let fingerprint = cv::pixels(&image).map(fingerprint);
             let frame_err = |message: String| VisionError::Frame {
                 path: path.to_path_buf(),
                 frame,
@@ -515,6 +514,12 @@ fn first_stage(
                     (Some(c), Vec::new())
                 }
                 None => (None, detect_frame(&image, calib, cfg).map_err(frame_err)?),
+            };
+            // Bit-exact repeats: the gray levels (a third of the bytes) when the coarse stage
+            // made them, else the decoded pixels.
+            let fingerprint = match &coarse {
+                Some(c) => Some(fingerprint(&c.gray)),
+                None => cv::pixels(&image).map(fingerprint),
             };
             // The decoder may fill this buffer again (it is gone when decoding has ended).
             let _ = recycle.send(image);
