@@ -1,9 +1,11 @@
 //! Vision benchmark (issue 2): frames/s of `process` on a 640×480 MJPG video of 301 frames and
 //! the decode-only frames/s of the same file (an OpenCV read loop), in the same run. The target
 //! is process ≥ 0.8 × decode-only on 2 cores. The same pair on practice run p1 (independent
-//! footage, `../shared/practice`), when it is there.
+//! footage, `../shared/practice`), when it is there, with also the luma-only decode that
+//! `process` itself uses on MJPG AVIs (decode-only stays the colour read loop a user would
+//! write with OpenCV: the reference of the ratio).
 
-use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use criterion::{criterion_group, Criterion, Throughput};
 use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
@@ -98,10 +100,70 @@ fn vision(c: &mut Criterion) {
                 while let Some(_f) = src.next_frame().unwrap() {}
             })
         });
+        // What `process` decodes: Motion-JPEG frames to their luma plane only.
+        g.bench_function("decode_luma_only", |b| {
+            b.iter(|| {
+                let (mut src, _) = FrameSource::open_luma(&pvideo).unwrap();
+                while let Some(_f) = src.next_frame().unwrap() {}
+            })
+        });
         g.bench_function("process", |b| b.iter(|| process(&pjob, &|_| {}).unwrap()));
         g.finish();
     }
 }
 
+/// Process against decode-only on practice run p1, interleaved pair by pair: criterion times
+/// one function for seconds and then the next, so a shared machine's drifting speed (steal
+/// time, frequency) moves the two figures apart; alternating them cancels the drift. Prints
+/// each pair's frames/s and the median ratio.
+fn interleaved_ratio() {
+    let pdir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/practice/p1");
+    let pvideo = pdir.join("p1.avi");
+    if !pvideo.is_file() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let job = ProcessJob {
+        input: pvideo.clone(),
+        calib: pdir.join("p1.calib.toml"),
+        output: dir.path().join("p1.track.csv"),
+        overlay: None,
+        edges: EdgeParams::default(),
+        track: TrackParams {
+            travel: eeltrack::vision::track::Travel::Unknown,
+            ..TrackParams::default()
+        },
+        fps: None,
+        run: Some(pdir.join("p1.run.toml")),
+    };
+    let n = FrameSource::open(&pvideo).unwrap().1.frame_count as f64;
+    let mut ratios = Vec::new();
+    println!("practice_p1 interleaved (decode-only, then process; frames/s):");
+    for _ in 0..15 {
+        let t = std::time::Instant::now();
+        let (mut src, _) = FrameSource::open(&pvideo).unwrap();
+        while let Some(_f) = src.next_frame().unwrap() {}
+        let decode = n / t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        process(&job, &|_| {}).unwrap();
+        let proc = n / t.elapsed().as_secs_f64();
+        println!("  {decode:6.0} {proc:6.0}  ratio {:.3}", proc / decode);
+        ratios.push(proc / decode);
+    }
+    ratios.sort_by(f64::total_cmp);
+    println!(
+        "practice_p1 process / decode-only, median of {} interleaved pairs: {:.3} (range {:.3}-{:.3})",
+        ratios.len(),
+        ratios[ratios.len() / 2],
+        ratios[0],
+        ratios[ratios.len() - 1]
+    );
+}
+
 criterion_group!(benches, vision);
-criterion_main!(benches);
+
+fn main() {
+    benches();
+    interleaved_ratio();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -80,6 +80,17 @@ pub enum FrameSource {
         cap: videoio::VideoCapture,
         next: usize,
     },
+    /// A Motion-JPEG video read as its compressed frames, each decoded to its luma plane only
+    /// (`zune-jpeg`): no chroma, no colour conversion, gray frames.
+    Luma {
+        cap: videoio::VideoCapture,
+        next: usize,
+        packet: Mat,
+        /// The first frame, decoded when the source was opened (to check that it can be).
+        first: Option<Frame>,
+        /// The container's frame rate [frames/s]: frame times are frame numbers over it.
+        fps: f64,
+    },
     Images {
         files: Vec<(usize, PathBuf)>,
         pos: usize,
@@ -171,6 +182,67 @@ impl FrameSource {
         Ok((FrameSource::Video { cap, next: 0 }, info))
     }
 
+    /// As [`FrameSource::open`], but frames come as gray levels (one channel). A Motion-JPEG
+    /// video (every frame a JPEG image: the usual format of lab cameras and of MJPG AVIs) is
+    /// decoded to its luma plane alone, a third to a half faster than a colour decode and its
+    /// conversion to gray; the luma differs from `cvtColor(BGR→GRAY)` of the colour decode by
+    /// rounding only (under a gray level on average). Other codecs, folders, and an MJPG stream
+    /// whose first frame libjpeg cannot read alone (no Huffman tables), decode as by
+    /// [`FrameSource::open`]: their frames are in colour.
+    pub fn open_luma(path: &Path) -> Result<(FrameSource, SourceInfo), SourceError> {
+        let (source, info) = Self::open(path)?;
+        let FrameSource::Video { cap, .. } = &source else {
+            return Ok((source, info));
+        };
+        let fourcc = cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0) as u32;
+        // An AVI's frame times are its frame numbers: nothing is lost by not asking the decoder
+        // for them (it has none for compressed frames). Other containers may time-stamp each
+        // frame, which shows dropped frames: those keep the colour decode.
+        let avi = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("avi"));
+        if !avi
+            || !matches!(
+                &fourcc.to_le_bytes(),
+                b"MJPG" | b"mjpg" | b"MJPA" | b"AVRN" | b"jpeg"
+            )
+        {
+            return Ok((source, info));
+        }
+        let raw = || -> Option<FrameSource> {
+            let params: Vector<i32> = [videoio::CAP_PROP_FORMAT, -1].into_iter().collect();
+            let cap = videoio::VideoCapture::from_file_with_params(
+                path.to_string_lossy().as_ref(),
+                videoio::CAP_FFMPEG,
+                &params,
+            )
+            .ok()?;
+            if !cap.is_opened().unwrap_or(false) {
+                return None;
+            }
+            let mut luma = FrameSource::Luma {
+                cap,
+                next: 0,
+                packet: Mat::default(),
+                first: None,
+                fps: info.fps,
+            };
+            // The first frame must decode, at the announced size.
+            let first = luma.next_frame().ok()??;
+            if first.image.cols() != info.width || first.image.rows() != info.height {
+                return None;
+            }
+            if let FrameSource::Luma { first: slot, .. } = &mut luma {
+                *slot = Some(first);
+            }
+            Some(luma)
+        };
+        match raw() {
+            Some(luma) => Ok((luma, info)),
+            None => Ok((source, info)),
+        }
+    }
+
     /// The next frame, or `None` at the end.
     pub fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
         self.next_frame_into(Mat::default())
@@ -193,6 +265,35 @@ impl FrameSource {
                 let f = Frame {
                     index: *next,
                     timestamp: (ms >= 0.0 && ms.is_finite()).then_some(ms / 1000.0),
+                    image,
+                };
+                *next += 1;
+                Ok(Some(f))
+            }
+            FrameSource::Luma {
+                cap,
+                next,
+                packet,
+                first,
+                fps,
+            } => {
+                if let Some(f) = first.take() {
+                    return Ok(Some(f));
+                }
+                let decode_err = |message: String| SourceError::Decode {
+                    frame: *next,
+                    message,
+                };
+                let ok = cap.read(packet).map_err(|e| decode_err(msg(e)))?;
+                if !ok || packet.empty() {
+                    return Ok(None);
+                }
+                let image =
+                    decode_luma(packet.data_bytes().map_err(msg).map_err(decode_err)?, image)
+                        .map_err(decode_err)?;
+                let f = Frame {
+                    index: *next,
+                    timestamp: (*fps > 0.0).then(|| *next as f64 / *fps),
                     image,
                 };
                 *next += 1;
@@ -223,6 +324,31 @@ impl FrameSource {
             }
         }
     }
+}
+
+/// The luma plane of one JPEG image (`zune-jpeg`: only the Y component is decoded, not the
+/// chroma), into `image`'s buffer when it has the size.
+fn decode_luma(jpeg: &[u8], image: Mat) -> Result<Mat, String> {
+    use zune_jpeg::zune_core::{colorspace::ColorSpace, options::DecoderOptions};
+    let options = DecoderOptions::new_fast().jpeg_set_out_colorspace(ColorSpace::Luma);
+    let mut decoder = zune_jpeg::JpegDecoder::new_with_options(jpeg, options);
+    decoder
+        .decode_headers()
+        .map_err(|e| format!("not a readable JPEG image ({e})"))?;
+    let (w, h) = decoder
+        .dimensions()
+        .ok_or_else(|| "a JPEG image without dimensions".to_string())?;
+    let (w, h) = (w as i32, h as i32);
+    let mut image = image;
+    if image.rows() != h || image.cols() != w || image.typ() != core::CV_8UC1 {
+        image =
+            Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
+    }
+    let out = image.data_bytes_mut().map_err(msg)?;
+    decoder
+        .decode_into(out)
+        .map_err(|e| format!("a damaged JPEG image ({e})"))?;
+    Ok(image)
 }
 
 /// The pixel bytes of a continuous frame.
@@ -968,19 +1094,20 @@ pub fn coarse_detect(
     reuse: Option<CoarseFrame>,
 ) -> CvResult<CoarseFrame> {
     init();
-    if frame.channels() == 3 {
-        imgproc::cvt_color(frame, &mut s.gray, imgproc::COLOR_BGR2GRAY, 0).map_err(msg)?;
+    let gray = if frame.channels() == 1 {
+        frame
     } else {
-        frame.copy_to(&mut s.gray).map_err(msg)?;
-    }
-    let (width, height) = (s.gray.cols(), s.gray.rows());
+        imgproc::cvt_color(frame, &mut s.gray, imgproc::COLOR_BGR2GRAY, 0).map_err(msg)?;
+        &s.gray
+    };
+    let (width, height) = (gray.cols(), gray.rows());
     let hs = half_size(width, height);
     if spec.region_half.size().map_err(msg)? != hs {
         return Err(format!(
             "the frame is {width}×{height} px, but the video started at another size"
         ));
     }
-    imgproc::resize(&s.gray, &mut s.half, hs, 0.0, 0.0, imgproc::INTER_AREA).map_err(msg)?;
+    imgproc::resize(gray, &mut s.half, hs, 0.0, 0.0, imgproc::INTER_AREA).map_err(msg)?;
     let k = spec.kernel_half_px.max(3) | 1;
     let kernel =
         imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(k, k), Point::new(-1, -1))
@@ -1088,7 +1215,7 @@ pub fn coarse_detect(
         imgproc::morphology_default_border_value().map_err(msg)?,
     )
     .map_err(msg)?;
-    copy_bytes(&s.gray, &mut out.gray)?;
+    copy_bytes(gray, &mut out.gray)?;
     copy_bytes(&s.binary, &mut out.own_half)?;
     copy_bytes(&s.dilated, &mut out.mask_half)?;
     Ok(out)
@@ -1276,7 +1403,7 @@ pub fn refine_marker(
 
 /// The first frame of a video (or image folder), in gray levels, for the marker refinement.
 pub fn first_gray_frame(path: &Path) -> CvResult<Option<Mat>> {
-    let Ok((mut src, _)) = FrameSource::open(path) else {
+    let Ok((mut src, _)) = FrameSource::open_luma(path) else {
         return Ok(None);
     };
     match src.next_frame() {

@@ -195,7 +195,7 @@ pub fn detect(
     cfg: &DetectConfig,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Detections, VisionError> {
-    let (mut source, info) = FrameSource::open(path).map_err(|e| source_error(path, e))?;
+    let (mut source, info) = FrameSource::open_luma(path).map_err(|e| source_error(path, e))?;
     let is_folder = matches!(source, FrameSource::Images { .. });
     let fps = match cfg.fps {
         Some(f) => f,

@@ -209,3 +209,87 @@ fn shipped_sample_tracks_to_its_ground_truth() {
         "shipped sample",
     );
 }
+
+/// The luma-only decoder (Motion-JPEG frames decoded to their gray plane alone) gives, frame
+/// for frame, what the colour decode turned gray gives, within JPEG rounding, with the same
+/// frame count and timestamps; a folder of images is read in colour as before.
+///
+/// OpenCV's own MJPG writer (our renders, the shipped sample) ends some frames' entropy data a
+/// few bits early: FFmpeg and the JPEG decoders fill the last row of blocks differently there,
+/// so that row (the frame's bottom 8 px) is left out of the largest difference.
+#[test]
+fn luma_decoding_matches_the_colour_decode_in_gray() {
+    use eeltrack::vision::cv::{to_gray, FrameSource};
+    use opencv::prelude::*;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut videos = vec![root.join("videos/pool_run.avi")];
+    let practice = root.join("../shared/practice/p1/p1.avi");
+    if practice.is_file() {
+        videos.push(practice);
+    }
+    for video in videos {
+        let (mut colour, info) = FrameSource::open(&video).unwrap();
+        let (mut luma, linfo) = FrameSource::open_luma(&video).unwrap();
+        assert!(matches!(luma, FrameSource::Luma { .. }), "an MJPG AVI");
+        assert_eq!(
+            (info.width, info.height, info.frame_count),
+            (linfo.width, linfo.height, linfo.frame_count)
+        );
+        let above_last_block_row = (info.width * (info.height - 8)) as usize;
+        let (mut n, mut worst_mean, mut worst_max) = (0usize, 0.0f64, 0u8);
+        loop {
+            let (c, l) = (colour.next_frame().unwrap(), luma.next_frame().unwrap());
+            let (Some(c), Some(l)) = (c, l) else {
+                assert!(
+                    colour.next_frame().unwrap().is_none() && luma.next_frame().unwrap().is_none(),
+                    "both end together"
+                );
+                break;
+            };
+            assert_eq!(l.image.channels(), 1);
+            let (tc, tl) = (c.timestamp.unwrap(), l.timestamp.unwrap());
+            assert!((tc - tl).abs() < 1e-9, "frame {n}: {tc} s against {tl} s");
+            let g = to_gray(&c.image).unwrap();
+            let (a, b) = (g.data_bytes().unwrap(), l.image.data_bytes().unwrap());
+            assert_eq!(a.len(), b.len());
+            let sum: u64 = a.iter().zip(b).map(|(x, y)| x.abs_diff(*y) as u64).sum();
+            worst_mean = worst_mean.max(sum as f64 / a.len() as f64);
+            let max = a[..above_last_block_row]
+                .iter()
+                .zip(b)
+                .map(|(x, y)| x.abs_diff(*y))
+                .max()
+                .unwrap();
+            worst_max = worst_max.max(max);
+            n += 1;
+        }
+        let what = video.display();
+        assert_eq!(n, info.frame_count, "{what}");
+        assert!(
+            worst_mean < 1.5,
+            "{what}: mean gray difference {worst_mean}"
+        );
+        assert!(
+            worst_max <= 8,
+            "{what}: largest gray difference {worst_max}"
+        );
+    }
+    // A folder is not a Motion-JPEG stream: colour frames, as `open` gives.
+    let dir = tempfile::tempdir().unwrap();
+    let img = opencv::core::Mat::new_rows_cols_with_default(
+        8,
+        8,
+        opencv::core::CV_8UC3,
+        opencv::core::Scalar::all(90.0),
+    )
+    .unwrap();
+    opencv::imgcodecs::imwrite(
+        dir.path().join("f0001.png").to_str().unwrap(),
+        &img,
+        &opencv::core::Vector::new(),
+    )
+    .unwrap();
+    let (mut folder, _) = FrameSource::open_luma(dir.path()).unwrap();
+    assert!(matches!(folder, FrameSource::Images { .. }));
+    assert_eq!(folder.next_frame().unwrap().unwrap().image.channels(), 3);
+}
