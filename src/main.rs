@@ -414,6 +414,15 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
                 c.excludes_off,
                 if c.decisive { "  DECISIVE" } else { "" }
             );
+            if !c.at_bound.is_empty() {
+                println!(
+                    "      absorbs misfit; implausible value: {} at the bound of its range",
+                    c.at_bound.join(", ")
+                );
+            }
+            if let Some(e) = &c.fit_error {
+                println!("      fit failed: {e}");
+            }
         }
         for (when, tests) in [
             ("before", &s.residual_tests_before),

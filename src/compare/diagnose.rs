@@ -122,6 +122,12 @@ pub struct CandidateScore {
     /// Held-out runs whose error falls with the effect.
     pub cv_improved: Option<usize>,
     pub excludes_off: bool,
+    /// The effect's estimates that sit at a bound of their range which is not the effect's
+    /// off value (e.g. an asymmetric body's length factor at 0.3): the fit used the effect to
+    /// absorb a misfit, not to measure it. Such a candidate is never decisive.
+    pub at_bound: Vec<String>,
+    /// Why the candidate's full fit failed (`method` is then `"fit_failed"`).
+    pub fit_error: Option<String>,
     pub decisive: bool,
     #[serde(skip)]
     pub scored: Scored,
@@ -167,7 +173,27 @@ pub struct Diagnosis {
     pub ladder: Vec<(String, Vec<f64>, f64, Option<f64>)>,
     /// Wall time of each stage [s]: baseline fit, screening, refits, cross-validation.
     pub timing_s: std::collections::BTreeMap<&'static str, f64>,
+    /// The tracking noise floor over the runs [m].
+    pub noise_floor_m: f64,
+    /// What the library leaves unexplained, when the final model's error is still more than
+    /// [`UNEXPLAINED_FLOOR_RATIO`] times the noise floor.
+    pub unexplained: Option<Unexplained>,
 }
+
+/// The final model's error far above the tracking noise floor: physics the library lacks.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Unexplained {
+    /// Share of the baseline's mean-square position error that remains [-].
+    pub share: f64,
+    /// The final model's position RMSE [m].
+    pub position_rmse_m: f64,
+    /// That RMSE over the tracking noise floor [-].
+    pub floor_ratio: f64,
+}
+
+/// Above this many times the tracking noise floor, a final error is "not explained by the
+/// library" (the floor is per-fix white noise; a model at 3× it leaves structure behind).
+pub const UNEXPLAINED_FLOOR_RATIO: f64 = 3.0;
 
 fn param_json(f: &FitResult) -> serde_json::Map<String, serde_json::Value> {
     let mut m = serde_json::Map::new();
@@ -640,6 +666,49 @@ fn excludes_off(def: &'static EffectDef, values: &[(f64, Option<f64>)]) -> bool 
         .any(|((v, se), spec)| se.is_some_and(|s| (v - spec.off).abs() > 1.96 * s))
 }
 
+/// A content hash of a run's measured fixes (frame, time, pose, status): equal for the same
+/// track read twice, under whatever names.
+fn track_hash(r: &Run) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    for f in &r.track.fixes {
+        f.frame.hash(&mut h);
+        f.t.to_bits().hash(&mut h);
+        for v in f.pose {
+            v.to_bits().hash(&mut h);
+        }
+        (f.status as u8).hash(&mut h);
+    }
+    h.finish()
+}
+
+/// The searched parameters of `def` whose estimate sits at a bound of its range that is not
+/// the effect's off value (a parameter at its off value is the effect absent, not an
+/// implausible amount). "At" a bound: within 2 % of the range (of its logarithm for a
+/// positive range over more than a decade, such as a slew rate's 0.05–1000 rad/s), 10 % of the
+/// bound, or one standard error — the data do not hold the estimate away from it.
+fn at_bound(def: &'static EffectDef, values: &[(f64, Option<f64>)]) -> Vec<String> {
+    values
+        .iter()
+        .zip(searched(def).into_iter().map(|i| &def.params[i]))
+        .filter(|((v, se), spec)| {
+            let logarithmic = spec.lo > 0.0 && spec.hi > 10.0 * spec.lo;
+            [spec.lo, spec.hi].iter().any(|&b| {
+                if b == spec.off {
+                    return false;
+                }
+                let near_in_range = if logarithmic {
+                    *v > 0.0 && (v.ln() - b.ln()).abs() < 0.02 * (spec.hi / spec.lo).ln()
+                } else {
+                    (v - b).abs() < 0.02 * (spec.hi - spec.lo)
+                };
+                near_in_range || (v - b).abs() < (0.1 * b.abs()).max(se.unwrap_or(0.0))
+            })
+        })
+        .map(|((v, _), spec)| format!("{}.{} = {v:.3}", def.name, spec.name))
+        .collect()
+}
+
 /// Diagnose `runs` with `baseline_params` (e.g. μ_w) always fitted, over the effects of the
 /// library not yet in the runs' models, for at most `max_steps` additions (default options
 /// otherwise).
@@ -669,6 +738,34 @@ pub fn diagnose_with(
             "diagnose needs at least two runs (it cross-validates by leaving one out)".into(),
         );
     }
+    if opts.max_steps == 0 {
+        return Err(
+            "--max-steps 0 searches nothing, so it could not say whether an effect is missing: \
+             give at least 1 (the default is 3)"
+                .into(),
+        );
+    }
+    // The same data twice is not two experiments: it would let an effect "improve" a held-out
+    // run that was also in the training set. Identical tracks (by content hash) count once.
+    let mut notes = Vec::new();
+    let mut unique: Vec<Run> = Vec::new();
+    for r in runs {
+        let h = track_hash(r);
+        match unique.iter().find(|u| track_hash(u) == h) {
+            Some(u) => notes.push(format!(
+                "`{}` has the same track as `{}` (the same measurement twice): counted once",
+                r.name, u.name
+            )),
+            None => unique.push(r.clone()),
+        }
+    }
+    if unique.len() < 2 {
+        return Err(format!(
+            "diagnose needs at least two different runs; {}",
+            notes.join("; ")
+        ));
+    }
+    let runs: &[Run] = &unique;
     for r in runs {
         super::cmd::validate(r)?;
     }
@@ -700,7 +797,7 @@ pub fn diagnose_with(
         current.cv_rmse(),
     )];
     let mut steps = Vec::new();
-    let mut verdict = Vec::new();
+    let mut verdict = notes;
     for _ in 0..opts.max_steps {
         let present: Vec<&str> = models[0].effects.iter().map(|e| e.def.name).collect();
         let defs: Vec<&'static EffectDef> = CATALOG
@@ -764,6 +861,8 @@ pub fn diagnose_with(
                     cv_position_rmse_m: None,
                     cv_improved: None,
                     excludes_off: excl,
+                    at_bound: Vec::new(),
+                    fit_error: None,
                     decisive: false,
                     scored: current.clone(),
                 }
@@ -862,6 +961,7 @@ pub fn diagnose_with(
                                 .map(|e| (e.value, e.stderr))
                                 .collect();
                             c.excludes_off = excludes_off(d, &vals);
+                            c.at_bound = at_bound(d, &vals);
                             c.params = param_json(f);
                             c.correlation_with_baseline =
                                 baseline_correlations(f, n_base, &c.effect);
@@ -871,9 +971,14 @@ pub fn diagnose_with(
                         c.explained = 1.0 - s.rss / current.rss;
                         c.scored = s;
                     }
-                    Err(_) => {
+                    Err(e) => {
+                        // Reported as failed: no first-order values passed off as a fit.
+                        c.method = "fit_failed";
+                        c.fit_error = Some(e);
+                        c.params = Default::default();
                         c.delta_bic = f64::INFINITY;
                         c.delta_bic_naive = f64::INFINITY;
+                        c.explained = 0.0;
                     }
                 }
             }
@@ -908,6 +1013,7 @@ pub fn diagnose_with(
             }
             c.decisive = c.delta_bic < DECISIVE_BIC
                 && c.excludes_off
+                && c.at_bound.is_empty()
                 && c.cv_position_rmse_m.is_some_and(|v| v < rms(&cv_now));
         }
         clock("cross_validation", t0);
@@ -1086,6 +1192,29 @@ pub fn diagnose_with(
             }
         }
     }
+    let final_rmse = current.total_rmse();
+    let unexplained = (floor > 0.0 && final_rmse > UNEXPLAINED_FLOOR_RATIO * floor).then(|| {
+        let base = baseline.total_rmse();
+        Unexplained {
+            share: if base > 0.0 {
+                (final_rmse / base).powi(2).min(1.0)
+            } else {
+                1.0
+            },
+            position_rmse_m: final_rmse,
+            floor_ratio: final_rmse / floor,
+        }
+    });
+    if let Some(u) = &unexplained {
+        verdict.push(format!(
+            "not explained by the library: {:.0} % of the baseline's mean-square position error remains ({} = {:.0}× the tracking noise floor of {}); the runs hold physics that none of the candidates{} describes",
+            100.0 * u.share,
+            human_length(u.position_rmse_m),
+            u.floor_ratio,
+            human_length(floor),
+            if selected.is_empty() { "" } else { " added so far" },
+        ));
+    }
     Ok(Diagnosis {
         baseline,
         steps,
@@ -1093,6 +1222,8 @@ pub fn diagnose_with(
         verdict,
         ladder,
         timing_s: timing,
+        noise_floor_m: floor,
+        unexplained,
     })
 }
 
@@ -1143,6 +1274,30 @@ pub fn ladder_figure(
             dashed: false,
         });
     }
+    let last = d.ladder.len().saturating_sub(1) as f64;
+    series.push(Series {
+        label: "tracking noise floor".into(),
+        points: vec![
+            (0.0, 1000.0 * d.noise_floor_m),
+            (last, 1000.0 * d.noise_floor_m),
+        ],
+        color: RGBColor(0, 150, 0),
+        dashed: true,
+    });
+    if let Some(u) = &d.unexplained {
+        series.push(Series {
+            label: format!(
+                "not explained by the library ({:.0} % of the baseline's)",
+                100.0 * u.share
+            ),
+            points: vec![
+                (last, 1000.0 * d.noise_floor_m),
+                (last, 1000.0 * u.position_rmse_m),
+            ],
+            color: RGBColor(200, 0, 0),
+            dashed: false,
+        });
+    }
     let versions: Vec<String> = d.ladder.iter().map(|l| l.0.clone()).collect();
     let fig = Figure {
         title: format!("Error ladder: {}", versions.join(" → ")),
@@ -1168,6 +1323,8 @@ pub fn to_json(d: &Diagnosis) -> serde_json::Value {
         "selected": d.selected,
         "verdict": d.verdict,
         "ladder": ladder,
+        "noise_floor_m": d.noise_floor_m,
+        "unexplained": d.unexplained,
     })
 }
 
@@ -1204,4 +1361,45 @@ pub fn residual_shape(res: &[super::metrics::Residual]) -> String {
         cd * 1e3,
         cr * 100.0
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::effects::catalog::find;
+
+    #[test]
+    fn estimates_at_a_bound_other_than_off_are_flagged() {
+        let asym = find("asymmetric").unwrap();
+        // The first version's verdict on the current runs: every factor at its lower bound.
+        let flagged = at_bound(
+            asym,
+            &[
+                (0.325, Some(0.19)),
+                (0.708, Some(0.66)),
+                (0.396, Some(0.35)),
+            ],
+        );
+        assert_eq!(flagged.len(), 3, "{flagged:?}");
+        // A body the data hold away from the bounds.
+        assert!(at_bound(
+            asym,
+            &[(1.5, Some(0.05)), (1.4, Some(0.1)), (1.6, Some(0.1))]
+        )
+        .is_empty());
+        // At the off value is "no effect", not an implausible amount.
+        let ct = find("tangential_drag").unwrap();
+        assert!(at_bound(ct, &[(0.0, Some(0.01))]).is_empty());
+        let servo = find("servo_limit").unwrap();
+        assert!(at_bound(servo, &[(999.0, Some(5.0))]).is_empty());
+        assert_eq!(at_bound(servo, &[(0.051, Some(0.01))]).len(), 1);
+        // A slew rate of 45 °/s is well inside 0.05–1000 rad/s (on a logarithmic scale).
+        assert!(at_bound(servo, &[(0.785, Some(0.05))]).is_empty());
+        // A current at the range's edge.
+        let cur = find("current").unwrap();
+        assert_eq!(
+            at_bound(cur, &[(0.499, Some(0.001)), (0.0, Some(0.001))]).len(),
+            1
+        );
+    }
 }

@@ -278,17 +278,22 @@ pub fn self_test(
             trial
         })
         .collect();
-    let with: Vec<&Trial> = trials
-        .iter()
-        .filter(|t| t.injected.is_some() && t.error.is_none())
-        .collect();
-    let ran: Vec<&Trial> = trials.iter().filter(|t| t.error.is_none()).collect();
+    // An errored trial is a miss: a diagnosis that fails finds nothing (it is not left out,
+    // which would flatter the recovery rate). It counts in the false-alarm rate's trials too,
+    // without an alarm: it named nothing.
+    let with: Vec<&Trial> = trials.iter().filter(|t| t.injected.is_some()).collect();
     Ok(SelfTest {
         noise,
-        recovery_rate: with.iter().filter(|t| t.recovered).count() as f64
+        recovery_rate: with
+            .iter()
+            .filter(|t| t.recovered && t.error.is_none())
+            .count() as f64
             / with.len().max(1) as f64,
-        false_alarm_rate: ran.iter().filter(|t| !t.false_alarms.is_empty()).count() as f64
-            / ran.len().max(1) as f64,
+        false_alarm_rate: trials
+            .iter()
+            .filter(|t| t.error.is_none() && !t.false_alarms.is_empty())
+            .count() as f64
+            / trials.len().max(1) as f64,
         trials,
     })
 }

@@ -23,12 +23,11 @@ struct Figures {
     flips: usize,
 }
 
-/// Track run `name` as `eeltrack process` does with no flag (the gait's direction of travel
-/// from the run description, outputs into a temporary folder) and score it.
-fn track_practice(name: &str) -> Figures {
+/// The job `eeltrack process pN.avi -o OUT/pN.track.csv` runs: every threshold the default,
+/// the run description found beside the video (a replay: no direction of travel given).
+fn practice_job(name: &str, out: &Path) -> ProcessJob {
     let dir = practice_dir().join(name);
     let video = dir.join(format!("{name}.avi"));
-    let out = tempfile::tempdir().unwrap();
     let run = locate_run(&video, None).ok();
     let mut track = TrackParams::default();
     if let Some(g) = run
@@ -42,17 +41,24 @@ fn track_practice(name: &str) -> Figures {
         Travel::Unknown,
         "{name}: a replay gives no direction"
     );
-    let job = ProcessJob {
+    ProcessJob {
         input: video,
         calib: dir.join(format!("{name}.calib.toml")),
-        output: out.path().join(format!("{name}.track.csv")),
+        output: out.join(format!("{name}.track.csv")),
         overlay: None,
         edges: EdgeParams::default(),
         track,
         fps: None,
         run,
-    };
-    let done = process(&job, &|_| {}).unwrap();
+    }
+}
+
+/// Track run `name` as `eeltrack process` does with no flag (the gait's direction of travel
+/// from the run description, outputs into a temporary folder) and score it.
+fn track_practice(name: &str) -> Figures {
+    let out = tempfile::tempdir().unwrap();
+    let done = process(&practice_job(name, out.path()), &|_| {}).unwrap();
+    let dir = practice_dir().join(name);
     let truth = std::fs::read_to_string(dir.join(format!("{name}.truth.csv"))).unwrap();
     let mut rdr = csv::Reader::from_reader(truth.as_bytes());
     let (mut se, mut sh, mut n, mut good, mut rows, mut flips) = (0.0, 0.0, 0, 0, 0, 0);
@@ -126,4 +132,184 @@ fn practice_p5_forward_slew_limited() {
 #[test]
 fn practice_p6_backward_replay_tail_first() {
     assert_issue_figures("p6");
+}
+
+/// The practice runs `names` tracked at default settings into `out`, loaded for the diagnosis
+/// with their run descriptions.
+fn practice_runs(names: &[&str], out: &Path) -> Vec<eeltrack::compare::run::Run> {
+    names
+        .iter()
+        .map(|name| {
+            let job = practice_job(name, out);
+            process(&job, &|_| {}).unwrap();
+            eeltrack::compare::run::Run::load(&job.output, job.run.as_deref(), None).unwrap()
+        })
+        .collect()
+}
+
+/// Diagnose practice runs as `eeltrack diagnose` does by default (μ_w fitted, 3 steps) and
+/// print what it found.
+fn practice_diagnosis(names: &[&str]) -> eeltrack::compare::diagnose::Diagnosis {
+    let out = tempfile::tempdir().unwrap();
+    let runs = practice_runs(names, out.path());
+    let d = eeltrack::compare::diagnose::diagnose(
+        &runs,
+        &[eeltrack::compare::model::Param::parse("mu_w").unwrap()],
+        3,
+    )
+    .unwrap();
+    eprintln!("{names:?}: selected {:?}", d.selected);
+    for v in &d.verdict {
+        eprintln!("  {v}");
+    }
+    d
+}
+
+/// A candidate whose estimates sit at a bound is never decisive, on any practice pair.
+fn assert_no_bound_is_decisive(d: &eeltrack::compare::diagnose::Diagnosis) {
+    for s in &d.steps {
+        for c in &s.candidates {
+            assert!(
+                !c.decisive || c.at_bound.is_empty(),
+                "{} decisive with {:?}",
+                c.effect,
+                c.at_bound
+            );
+        }
+    }
+}
+
+/// Issue 11: the plain runs (no hidden effect) name none of the effects hidden in the other
+/// practice runs, nor an asymmetric body (none has one).
+#[test]
+fn practice_plain_runs_name_no_hidden_effect() {
+    let d = practice_diagnosis(&["p1", "p2"]);
+    for wrong in ["current", "asymmetric", "servo_limit"] {
+        assert!(
+            !d.selected.iter().any(|s| s == wrong),
+            "p1+p2: {wrong} selected: {:#?}",
+            d.verdict
+        );
+    }
+    assert_no_bound_is_decisive(&d);
+}
+
+/// Issue 11, the runs with a hidden current: no confident wrong effect (the first version
+/// declared an asymmetric body with its factors at their bounds). Whether the current itself
+/// is selected is not asserted: with the nominal body's drag-only model it is not (its
+/// cross-validation between a circular and a sideways run fails; see the closing note).
+#[test]
+fn practice_current_runs_name_no_wrong_body() {
+    let d = practice_diagnosis(&["p3", "p4"]);
+    for wrong in ["asymmetric", "servo_limit"] {
+        assert!(
+            !d.selected.iter().any(|s| s == wrong),
+            "p3+p4: {wrong} selected: {:#?}",
+            d.verdict
+        );
+    }
+    assert_no_bound_is_decisive(&d);
+    // The asymmetric body's refit, if any, is flagged as absorbing misfit.
+    for c in d.steps.iter().flat_map(|s| &s.candidates) {
+        if c.effect == "asymmetric" && c.method == "fit" {
+            assert!(!c.decisive, "{c:#?}");
+        }
+    }
+    // And what remains is said plainly.
+    let u = d
+        .unexplained
+        .as_ref()
+        .expect("p3+p4 end far above the noise floor");
+    assert!(
+        u.floor_ratio > 3.0 && u.share > 0.0 && u.share <= 1.0,
+        "{u:?}"
+    );
+    assert!(
+        d.verdict
+            .iter()
+            .any(|v| v.starts_with("not explained by the library")),
+        "{:#?}",
+        d.verdict
+    );
+}
+
+/// Issue 11's acceptance test for the hidden current: `current` selected, V within 25 % of the
+/// README's (−0.00940, −0.00342) m/s, no asymmetric body. Not met yet (see the closing note):
+/// with the nominal drag-only model the current's fit is biased (V ≈ (−0.018, −0.001) m/s
+/// alone, (−0.012, −0.001) with a tangential drag) and its leave-one-run-out check between a
+/// circular and a sideways run fails, so it is not adopted. Run with `--ignored`.
+#[test]
+#[ignore = "issue 11 open: the current is not adopted on p3+p4 (biased by the missing axial drag)"]
+fn practice_current_runs_find_the_current() {
+    let d = practice_diagnosis(&["p3", "p4"]);
+    assert!(
+        d.selected.iter().any(|s| s == "current"),
+        "{:#?}",
+        d.verdict
+    );
+    assert!(
+        !d.selected.iter().any(|s| s == "asymmetric"),
+        "{:#?}",
+        d.verdict
+    );
+    let step = d
+        .steps
+        .iter()
+        .find(|s| s.effect.as_deref() == Some("current"))
+        .unwrap();
+    let v = |k: &str| step.params[k]["value"].as_f64().unwrap();
+    let (vx, vy) = (v("current.V_x"), v("current.V_y"));
+    let err = ((vx + 0.00940).powi(2) + (vy + 0.00342).powi(2)).sqrt();
+    assert!(err <= 0.25 * 0.01000, "V = ({vx}, {vy}) m/s");
+}
+
+/// Issue 11's acceptance test for the slew limit: `servo_limit` selected with its rate within
+/// 25 % of 60 °/s = 1.047 rad/s, and neither a current nor an asymmetric body. Not met yet:
+/// from the path alone a tangential drag explains the slower swimming (98 % of the residual,
+/// c_t ≈ 0.97 kg/m) and an asymmetric body absorbs the rest; the joint angles (issue 15) are
+/// the observable that tells them apart. Run with `--ignored`.
+#[test]
+#[ignore = "needs the joint angles of issue 15: from the path alone drag absorbs the slew limit"]
+fn practice_slew_limited_runs_find_the_servo_limit() {
+    let d = practice_diagnosis(&["p5", "p6"]);
+    for wrong in ["current", "asymmetric"] {
+        assert!(
+            !d.selected.iter().any(|s| s == wrong),
+            "{wrong}: {:#?}",
+            d.verdict
+        );
+    }
+    let step = d
+        .steps
+        .iter()
+        .find(|s| s.effect.as_deref() == Some("servo_limit"))
+        .unwrap_or_else(|| panic!("servo_limit not selected: {:#?}", d.verdict));
+    let rate = step.params["servo_limit.rate"]["value"].as_f64().unwrap();
+    assert!((rate - 1.047).abs() <= 0.25 * 1.047, "rate {rate} rad/s");
+}
+
+/// The same track twice counts once; two copies of one track are not two runs; `--max-steps 0`
+/// is refused rather than reported as "no evidence".
+#[test]
+fn duplicate_runs_count_once_and_zero_steps_is_refused() {
+    let out = tempfile::tempdir().unwrap();
+    let mut runs = practice_runs(&["p1", "p2"], out.path());
+    let mu = [eeltrack::compare::model::Param::parse("mu_w").unwrap()];
+    let e = eeltrack::compare::diagnose::diagnose(&runs, &mu, 0).unwrap_err();
+    assert!(e.contains("--max-steps 0"), "{e}");
+    let mut copy = runs[0].clone();
+    copy.name = "p1_copy".into();
+    let two = [runs[0].clone(), copy.clone()];
+    let e = eeltrack::compare::diagnose::diagnose(&two, &mu, 1).unwrap_err();
+    assert!(e.contains("same track"), "{e}");
+    runs.push(copy);
+    let d = eeltrack::compare::diagnose::diagnose(&runs, &mu, 1).unwrap();
+    assert!(
+        d.verdict
+            .iter()
+            .any(|v| v.contains("`p1_copy` has the same track as `p1`")),
+        "{:#?}",
+        d.verdict
+    );
+    assert_eq!(d.baseline.run_rmse_m.len(), 2, "the copy is not fitted");
 }
