@@ -1,7 +1,9 @@
 //! Diagnose benchmark (issue 5), a bench command (one run is minutes, too long for criterion's
 //! repeated sampling): RUNS synthetic runs (default 10) of DURATION s (default 20) over the
 //! three gaits, with a hidden current, and `diagnose` over every candidate of the library.
-//! Prints the wall time of the diagnosis alone. `cargo bench --bench diagnose`.
+//! Prints the wall time of the diagnosis alone. `cargo bench --bench diagnose`. A second case
+//! (issue 11): the six practice runs of `../shared/practice` (independent physics and footage),
+//! tracked at default settings, diagnosed together as `eeltrack diagnose p?.track.csv` does.
 
 use eeltrack::compare::diagnose::{diagnose_with, Options};
 use eeltrack::compare::model::Param;
@@ -116,5 +118,51 @@ fn main() {
                 c.scored.fit.as_ref().map(|f| f.iterations)
             );
         }
+    }
+    practice(keep.as_deref());
+}
+
+/// The practice set: six 12 s runs, tracked by `process` at default settings (not timed), then
+/// diagnosed with the default options (timed).
+fn practice(keep: Option<&std::path::Path>) {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/practice");
+    if !root.join("p1/p1.avi").is_file() {
+        println!("practice: ../shared/practice not found, case skipped");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let out = keep.map_or_else(|| tmp.path().to_path_buf(), |k| k.join("practice"));
+    std::fs::create_dir_all(&out).unwrap();
+    let mut runs = Vec::new();
+    for k in 1..=6 {
+        let name = format!("p{k}");
+        let dir = root.join(&name);
+        let track = out.join(format!("{name}.track.csv"));
+        let run = dir.join(format!("{name}.run.toml"));
+        if !track.is_file() {
+            let job = ProcessJob {
+                input: dir.join(format!("{name}.avi")),
+                calib: dir.join(format!("{name}.calib.toml")),
+                output: track.clone(),
+                overlay: None,
+                edges: Default::default(),
+                track: TrackParams::default(),
+                fps: None,
+                run: Some(run.clone()),
+            };
+            process(&job, &|_| {}).unwrap();
+        }
+        runs.push(Run::load(&track, Some(&run), None).unwrap());
+    }
+    let t = std::time::Instant::now();
+    let d = diagnose_with(&runs, &[Param::parse("mu_w").unwrap()], &Options::default()).unwrap();
+    println!(
+        "diagnose: the six practice runs (12 s each): {:.1} s; selected {:?}; stages {:?}",
+        t.elapsed().as_secs_f64(),
+        d.selected,
+        d.timing_s
+    );
+    for v in &d.verdict {
+        println!("  {v}");
     }
 }

@@ -160,7 +160,7 @@ impl ProcessArgs {
 pub struct EffectArgs {
     /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
     /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
-    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), fluid_torque
+    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), servo_lag (tau s), fluid_torque
     /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s), wake_thrust (m_a kg/m).
     #[arg(long)]
     pub effect: Vec<String>,

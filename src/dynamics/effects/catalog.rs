@@ -151,6 +151,19 @@ pub static CATALOG: &[EffectDef] = &[
         },
     },
     EffectDef {
+        name: "servo_lag",
+        description: "joints follow their commands through a first-order lag (a position servo's time constant), without a slew limit",
+        source: "a position servo's first-order response (paper §3 on servos; issue 11)",
+        params: &[p("tau", "s", 0.0, 2.0, 0.0, 0.05)],
+        build: |v| {
+            if v[0] == 0.0 {
+                Contribution::Body(Box::new(|_: &mut Body| {}))
+            } else {
+                Contribution::Servo(ServoLimit { rate: f64::INFINITY, tau: v[0] })
+            }
+        },
+    },
+    EffectDef {
         name: "fluid_torque",
         description: "torque on each link against its rotation, −Λ₂ω − Λ₃ω|ω|",
         source: "Kelasidi et al., ICRA 2014",
@@ -239,12 +252,22 @@ impl EffectInstance {
 pub fn build(base: &Body, extra: &[EffectInstance]) -> (Body, EffectSet) {
     let mut body = base.clone();
     let mut forces = Vec::new();
-    let mut servo = None;
+    let mut servo: Option<ServoLimit> = None;
     for e in extra {
         match (e.def.build)(&e.values) {
             Contribution::Body(f) => f(&mut body),
             Contribution::Force(f) => forces.push(f),
-            Contribution::Servo(s) => servo = Some(s),
+            // Two servo effects (a slew limit and a lag) make one servo: the lower rate and
+            // the longer lag.
+            Contribution::Servo(s) => {
+                servo = Some(match servo {
+                    None => s,
+                    Some(o) => ServoLimit {
+                        rate: o.rate.min(s.rate),
+                        tau: o.tau.max(s.tau),
+                    },
+                })
+            }
         }
     }
     let mut set = EffectSet::baseline(&body);
