@@ -74,23 +74,9 @@ fn vision(c: &mut Criterion) {
     // Independent footage (issue 10): practice run p1 (180 frames, tiled floor, caustics,
     // shadow, blur), processed as `eeltrack process p1.avi` does (its run description sizes
     // the detector and tells head from tail), beside the decode-only loop of the same file.
-    let pdir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/practice/p1");
-    let pvideo = pdir.join("p1.avi");
-    if pvideo.is_file() {
+    if let Some(pjob) = practice_p1_job(dir.path()) {
+        let pvideo = pjob.input.clone();
         let pn = FrameSource::open(&pvideo).unwrap().1.frame_count as u64;
-        let pjob = ProcessJob {
-            input: pvideo.clone(),
-            calib: pdir.join("p1.calib.toml"),
-            output: dir.path().join("p1.track.csv"),
-            overlay: None,
-            edges: EdgeParams::default(),
-            track: TrackParams {
-                travel: eeltrack::vision::track::Travel::Unknown,
-                ..TrackParams::default()
-            },
-            fps: None,
-            run: Some(pdir.join("p1.run.toml")),
-        };
         let mut g = c.benchmark_group("practice_p1_640x480_mjpg");
         g.throughput(Throughput::Elements(pn));
         g.sample_size(10);
@@ -112,21 +98,15 @@ fn vision(c: &mut Criterion) {
     }
 }
 
-/// Process against decode-only on practice run p1, interleaved pair by pair: criterion times
-/// one function for seconds and then the next, so a shared machine's drifting speed (steal
-/// time, frequency) moves the two figures apart; alternating them cancels the drift. Prints
-/// each pair's frames/s and the median ratio.
-fn interleaved_ratio() {
+/// `eeltrack process p1.avi` on practice run p1 (its run description sizes the detector and
+/// tells head from tail), the track into `out`; `None` without `../shared/practice`.
+fn practice_p1_job(out: &std::path::Path) -> Option<ProcessJob> {
     let pdir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/practice/p1");
-    let pvideo = pdir.join("p1.avi");
-    if !pvideo.is_file() {
-        return;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let job = ProcessJob {
-        input: pvideo.clone(),
+    let video = pdir.join("p1.avi");
+    video.is_file().then(|| ProcessJob {
+        input: video,
         calib: pdir.join("p1.calib.toml"),
-        output: dir.path().join("p1.track.csv"),
+        output: out.join("p1.track.csv"),
         overlay: None,
         edges: EdgeParams::default(),
         track: TrackParams {
@@ -135,7 +115,19 @@ fn interleaved_ratio() {
         },
         fps: None,
         run: Some(pdir.join("p1.run.toml")),
+    })
+}
+
+/// Process against decode-only on practice run p1, interleaved pair by pair: criterion times
+/// one function for seconds and then the next, so a shared machine's drifting speed (steal
+/// time, frequency) moves the two figures apart; alternating them cancels the drift. Prints
+/// each pair's frames/s and the median ratio.
+fn interleaved_ratio() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(job) = practice_p1_job(dir.path()) else {
+        return;
     };
+    let pvideo = job.input.clone();
     let n = FrameSource::open(&pvideo).unwrap().1.frame_count as f64;
     let mut ratios = Vec::new();
     println!("practice_p1 interleaved (decode-only, then process; frames/s):");
