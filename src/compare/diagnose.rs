@@ -49,6 +49,12 @@ pub const REFIT_BIC: f64 = DECISIVE_BIC / 4.0;
 /// ΔBIC below this is decisive ("very strong" evidence, Kass & Raftery 1995).
 pub const DECISIVE_BIC: f64 = -10.0;
 
+/// The referee's margin: a decisive candidate lowers the cross-validated position error by at
+/// least this share. A tie (1.4 mm → 1.4 mm) is no evidence: an effect that only absorbs a
+/// misfit from outside the library (a calibration 3 % off "found" as longer end links) fits
+/// the training runs better and predicts the held-out ones no better.
+pub const CV_GAIN: f64 = 0.1;
+
 /// How the search goes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
@@ -1014,7 +1020,8 @@ pub fn diagnose_with(
             c.decisive = c.delta_bic < DECISIVE_BIC
                 && c.excludes_off
                 && c.at_bound.is_empty()
-                && c.cv_position_rmse_m.is_some_and(|v| v < rms(&cv_now));
+                && c.cv_position_rmse_m
+                    .is_some_and(|v| v < (1.0 - CV_GAIN) * rms(&cv_now));
         }
         clock("cross_validation", t0);
         let from = selected.clone();

@@ -346,3 +346,65 @@ fn self_test_injects_every_effect_and_reports_the_rates() {
     assert!((0.0..=1.0).contains(&rate) && rate >= 3.0 / catalog as f64);
     assert!(j["noise"].as_array().unwrap().len() == 3);
 }
+
+/// A truth outside the library (issue 11): the camera calibrated with a tape measure 3 % long
+/// (every reference point's world coordinates × 1.03), so every track is 3 % too large. No
+/// effect of the library is this; diagnose must not declare one with confidence (μ_w, always
+/// fitted, absorbs part of it), and it says what is left unexplained.
+#[test]
+fn a_calibration_scale_error_is_no_effect_of_the_library() {
+    use eeltrack::process::{process, ProcessJob};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let _ = dataset(d, &[], 12.0);
+    let runs: Vec<Run> = ["f", "c", "b"]
+        .iter()
+        .map(|n| {
+            let calib = d.join(format!("{n}.calib.toml"));
+            let text = std::fs::read_to_string(&calib).unwrap();
+            let scaled: String = text
+                .lines()
+                .map(|l| match l.strip_prefix("world = [") {
+                    Some(rest) => {
+                        let v: Vec<f64> = rest
+                            .trim_end_matches(']')
+                            .split(',')
+                            .map(|x| x.trim().parse().unwrap())
+                            .collect();
+                        format!("world = [{:.5}, {:.5}]\n", 1.03 * v[0], 1.03 * v[1])
+                    }
+                    None => format!("{l}\n"),
+                })
+                .collect();
+            std::fs::write(&calib, scaled).unwrap();
+            let kind = match *n {
+                "f" => "forward",
+                "c" => "circular",
+                _ => "backward",
+            };
+            let job = ProcessJob {
+                input: d.join(format!("{n}.avi")),
+                calib,
+                output: d.join(format!("{n}.track.csv")),
+                overlay: None,
+                edges: Default::default(),
+                track: eeltrack::vision::track::TrackParams {
+                    travel: eeltrack::compare::run::expected_travel(kind),
+                    ..Default::default()
+                },
+                fps: None,
+                run: None,
+            };
+            process(&job, &|_| {}).unwrap();
+            Run::load(&job.output, None, None).unwrap()
+        })
+        .collect();
+    let dg = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
+    assert!(
+        dg.selected.is_empty(),
+        "a wrong effect declared: {:#?}",
+        dg.verdict
+    );
+    let all: Vec<_> = dg.steps.iter().flat_map(|s| &s.candidates).collect();
+    assert!(all.iter().all(|c| !c.decisive), "{:#?}", dg.verdict);
+}
