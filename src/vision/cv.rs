@@ -72,6 +72,10 @@ pub struct Frame {
     /// Container timestamp [s], when the container has one.
     pub timestamp: Option<f64>,
     pub image: Mat,
+    /// Why the frame's image could not be decoded (it is then empty): a damaged frame in the
+    /// middle of a luma-decoded video is a lost frame, not the end of the video (as FFmpeg
+    /// skips a packet it cannot decode).
+    pub damaged: Option<String>,
 }
 
 /// Where frames come from: a video file or a folder of numbered images.
@@ -266,6 +270,7 @@ impl FrameSource {
                     index: *next,
                     timestamp: (ms >= 0.0 && ms.is_finite()).then_some(ms / 1000.0),
                     image,
+                    damaged: None,
                 };
                 *next += 1;
                 Ok(Some(f))
@@ -288,13 +293,17 @@ impl FrameSource {
                 if !ok || packet.empty() {
                     return Ok(None);
                 }
-                let image =
-                    decode_luma(packet.data_bytes().map_err(msg).map_err(decode_err)?, image)
-                        .map_err(decode_err)?;
+                let (image, damaged) =
+                    match decode_luma(packet.data_bytes().map_err(msg).map_err(decode_err)?, image)
+                    {
+                        Ok(m) => (m, None),
+                        Err(e) => (Mat::default(), Some(e)),
+                    };
                 let f = Frame {
                     index: *next,
                     timestamp: (*fps > 0.0).then(|| *next as f64 / *fps),
                     image,
+                    damaged,
                 };
                 *next += 1;
                 Ok(Some(f))
@@ -320,6 +329,7 @@ impl FrameSource {
                     index: *n,
                     timestamp: None,
                     image,
+                    damaged: None,
                 }))
             }
         }

@@ -271,10 +271,17 @@ pub fn detect(
                     let t = number as f64 / fps;
                     last_t = f.timestamp.or(Some(t));
                     expected = number + 1;
-                    let item = Item::Frame {
-                        frame: number,
-                        t,
-                        image: f.image,
+                    let item = match f.damaged {
+                        Some(why) => Item::Lost {
+                            frame: number,
+                            t,
+                            why: format!("undecodable frame ({why})"),
+                        },
+                        None => Item::Frame {
+                            frame: number,
+                            t,
+                            image: f.image,
+                        },
                     };
                     if tx.send(item).is_err() {
                         break;

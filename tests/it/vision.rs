@@ -293,3 +293,50 @@ fn luma_decoding_matches_the_colour_decode_in_gray() {
     assert!(matches!(folder, FrameSource::Images { .. }));
     assert_eq!(folder.next_frame().unwrap().unwrap().image.channels(), 3);
 }
+
+/// A damaged frame in the middle of an MJPG AVI (its JPEG start marker overwritten) is one lost
+/// frame, named with its reason; the frames before and after it are tracked as usual.
+#[test]
+fn a_damaged_frame_is_lost_not_the_end_of_the_video() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = std::fs::read(root.join("videos/pool_run.avi")).unwrap();
+    // The 100th JPEG image of the file: its SOI marker (FF D8 FF) made unreadable.
+    let starts: Vec<usize> = bytes
+        .windows(3)
+        .enumerate()
+        .filter(|(_, w)| *w == [0xff, 0xd8, 0xff])
+        .map(|(i, _)| i)
+        .collect();
+    assert!(starts.len() > 200, "{} JPEG images", starts.len());
+    let at = starts[100];
+    bytes[at] = 0;
+    bytes[at + 1] = 0;
+    let video = dir.path().join("damaged.avi");
+    std::fs::write(&video, &bytes).unwrap();
+    let job = ProcessJob {
+        input: video,
+        calib: root.join("calib/pool_run.calib.toml"),
+        output: dir.path().join("damaged.track.csv"),
+        overlay: None,
+        edges: EdgeParams::default(),
+        track: TrackParams::default(),
+        fps: None,
+        run: None,
+    };
+    let done = process(&job, &|_| {}).unwrap();
+    let rows = &done.track.rows;
+    assert_eq!(rows.len(), 301, "every frame has a row");
+    let bad: Vec<_> = rows
+        .iter()
+        .filter(|r| {
+            r.reason
+                .as_deref()
+                .is_some_and(|w| w.contains("undecodable frame"))
+        })
+        .collect();
+    assert_eq!(bad.len(), 1, "one damaged frame");
+    assert_eq!(bad[0].frame, 100);
+    let ok = rows.iter().filter(|r| r.status == Status::Ok).count();
+    assert!(ok >= 280, "{ok} frames ok of 301");
+}
