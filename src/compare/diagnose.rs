@@ -755,14 +755,18 @@ pub fn diagnose_with(
     // run that was also in the training set. Identical tracks (by content hash) count once.
     let mut notes = Vec::new();
     let mut unique: Vec<Run> = Vec::new();
+    let mut hashes: Vec<u64> = Vec::new();
     for r in runs {
         let h = track_hash(r);
-        match unique.iter().find(|u| track_hash(u) == h) {
-            Some(u) => notes.push(format!(
+        match hashes.iter().position(|&u| u == h) {
+            Some(k) => notes.push(format!(
                 "`{}` has the same track as `{}` (the same measurement twice): counted once",
-                r.name, u.name
+                r.name, unique[k].name
             )),
-            None => unique.push(r.clone()),
+            None => {
+                hashes.push(h);
+                unique.push(r.clone());
+            }
         }
     }
     if unique.len() < 2 {
