@@ -130,7 +130,15 @@ fn interleaved_ratio() {
     let pvideo = job.input.clone();
     let n = FrameSource::open(&pvideo).unwrap().1.frame_count as f64;
     let mut ratios = Vec::new();
-    println!("practice_p1 interleaved (decode-only, then process; frames/s):");
+    let mut posture_cost = Vec::new();
+    let bare = ProcessJob {
+        edges: EdgeParams {
+            posture: false,
+            ..job.edges
+        },
+        ..job.clone()
+    };
+    println!("practice_p1 interleaved (decode-only, process, process without posture; frames/s):");
     for _ in 0..15 {
         let t = std::time::Instant::now();
         let (mut src, _) = FrameSource::open(&pvideo).unwrap();
@@ -139,9 +147,25 @@ fn interleaved_ratio() {
         let t = std::time::Instant::now();
         process(&job, &|_| {}).unwrap();
         let proc = n / t.elapsed().as_secs_f64();
-        println!("  {decode:6.0} {proc:6.0}  ratio {:.3}", proc / decode);
+        let t = std::time::Instant::now();
+        process(&bare, &|_| {}).unwrap();
+        let without = n / t.elapsed().as_secs_f64();
+        println!(
+            "  {decode:6.0} {proc:6.0} {without:6.0}  ratio {:.3}  posture +{:.1} % time/frame",
+            proc / decode,
+            100.0 * (without / proc - 1.0)
+        );
         ratios.push(proc / decode);
+        posture_cost.push(without / proc - 1.0);
     }
+    posture_cost.sort_by(f64::total_cmp);
+    println!(
+        "practice_p1 posture's share of process time per frame, median of {} triples: +{:.1} % (range {:.1}-{:.1} %)",
+        posture_cost.len(),
+        100.0 * posture_cost[posture_cost.len() / 2],
+        100.0 * posture_cost[0],
+        100.0 * posture_cost[posture_cost.len() - 1]
+    );
     ratios.sort_by(f64::total_cmp);
     println!(
         "practice_p1 process / decode-only, median of {} interleaved pairs: {:.3} (range {:.3}-{:.3})",

@@ -20,8 +20,11 @@ pub enum Command {
     /// Track the robot in a video (or a folder of numbered images) and write its world
     /// trajectory: `<stem>.track.csv` with columns frame,t,x,y,theta,u,v,area,status
     /// (t in s; x, y in m in the pool frame; theta in rad, towards the head, unwrapped; u, v in
-    /// px; area in m²; status ok|missing|rejected|interpolated) and a JSON sidecar
-    /// `<stem>.track.json` with provenance. Without VIDEO, runs on the shipped sample.
+    /// px; area in m²; status ok|missing|rejected|interpolated), a JSON sidecar
+    /// `<stem>.track.json` with provenance, and the posture `<stem>.posture.csv` with columns
+    /// frame,t,phi1..phi{N-1},length,area,status,residual (joint angles head to tail in rad;
+    /// silhouette length in m along the fitted chain; area in m²; residual in m, the RMS
+    /// distance of the silhouette to the chain). Without VIDEO, runs on the shipped sample.
     Process(ProcessArgs),
     /// Simulate a gait with the dynamics engine and write
     /// t,x,y,theta,x_mid,y_mid,theta_mid,phi1,... (s; m; rad): x,y,theta are what the camera
@@ -31,7 +34,9 @@ pub enum Command {
     /// Compare a track with the simulation of its run's gait: fits the gait phase and initial
     /// pose, then reports position RMSE (m), final error (m), heading RMSE (rad), speed and
     /// turn-rate ratios (measured/simulated), the noise floor, and writes the residual series
-    /// `<stem>.residuals.csv` (t,along,cross,heading in s, m, m, rad). The run description is
+    /// `<stem>.residuals.csv` (t,along,cross,heading in s, m, m, rad); with a posture CSV
+    /// beside the track, how each joint follows its command (amplitude ratio, lag in ms, peak
+    /// rates in rad/s). The run description is
     /// `--run FILE`, else `<stem>.run.toml`, else `run.toml` beside the track.
     Compare(CompareArgs),
     /// Fit physical parameters (e.g. --param mu_w) by Levenberg–Marquardt over one or more runs

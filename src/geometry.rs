@@ -53,9 +53,10 @@ impl MomentSum {
             s: [0.0; 6],
         }
     }
-    /// Add pixel (u, v) [px] with weight `w`.
+    /// Add pixel (u, v) [px] with weight `w`; returns the pixel's centre in the pool [m] and
+    /// the weighted area it added [m²].
     #[inline]
-    pub fn add(&mut self, u: f64, v: f64, w: f64) {
+    pub fn add(&mut self, u: f64, v: f64, w: f64) -> (Vector2<f64>, f64) {
         let q = self.h * nalgebra::Vector3::new(u, v, 1.0);
         let x = Vector2::new(q.x / q.z, q.y / q.z) - self.origin;
         let da = w * self.det_h / q.z.abs().powi(3);
@@ -65,6 +66,7 @@ impl MomentSum {
         self.s[3] += da * x.x * x.x;
         self.s[4] += da * x.y * x.y;
         self.s[5] += da * x.x * x.y;
+        (x + self.origin, da)
     }
     /// The moments, or `None` when the total weight is not positive.
     pub fn moments(&self) -> Option<Moments> {

@@ -5,11 +5,19 @@
 //! `frame` (number), `t` [s], `x`, `y` [m, pool frame], `theta` [rad, towards the head,
 //! unwrapped], `u`, `v` [px, the centroid in the image], `area` [m²], `status`
 //! (`ok|missing|rejected|interpolated`). Fields without a trustworthy value are empty.
+//!
+//! Posture CSV (`<stem>.posture.csv`, one row per frame, the same frames):
+//! `frame`, `t` [s], `phi1`…`phi{N−1}` [rad, joint angles head to tail, φ_j = θ_{j+1} − θ_j
+//! counter-clockwise seen from above, N the model's links], `length` [m, the silhouette along
+//! the fitted chain], `area` [m²], `status` (`ok|missing|rejected|interpolated`: rejected also
+//! when the chain does not explain the silhouette), `residual` [m, coverage-weighted RMS
+//! distance of the silhouette to the chain].
 
 use crate::calib::Calibration;
 use crate::output::{atomic_write, atomic_write_str, commit, sha256_file, temp_sibling};
 use crate::vision::cv::{Canvas, EdgeParams, FrameSource, VideoOut};
 use crate::vision::pipeline::{detect, BodyPrior, DetectConfig, Detections, VisionError};
+use crate::vision::posture::{posture_rows, PostureRow};
 use crate::vision::track::{track, Status, Track, TrackParams, Travel};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -62,6 +70,19 @@ impl ProcessJob {
     pub fn sidecar(output: &Path) -> PathBuf {
         output.with_extension("json")
     }
+    /// The posture CSV beside a track CSV: `x.track.csv` → `x.posture.csv` (another name
+    /// `y.csv` → `y.posture.csv`).
+    pub fn posture_output(output: &Path) -> PathBuf {
+        let name = output
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let stem = name
+            .strip_suffix(".track.csv")
+            .or_else(|| name.strip_suffix(".csv"))
+            .unwrap_or(&name);
+        output.with_file_name(format!("{stem}.posture.csv"))
+    }
 }
 
 /// Provenance and summary written beside the track.
@@ -78,6 +99,57 @@ pub struct Sidecar {
     pub head_tail: Option<HeadTail>,
     pub issues: Vec<Issue>,
     pub output: PathBuf,
+    /// The posture CSV and how it was made.
+    pub posture: PostureInfo,
+}
+
+/// Provenance of the posture CSV.
+#[derive(Debug, Clone, Serialize)]
+pub struct PostureInfo {
+    pub output: PathBuf,
+    /// `"chain fit to the coverage"` (background detector) or `"none"` (edge detector: no
+    /// coverage, every row `missing`).
+    pub method: &'static str,
+    /// The chain's links' lengths, head to tail [m] (from the run's model).
+    pub link_lengths_m: Vec<f64>,
+    /// Quality gates: largest share of the silhouette farther than a body width from the
+    /// chain, largest RMS distance in body widths.
+    pub max_outside_share: f64,
+    pub max_rms_widths: f64,
+    pub counts: BTreeMap<&'static str, usize>,
+    /// Median RMS distance of the ok rows to their chain [m].
+    pub median_residual_m: Option<f64>,
+}
+
+/// Write the posture CSV.
+pub fn write_posture_csv(
+    path: &Path,
+    rows: &[PostureRow],
+    n_joints: usize,
+) -> Result<(), VisionError> {
+    atomic_write(path, |w| -> Result<(), csv::Error> {
+        let mut wr = csv::Writer::from_writer(w);
+        let mut header = vec!["frame".to_string(), "t".to_string()];
+        header.extend((1..=n_joints).map(|j| format!("phi{j}")));
+        header.extend(["length", "area", "status", "residual"].map(String::from));
+        wr.write_record(&header)?;
+        for r in rows {
+            let f =
+                |v: Option<f64>, prec: usize| v.map(|x| format!("{x:.prec$}")).unwrap_or_default();
+            let mut rec = vec![r.frame.to_string(), format!("{:.6}", r.t)];
+            for j in 0..n_joints {
+                rec.push(f(r.phi.as_ref().and_then(|p| p.get(j).copied()), 6));
+            }
+            rec.push(f(r.length, 5));
+            rec.push(f(r.area, 7));
+            rec.push(r.status.as_str().to_string());
+            rec.push(f(r.residual, 5));
+            wr.write_record(&rec)?;
+        }
+        wr.flush()?;
+        Ok(())
+    })?;
+    Ok(())
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -110,6 +182,7 @@ pub struct Issue {
 #[derive(Debug, Clone)]
 pub struct Processed {
     pub track: Track,
+    pub postures: Vec<PostureRow>,
     pub detections: Detections,
     pub calibration: Calibration,
     pub sidecar: Sidecar,
@@ -201,7 +274,7 @@ pub fn process_with_workers(
         min_area_m2: job.track.min_area_m2,
         max_area_m2: job.track.max_area_m2,
         min_elongation: job.track.min_elongation,
-        body: prior,
+        body: prior.clone(),
     };
     // The input's hash (provenance) is computed while the video is decoded.
     let (detections, sha) = std::thread::scope(|scope| {
@@ -252,6 +325,36 @@ pub fn process_with_workers(
         Ok(Ok(h)) => h,
         _ => "unavailable (a folder, or unreadable)".into(),
     };
+    let postures = posture_rows(&detections.frames, &track, prior.width_m);
+    let n_joints = prior.link_lengths_m.len().saturating_sub(1);
+    let mut posture_counts = BTreeMap::new();
+    for s in ["ok", "missing", "rejected", "interpolated"] {
+        posture_counts.insert(s, 0);
+    }
+    for r in &postures {
+        *posture_counts.entry(r.status.as_str()).or_insert(0) += 1;
+    }
+    let mut residuals: Vec<f64> = postures
+        .iter()
+        .filter(|r| r.status == Status::Ok)
+        .filter_map(|r| r.residual)
+        .collect();
+    residuals.sort_by(f64::total_cmp);
+    let posture_info = PostureInfo {
+        output: ProcessJob::posture_output(&job.output),
+        method: if job.edges.detector == crate::vision::cv::DetectorKind::Edges
+            || !job.edges.posture
+        {
+            "none"
+        } else {
+            "chain fit to the coverage"
+        },
+        link_lengths_m: prior.link_lengths_m.clone(),
+        max_outside_share: crate::vision::posture::MAX_OUTSIDE_SHARE,
+        max_rms_widths: crate::vision::posture::MAX_RMS_WIDTHS,
+        counts: posture_counts,
+        median_residual_m: residuals.get(residuals.len() / 2).copied(),
+    };
     let sidecar = Sidecar {
         tool: BTreeMap::from([
             ("name", "eeltrack".to_string()),
@@ -278,16 +381,19 @@ pub fn process_with_workers(
         head_tail,
         issues,
         output: job.output.clone(),
+        posture: posture_info,
     };
     if let Some(ov) = &job.overlay {
-        write_overlay(&job.input, ov, &detections, &track, &calibration)?;
+        write_overlay(&job.input, ov, &detections, &track, &postures, &calibration)?;
     }
     write_track_csv(&job.output, &track, &calibration)?;
+    write_posture_csv(&sidecar.posture.output, &postures, n_joints)?;
     let json =
         serde_json::to_string_pretty(&sidecar).map_err(|e| VisionError::Other(e.to_string()))?;
     atomic_write_str(&ProcessJob::sidecar(&job.output), &json)?;
     Ok(Processed {
         track,
+        postures,
         detections,
         calibration,
         sidecar,
@@ -301,6 +407,7 @@ pub fn write_overlay(
     path: &Path,
     det: &Detections,
     track: &Track,
+    postures: &[PostureRow],
     calib: &Calibration,
 ) -> Result<(), VisionError> {
     let cv_err = |m: String| VisionError::Other(format!("{}: overlay: {m}", path.display()));
@@ -368,6 +475,18 @@ pub fn write_overlay(
                     canvas
                         .polyline(&o.candidates[ci].contour_px, true, [0.0, 220.0, 0.0], 1)
                         .map_err(cv_err)?;
+                }
+                // The fitted chain: links in orange, the head end marked.
+                if let Some(chain) = postures.get(ri).and_then(|p| p.chain.as_ref()) {
+                    let px: Vec<Vector2<f64>> =
+                        chain.iter().map(|q| calib.pixel_from_pool(*q)).collect();
+                    canvas
+                        .polyline(&px, false, [0.0, 140.0, 255.0], 1)
+                        .map_err(cv_err)?;
+                    for (k, q) in px.iter().enumerate() {
+                        let r = if k == 0 { 3.0 } else { 2.0 };
+                        canvas.disc(*q, r, [0.0, 140.0, 255.0]).map_err(cv_err)?;
+                    }
                 }
                 if let Some(p) = row.pose {
                     let c = Vector2::new(p[0], p[1]);

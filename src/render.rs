@@ -210,6 +210,9 @@ pub struct TruthRow {
     pub glare: u8,
     /// 1 when the camera dropped this frame (the video repeats the previous one).
     pub dropped: u8,
+    /// Joint angles φ₁…φ_{N−1}, head to tail [rad] (columns `phi1`… of the truth CSV).
+    #[serde(skip)]
+    pub phi: Vec<f64>,
 }
 
 /// Small deterministic generator (SplitMix64) for scene randomness.
@@ -424,6 +427,10 @@ pub fn render(
                 area: m.area,
                 glare: glare as u8,
                 dropped: dropped as u8,
+                phi: links
+                    .windows(2)
+                    .map(|w| crate::vision::posture::wrap(w[1].theta - w[0].theta))
+                    .collect(),
             });
             if dropped {
                 if let Some(prev) = &last {
@@ -533,8 +540,40 @@ pub fn render(
     }
     atomic_write(truth_csv, |w| -> Result<(), csv::Error> {
         let mut wr = csv::Writer::from_writer(w);
+        let n_joints = body.n_joints();
+        let mut header: Vec<String> = [
+            "frame",
+            "t",
+            "x",
+            "y",
+            "theta",
+            "x_mid",
+            "y_mid",
+            "theta_mid",
+            "area",
+            "glare",
+            "dropped",
+        ]
+        .map(String::from)
+        .to_vec();
+        header.extend((1..=n_joints).map(|j| format!("phi{j}")));
+        wr.write_record(&header)?;
         for r in &truth {
-            wr.serialize(r)?;
+            let mut rec = vec![
+                r.frame.to_string(),
+                r.t.to_string(),
+                r.x.to_string(),
+                r.y.to_string(),
+                r.theta.to_string(),
+                r.x_mid.to_string(),
+                r.y_mid.to_string(),
+                r.theta_mid.to_string(),
+                r.area.to_string(),
+                r.glare.to_string(),
+                r.dropped.to_string(),
+            ];
+            rec.extend(r.phi.iter().map(|p| p.to_string()));
+            wr.write_record(&rec)?;
         }
         wr.flush()?;
         Ok(())

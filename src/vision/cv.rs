@@ -404,6 +404,9 @@ pub struct EdgeParams {
     pub min_area_px: f64,
     /// Refine each blob's moments from gray levels (see [`refine_moments`]).
     pub subpixel: bool,
+    /// Background detector: fit the model's chain to each blob (joint angles, the posture
+    /// CSV); `false` skips it (every posture row `missing`).
+    pub posture: bool,
 }
 
 impl Default for EdgeParams {
@@ -420,6 +423,7 @@ impl Default for EdgeParams {
             close_px: 5,
             min_area_px: 30.0,
             subpixel: true,
+            posture: true,
         }
     }
 }

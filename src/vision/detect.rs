@@ -27,12 +27,13 @@
 //! Pure Rust on gray bytes; the only OpenCV call (the closing) goes through `cv`.
 
 use super::cv::{self, CoarseBlob, CoarseFrame};
+use super::posture::{self, PoolPixel, PostureSpec};
 use super::track::Candidate;
 use crate::geometry::MomentSum;
 use nalgebra::{Matrix3, Vector2};
 
 /// What the fine stage knows of the robot and the video.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct FineSpec {
     /// The body's width in the image [px] (the widest link, at the pool's centre).
     pub body_width_px: f64,
@@ -42,6 +43,8 @@ pub struct FineSpec {
     pub glare_share: f64,
     /// Keep the outline (for the QA overlay).
     pub keep_contours: bool,
+    /// Fit the posture (the model's chain) to the coverage, when given.
+    pub posture: Option<PostureSpec>,
 }
 
 /// Groups of coarse blobs that belong together (a body split at a thin joint): blobs whose
@@ -100,6 +103,7 @@ pub struct FineScratch {
     darkness: Vec<f32>,
     vicinity: Vec<bool>,
     levels: Vec<f32>,
+    pixels: Vec<PoolPixel>,
 }
 
 /// Measure one cluster of frame `window[center]` against the background of `window`.
@@ -253,6 +257,7 @@ pub fn refine(
         Vector2::new((x0 + w / 2) as f64, (y0 + h / 2) as f64),
     );
     let (mut covered_px, mut glare_px) = (0.0, 0usize);
+    s.pixels.clear();
     let mut binary = if spec.keep_contours {
         vec![0u8; n]
     } else {
@@ -285,7 +290,10 @@ pub fn refine(
                 binary[i] = 255;
             }
             covered_px += cover;
-            sum.add((x0 + col) as f64, (y0 + row) as f64, cover);
+            let (p, da) = sum.add((x0 + col) as f64, (y0 + row) as f64, cover);
+            if spec.posture.is_some() {
+                s.pixels.push(PoolPixel { p, cover, w: da });
+            }
         }
     }
     let Some(moments) = sum.moments() else {
@@ -299,10 +307,15 @@ pub fn refine(
     } else {
         Vec::new()
     };
+    let posture = spec
+        .posture
+        .as_ref()
+        .and_then(|ps| posture::fit(&s.pixels, moments.centroid, moments.axis_angle(), ps));
     Ok(Some(Candidate {
         moments,
         contour_px,
         glare: glare_px as f64 >= (spec.glare_share * covered_px).max(6.0),
+        posture,
     }))
 }
 
@@ -399,6 +412,7 @@ mod tests {
             min_contrast: 10.0,
             glare_share: 0.05,
             keep_contours: true,
+            posture: None,
         };
         let c = refine(
             &window,

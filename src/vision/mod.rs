@@ -3,4 +3,5 @@
 pub mod cv;
 pub mod detect;
 pub mod pipeline;
+pub mod posture;
 pub mod track;

@@ -67,7 +67,7 @@ pub struct DetectConfig {
 }
 
 /// The robot's size as the camera sees it from above, from the model's links.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct BodyPrior {
     /// Widest link [m].
     pub width_m: f64,
@@ -75,6 +75,8 @@ pub struct BodyPrior {
     pub length_m: f64,
     /// Σ length × width of the links [m²]: the straight body's silhouette.
     pub area_m2: f64,
+    /// Each link's length, head to tail [m]: the chain the posture stage fits.
+    pub link_lengths_m: Vec<f64>,
 }
 
 impl BodyPrior {
@@ -87,6 +89,7 @@ impl BodyPrior {
                 .iter()
                 .map(|l| 2.0 * l.half_length * l.width)
                 .sum(),
+            link_lengths_m: body.links.iter().map(|l| 2.0 * l.half_length).collect(),
         }
     }
 }
@@ -655,6 +658,10 @@ impl BackgroundSetup {
                 min_contrast: cfg.edges.min_contrast,
                 glare_share: 0.01,
                 keep_contours: cfg.keep_contours,
+                posture: cfg.edges.posture.then(|| super::posture::PostureSpec {
+                    lengths_m: cfg.body.link_lengths_m.clone(),
+                    width_m: cfg.body.width_m,
+                }),
             },
             cluster_gap_px: (1.5 * width_px).ceil() as i32 + 2,
         })
@@ -702,6 +709,7 @@ pub fn detect_frame(
             moments: refined.unwrap_or(outline),
             contour_px: if cfg.keep_contours { c } else { Vec::new() },
             glare: false,
+            posture: None,
         });
     }
     Ok(out)

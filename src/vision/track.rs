@@ -29,6 +29,8 @@ pub struct Candidate {
     /// Glare (pixels much brighter than the floor) lies over the blob: its moments are not
     /// trustworthy.
     pub glare: bool,
+    /// The model's chain fitted to the blob's coverage (background detector only).
+    pub posture: Option<super::posture::BlobPosture>,
 }
 
 impl Candidate {
@@ -447,6 +449,7 @@ mod tests {
             moments: polygon_moments(&poly).unwrap(),
             contour_px: vec![],
             glare: false,
+            posture: None,
         }
     }
 

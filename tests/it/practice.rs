@@ -21,6 +21,10 @@ struct Figures {
     position_rmse_m: f64,
     heading_rmse_rad: f64,
     flips: usize,
+    /// Share of frames with joint angles (posture ok or interpolated).
+    posture_coverage: f64,
+    /// Joint-angle RMSE per joint, head to tail [rad].
+    joint_rmse_rad: Vec<f64>,
 }
 
 /// The job `eeltrack process pN.avi -o OUT/pN.track.csv` runs: every threshold the default,
@@ -84,21 +88,69 @@ fn track_practice(name: &str) -> Figures {
         }
         n += 1;
     }
+    // Joint angles against the actual ones of the 100 Hz truth, at each frame's capture time;
+    // its joints are numbered from the tail: φ_j = −q_{5−j}.
+    let times: std::collections::HashMap<usize, f64> = {
+        let mut rdr = csv::Reader::from_reader(truth.as_bytes());
+        rdr.records()
+            .map(|r| {
+                let r = r.unwrap();
+                (r[0].parse().unwrap(), r[2].parse().unwrap())
+            })
+            .collect()
+    };
+    let hz = std::fs::read_to_string(dir.join(format!("{name}.truth_100hz.csv"))).unwrap();
+    let mut rdr = csv::Reader::from_reader(hz.as_bytes());
+    let q: Vec<[f64; 5]> = rdr
+        .records()
+        .map(|r| {
+            let r = r.unwrap();
+            let f = |i: usize| r[i].parse::<f64>().unwrap();
+            [f(0), f(4), f(5), f(6), f(7)]
+        })
+        .collect();
+    let actual = |t: f64, j: usize| {
+        let k = q.partition_point(|r| r[0] <= t).clamp(1, q.len() - 1);
+        let (a, b) = (&q[k - 1], &q[k]);
+        let s = (t - a[0]) / (b[0] - a[0]);
+        let tail = 4 - j; // q index 1..4 of φ_{j+1}: −q_{4−j}
+        -(a[tail] + s * (b[tail] - a[tail]))
+    };
+    let mut sq = [0.0; 4];
+    let mut with_angles = 0;
+    for r in &done.postures {
+        let Some(phi) = &r.phi else { continue };
+        with_angles += 1;
+        let t = times[&r.frame];
+        for j in 0..4 {
+            sq[j] += (phi[j] - actual(t, j)).powi(2);
+        }
+    }
     let fig = Figures {
         coverage: good as f64 / rows as f64,
         position_rmse_m: (se / n as f64).sqrt(),
         heading_rmse_rad: (sh / (n - flips).max(1) as f64).sqrt(),
         flips,
+        posture_coverage: with_angles as f64 / rows as f64,
+        joint_rmse_rad: sq
+            .iter()
+            .map(|s| (s / with_angles.max(1) as f64).sqrt())
+            .collect(),
     };
     eprintln!("{name}: {fig:?}");
     fig
 }
 
-/// The issue's figures: ≥ 98 % of frames ok or interpolated, position RMSE ≤ 2 mm, heading
-/// RMSE ≤ 0.5°, no head–tail flip, over all tracked frames (glare frames included).
+/// The issues' figures: ≥ 98 % of frames ok or interpolated, position RMSE ≤ 2 mm, heading
+/// RMSE ≤ 0.5°, no head–tail flip, over all tracked frames (glare frames included) (issue
+/// 10); joint angles on ≥ 95 % of frames with an RMSE ≤ 3° per joint (issue 15).
 fn assert_issue_figures(name: &str) {
     let f = track_practice(name);
     assert!(f.coverage >= 0.98, "{name}: {f:?}");
+    assert!(f.posture_coverage >= 0.95, "{name}: {f:?}");
+    for (j, e) in f.joint_rmse_rad.iter().enumerate() {
+        assert!(*e <= 3f64.to_radians(), "{name}: joint {}: {f:?}", j + 1);
+    }
     assert_eq!(f.flips, 0, "{name}: {f:?}");
     assert!(f.heading_rmse_rad <= 0.5f64.to_radians(), "{name}: {f:?}");
     assert!(f.position_rmse_m <= 0.002, "{name}: {f:?}");
@@ -263,13 +315,12 @@ fn practice_current_runs_find_the_current() {
     assert!(err <= 0.25 * 0.01000, "V = ({vx}, {vy}) m/s");
 }
 
-/// Issue 11's acceptance test for the slew limit: `servo_limit` selected with its rate within
-/// 25 % of 60 °/s = 1.047 rad/s, and neither a current nor an asymmetric body. Not met yet:
-/// from the path alone a tangential drag explains the slower swimming (98 % of the residual,
-/// c_t ≈ 0.97 kg/m) and an asymmetric body absorbs the rest; the joint angles (issue 15) are
-/// the observable that tells them apart. Run with `--ignored`.
+/// Issues 11 and 15's acceptance test for the slew limit: `servo_limit` selected with its rate
+/// within 25 % of 60 °/s = 1.047 rad/s, and neither a current nor an asymmetric body. From the
+/// path alone a tangential drag explained the slower swimming (98 % of the residual) and the
+/// slew limit was never named; the measured joint angles (`<stem>.posture.csv`, read by
+/// `Run::load`) show the clipped commands.
 #[test]
-#[ignore = "needs the joint angles of issue 15: from the path alone drag absorbs the slew limit"]
 fn practice_slew_limited_runs_find_the_servo_limit() {
     let d = practice_diagnosis(&["p5", "p6"]);
     for wrong in ["current", "asymmetric"] {

@@ -21,6 +21,9 @@ struct Figures {
     heading_rmse_rad: f64,
     flips: usize,
     dropped_found: usize,
+    /// Worst joint's angle RMSE [rad] and the share of frames with a posture.
+    joint_rmse_rad: f64,
+    posture_coverage: f64,
 }
 
 fn render_and_track(realism: Realism, seed: u64) -> Figures {
@@ -87,6 +90,14 @@ fn render_and_track(realism: Realism, seed: u64) -> Figures {
         }
         k += 1;
     }
+    let (mut sq, mut with) = (vec![0.0; body.n_joints()], 0);
+    for (p, t) in done.postures.iter().zip(&truth) {
+        let Some(phi) = &p.phi else { continue };
+        with += 1;
+        for j in 0..sq.len() {
+            sq[j] += eeltrack::vision::posture::wrap(phi[j] - t.phi[j]).powi(2);
+        }
+    }
     let dropped_truth: Vec<usize> = truth
         .iter()
         .filter(|t| t.dropped == 1)
@@ -103,15 +114,22 @@ fn render_and_track(realism: Realism, seed: u64) -> Figures {
             .iter()
             .filter(|d| dropped_truth.contains(&d.0))
             .count(),
+        joint_rmse_rad: sq
+            .iter()
+            .map(|s| (s / with.max(1) as f64).sqrt())
+            .fold(0.0, f64::max),
+        posture_coverage: with as f64 / truth.len() as f64,
     };
     eprintln!("{realism:?}: {f:?}");
     f
 }
 
 /// The issue's figures (≥ 98 % ok or interpolated, ≤ 2 mm, ≤ 0.5°, no flip) and every
-/// dropped frame found.
+/// dropped frame found; joint angles on ≥ 95 % of frames within 3° RMSE per joint (issue 15).
 fn assert_holds(realism: Realism, seed: u64) {
     let f = render_and_track(realism, seed);
+    assert!(f.posture_coverage >= 0.95, "{f:?}");
+    assert!(f.joint_rmse_rad <= 3f64.to_radians(), "{f:?}");
     assert!(f.coverage >= 0.98, "{f:?}");
     assert_eq!(f.flips, 0, "{f:?}");
     assert!(f.heading_rmse_rad <= 0.5f64.to_radians(), "{f:?}");

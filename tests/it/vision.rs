@@ -13,6 +13,7 @@ use std::path::Path;
 pub struct Outcome {
     pub truth: Vec<TruthRow>,
     pub rows: Vec<eeltrack::vision::track::TrackRow>,
+    pub postures: Vec<eeltrack::vision::posture::PostureRow>,
 }
 
 /// Render `kind` for `duration` s in the default scene (3.0 × 2.0 m pool, 640×480, 15 fps,
@@ -65,6 +66,7 @@ pub fn scenario(
     Outcome {
         truth,
         rows: done.track.rows,
+        postures: done.postures,
     }
 }
 
@@ -103,7 +105,44 @@ pub fn score(o: &Outcome) -> (f64, f64, f64, usize, f64) {
     )
 }
 
+/// Joint-angle RMSE per joint [rad] over the frames with a posture, and their share.
+pub fn posture_score(o: &Outcome) -> (Vec<f64>, f64) {
+    let n_joints = o.truth[0].phi.len();
+    let mut sq = vec![0.0; n_joints];
+    let mut n = 0;
+    for (p, t) in o.postures.iter().zip(&o.truth) {
+        assert_eq!(p.frame, t.frame);
+        let Some(phi) = &p.phi else { continue };
+        n += 1;
+        for j in 0..n_joints {
+            sq[j] += wrap(phi[j] - t.phi[j]).powi(2);
+        }
+    }
+    (
+        sq.iter().map(|s| (s / n.max(1) as f64).sqrt()).collect(),
+        n as f64 / o.truth.len() as f64,
+    )
+}
+
 fn check(o: &Outcome, what: &str) {
+    let (joints, with_posture) = posture_score(o);
+    eprintln!(
+        "{what}: joint-angle RMSE {:?}°, posture on {:.1} % of frames",
+        joints
+            .iter()
+            .map(|e| (e.to_degrees() * 100.0).round() / 100.0)
+            .collect::<Vec<_>>(),
+        with_posture * 100.0
+    );
+    assert!(with_posture >= 0.95, "{what}: posture on {with_posture}");
+    for (j, e) in joints.iter().enumerate() {
+        assert!(
+            e.to_degrees() <= 3.0,
+            "{what}: joint {} RMSE {}°",
+            j + 1,
+            e.to_degrees()
+        );
+    }
     let (pos, head, good, flips, glare) = score(o);
     eprintln!("{what}: position RMSE {:.3} mm, heading RMSE {:.3}°, {:.1} % good, {flips} flips, glare worst {:.2} mm", pos * 1e3, head.to_degrees(), good * 100.0, glare * 1e3);
     assert!(pos <= 2e-3, "{what}: position RMSE {pos} m");
@@ -205,6 +244,7 @@ fn shipped_sample_tracks_to_its_ground_truth() {
         &Outcome {
             truth,
             rows: done.track.rows,
+            postures: done.postures,
         },
         "shipped sample",
     );

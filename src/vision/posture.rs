@@ -1,0 +1,687 @@
+//! Posture: the robot's midline as a chain of the model's links, fitted to the silhouette's
+//! coverage in the pool, and its joint angles. Pure Rust on pool coordinates; no OpenCV.
+//!
+//! The fine stage gives every pixel of a blob its coverage w (0–1) and its area in the pool.
+//! The chain — a start point P₀ and the links' directions β₁…β_N, link k running from P_{k−1}
+//! to P_k = P_{k−1} + L_k (cos β_k, sin β_k) with the model's lengths L_k — minimises
+//! Σ w·d², d the distance of a pixel's centre to the chain (to the nearest segment, or to a
+//! vertex when the pixel lies beyond a segment's ends). For any link shape symmetric about its
+//! axis (rectangles, ellipses, joint housings centred on the joints) that minimum lies on the
+//! links' axes, so the fit does not need to know the links' outline. It starts from the
+//! midline of slices across the principal axis (the weighted mean lateral position of each
+//! slice), walked along with the links' lengths, and is refined by Gauss–Newton with a
+//! Levenberg damping (the analytic Jacobian of the distances; the pixel-to-segment assignment
+//! redone every iteration, as in ICP). A chain longer than the silhouette could slide along
+//! it; the damping and the start keep it centred.
+//!
+//! The chain is fitted from the principal axis' + end; which end is the head is the tracker's
+//! decision ([`ChainFit::oriented`]). Joint angles are then φ_j = θ_{j+1} − θ_j with θ_k the
+//! direction of link k from its tail end to its head end (`../shared/PHYSICS.md` §1).
+
+use nalgebra::{DMatrix, DVector, Vector2};
+
+/// One blob pixel in the pool: its centre [m], its coverage [0–1] and its covered area
+/// coverage·|det J| [m²].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoolPixel {
+    pub p: Vector2<f64>,
+    pub cover: f64,
+    pub w: f64,
+}
+
+/// A fitted chain, from one end of the silhouette to the other.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChainFit {
+    /// The N + 1 end and joint points [m], from the start end.
+    pub points: Vec<Vector2<f64>>,
+    /// Coverage-weighted RMS distance of the pixels to the chain [m] (a body of width b,
+    /// evenly covered, gives about b/√12).
+    pub rms_m: f64,
+    /// Share of the covered area farther than one body width from the chain [-]: what the
+    /// chain does not explain (a fold the fit missed, a shadow or a second object merged).
+    pub outside_share: f64,
+    /// The silhouette's length along the chain [m]: the chain's length plus how far the
+    /// half-covered pixels reach beyond its two ends.
+    pub length_m: f64,
+    /// Gauss–Newton iterations used.
+    pub iterations: usize,
+}
+
+/// The posture of one blob: the chain fitted with the links' lengths in model order from the
+/// principal axis' + end, and — when the lengths read differently from the other end — also
+/// from the − end.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlobPosture {
+    /// The principal axis angle the + end refers to [rad].
+    pub axis: f64,
+    pub plus: ChainFit,
+    pub minus: Option<ChainFit>,
+}
+
+impl BlobPosture {
+    /// The chain from the head, given the tracker's heading θ (towards the head) [rad].
+    pub fn head_first(&self, heading: f64) -> ChainFit {
+        let head_at_plus = (heading - self.axis).cos() >= 0.0;
+        match (&self.minus, head_at_plus) {
+            (_, true) => self.plus.clone(),
+            (Some(m), false) => m.clone(),
+            (None, false) => {
+                let mut c = self.plus.clone();
+                c.points.reverse();
+                c
+            }
+        }
+    }
+}
+
+impl ChainFit {
+    /// Link directions θ_k [rad], each from the link's tail end towards its head end, for a
+    /// chain whose points run from the head.
+    pub fn link_angles(&self) -> Vec<f64> {
+        self.points
+            .windows(2)
+            .map(|w| {
+                let d = w[0] - w[1];
+                d.y.atan2(d.x)
+            })
+            .collect()
+    }
+    /// Joint angles φ_j = θ_{j+1} − θ_j in (−π, π] [rad], for a chain from the head.
+    pub fn joint_angles(&self) -> Vec<f64> {
+        let th = self.link_angles();
+        th.windows(2).map(|w| wrap(w[1] - w[0])).collect()
+    }
+}
+
+/// Angle wrapped to (−π, π].
+pub fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let r = a - t * (a / t).round();
+    if r <= -std::f64::consts::PI {
+        r + t
+    } else {
+        r
+    }
+}
+
+/// Settings of the fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PostureSpec {
+    /// The links' lengths, head to tail [m].
+    pub lengths_m: Vec<f64>,
+    /// The widest link [m] (what "far from the chain" means).
+    pub width_m: f64,
+}
+
+impl PostureSpec {
+    fn palindromic(&self) -> bool {
+        let l = &self.lengths_m;
+        (0..l.len()).all(|i| (l[i] - l[l.len() - 1 - i]).abs() <= 1e-9 * l[i].abs().max(1e-9))
+    }
+}
+
+/// Fit the posture of a blob with centroid `c` and principal axis `axis` [rad].
+/// `None` when there are too few pixels or the fit does not converge to finite values.
+pub fn fit(
+    pixels: &[PoolPixel],
+    c: Vector2<f64>,
+    axis: f64,
+    spec: &PostureSpec,
+) -> Option<BlobPosture> {
+    if spec.lengths_m.len() < 2 || pixels.len() < 4 * spec.lengths_m.len() {
+        return None;
+    }
+    let u = Vector2::new(axis.cos(), axis.sin());
+    let plus = fit_from(pixels, c, u, &spec.lengths_m, spec.width_m)?;
+    let minus = if spec.palindromic() {
+        None
+    } else {
+        Some(fit_from(pixels, c, -u, &spec.lengths_m, spec.width_m)?)
+    };
+    Some(BlobPosture { axis, plus, minus })
+}
+
+/// The midline of slices across the axis `u` through `c`, from the + end: one point per
+/// slice that holds covered area (its weighted mean position).
+fn slice_midline(
+    pixels: &[PoolPixel],
+    c: Vector2<f64>,
+    u: Vector2<f64>,
+    n_slices: usize,
+) -> Vec<Vector2<f64>> {
+    let n = Vector2::new(-u.y, u.x);
+    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+    for px in pixels {
+        let s = (px.p - c).dot(&u);
+        lo = lo.min(s);
+        hi = hi.max(s);
+    }
+    if hi <= lo {
+        return Vec::new();
+    }
+    let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); n_slices];
+    for px in pixels {
+        let d = px.p - c;
+        let s = d.dot(&u);
+        let k = (((hi - s) / (hi - lo)) * n_slices as f64).floor() as usize;
+        let a = &mut acc[k.min(n_slices - 1)];
+        a.0 += px.w;
+        a.1 += px.w * s;
+        a.2 += px.w * d.dot(&n);
+    }
+    let total: f64 = acc.iter().map(|a| a.0).sum();
+    acc.iter()
+        .filter(|a| a.0 > 0.02 * total / n_slices as f64)
+        .map(|a| c + u * (a.1 / a.0) + n * (a.2 / a.0))
+        .collect()
+}
+
+/// A point at arc length `a` along a polyline, extrapolated beyond its ends.
+fn along(poly: &[Vector2<f64>], cum: &[f64], a: f64) -> Vector2<f64> {
+    let last = poly.len() - 1;
+    let seg = cum.partition_point(|&x| x <= a).clamp(1, last);
+    let (p0, p1) = (poly[seg - 1], poly[seg]);
+    let len = cum[seg] - cum[seg - 1];
+    if len <= 0.0 {
+        return p0;
+    }
+    p0 + (p1 - p0) * ((a - cum[seg - 1]) / len)
+}
+
+/// The chain's points from its start and its links' directions.
+fn chain_points(p0: Vector2<f64>, beta: &[f64], lengths: &[f64]) -> Vec<Vector2<f64>> {
+    let mut pts = Vec::with_capacity(beta.len() + 1);
+    pts.push(p0);
+    for (b, l) in beta.iter().zip(lengths) {
+        let last = *pts.last().unwrap_or(&p0);
+        pts.push(last + Vector2::new(b.cos(), b.sin()) * *l);
+    }
+    pts
+}
+
+/// Where a pixel is nearest the chain: segment k (0-based) and the clamped position along it.
+#[derive(Clone, Copy)]
+enum Nearest {
+    /// Perpendicular foot inside segment k.
+    Segment(usize),
+    /// Vertex m (0..=N) of the chain.
+    Vertex(usize),
+}
+
+fn nearest(
+    p: Vector2<f64>,
+    pts: &[Vector2<f64>],
+    dirs: &[Vector2<f64>],
+    lengths: &[f64],
+) -> (Nearest, f64) {
+    let mut best = (Nearest::Vertex(0), f64::MAX);
+    for k in 0..dirs.len() {
+        let r = p - pts[k];
+        let t = r.dot(&dirs[k]);
+        let (which, d2) = if t <= 0.0 {
+            (Nearest::Vertex(k), r.norm_squared())
+        } else if t >= lengths[k] {
+            (Nearest::Vertex(k + 1), (p - pts[k + 1]).norm_squared())
+        } else {
+            let perp = r.x * dirs[k].y - r.y * dirs[k].x;
+            (Nearest::Segment(k), perp * perp)
+        };
+        if d2 < best.1 {
+            best = (which, d2);
+        }
+    }
+    best
+}
+
+/// Weighted cost Σ w d² of a chain.
+fn cost(pixels: &[PoolPixel], pts: &[Vector2<f64>], beta: &[f64], lengths: &[f64]) -> f64 {
+    let dirs: Vec<Vector2<f64>> = beta
+        .iter()
+        .map(|b| Vector2::new(b.cos(), b.sin()))
+        .collect();
+    pixels
+        .iter()
+        .map(|px| px.w * nearest(px.p, pts, &dirs, lengths).1)
+        .sum()
+}
+
+fn fit_from(
+    pixels: &[PoolPixel],
+    c: Vector2<f64>,
+    u: Vector2<f64>,
+    lengths: &[f64],
+    width: f64,
+) -> Option<ChainFit> {
+    let n = lengths.len();
+    let total_len: f64 = lengths.iter().sum();
+    // Start: the slices' midline (four slices per link), the chain centred on it.
+    let mid = slice_midline(pixels, c, u, 4 * n);
+    let (mut p0, mut beta) = if mid.len() >= 3 {
+        let mut cum = vec![0.0];
+        for w in mid.windows(2) {
+            cum.push(cum[cum.len() - 1] + (w[1] - w[0]).norm());
+        }
+        // The slices' centres stop half a slice short of the ends.
+        let span = cum[cum.len() - 1];
+        let a0 = 0.5 * (span - total_len);
+        let mut a = a0;
+        let mut pts = vec![along(&mid, &cum, a)];
+        for l in lengths {
+            a += l;
+            pts.push(along(&mid, &cum, a));
+        }
+        let beta: Vec<f64> = pts
+            .windows(2)
+            .map(|w| {
+                let d = w[1] - w[0];
+                d.y.atan2(d.x)
+            })
+            .collect();
+        (pts[0], beta)
+    } else {
+        let b = (-u.y).atan2(-u.x);
+        (c + u * (0.5 * total_len), vec![b; n])
+    };
+    // Re-centre the exact-length chain on the start's centre.
+    {
+        let pts = chain_points(p0, &beta, lengths);
+        let centre_start = (pts[0] + pts[n]) * 0.5;
+        let mid_ends = if mid.len() >= 3 {
+            (mid[0] + mid[mid.len() - 1]) * 0.5
+        } else {
+            c
+        };
+        p0 += mid_ends - centre_start;
+    }
+    let m = n + 2;
+    let mut lambda = 1e-3;
+    let mut pts = chain_points(p0, &beta, lengths);
+    let mut current = cost(pixels, &pts, &beta, lengths);
+    let mut iterations = 0;
+    for _ in 0..30 {
+        iterations += 1;
+        let dirs: Vec<Vector2<f64>> = beta
+            .iter()
+            .map(|b| Vector2::new(b.cos(), b.sin()))
+            .collect();
+        let normals: Vec<Vector2<f64>> = dirs.iter().map(|d| Vector2::new(-d.y, d.x)).collect();
+        let mut jtj = DMatrix::<f64>::zeros(m, m);
+        let mut jtr = DVector::<f64>::zeros(m);
+        let mut row = vec![0.0; m];
+        for px in pixels {
+            let (which, _) = nearest(px.p, &pts, &dirs, lengths);
+            row.iter_mut().for_each(|x| *x = 0.0);
+            let r = match which {
+                Nearest::Segment(k) => {
+                    let rel = px.p - pts[k];
+                    let d = normals[k].dot(&rel);
+                    row[0] = -normals[k].x;
+                    row[1] = -normals[k].y;
+                    row[2 + k] = -dirs[k].dot(&rel);
+                    for j in 0..k {
+                        row[2 + j] = -lengths[j] * normals[k].dot(&normals[j]);
+                    }
+                    d
+                }
+                Nearest::Vertex(v) => {
+                    let rel = px.p - pts[v];
+                    let d = rel.norm();
+                    if d < 1e-12 {
+                        continue;
+                    }
+                    let e = rel / d;
+                    row[0] = -e.x;
+                    row[1] = -e.y;
+                    for j in 0..v {
+                        row[2 + j] = -lengths[j] * e.dot(&normals[j]);
+                    }
+                    d
+                }
+            };
+            for a in 0..m {
+                if row[a] == 0.0 {
+                    continue;
+                }
+                let wa = px.w * row[a];
+                jtr[a] += wa * r;
+                for b in a..m {
+                    jtj[(a, b)] += wa * row[b];
+                }
+            }
+        }
+        for a in 0..m {
+            for b in 0..a {
+                jtj[(a, b)] = jtj[(b, a)];
+            }
+        }
+        // Levenberg–Marquardt: damp until the cost falls.
+        let mut accepted = false;
+        let mut step_norm = 0.0;
+        let mut gain = 0.0;
+        for _ in 0..8 {
+            let mut a = jtj.clone();
+            for i in 0..m {
+                a[(i, i)] += lambda * jtj[(i, i)].max(1e-18);
+            }
+            let Some(chol) = a.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let delta = chol.solve(&(-&jtr));
+            let np0 = p0 + Vector2::new(delta[0], delta[1]);
+            let nbeta: Vec<f64> = beta
+                .iter()
+                .enumerate()
+                .map(|(i, b)| b + delta[2 + i])
+                .collect();
+            let npts = chain_points(np0, &nbeta, lengths);
+            let ncost = cost(pixels, &npts, &nbeta, lengths);
+            if ncost.is_finite() && ncost <= current {
+                gain = (current - ncost) / current.max(1e-300);
+                step_norm = delta[0].abs().max(delta[1].abs())
+                    + (2..m).map(|i| delta[i].abs()).fold(0.0, f64::max) * total_len;
+                p0 = np0;
+                beta = nbeta;
+                pts = npts;
+                current = ncost;
+                lambda = (lambda * 0.3).max(1e-7);
+                accepted = true;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        // Converged: no improving step, steps below 20 µm (0.01° on a 10 cm link), or a
+        // cost that no longer falls by 1e-5.
+        if !accepted || step_norm < 2e-5 || gain < 1e-5 {
+            break;
+        }
+    }
+    if !pts.iter().all(|p| p.x.is_finite() && p.y.is_finite()) {
+        return None;
+    }
+    // Quality: RMS distance, the share far from the chain, the silhouette's length.
+    let dirs: Vec<Vector2<f64>> = beta
+        .iter()
+        .map(|b| Vector2::new(b.cos(), b.sin()))
+        .collect();
+    let (mut wsum, mut far) = (0.0, 0.0);
+    let (mut before, mut beyond) = (0.0f64, 0.0f64);
+    for px in pixels {
+        let (which, d2) = nearest(px.p, &pts, &dirs, lengths);
+        wsum += px.w;
+        if d2 > width * width {
+            far += px.w;
+        }
+        // How far the half-covered pixels reach past the chain's two ends, along the end links.
+        if px.cover < 0.5 {
+            continue;
+        }
+        match which {
+            Nearest::Vertex(0) => before = before.max(-(px.p - pts[0]).dot(&dirs[0])),
+            Nearest::Vertex(v) if v == n => beyond = beyond.max((px.p - pts[n]).dot(&dirs[n - 1])),
+            _ => {}
+        }
+    }
+    if wsum <= 0.0 {
+        return None;
+    }
+    Some(ChainFit {
+        points: pts,
+        rms_m: (current / wsum).sqrt(),
+        outside_share: far / wsum,
+        length_m: total_len + before.max(0.0) + beyond.max(0.0),
+        iterations,
+    })
+}
+
+/// Status of a posture row: as the track's, and `rejected` also when the chain does not
+/// explain the silhouette.
+pub use super::track::Status;
+
+/// The posture of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PostureRow {
+    pub frame: usize,
+    /// [s]
+    pub t: f64,
+    /// Joint angles φ₁…φ_{N−1}, head to tail [rad].
+    pub phi: Option<Vec<f64>>,
+    /// Silhouette length along the chain [m].
+    pub length: Option<f64>,
+    /// Silhouette area [m²].
+    pub area: Option<f64>,
+    /// RMS distance of the silhouette to the chain [m].
+    pub residual: Option<f64>,
+    pub status: Status,
+    /// The chain from the head, in the pool [m] (for the overlay).
+    pub chain: Option<Vec<Vector2<f64>>>,
+}
+
+/// Share of the silhouette's area farther than a body width from the chain above which the
+/// chain is not the body's posture (a fold the fit missed, something merged with the robot).
+pub const MAX_OUTSIDE_SHARE: f64 = 0.05;
+/// Largest RMS distance to the chain, in body widths: an evenly covered link gives 1/√12 ≈
+/// 0.29 of its width, blur a little more; half a width means pixels the chain does not pass
+/// through.
+pub const MAX_RMS_WIDTHS: f64 = 0.5;
+
+/// Per-frame postures along a track: the chosen blob's chain turned head first with the
+/// track's heading; interpolated track rows get joint angles interpolated between the `ok`
+/// postures around them (none when either side is not `ok`).
+pub fn posture_rows(
+    frames: &[super::track::FrameObs],
+    track: &super::track::Track,
+    width_m: f64,
+) -> Vec<PostureRow> {
+    let by_frame: std::collections::HashMap<usize, &super::track::FrameObs> =
+        frames.iter().map(|f| (f.frame, f)).collect();
+    let mut rows: Vec<PostureRow> = track
+        .rows
+        .iter()
+        .map(|r| {
+            let mut row = PostureRow {
+                frame: r.frame,
+                t: r.t,
+                phi: None,
+                length: None,
+                area: None,
+                residual: None,
+                status: r.status,
+                chain: None,
+            };
+            if r.status != Status::Ok {
+                return row;
+            }
+            let cand = r
+                .chosen
+                .and_then(|i| by_frame.get(&r.frame).and_then(|f| f.candidates.get(i)));
+            let (Some(c), Some(pose)) = (cand, r.pose) else {
+                row.status = Status::Missing;
+                return row;
+            };
+            row.area = Some(c.moments.area);
+            let Some(bp) = &c.posture else {
+                row.status = Status::Missing;
+                return row;
+            };
+            let chain = bp.head_first(pose[2]);
+            row.residual = Some(chain.rms_m);
+            row.length = Some(chain.length_m);
+            if chain.outside_share > MAX_OUTSIDE_SHARE || chain.rms_m > MAX_RMS_WIDTHS * width_m {
+                row.status = Status::Rejected;
+                return row;
+            }
+            row.phi = Some(chain.joint_angles());
+            row.chain = Some(chain.points);
+            row
+        })
+        .collect();
+    // Interpolated track rows between two ok postures.
+    let ok: Vec<usize> = (0..rows.len())
+        .filter(|&i| rows[i].status == Status::Ok)
+        .collect();
+    for w in ok.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        for i in a + 1..b {
+            if rows[i].status != Status::Interpolated {
+                continue;
+            }
+            let (pa, pb) = (rows[a].phi.clone(), rows[b].phi.clone());
+            if let (Some(pa), Some(pb)) = (pa, pb) {
+                let s = (rows[i].t - rows[a].t) / (rows[b].t - rows[a].t);
+                rows[i].phi = Some(
+                    pa.iter()
+                        .zip(&pb)
+                        .map(|(x, y)| x + s * wrap(y - x))
+                        .collect(),
+                );
+            }
+        }
+    }
+    for r in &mut rows {
+        if r.status == Status::Interpolated && r.phi.is_none() {
+            r.status = Status::Missing;
+        }
+    }
+    rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Pixels of a chain of rectangles (half-covered edge pixels included) on a fine grid.
+    fn raster(pts: &[Vector2<f64>], width: f64, h: f64) -> Vec<PoolPixel> {
+        let (mut lo, mut hi) = (
+            Vector2::new(f64::MAX, f64::MAX),
+            Vector2::new(f64::MIN, f64::MIN),
+        );
+        for p in pts {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        lo -= Vector2::new(width, width);
+        hi += Vector2::new(width, width);
+        let mut out = Vec::new();
+        let sub = 4;
+        let mut y = lo.y;
+        while y < hi.y {
+            let mut x = lo.x;
+            while x < hi.x {
+                let mut cov = 0.0;
+                for i in 0..sub {
+                    for j in 0..sub {
+                        let q = Vector2::new(
+                            x + (i as f64 + 0.5 - sub as f64 / 2.0) * h / sub as f64,
+                            y + (j as f64 + 0.5 - sub as f64 / 2.0) * h / sub as f64,
+                        );
+                        let inside = pts.windows(2).any(|w| {
+                            let d = w[1] - w[0];
+                            let l = d.norm();
+                            let u = d / l;
+                            let r = q - w[0];
+                            let t = r.dot(&u);
+                            let s = r.x * u.y - r.y * u.x;
+                            (0.0..l).contains(&t) && s.abs() < width / 2.0
+                        });
+                        if inside {
+                            cov += 1.0;
+                        }
+                    }
+                }
+                if cov > 0.0 {
+                    out.push(PoolPixel {
+                        p: Vector2::new(x, y),
+                        cover: cov / (sub * sub) as f64,
+                        w: cov / (sub * sub) as f64 * h * h,
+                    });
+                }
+                x += h;
+            }
+            y += h;
+        }
+        out
+    }
+
+    fn chain(head: Vector2<f64>, theta_head: f64, phi: &[f64], l: f64) -> Vec<Vector2<f64>> {
+        // Links from the head: θ_1 = theta_head, θ_{j+1} = θ_j + φ_j; walking tailwards is −θ.
+        let mut th = theta_head;
+        let mut pts = vec![head];
+        for k in 0..=phi.len() {
+            if k > 0 {
+                th += phi[k - 1];
+            }
+            let last = pts[pts.len() - 1];
+            pts.push(last - Vector2::new(th.cos(), th.sin()) * l);
+        }
+        pts
+    }
+
+    fn moments_of(px: &[PoolPixel]) -> (Vector2<f64>, f64) {
+        let a: f64 = px.iter().map(|p| p.w).sum();
+        let c = px.iter().fold(Vector2::zeros(), |s, p| s + p.p * p.w) / a;
+        let (mut xx, mut yy, mut xy) = (0.0, 0.0, 0.0);
+        for p in px {
+            let d = p.p - c;
+            xx += p.w * d.x * d.x;
+            yy += p.w * d.y * d.y;
+            xy += p.w * d.x * d.y;
+        }
+        (c, 0.5 * (2.0 * xy).atan2(xx - yy))
+    }
+
+    /// A bent chain of rectangles rasterised at 4.7 mm pixels (the practice footage's scale):
+    /// the fitted joint angles are the drawn ones within 1.5°, from either end.
+    #[test]
+    fn fits_a_bent_chain_of_rectangles() {
+        let spec = PostureSpec {
+            lengths_m: vec![0.1; 5],
+            width_m: 0.04,
+        };
+        for (phi, th) in [
+            (vec![0.5, 0.45, 0.0, -0.45], 0.3),
+            (vec![-0.6, 0.2, 0.6, 0.3], 2.0),
+            (vec![0.7, 0.7, 0.7, 0.7], -1.0),
+            (vec![0.0; 4], 0.0),
+        ] {
+            let pts = chain(Vector2::new(1.0, 1.0), th, &phi, 0.1);
+            let px = raster(&pts, 0.04, 0.0047);
+            let (c, axis) = moments_of(&px);
+            let fit = fit(&px, c, axis, &spec).expect("a fit");
+            let heading = th; // towards the head, roughly
+            let got = fit.head_first(heading).joint_angles();
+            for (g, w) in got.iter().zip(&phi) {
+                assert!(
+                    (g - w).abs() < 1.5f64.to_radians(),
+                    "{got:?} vs {phi:?} (rms {})",
+                    fit.plus.rms_m
+                );
+            }
+            assert!(fit.plus.outside_share < 0.01);
+            assert!(
+                (fit.plus.length_m - 0.5).abs() < 0.015,
+                "{}",
+                fit.plus.length_m
+            );
+        }
+    }
+
+    #[test]
+    fn reversing_a_chain_maps_joint_angles_as_the_practice_numbering_does() {
+        let c = ChainFit {
+            points: chain(Vector2::zeros(), 0.0, &[0.1, 0.2, 0.3, 0.4], 0.1),
+            rms_m: 0.0,
+            outside_share: 0.0,
+            length_m: 0.5,
+            iterations: 0,
+        };
+        let phi = c.joint_angles();
+        let mut r = c.clone();
+        r.points.reverse();
+        let rev = r.joint_angles();
+        for j in 0..4 {
+            assert!((phi[j] - [0.1, 0.2, 0.3, 0.4][j]).abs() < 1e-12);
+            assert!((rev[j] + phi[3 - j]).abs() < 1e-12);
+        }
+    }
+}
