@@ -423,6 +423,9 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
             if let Some(e) = &c.fit_error {
                 println!("      fit failed: {e}");
             }
+            if let Some(j) = &c.joints_contradict {
+                println!("      contradicted by the measured joint angles: {j}");
+            }
         }
         for (when, tests) in [
             ("before", &s.residual_tests_before),

@@ -120,7 +120,36 @@ pub fn metrics_text(ms: &[RunMetrics]) -> String {
         s.push_str(&line(r));
         s.push('\n');
     }
+    for l in joint_lines(ms) {
+        s.push_str(&l);
+        s.push('\n');
+    }
     s
+}
+
+/// Per run with a measured posture: how its joints followed their commands, in numbers, then
+/// the joints that did not.
+pub fn joint_lines(ms: &[RunMetrics]) -> Vec<String> {
+    let mut out = Vec::new();
+    for m in ms {
+        let Some(js) = &m.joints else { continue };
+        let join = |f: &dyn Fn(&super::metrics::JointFollow) -> String| {
+            js.iter().map(f).collect::<Vec<_>>().join("/")
+        };
+        out.push(format!(
+            "{} joints 1–{}: amplitude {} % of the command's, lag {} ms, peak rate {} °/s (commanded {} °/s, model {} °/s), RMS from the command {} °",
+            m.name,
+            js.len(),
+            join(&|j| format!("{:.0}", 100.0 * j.amplitude_ratio)),
+            join(&|j| format!("{:.0}", j.lag_ms)),
+            join(&|j| format!("{:.0}", j.peak_rate_measured_rad_s.to_degrees())),
+            join(&|j| format!("{:.0}", j.peak_rate_commanded_rad_s.to_degrees())),
+            join(&|j| format!("{:.0}", j.peak_rate_model_rad_s.to_degrees())),
+            join(&|j| format!("{:.1}", j.rmse_commanded_rad.to_degrees())),
+        ));
+        out.extend(super::metrics::joint_findings(&m.name, js));
+    }
+    out
 }
 
 /// The per-gait table: worst error over floor and mean speed ratio per gait.
@@ -184,6 +213,13 @@ fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> Result<(), 
     for f in fails {
         page.warning(&f);
     }
+    let joints = joint_lines(&ms);
+    if !joints.is_empty() {
+        page.heading("Joints: measured against commanded");
+        for l in joints {
+            page.para(&l);
+        }
+    }
     for c in comps {
         page.heading(&format!("{} ({})", c.metrics.name, c.metrics.gait));
         for (stem, fig) in run_figures(c) {
@@ -225,6 +261,7 @@ pub fn compare(
     let json = json!({
         "runs": ms,
         "failures": failures(&ms, FAILURE_FACTOR),
+        "joint_findings": ms.iter().flat_map(|m| m.joints.as_ref().map(|j| super::metrics::joint_findings(&m.name, j)).unwrap_or_default()).collect::<Vec<_>>(),
         "model": run.model_label,
         "run_file": run.run_file,
         "residuals_csv": residuals_csv,

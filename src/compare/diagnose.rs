@@ -135,6 +135,15 @@ pub struct CandidateScore {
     /// Why the candidate's full fit failed (`method` is then `"fit_failed"`).
     pub fit_error: Option<String>,
     pub decisive: bool,
+    /// Share of the current residual sum of squares that the effect at a plausible amount
+    /// (its default) removes as it is, before any fit (the screen's probe) [-]. A threshold
+    /// effect (a slew limit) has no slope at its off value, so the score test cannot see it;
+    /// a probe that already fits better sends the candidate to a full fit.
+    pub probe_explained: Option<f64>,
+    /// Why the measured joint angles contradict the fitted model (its joints move clearly
+    /// slower than the measured ones: a slew limit the joints do not show); such a candidate
+    /// is never decisive.
+    pub joints_contradict: Option<String>,
     #[serde(skip)]
     pub scored: Scored,
 }
@@ -283,7 +292,7 @@ fn fold_start(
     if j.ncols() != k + 4 * runs.len() || j.nrows() != f.residuals.len() {
         return None;
     }
-    let sizes: Vec<usize> = runs.iter().map(|r| 3 * r.track.ok().count()).collect();
+    let sizes: Vec<usize> = runs.iter().map(|r| r.residual_len()).collect();
     let mut offset = vec![0; runs.len() + 1];
     for (i, s) in sizes.iter().enumerate() {
         offset[i + 1] = offset[i] + s;
@@ -418,14 +427,52 @@ fn cross_validate(runs: &[Run], full: &FitResult, params: &[Param]) -> Result<Ve
         .collect()
 }
 
+/// For runs with measured joint angles: the fitted model's peak joint rates against the
+/// measured ones; a sentence when on most joints (over all runs) the model's are under
+/// [`metrics::RATE_LIMITED`] of the measured and below them by more than three times the
+/// measured rate's noise (the measured peak is a noisy 95th percentile; the model's is not).
+fn joints_contradict(runs: &[Run], f: &FitResult) -> Option<String> {
+    let mut ratios = Vec::new();
+    let mut slower = 0usize;
+    for (r, run) in runs.iter().enumerate() {
+        let (Some(m), Some(n)) = (f.models.get(r), f.nuisance.get(r)) else {
+            continue;
+        };
+        if let Ok(Some((joints, _))) = super::metrics::joint_following(run, m, n) {
+            for j in joints.iter().filter(|j| j.peak_rate_measured_rad_s > 1e-3) {
+                ratios.push(j.peak_rate_model_rad_s / j.peak_rate_measured_rad_s);
+                if j.peak_rate_model_rad_s
+                    < super::metrics::RATE_LIMITED * j.peak_rate_measured_rad_s
+                    && j.peak_rate_model_rad_s
+                        < j.peak_rate_measured_rad_s - 3.0 * j.rate_noise_rad_s
+                {
+                    slower += 1;
+                }
+            }
+        }
+    }
+    if ratios.is_empty() {
+        return None;
+    }
+    ratios.sort_by(f64::total_cmp);
+    let med = ratios[ratios.len() / 2];
+    (2 * slower > ratios.len()).then(|| {
+        format!(
+            "the model's joints reach {:.0} % of the measured joints' peak rate",
+            100.0 * med
+        )
+    })
+}
+
 /// Each run's position RMSE [m] from a fit's residuals (Δx, Δy, L_θΔθ per ok frame; the
 /// same as `compare_run`'s, without simulating again).
 fn run_rmses(runs: &[Run], f: &FitResult) -> Vec<f64> {
     let mut out = Vec::with_capacity(runs.len());
     let mut at = 0;
     for r in runs {
-        let len = 3 * r.track.ok().count();
-        let block = &f.residuals[at.min(f.residuals.len())..(at + len).min(f.residuals.len())];
+        let len = r.residual_len();
+        let pose = 3 * r.track.ok().count();
+        let block = &f.residuals[at.min(f.residuals.len())..(at + pose).min(f.residuals.len())];
         let frames = (block.len() / 3).max(1) as f64;
         let se: f64 = block.chunks(3).map(|c| c[0] * c[0] + c[1] * c[1]).sum();
         out.push((se / frames).sqrt());
@@ -516,6 +563,9 @@ struct Screen {
     /// Linearised estimates of the candidate's parameters and their standard errors.
     values: Vec<f64>,
     stderr: Vec<Option<f64>>,
+    /// The smallest residual sum of squares of the probes (the effect at its default in one
+    /// parameter's direction, the current fit's other values).
+    probe_rss: f64,
 }
 
 /// min ‖r + A δ‖² over δ, by the pseudo-inverse of the column-scaled normal equations:
@@ -604,6 +654,15 @@ fn screen(runs: &[Run], cur: &FitResult, def: &'static EffectDef) -> Option<Scre
     for (i, c) in cols.into_iter().enumerate() {
         a.set_column(p + i, &DVector::from_vec(c?));
     }
+    let probe_rss = (p..p + ke)
+        .map(|c| {
+            let spec = &def.params[idx[c - p]];
+            let dv = probe_value(spec) - spec.off;
+            (0..n)
+                .map(|i| (r0[i] + a[(i, c)] * dv).powi(2))
+                .sum::<f64>()
+        })
+        .fold(f64::INFINITY, f64::min);
     let (with, step, var) = ls_step(&a, &r0);
     let (without, _, _) = ls_step(jb, &r0);
     let delta_rss = (with - without).max(0.0);
@@ -621,6 +680,7 @@ fn screen(runs: &[Run], cur: &FitResult, def: &'static EffectDef) -> Option<Scre
                 (v.is_finite() && v >= 0.0).then(|| v.sqrt())
             })
             .collect(),
+        probe_rss,
     })
 }
 
@@ -832,6 +892,10 @@ pub fn diagnose_with(
             .iter()
             .zip(&screens)
             .map(|(d, sc)| {
+                let probe_explained = sc
+                    .as_ref()
+                    .filter(|sc| sc.probe_rss.is_finite())
+                    .map(|sc| 1.0 - sc.probe_rss / current.rss);
                 let (dbic, dbic_naive, explained, params, excl) = match sc {
                     Some(sc) => {
                         let after = current.rss - sc.delta_rss;
@@ -874,6 +938,8 @@ pub fn diagnose_with(
                     at_bound: Vec::new(),
                     fit_error: None,
                     decisive: false,
+                    probe_explained,
+                    joints_contradict: None,
                     scored: current.clone(),
                 }
             })
@@ -905,7 +971,9 @@ pub fn diagnose_with(
             let todo: Vec<usize> = if first_round {
                 unfitted
                     .filter(|(i, c)| {
-                        all || c.delta_bic < REFIT_BIC || (*i == 0 && c.delta_bic < 0.0)
+                        all || c.delta_bic < REFIT_BIC
+                            || (*i == 0 && c.delta_bic < 0.0)
+                            || c.probe_explained.is_some_and(|p| p > 0.0)
                     })
                     .map(|(i, _)| i)
                     .take(if all { usize::MAX } else { opts.refit.max(1) })
@@ -994,6 +1062,13 @@ pub fn diagnose_with(
             }
         }
         cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
+        // The joints as a witness: a fitted model whose joints move slower than the measured
+        // ones has used the servo to absorb something else (a timing misfit).
+        for c in cands.iter_mut().filter(|c| c.method == "fit") {
+            if let Some(f) = c.scored.fit.as_ref() {
+                c.joints_contradict = joints_contradict(runs, f);
+            }
+        }
         clock("refits", t0);
         // The referee: leave-one-run-out for the best fitted candidate, and for a runner-up
         // that might tie with it.
@@ -1024,6 +1099,7 @@ pub fn diagnose_with(
             c.decisive = c.delta_bic < DECISIVE_BIC
                 && c.excludes_off
                 && c.at_bound.is_empty()
+                && c.joints_contradict.is_none()
                 && c.cv_position_rmse_m
                     .is_some_and(|v| v < (1.0 - CV_GAIN) * rms(&cv_now));
         }

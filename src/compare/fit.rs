@@ -11,7 +11,7 @@
 //! autocorrelation time of the residuals (Geyer's initial monotone sequence; tracking errors
 //! are not white), and the 95 % interval is ±1.96 σ.
 
-use super::model::{predict_planned, Model, Nuisance, Param};
+use super::model::{predict_with_joints, Model, Nuisance, Param};
 use super::run::Run;
 use crate::dynamics::{Plan, StepPlan};
 use crate::geometry::unwrap_near;
@@ -52,12 +52,22 @@ pub fn run_residuals_planned(
 ) -> Option<Vec<f64>> {
     let fixes: Vec<_> = run.track.ok().copied().collect();
     let times: Vec<f64> = fixes.iter().map(|f| f.t).collect();
-    let pred = predict_planned(model, &run.gait, n, &times, plan).ok()?;
-    let mut r = Vec::with_capacity(3 * fixes.len());
-    for (f, p) in fixes.iter().zip(&pred) {
+    let pred = predict_with_joints(model, &run.gait, n, &times, plan).ok()?;
+    let mut r = Vec::with_capacity(run.residual_len());
+    for (f, (p, _)) in fixes.iter().zip(&pred) {
         r.push(f.pose[0] - p[0]);
         r.push(f.pose[1] - p[1]);
         r.push(HEADING_WEIGHT * (unwrap_near(f.pose[2], p[2], 2.0 * PI) - p[2]));
+    }
+    // Joint angles, each weighted by the position noise over its own.
+    if let Some(post) = &run.posture {
+        for (i, phi) in &post.fixes {
+            let model_phi = &pred.get(*i)?.1;
+            for (j, m) in phi.iter().enumerate() {
+                let w = post.weight_m_per_rad.get(j).copied().unwrap_or(0.0);
+                r.push(w * crate::vision::posture::wrap(m - model_phi.get(j)?));
+            }
+        }
     }
     r.iter().all(|v| v.is_finite()).then_some(r)
 }
@@ -217,11 +227,7 @@ impl<'a> Problem<'a> {
         col
     }
     fn sizes(&self) -> Vec<usize> {
-        self.setup
-            .runs
-            .iter()
-            .map(|r| 3 * r.track.ok().count())
-            .collect()
+        self.setup.runs.iter().map(|r| r.residual_len()).collect()
     }
     fn steps(&self) -> Vec<f64> {
         let mut h = vec![1e-5; self.k()];
@@ -350,18 +356,32 @@ pub struct FitResult {
     pub residuals: Vec<f64>,
 }
 
+/// A run's residual block as time series: Δx, Δy, L_θΔθ over the ok fixes, then each joint's
+/// weighted angle residual over the posture's fixes.
+pub fn components(run: &Run, block: &[f64]) -> Vec<Vec<f64>> {
+    let pose_len = (3 * run.track.ok().count()).min(block.len());
+    let (pose, joints) = block.split_at(pose_len);
+    let mut out: Vec<Vec<f64>> = (0..3)
+        .map(|c| pose.iter().skip(c).step_by(3).copied().collect())
+        .collect();
+    let nj = run.posture.as_ref().map_or(0, |_| run.body.n_joints());
+    if nj > 0 {
+        out.extend((0..nj).map(|j| joints.iter().skip(j).step_by(nj).copied().collect()));
+    }
+    out
+}
+
 /// Integrated autocorrelation time τ = 1 + 2 Σ_k ρ_k of the residual series, pooled over runs
 /// and components, by Geyer's initial monotone sequence estimator (sums of adjacent pairs
 /// Γ_m = ρ_2m + ρ_2m+1, kept while positive and non-increasing). Tracking errors follow the
 /// body's shape through the gait, so their autocorrelation oscillates and decays slowly; a
 /// window that stops at the first small ρ would miss that. n/τ is the effective number of
 /// independent residuals.
-fn autocorrelation_time(blocks: &[Vec<f64>]) -> f64 {
-    let series: Vec<Vec<f64>> = blocks
+fn autocorrelation_time(runs: &[Run], blocks: &[Vec<f64>]) -> f64 {
+    let series: Vec<Vec<f64>> = runs
         .iter()
-        .flat_map(|b| {
-            (0..3).map(move |c| b.iter().skip(c).step_by(3).copied().collect::<Vec<f64>>())
-        })
+        .zip(blocks)
+        .flat_map(|(r, b)| components(r, b))
         .filter(|s| s.len() > 4)
         .map(|s| {
             let mean = s.iter().sum::<f64>() / s.len() as f64;
@@ -493,7 +513,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
         .ok_or("the simulation failed at the optimum")?;
     let n: usize = blocks.iter().map(|b| b.len()).sum();
     let rss: f64 = blocks.iter().flatten().map(|v| v * v).sum();
-    let tau = autocorrelation_time(&blocks);
+    let tau = autocorrelation_time(runs, &blocks);
     let n_eff = (n as f64 / tau).clamp((k + 4 * runs.len() + 1) as f64, n as f64);
     // Jacobian at the optimum, physical parameters in their own units (not the search
     // transform's), nuisance parameters as they are: the uncertainties, and what a score test

@@ -36,6 +36,193 @@ pub struct RunMetrics {
     /// The fitted nuisance parameters.
     pub time_offset_s: f64,
     pub initial_pose: [f64; 3],
+    /// How each joint followed its command, when the run has a measured posture.
+    pub joints: Option<Vec<JointFollow>>,
+}
+
+/// How one joint followed its command (measured joint angles against the commanded ones at
+/// the same instants, and against the model's own — a servo model's actual angles). JSON keys
+/// are an interface.
+#[derive(Debug, Clone, Serialize)]
+pub struct JointFollow {
+    /// 1 = the joint next to the head.
+    pub joint: usize,
+    /// RMS of the measured angle about its mean over that of the commanded one [-].
+    pub amplitude_ratio: f64,
+    /// The delay of the measured angle behind the commanded one that fits best, at 5 ms
+    /// steps within ±0.5 s [ms] (positive: the joint lags).
+    pub lag_ms: f64,
+    /// Fastest rate reached (95th percentile of |Δφ/Δt|, central differences over two
+    /// frames) [rad/s]:
+    /// measured, commanded, the model's.
+    pub peak_rate_measured_rad_s: f64,
+    pub peak_rate_commanded_rad_s: f64,
+    pub peak_rate_model_rad_s: f64,
+    /// The noise of a measured rate (the joint's angle noise through the two-frame central
+    /// difference) [rad/s].
+    pub rate_noise_rad_s: f64,
+    /// RMS of measured − commanded and of measured − the model's [rad].
+    pub rmse_commanded_rad: f64,
+    pub rmse_model_rad: f64,
+    /// The joint does not keep up: its peak rate is under 85 % of the command's.
+    pub rate_limited: bool,
+    /// The joint hardly moves although commanded to: amplitude ratio under 0.2.
+    pub stuck: bool,
+}
+
+/// A joint whose peak rate is under this share of another's (measured against commanded, or
+/// a model's against measured) does not move as fast [-].
+pub const RATE_LIMITED: f64 = 0.85;
+
+/// Measured, commanded and model joint angles at the posture's frames: (t, φ measured,
+/// commanded, model) [s, rad].
+pub type JointSeries = Vec<(f64, Vec<f64>, Vec<f64>, Vec<f64>)>;
+
+/// The joint-following figures of a run: commanded (at the model's time offset) and the
+/// model's angles at each measured frame.
+pub fn joint_following(
+    run: &Run,
+    model: &Model,
+    nuisance: &Nuisance,
+) -> Result<Option<(Vec<JointFollow>, JointSeries)>, String> {
+    let Some(post) = &run.posture else {
+        return Ok(None);
+    };
+    let fixes: Vec<_> = run.track.ok().copied().collect();
+    let times: Vec<f64> = post.fixes.iter().map(|(i, _)| fixes[*i].t).collect();
+    let pred = super::model::predict_with_joints(
+        model,
+        &run.gait,
+        nuisance,
+        &times,
+        crate::dynamics::Plan::Adaptive,
+    )
+    .map_err(|e| e.to_string())?;
+    let gait = run.gait.shifted(nuisance.time_offset_s);
+    let nj = run.body.n_joints();
+    let mut js = crate::dynamics::gait::JointState::zeros(nj);
+    let commanded_at = |t: f64, js: &mut crate::dynamics::gait::JointState| -> Vec<f64> {
+        gait.eval(t, js);
+        js.phi.clone()
+    };
+    let series: JointSeries = post
+        .fixes
+        .iter()
+        .zip(&times)
+        .zip(&pred)
+        .map(|(((_, phi), t), (_, model_phi))| {
+            (
+                *t,
+                phi.clone(),
+                commanded_at(*t, &mut js),
+                model_phi.clone(),
+            )
+        })
+        .collect();
+    let wrap = crate::vision::posture::wrap;
+    let rms_about_mean = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+    };
+    // Central differences over two frames (noise enters at a quarter of a one-frame
+    // difference's variance), consecutive frames only.
+    let peak_rate = |v: &[(f64, f64)]| {
+        let mut r: Vec<f64> = v
+            .windows(3)
+            .filter(|w| w[2].0 > w[0].0 && w[2].0 - w[0].0 < 0.3)
+            .map(|w| (wrap(w[2].1 - w[0].1) / (w[2].0 - w[0].0)).abs())
+            .collect();
+        r.sort_by(f64::total_cmp);
+        r.get(((r.len() as f64) * 0.95) as usize)
+            .or(r.last())
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let mut out = Vec::with_capacity(nj);
+    for j in 0..nj {
+        let meas: Vec<f64> = series.iter().map(|s| s.1[j]).collect();
+        let cmd: Vec<f64> = series.iter().map(|s| s.2[j]).collect();
+        let rms = |a: &[f64], b: &[f64]| {
+            (a.iter()
+                .zip(b)
+                .map(|(x, y)| wrap(x - y).powi(2))
+                .sum::<f64>()
+                / a.len().max(1) as f64)
+                .sqrt()
+        };
+        let mut best = (0.0, f64::INFINITY);
+        for k in -100..=100 {
+            let lag = k as f64 * 0.005;
+            let shifted: Vec<f64> = series
+                .iter()
+                .map(|s| commanded_at(s.0 - lag, &mut js)[j])
+                .collect();
+            let e = rms(&meas, &shifted);
+            if e < best.1 {
+                best = (lag, e);
+            }
+        }
+        let amp_c = rms_about_mean(&cmd);
+        let amplitude_ratio = if amp_c > 1e-9 {
+            rms_about_mean(&meas) / amp_c
+        } else {
+            f64::NAN
+        };
+        let at = |k: usize| -> Vec<(f64, f64)> {
+            series
+                .iter()
+                .map(|s| (s.0, [&s.1, &s.2, &s.3][k][j]))
+                .collect()
+        };
+        let (pm, pc, pmod) = (peak_rate(&at(0)), peak_rate(&at(1)), peak_rate(&at(2)));
+        let mut spans: Vec<f64> = series
+            .windows(3)
+            .map(|w| w[2].0 - w[0].0)
+            .filter(|d| *d > 0.0 && *d < 0.3)
+            .collect();
+        spans.sort_by(f64::total_cmp);
+        let span = spans.get(spans.len() / 2).copied().unwrap_or(f64::INFINITY);
+        let rate_noise = std::f64::consts::SQRT_2 * post.sigma_rad[j] / span;
+        out.push(JointFollow {
+            joint: j + 1,
+            amplitude_ratio,
+            lag_ms: best.0 * 1e3,
+            peak_rate_measured_rad_s: pm,
+            peak_rate_commanded_rad_s: pc,
+            peak_rate_model_rad_s: pmod,
+            rate_noise_rad_s: rate_noise,
+            rmse_commanded_rad: rms(&meas, &cmd),
+            rmse_model_rad: rms(&meas, &series.iter().map(|s| s.3[j]).collect::<Vec<_>>()),
+            rate_limited: pc > 1e-6 && pm < RATE_LIMITED * pc && pm < pc - 3.0 * rate_noise,
+            stuck: amp_c > 0.02 && amplitude_ratio < 0.2,
+        });
+    }
+    Ok(Some((out, series)))
+}
+
+/// Sentences for joints that do not follow their commands.
+pub fn joint_findings(name: &str, joints: &[JointFollow]) -> Vec<String> {
+    let mut out = Vec::new();
+    for j in joints {
+        if j.stuck {
+            out.push(format!(
+                "{name}: joint {} hardly moves: amplitude {:.0} % of the command's (RMS {:.1}° from it)",
+                j.joint,
+                100.0 * j.amplitude_ratio,
+                j.rmse_commanded_rad.to_degrees()
+            ));
+        } else if j.rate_limited {
+            out.push(format!(
+                "{name}: joint {} does not keep up with its command: it reaches {:.0}°/s where the command asks {:.0}°/s (amplitude {:.0} %, lag {:.0} ms) — a servo slew limit",
+                j.joint,
+                j.peak_rate_measured_rad_s.to_degrees(),
+                j.peak_rate_commanded_rad_s.to_degrees(),
+                100.0 * j.amplitude_ratio,
+                j.lag_ms
+            ));
+        }
+    }
+    out
 }
 
 /// One residual sample: along-track, cross-track [m] (in the simulated path's direction of
@@ -57,6 +244,8 @@ pub struct Comparison {
     pub series: Vec<(f64, [f64; 3], [f64; 3])>,
     /// The simulated observed path at a fine rate, for the path plot.
     pub simulated_path: Vec<(f64, [f64; 3])>,
+    /// Joint angles measured, commanded and the model's (empty without a posture).
+    pub joints: JointSeries,
 }
 
 /// σ of white noise from its second differences v (x_{k+1} − 2x_k + x_{k−1}, variance 6σ²),
@@ -167,6 +356,7 @@ pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comp
     let (vs, ws) = rates(&sim, period);
     let floor = noise_floor(run);
     let rmse = (se / n).sqrt();
+    let joint_data = joint_following(run, model, nuisance)?;
     let ratio = |a: f64, b: f64| (b > 1e-6).then(|| a / b);
     Ok(Comparison {
         metrics: RunMetrics {
@@ -191,10 +381,12 @@ pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comp
             },
             time_offset_s: nuisance.time_offset_s,
             initial_pose: nuisance.initial_pose,
+            joints: joint_data.as_ref().map(|j| j.0.clone()),
         },
         residuals,
         series,
         simulated_path: fine.iter().copied().zip(fine_pred).collect(),
+        joints: joint_data.map(|j| j.1).unwrap_or_default(),
     })
 }
 

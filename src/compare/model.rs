@@ -205,6 +205,24 @@ pub fn predict_planned(
     times: &[f64],
     plan: Plan,
 ) -> Result<Vec<[f64; 3]>, DynError> {
+    Ok(predict_with_joints(model, gait, nuisance, times, plan)?
+        .into_iter()
+        .map(|s| s.0)
+        .collect())
+}
+
+/// An observed pose [m, m, rad] with the joint angles at that instant [rad].
+pub type PosedJoints = ([f64; 3], Vec<f64>);
+
+/// [`predict_planned`] with the model's joint angles at each time (the commanded ones, or a
+/// servo model's actual ones) [rad].
+pub fn predict_with_joints(
+    model: &Model,
+    gait: &Gait,
+    nuisance: &Nuisance,
+    times: &[f64],
+    plan: Plan,
+) -> Result<Vec<PosedJoints>, DynError> {
     let shifted = gait.shifted(nuisance.time_offset_s);
     let (body, effects) = model.build();
     let (method, plan) = match effects.servo {
@@ -220,5 +238,5 @@ pub fn predict_planned(
         times,
         plan,
     )?;
-    Ok(res.samples.iter().map(|s| s.obs).collect())
+    Ok(res.samples.into_iter().map(|s| (s.obs, s.phi)).collect())
 }

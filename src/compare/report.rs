@@ -116,12 +116,53 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
         ],
         equal_axes: false,
     };
-    vec![
+    let mut figs = vec![
         (format!("{name}.path"), path),
         (format!("{name}.heading"), heading),
         (format!("{name}.position"), position),
         (format!("{name}.residuals"), residuals),
-    ]
+    ];
+    // Joint angles: measured (solid) against commanded (dashed) and the model's (dotted
+    // colour of the third series), one colour per joint, each joint offset by 1 rad so the
+    // curves do not overlap.
+    if let Some(first) = c.joints.first() {
+        let mut series = Vec::new();
+        for j in 0..first.1.len() {
+            let off = -(j as f64);
+            let color = crate::plot::colour(j);
+            series.push(Series {
+                label: format!("φ{} measured (−{j} rad)", j + 1),
+                points: c.joints.iter().map(|s| (s.0, s.1[j] + off)).collect(),
+                color,
+                dashed: false,
+            });
+            series.push(Series {
+                label: format!("φ{} commanded", j + 1),
+                points: c.joints.iter().map(|s| (s.0, s.2[j] + off)).collect(),
+                color,
+                dashed: true,
+            });
+            if c.joints.iter().any(|s| (s.3[j] - s.2[j]).abs() > 1e-9) {
+                series.push(Series {
+                    label: format!("φ{} model", j + 1),
+                    points: c.joints.iter().map(|s| (s.0, s.3[j] + off)).collect(),
+                    color: THIRD,
+                    dashed: true,
+                });
+            }
+        }
+        figs.push((
+            format!("{name}.joints"),
+            Figure {
+                title: format!("{name}: joint angles, measured against commanded"),
+                x_label: "t [s]".into(),
+                y_label: "φ [rad], joint j offset by −(j−1) rad".into(),
+                series,
+                equal_axes: false,
+            },
+        ));
+    }
+    figs
 }
 
 /// Write a figure as PNG and SVG in `dir`; returns the PNG's path.

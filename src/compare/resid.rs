@@ -82,7 +82,9 @@ fn crosscorr(e: &[f64], u: &[f64], lags: usize) -> Vec<f64> {
 /// The tests on the residuals of `model` with `nuisance` on `run`; None when the simulation
 /// fails or the run is too short for the lags.
 pub fn residual_tests(run: &Run, model: &Model, nuisance: &Nuisance) -> Option<ResidualTests> {
-    let r = run_residuals(model, run, nuisance)?;
+    let mut r = run_residuals(model, run, nuisance)?;
+    // The position and heading residuals (the joint angles' follow them).
+    r.truncate(3 * run.track.ok().count());
     let n = r.len() / 3;
     let lags = LAGS.min(n / 5);
     if lags < 2 {

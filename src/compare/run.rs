@@ -63,6 +63,10 @@ pub struct GaitSpec {
     pub offset: Option<f64>,
     pub duration: Option<f64>,
     pub commands: Option<PathBuf>,
+    /// `"commanded"` (the default: the gait above) or `"measured"`: the simulation replays the
+    /// joint angles measured in the video (the posture CSV beside the track), so that what
+    /// remains is the fluid model's, not the servos'.
+    pub joints: Option<String>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -163,6 +167,107 @@ impl MeasuredTrack {
     }
 }
 
+/// A run's measured joint angles (`<stem>.posture.csv` beside its track), aligned with the
+/// track's ok fixes: the observable that tells a servo that does not follow its commands
+/// from a fluid model that is wrong.
+#[derive(Debug, Clone)]
+pub struct RunPosture {
+    pub path: PathBuf,
+    /// (index among the track's ok fixes, φ₁…φ_{N−1} head to tail [rad]) for every frame whose
+    /// track row and posture row are both `ok`.
+    pub fixes: Vec<(usize, Vec<f64>)>,
+    /// Each joint's measurement noise, from second differences (the estimator of the track's
+    /// noise floor) [rad].
+    pub sigma_rad: Vec<f64>,
+    /// Residual weight of each joint [m/rad]: the track's noise floor over the joint's noise,
+    /// so that one noise σ of a joint weighs as one noise σ of the position.
+    pub weight_m_per_rad: Vec<f64>,
+}
+
+/// Smallest joint-angle noise a weight assumes [rad] (0.1°: a perfect synthetic posture
+/// must not outweigh everything else).
+pub const MIN_JOINT_SIGMA_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
+/// Smallest position noise a weight assumes [m].
+pub const MIN_POSITION_SIGMA_M: f64 = 1e-4;
+
+/// The rows of a posture CSV: frame, t [s], φ [rad] (when ok).
+pub type PostureRows = Vec<(usize, f64, Option<Vec<f64>>)>;
+
+/// Read a posture CSV (`frame,t,phi1..phi{N−1},length,area,status[,residual]`).
+pub fn read_posture_csv(path: &Path, n_joints: usize) -> Result<PostureRows, RunError> {
+    let file = std::fs::File::open(path).map_err(|e| RunError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let err = |line: u64, message: String| RunError::Track {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
+    let mut rdr = csv::Reader::from_reader(file);
+    let headers = rdr.headers().map_err(|e| err(1, e.to_string()))?.clone();
+    let mut want: Vec<String> = vec!["frame".into(), "t".into()];
+    want.extend((1..=n_joints).map(|j| format!("phi{j}")));
+    want.extend(["length", "area", "status"].map(String::from));
+    if headers.iter().take(want.len()).collect::<Vec<_>>() != want {
+        return Err(err(
+            1,
+            format!(
+                "not a posture of a {}-joint body: the header must start with `{}`",
+                n_joints,
+                want.join(",")
+            ),
+        ));
+    }
+    let status_col = 2 + n_joints + 2;
+    let mut out = Vec::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let line = i as u64 + 2;
+        let rec = rec.map_err(|e| err(line, e.to_string()))?;
+        let frame: usize = rec
+            .get(0)
+            .unwrap_or("")
+            .parse()
+            .map_err(|_| err(line, "no frame number".into()))?;
+        let t: f64 = rec
+            .get(1)
+            .unwrap_or("")
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite())
+            .ok_or_else(|| err(line, "no time".into()))?;
+        let ok = match rec.get(status_col).unwrap_or("") {
+            "ok" => true,
+            "interpolated" | "missing" | "rejected" => false,
+            other => return Err(err(line, format!("unknown status `{other}`"))),
+        };
+        let phi = if ok {
+            let mut v = Vec::with_capacity(n_joints);
+            for j in 0..n_joints {
+                let f = rec.get(2 + j).unwrap_or("");
+                let x: f64 = f
+                    .parse()
+                    .map_err(|_| err(line, format!("`{}` = `{f}` is not a number", want[2 + j])))?;
+                if !x.is_finite() || x.abs() > std::f64::consts::PI {
+                    return Err(err(
+                        line,
+                        format!(
+                            "`{}` = {x} is not a joint angle in [−π, π] rad",
+                            want[2 + j]
+                        ),
+                    ));
+                }
+                v.push(x);
+            }
+            Some(v)
+        } else {
+            None
+        };
+        out.push((frame, t, phi));
+    }
+    Ok(out)
+}
+
 /// A run ready to compare: measured track, commanded gait, model.
 #[derive(Debug, Clone)]
 pub struct Run {
@@ -180,6 +285,8 @@ pub struct Run {
     /// How much of the track lies past the end of a replayed command log and is left out of
     /// the comparison [s].
     pub clipped_s: f64,
+    /// Measured joint angles, when the track has a posture CSV beside it (`Run::load`).
+    pub posture: Option<RunPosture>,
 }
 
 /// The direction of travel a gait swims in, for the tracker's head/tail choice: head first
@@ -310,10 +417,140 @@ impl Run {
         }
     }
 
-    /// Load a run from its track CSV; `run` and `model` override the lookups.
+    /// Load a run from its track CSV, with the posture CSV beside it when there is one;
+    /// `run` and `model` override the lookups.
     pub fn load(track: &Path, run: Option<&Path>, model: Option<&Path>) -> Result<Run, RunError> {
         let track_data = MeasuredTrack::read(track)?;
-        Run::with_track(track_data, run, model)
+        let mut r = Run::with_track(track_data, run, model)?;
+        let posture = crate::process::ProcessJob::posture_output(track);
+        if posture.is_file() {
+            r.attach_posture(&posture)?;
+        }
+        let file = RunFile::load(&r.run_file)?;
+        match file.gait.joints.as_deref() {
+            None | Some("commanded") => {}
+            Some("measured") => r.replay_measured_joints(&posture)?,
+            Some(other) => {
+                return Err(RunError::Parse {
+                    path: r.run_file.clone(),
+                    message: format!(
+                        "[gait] joints = \"{other}\": expected \"commanded\" or \"measured\""
+                    ),
+                })
+            }
+        }
+        Ok(r)
+    }
+
+    /// Residuals this run contributes to a fit: 3 per ok fix, one per joint and ok posture.
+    pub fn residual_len(&self) -> usize {
+        3 * self.track.ok().count()
+            + self
+                .posture
+                .as_ref()
+                .map_or(0, |p| p.fixes.iter().map(|f| f.1.len()).sum())
+    }
+
+    /// Replace the gait by a replay of the measured joint angles (the posture CSV's ok rows,
+    /// each smoothed by the [1 2 1]/4 kernel over consecutive frames — the dynamics use φ̈ —
+    /// held before the first), from the track's time 0.
+    fn replay_measured_joints(&mut self, posture: &Path) -> Result<(), RunError> {
+        let err = |message: String| RunError::Parse {
+            path: self.run_file.clone(),
+            message,
+        };
+        if !posture.is_file() {
+            return Err(err(format!(
+                "[gait] joints = \"measured\" needs the posture {} (written by `eeltrack process`)",
+                posture.display()
+            )));
+        }
+        let rows = read_posture_csv(posture, self.body.n_joints())?;
+        let ok: Vec<(f64, Vec<f64>)> = rows
+            .iter()
+            .filter_map(|(_, t, p)| Some((*t, p.clone()?)))
+            .collect();
+        let nj = self.body.n_joints();
+        let mut t = Vec::with_capacity(ok.len() + 1);
+        let mut cols = vec![Vec::with_capacity(ok.len() + 1); nj];
+        for i in 0..ok.len() {
+            let (a, b) = (i.saturating_sub(1), (i + 1).min(ok.len() - 1));
+            for (j, col) in cols.iter_mut().enumerate() {
+                col.push(0.25 * ok[a].1[j] + 0.5 * ok[i].1[j] + 0.25 * ok[b].1[j]);
+            }
+            t.push(ok[i].0);
+        }
+        if t.first().is_some_and(|&t0| t0 > 0.0) {
+            t.insert(0, 0.0);
+            for c in cols.iter_mut() {
+                let first = c[0];
+                c.insert(0, first);
+            }
+        }
+        let replay = Replay::from_samples(posture, t, cols).ok_or_else(|| {
+            err(format!(
+                "{}: fewer than two ok postures, or times that do not increase",
+                posture.display()
+            ))
+        })?;
+        self.gait = Gait::Replay(replay);
+        self.gait_name = "measured joints".into();
+        Ok(())
+    }
+
+    /// Read the posture CSV `path` and align it with the track (frames whose track row is ok).
+    /// A posture of another number of joints than the run's body is an error.
+    pub fn attach_posture(&mut self, path: &Path) -> Result<(), RunError> {
+        let rows = read_posture_csv(path, self.body.n_joints())?;
+        if rows.len() != self.track.rows {
+            return Err(RunError::Parse {
+                path: path.to_path_buf(),
+                message: format!(
+                    "{} rows, but the track {} has {}: not the posture of this track; run `eeltrack process` again or remove it",
+                    rows.len(),
+                    self.track.path.display(),
+                    self.track.rows
+                ),
+            });
+        }
+        let index: std::collections::HashMap<usize, usize> = self
+            .track
+            .ok()
+            .enumerate()
+            .map(|(i, f)| (f.frame, i))
+            .collect();
+        let fixes: Vec<(usize, Vec<f64>)> = rows
+            .iter()
+            .filter_map(|(frame, _, phi)| Some((*index.get(frame)?, phi.clone()?)))
+            .collect();
+        if fixes.len() < 8 {
+            self.posture = None;
+            return Ok(());
+        }
+        // Noise per joint from second differences of consecutive ok frames.
+        let by_frame: std::collections::BTreeMap<usize, &Vec<f64>> = rows
+            .iter()
+            .filter_map(|(f, _, p)| Some((*f, p.as_ref()?)))
+            .collect();
+        let nj = self.body.n_joints();
+        let mut sigma = Vec::with_capacity(nj);
+        for j in 0..nj {
+            let mut d2 = Vec::new();
+            for (&f, p) in &by_frame {
+                if let (Some(a), Some(b)) = (by_frame.get(&(f + 1)), by_frame.get(&(f + 2))) {
+                    d2.push(b[j] - 2.0 * a[j] + p[j]);
+                }
+            }
+            sigma.push(super::metrics::second_difference_sigma(&mut d2).max(MIN_JOINT_SIGMA_RAD));
+        }
+        let floor = super::metrics::noise_floor(self).max(MIN_POSITION_SIGMA_M);
+        self.posture = Some(RunPosture {
+            path: path.to_path_buf(),
+            fixes,
+            weight_m_per_rad: sigma.iter().map(|s| floor / s).collect(),
+            sigma_rad: sigma,
+        });
+        Ok(())
     }
 
     /// A run from a track already in memory (its `path` names where it is, or will be, written).
@@ -367,6 +604,7 @@ impl Run {
             model_label: crate::dynamics::body::model_label(model_path.as_deref()),
             video,
             clipped_s,
+            posture: None,
         })
     }
 }

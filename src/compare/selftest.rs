@@ -16,7 +16,7 @@
 use super::diagnose::{diagnose_with, Options};
 use super::fit::{fit, FitSetup, Loss, SELECT_TOL};
 use super::metrics::noise_floor;
-use super::model::{predict, Model, Param};
+use super::model::{Model, Param};
 use super::run::Run;
 use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
 use crate::geometry::unwrap_near;
@@ -91,8 +91,14 @@ fn synthetic(
     seed: u64,
 ) -> Result<Run, String> {
     let times: Vec<f64> = run.track.ok().map(|f| f.t).collect();
-    let pred = predict(model, &run.gait, nuisance, &times)
-        .map_err(|e| format!("{}: the injected model cannot be simulated: {e}", run.name))?;
+    let pred = super::model::predict_with_joints(
+        model,
+        &run.gait,
+        nuisance,
+        &times,
+        crate::dynamics::Plan::Adaptive,
+    )
+    .map_err(|e| format!("{}: the injected model cannot be simulated: {e}", run.name))?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let pos = Normal::new(0.0, sigma.0.max(1e-9)).map_err(|e| e.to_string())?;
     let head = Normal::new(0.0, sigma.1.max(1e-9)).map_err(|e| e.to_string())?;
@@ -102,13 +108,24 @@ fn synthetic(
         if f.status != crate::vision::track::Status::Ok {
             continue;
         }
-        let p = pred[k];
+        let p = pred[k].0;
         f.pose = [
             p[0] + pos.sample(&mut rng),
             p[1] + pos.sample(&mut rng),
             p[2] + head.sample(&mut rng),
         ];
         k += 1;
+    }
+    // Joint angles likewise: the model's (a servo model's actual ones) plus each joint's
+    // measured noise.
+    if let Some(post) = out.posture.as_mut() {
+        for (i, phi) in post.fixes.iter_mut() {
+            let model_phi = &pred[*i].1;
+            for (j, v) in phi.iter_mut().enumerate() {
+                let n = Normal::new(0.0, post.sigma_rad[j].max(1e-9)).map_err(|e| e.to_string())?;
+                *v = model_phi[j] + n.sample(&mut rng);
+            }
+        }
     }
     // Interpolated rows keep the measured poses: diagnose uses only ok rows.
     Ok(out)

@@ -263,6 +263,26 @@ impl Replay {
         }
     }
 
+    /// A replay of sampled joint angles (`t` [s] strictly increasing, one column per joint
+    /// [rad]); simulation time 0 is the first sample's time. `None` with fewer than two
+    /// samples or times that do not increase.
+    pub fn from_samples(source: &Path, t: Vec<f64>, cols: Vec<Vec<f64>>) -> Option<Replay> {
+        if t.len() < 2
+            || t.windows(2).any(|w| w[1] <= w[0])
+            || cols.iter().any(|c| c.len() != t.len())
+        {
+            return None;
+        }
+        Some(Replay {
+            splines: cols
+                .into_iter()
+                .map(|y| Spline::natural(t.clone(), y))
+                .collect(),
+            source: source.to_path_buf(),
+            time_offset: 0.0,
+        })
+    }
+
     /// Read `t,phi1,...,phi{N-1}` (s, rad; head-to-tail joint order). Time must increase
     /// strictly; simulation time 0 is the first row's time.
     pub fn from_csv(path: &Path, n_joints: usize) -> Result<Replay, DynError> {

@@ -324,8 +324,9 @@ fn the_html_report_opens_in_a_browser_with_its_figures() {
         .output()
         .unwrap();
     let dom = String::from_utf8_lossy(&dom.stdout);
+    // Path, heading, position, residuals and the joints (the track has a posture).
     assert!(
-        dom.contains("data-images-decoded=\"4/4\""),
+        dom.contains("data-images-decoded=\"5/5\""),
         "the figures did not all decode: {}",
         &dom[..dom.len().min(400)]
     );
@@ -608,4 +609,112 @@ fn initial_pose_columns_equal_finite_differences() {
         }
         assert_eq!(rigid, !has_current);
     }
+}
+
+/// Issue 15: a robot whose joint 2 is stuck at 0° while the commands ask for the forward
+/// wave. Rendered, tracked at default settings; the measured posture shows joint 2 flat
+/// (found as stuck, within 3° of 0°), the other joints following their commands.
+#[test]
+fn a_joint_stuck_at_zero_is_found_as_such() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let body = Body::reel2();
+    let nj = body.n_joints();
+    let kind = GaitKind::Forward;
+    let wave = Wave::named(kind, kind.paper_params(), nj);
+    let mut js = eeltrack::dynamics::gait::JointState::zeros(nj);
+    let (mut cmd, mut stuck) = (String::from("t"), String::from("t"));
+    for j in 1..=nj {
+        cmd.push_str(&format!(",phi{j}"));
+        stuck.push_str(&format!(",phi{j}"));
+    }
+    cmd.push('\n');
+    stuck.push('\n');
+    let duration = 10.0;
+    for i in 0..=(duration * 100.0) as usize {
+        let t = i as f64 / 100.0;
+        Gait::Wave(wave.clone()).eval(t, &mut js);
+        cmd.push_str(&format!("{t}"));
+        stuck.push_str(&format!("{t}"));
+        for (j, p) in js.phi.iter().enumerate() {
+            cmd.push_str(&format!(",{p}"));
+            stuck.push_str(&format!(",{}", if j == 1 { 0.0 } else { *p }));
+        }
+        cmd.push('\n');
+        stuck.push('\n');
+    }
+    std::fs::write(d.join("commands.csv"), &cmd).unwrap();
+    std::fs::write(d.join("stuck.csv"), &stuck).unwrap();
+    let actual =
+        Gait::Replay(eeltrack::dynamics::gait::Replay::from_csv(&d.join("stuck.csv"), nj).unwrap());
+    let scene = Scene::default();
+    let cfg = SimConfig {
+        duration,
+        rate: scene.fps,
+        start: Start::Observed([1.0, 1.0, 0.2]),
+        ..Default::default()
+    };
+    let (b, fx) = build(&body, &[]);
+    let sim = simulate(&b, &fx, &actual, &cfg).unwrap();
+    let video = d.join("s.avi");
+    let truth = render(
+        &scene,
+        &b,
+        &frames_from_simulation(&b, &sim),
+        &video,
+        &d.join("s.truth.csv"),
+        &d.join("s.calib.toml"),
+    )
+    .unwrap();
+    std::fs::write(
+        d.join("s.run.toml"),
+        format!("[gait]\nname = \"replay\"\ncommands = \"commands.csv\"\nduration = {duration}\n"),
+    )
+    .unwrap();
+    let track = d.join("s.track.csv");
+    let done = process(
+        &ProcessJob {
+            input: video,
+            calib: d.join("s.calib.toml"),
+            output: track.clone(),
+            overlay: None,
+            edges: EdgeParams::default(),
+            track: TrackParams::default(),
+            fps: None,
+            run: Some(d.join("s.run.toml")),
+        },
+        &|_| {},
+    )
+    .unwrap();
+    // Joint 2 measured flat at 0° on the rendered truth.
+    let flat: Vec<f64> = done
+        .postures
+        .iter()
+        .filter_map(|p| p.phi.as_ref().map(|v| v[1]))
+        .collect();
+    assert!(flat.len() as f64 >= 0.95 * truth.len() as f64);
+    let rms = (flat.iter().map(|x| x * x).sum::<f64>() / flat.len() as f64).sqrt();
+    assert!(rms.to_degrees() < 3.0, "joint 2 RMS {}°", rms.to_degrees());
+    let run = Run::load(&track, None, None).unwrap();
+    assert!(
+        run.posture.is_some(),
+        "the posture CSV is read beside the track"
+    );
+    let out = compare(&run, &d.join("s.residuals.csv"), None).unwrap();
+    let joints = out.comparison.metrics.joints.expect("joint figures");
+    for j in &joints {
+        assert_eq!(j.stuck, j.joint == 2, "{j:?}");
+    }
+    assert!(
+        joints[0].amplitude_ratio > 0.9 && joints[0].amplitude_ratio < 1.1,
+        "{:?}",
+        joints[0]
+    );
+    let findings = out.json["joint_findings"].as_array().unwrap();
+    assert!(
+        findings
+            .iter()
+            .any(|f| f.as_str().unwrap().contains("joint 2 hardly moves")),
+        "{findings:?}"
+    );
 }
