@@ -4,8 +4,11 @@
 //! The fine stage gives every pixel of a blob its coverage w (0–1) and its area in the pool.
 //! The chain — a start point P₀ and the links' directions β₁…β_N, link k running from P_{k−1}
 //! to P_k = P_{k−1} + L_k (cos β_k, sin β_k) with the model's lengths L_k — minimises
-//! Σ w·d², d the distance of a pixel's centre to the chain (to the nearest segment, or to a
-//! vertex when the pixel lies beyond a segment's ends). For any link shape symmetric about its
+//! Σ w·d², d the distance of a pixel's centre to the chain (to the nearest segment, or to an
+//! end point beyond the chain's ends). Pixels on the outer side of a bend, beyond both links'
+//! ends at a joint, are left out: they say nothing of either link's direction, and a mitred
+//! outline or a joint housing there pulled the end joints outwards (amplitude +5 %, 1.3–1.5°
+//! RMSE on our renders; 0.65–0.8° without them). For any link shape symmetric about its
 //! axis (rectangles, ellipses, joint housings centred on the joints) that minimum lies on the
 //! links' axes, so the fit does not need to know the links' outline. It starts from the
 //! midline of slices across the principal axis (the weighted mean lateral position of each
@@ -239,9 +242,13 @@ fn cost(pixels: &[PoolPixel], pts: &[Vector2<f64>], beta: &[f64], lengths: &[f64
         .iter()
         .map(|b| Vector2::new(b.cos(), b.sin()))
         .collect();
+    let n = dirs.len();
     pixels
         .iter()
-        .map(|px| px.w * nearest(px.p, pts, &dirs, lengths).1)
+        .map(|px| match nearest(px.p, pts, &dirs, lengths) {
+            (Nearest::Vertex(v), _) if v > 0 && v < n => 0.0,
+            (_, d2) => px.w * d2,
+        })
         .sum()
 }
 
@@ -323,6 +330,9 @@ fn fit_from(
                     }
                     d
                 }
+                // The outer side of a bend (beyond both links' ends) tells nothing of either
+                // link's direction, and a mitre or a housing there pulls the joint outwards.
+                Nearest::Vertex(v) if v > 0 && v < n => continue,
                 Nearest::Vertex(v) => {
                     let rel = px.p - pts[v];
                     let d = rel.norm();
