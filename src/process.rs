@@ -188,6 +188,15 @@ pub struct Processed {
     pub sidecar: Sidecar,
 }
 
+/// Whether two paths name the same existing file (or, when `b` does not exist yet, the same
+/// path once both are made absolute).
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => std::path::absolute(a).ok() == std::path::absolute(b).ok() && a.exists(),
+    }
+}
+
 /// Write the track CSV.
 pub fn write_track_csv(path: &Path, track: &Track, calib: &Calibration) -> Result<(), VisionError> {
     atomic_write(path, |w| -> Result<(), csv::Error> {
@@ -232,6 +241,34 @@ pub fn process_with_workers(
     progress: &(dyn Fn(usize) + Sync),
     workers: Option<usize>,
 ) -> Result<Processed, VisionError> {
+    // Never write over an input: every output (track, its sidecar, the posture, the overlay)
+    // must name another file than the video, its calibration and its run description.
+    let outputs: Vec<PathBuf> = [
+        Some(job.output.clone()),
+        Some(ProcessJob::sidecar(&job.output)),
+        Some(ProcessJob::posture_output(&job.output)),
+        job.overlay.clone(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    let inputs: Vec<&Path> = [
+        Some(job.input.as_path()),
+        Some(job.calib.as_path()),
+        job.run.as_deref(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    for out in &outputs {
+        if let Some(inp) = inputs.iter().find(|i| same_file(i, out)) {
+            return Err(VisionError::Other(format!(
+                "{}: this output would overwrite the input {}; choose another output with -o or --overlay",
+                out.display(),
+                inp.display()
+            )));
+        }
+    }
     // Fail before any work when an output folder cannot take files.
     for out in std::iter::once(&job.output).chain(job.overlay.iter()) {
         let dir = match out.parent() {

@@ -290,6 +290,32 @@ fn an_existing_output_is_kept_when_processing_fails() {
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "precious\n");
 }
 
+/// Issue 12: `-o` or `--overlay` naming the input video (or its calibration) is refused before
+/// any work, and the input is untouched.
+#[test]
+fn an_output_naming_an_input_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = small_video(dir.path(), "run");
+    let before = std::fs::read(&v).unwrap();
+    let calib = dir.path().join("run.calib.toml");
+    for args in [
+        vec!["-o", v.to_str().unwrap()],
+        vec!["--overlay", v.to_str().unwrap()],
+        vec!["-o", calib.to_str().unwrap()],
+    ] {
+        let r = eeltrack()
+            .arg("process")
+            .arg(&v)
+            .args(&args)
+            .output()
+            .unwrap();
+        assert_eq!(r.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(err.contains("would overwrite the input"), "{args:?}: {err}");
+    }
+    assert_eq!(std::fs::read(&v).unwrap(), before, "the video was touched");
+}
+
 #[test]
 fn process_writes_track_sidecar_and_overlay() {
     let dir = tempfile::tempdir().unwrap();
