@@ -90,14 +90,8 @@ pub fn joint_following(
     };
     let fixes: Vec<_> = run.track.ok().copied().collect();
     let times: Vec<f64> = post.fixes.iter().map(|(i, _)| fixes[*i].t).collect();
-    let pred = super::model::predict_with_joints(
-        model,
-        &run.gait,
-        nuisance,
-        &times,
-        crate::dynamics::Plan::Adaptive,
-    )
-    .map_err(|e| e.to_string())?;
+    let pred = super::model::predict_joints(model, &run.gait, nuisance, &times)
+        .map_err(|e| e.to_string())?;
     let gait = run.gait.shifted(nuisance.time_offset_s);
     let nj = run.body.n_joints();
     let mut js = crate::dynamics::gait::JointState::zeros(nj);
@@ -138,8 +132,25 @@ pub fn joint_following(
             .copied()
             .unwrap_or(0.0)
     };
+    // The best lag of each joint, the commands evaluated once per lag for every joint.
+    let mut best = vec![(0.0, f64::INFINITY); nj];
+    for k in -100..=100 {
+        let lag = k as f64 * 0.005;
+        let mut se = vec![0.0; nj];
+        for s in &series {
+            let c = commanded_at(s.0 - lag, &mut js);
+            for j in 0..nj {
+                se[j] += wrap(s.1[j] - c[j]).powi(2);
+            }
+        }
+        for (b, e) in best.iter_mut().zip(&se) {
+            if *e < b.1 {
+                *b = (lag, *e);
+            }
+        }
+    }
     let mut out = Vec::with_capacity(nj);
-    for j in 0..nj {
+    for (j, best) in best.iter().enumerate() {
         let meas: Vec<f64> = series.iter().map(|s| s.1[j]).collect();
         let cmd: Vec<f64> = series.iter().map(|s| s.2[j]).collect();
         let rms = |a: &[f64], b: &[f64]| {
@@ -150,18 +161,6 @@ pub fn joint_following(
                 / a.len().max(1) as f64)
                 .sqrt()
         };
-        let mut best = (0.0, f64::INFINITY);
-        for k in -100..=100 {
-            let lag = k as f64 * 0.005;
-            let shifted: Vec<f64> = series
-                .iter()
-                .map(|s| commanded_at(s.0 - lag, &mut js)[j])
-                .collect();
-            let e = rms(&meas, &shifted);
-            if e < best.1 {
-                best = (lag, e);
-            }
-        }
         let amp_c = rms_about_mean(&cmd);
         let amplitude_ratio = if amp_c > 1e-9 {
             rms_about_mean(&meas) / amp_c

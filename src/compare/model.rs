@@ -197,6 +197,16 @@ pub fn predict(
     predict_planned(model, gait, nuisance, times, Plan::Adaptive)
 }
 
+/// [`predict`] with the model's joint angles at each time.
+pub fn predict_joints(
+    model: &Model,
+    gait: &Gait,
+    nuisance: &Nuisance,
+    times: &[f64],
+) -> Result<Vec<PosedJoints>, DynError> {
+    predict_with_joints(model, gait, nuisance, times, Plan::Adaptive)
+}
+
 /// [`predict`], recording or replaying the integrator's steps.
 pub fn predict_planned(
     model: &Model,

@@ -103,17 +103,8 @@ impl MeasuredTrack {
 
     /// Read a track CSV (`frame,t,x,y,theta,u,v,area,status`).
     pub fn read(path: &Path) -> Result<MeasuredTrack, RunError> {
-        let file = std::fs::File::open(path).map_err(|e| RunError::Io {
-            path: path.to_path_buf(),
-            source: e,
-        })?;
-        let err = |line: u64, message: String| RunError::Track {
-            path: path.to_path_buf(),
-            line,
-            message,
-        };
-        let mut rdr = csv::Reader::from_reader(file);
-        let headers = rdr.headers().map_err(|e| err(1, e.to_string()))?.clone();
+        let err = |line: u64, message: String| line_error(path, line, message);
+        let (mut rdr, headers) = open_csv(path)?;
         let want = ["frame", "t", "x", "y", "theta", "u", "v", "area", "status"];
         if headers.iter().take(want.len()).collect::<Vec<_>>() != want {
             return Err(err(
@@ -190,22 +181,36 @@ pub const MIN_JOINT_SIGMA_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
 /// Smallest position noise a weight assumes [m].
 pub const MIN_POSITION_SIGMA_M: f64 = 1e-4;
 
+/// An error on `line` of the CSV `path`.
+fn line_error(path: &Path, line: u64, message: String) -> RunError {
+    RunError::Track {
+        path: path.to_path_buf(),
+        line,
+        message,
+    }
+}
+
+/// A CSV reader over `path` and its header row.
+fn open_csv(path: &Path) -> Result<(csv::Reader<std::fs::File>, csv::StringRecord), RunError> {
+    let file = std::fs::File::open(path).map_err(|e| RunError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let mut rdr = csv::Reader::from_reader(file);
+    let headers = rdr
+        .headers()
+        .map_err(|e| line_error(path, 1, e.to_string()))?
+        .clone();
+    Ok((rdr, headers))
+}
+
 /// The rows of a posture CSV: frame, t [s], φ [rad] (when ok).
 pub type PostureRows = Vec<(usize, f64, Option<Vec<f64>>)>;
 
 /// Read a posture CSV (`frame,t,phi1..phi{N−1},length,area,status[,residual]`).
 pub fn read_posture_csv(path: &Path, n_joints: usize) -> Result<PostureRows, RunError> {
-    let file = std::fs::File::open(path).map_err(|e| RunError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let err = |line: u64, message: String| RunError::Track {
-        path: path.to_path_buf(),
-        line,
-        message,
-    };
-    let mut rdr = csv::Reader::from_reader(file);
-    let headers = rdr.headers().map_err(|e| err(1, e.to_string()))?.clone();
+    let err = |line: u64, message: String| line_error(path, line, message);
+    let (mut rdr, headers) = open_csv(path)?;
     let mut want: Vec<String> = vec!["frame".into(), "t".into()];
     want.extend((1..=n_joints).map(|j| format!("phi{j}")));
     want.extend(["length", "area", "status"].map(String::from));
@@ -287,6 +292,9 @@ pub struct Run {
     pub clipped_s: f64,
     /// Measured joint angles, when the track has a posture CSV beside it (`Run::load`).
     pub posture: Option<RunPosture>,
+    /// The run description asks for the measured joint angles to be replayed
+    /// (`[gait] joints = "measured"`; `Run::load` does it).
+    pub measured_joints: bool,
 }
 
 /// The direction of travel a gait swims in, for the tracker's head/tail choice: head first
@@ -426,18 +434,8 @@ impl Run {
         if posture.is_file() {
             r.attach_posture(&posture)?;
         }
-        let file = RunFile::load(&r.run_file)?;
-        match file.gait.joints.as_deref() {
-            None | Some("commanded") => {}
-            Some("measured") => r.replay_measured_joints(&posture)?,
-            Some(other) => {
-                return Err(RunError::Parse {
-                    path: r.run_file.clone(),
-                    message: format!(
-                        "[gait] joints = \"{other}\": expected \"commanded\" or \"measured\""
-                    ),
-                })
-            }
+        if r.measured_joints {
+            r.replay_measured_joints(&posture)?;
         }
         Ok(r)
     }
@@ -573,6 +571,18 @@ impl Run {
             None => Vec::new(),
         };
         let (gait_name, gait) = file.gait(&run_path, &body)?;
+        let measured_joints = match file.gait.joints.as_deref() {
+            None | Some("commanded") => false,
+            Some("measured") => true,
+            Some(other) => {
+                return Err(RunError::Parse {
+                    path: run_path.clone(),
+                    message: format!(
+                        "[gait] joints = \"{other}\": expected \"commanded\" or \"measured\""
+                    ),
+                })
+            }
+        };
         // A replay ends where its log ends: the simulation never runs past the commands, so
         // the comparison stops there (a track may run a frame or two longer).
         let mut track_data = track_data;
@@ -605,6 +615,7 @@ impl Run {
             video,
             clipped_s,
             posture: None,
+            measured_joints,
         })
     }
 }

@@ -91,14 +91,8 @@ fn synthetic(
     seed: u64,
 ) -> Result<Run, String> {
     let times: Vec<f64> = run.track.ok().map(|f| f.t).collect();
-    let pred = super::model::predict_with_joints(
-        model,
-        &run.gait,
-        nuisance,
-        &times,
-        crate::dynamics::Plan::Adaptive,
-    )
-    .map_err(|e| format!("{}: the injected model cannot be simulated: {e}", run.name))?;
+    let pred = super::model::predict_joints(model, &run.gait, nuisance, &times)
+        .map_err(|e| format!("{}: the injected model cannot be simulated: {e}", run.name))?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let pos = Normal::new(0.0, sigma.0.max(1e-9)).map_err(|e| e.to_string())?;
     let head = Normal::new(0.0, sigma.1.max(1e-9)).map_err(|e| e.to_string())?;
