@@ -14,7 +14,6 @@ use crate::compare::cmd::{compare, FAILURE_FACTOR};
 use crate::compare::run::{locate_run, Run};
 use crate::output::{atomic_write, atomic_write_str, sha256_file};
 use crate::process::{ProcessConfigFile, ProcessJob};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -137,6 +136,7 @@ pub fn discover(input: &Path) -> Result<Vec<PathBuf>, String> {
             })
             .collect();
         v.sort();
+        let v: Vec<PathBuf> = v.into_iter().map(absolute).collect();
         if v.is_empty() {
             return Err(format!(
                 "{}: no videos ({}) in this folder",
@@ -153,7 +153,7 @@ pub fn discover(input: &Path) -> Result<Vec<PathBuf>, String> {
         .lines()
         .map(str::trim)
         .filter(|l| !l.is_empty() && !l.starts_with('#'))
-        .map(|l| base.join(l))
+        .map(|l| absolute(base.join(l)))
         .collect();
     v.sort();
     v.dedup();
@@ -163,6 +163,12 @@ pub fn discover(input: &Path) -> Result<Vec<PathBuf>, String> {
     Ok(v)
 }
 
+/// A path made absolute against the working directory (summaries name videos so that they
+/// can be merged and read from anywhere).
+fn absolute(p: PathBuf) -> PathBuf {
+    std::path::absolute(&p).unwrap_or(p)
+}
+
 fn stem(video: &Path) -> String {
     video
         .file_stem()
@@ -170,7 +176,34 @@ fn stem(video: &Path) -> String {
         .unwrap_or_else(|| "video".into())
 }
 
-/// The input key of one video, or why it cannot be computed.
+/// The build of this program: the SHA-256 of its executable (computed once), so that a
+/// rebuilt tool recomputes every video, whatever its version number says.
+fn build_id() -> &'static str {
+    static ID: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    ID.get_or_init(|| {
+        std::env::current_exe()
+            .and_then(|p| sha256_file(&p))
+            .unwrap_or_else(|_| format!("version {}", env!("CARGO_PKG_VERSION")))
+    })
+}
+
+/// The files a run description names (its model file, its command log), resolved beside it.
+fn files_of_run(run: &Path) -> Vec<PathBuf> {
+    let Ok(file) = crate::compare::run::RunFile::load(run) else {
+        return Vec::new();
+    };
+    let base = run.parent().unwrap_or(Path::new("."));
+    file.model
+        .file
+        .iter()
+        .chain(&file.gait.commands)
+        .map(|f| base.join(f))
+        .collect()
+}
+
+/// The input key of one video, or why it cannot be computed: the build, the contents of the
+/// video, its calibration, its run description and every file that names (model, commands),
+/// and the thresholds.
 fn input_key(
     video: &Path,
     calib: &Path,
@@ -179,17 +212,66 @@ fn input_key(
 ) -> Result<String, String> {
     let mut h = Sha256::new();
     h.update(env!("CARGO_PKG_VERSION").as_bytes());
+    h.update(build_id().as_bytes());
     h.update(
         sha256_file(video)
             .map_err(|e| format!("{}: {e}", video.display()))?
             .as_bytes(),
     );
-    h.update(std::fs::read(calib).map_err(|e| format!("{}: {e}", calib.display()))?);
+    let mut files = vec![calib.to_path_buf()];
     if let Some(r) = run {
-        h.update(std::fs::read(r).map_err(|e| format!("{}: {e}", r.display()))?);
+        files.push(r.to_path_buf());
+        files.extend(files_of_run(r));
+    }
+    for f in files {
+        h.update(f.to_string_lossy().as_bytes());
+        h.update(std::fs::read(&f).map_err(|e| format!("{}: {e}", f.display()))?);
     }
     h.update(serde_json::to_string(cfg).unwrap_or_default().as_bytes());
     Ok(format!("{:x}", h.finalize()))
+}
+
+/// A video's stamp: its summary entry and the SHA-256 of every output it wrote. The video is
+/// up to date only when its key is unchanged and every output is still there, unchanged.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Stamp {
+    entry: Entry,
+    outputs: Vec<(PathBuf, String)>,
+}
+
+impl Stamp {
+    /// The stamp of `entry` over the outputs that exist.
+    fn of(entry: &Entry, outputs: &[PathBuf]) -> Result<Stamp, String> {
+        let mut hashed = Vec::new();
+        for o in outputs.iter().filter(|o| o.is_file()) {
+            hashed.push((
+                o.clone(),
+                sha256_file(o).map_err(|e| format!("{}: {e}", o.display()))?,
+            ));
+        }
+        Ok(Stamp {
+            entry: entry.clone(),
+            outputs: hashed,
+        })
+    }
+
+    fn outputs_intact(&self) -> bool {
+        self.outputs
+            .iter()
+            .all(|(p, h)| sha256_file(p).is_ok_and(|x| &x == h))
+    }
+}
+
+/// Every output `process_one` may write for a video.
+fn outputs_of(out: &Path, video: &Path) -> Vec<PathBuf> {
+    let track_csv = out.join(format!("{}.track.csv", stem(video)));
+    vec![
+        ProcessJob::sidecar(&track_csv),
+        ProcessJob::posture_output(&track_csv),
+        out.join(format!("{}.compare.json", stem(video))),
+        out.join(format!("{}.residuals.csv", stem(video))),
+        track_csv,
+    ]
 }
 
 /// The stamp file beside a video's outputs, holding its key and its summary entry; written
@@ -251,16 +333,21 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     if !job.force {
         if let Some(prev) = std::fs::read_to_string(&stamp)
             .ok()
-            .and_then(|t| serde_json::from_str::<Entry>(&t).ok())
+            .and_then(|t| serde_json::from_str::<Stamp>(&t).ok())
             // A failure with unchanged inputs would fail again: it is reused too.
-            .filter(|p| p.key == key && (p.status != "ok" || p.track_csv.exists()))
+            .filter(|p| {
+                p.entry.key == key
+                    && (p.entry.status != "ok"
+                        || (p.entry.track_csv.is_file() && p.outputs_intact()))
+            })
         {
             return Entry {
                 recomputed: false,
-                ..prev
+                ..prev.entry
             };
         }
     }
+    let outputs = outputs_of(out, video);
     e.recomputed = true;
     let mut track = job.config.track;
     if let Some(g) = run.as_deref().and_then(crate::compare::run::gait_name_of) {
@@ -284,10 +371,12 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         Ok(d) => d,
         Err(err) => {
             e.reason = err.to_string();
-            let _ = atomic_write_str(
-                &stamp,
-                &serde_json::to_string_pretty(&e).unwrap_or_default(),
-            );
+            if let Ok(st) = Stamp::of(&e, &[]) {
+                let _ = atomic_write_str(
+                    &stamp,
+                    &serde_json::to_string_pretty(&st).unwrap_or_default(),
+                );
+            }
             return e;
         }
     };
@@ -324,13 +413,26 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
             }
         }
     }
+    if e.gait.is_empty() {
+        // No comparison this time: an earlier run's must not pass for this one's.
+        for stale in ["compare.json", "residuals.csv"] {
+            let _ = std::fs::remove_file(out.join(format!("{}.{stale}", stem(video))));
+        }
+    }
+    if e.ok == 0 {
+        e.reason = done.sidecar.nothing_tracked();
+        return e; // no stamp: nothing worth keeping; the next run tries again
+    }
     e.status = "ok".into();
-    if let Err(err) = atomic_write_str(
-        &stamp,
-        &serde_json::to_string_pretty(&e).unwrap_or_default(),
-    ) {
+    if let Err(err) = Stamp::of(&e, &outputs).and_then(|st| {
+        atomic_write_str(
+            &stamp,
+            &serde_json::to_string_pretty(&st).unwrap_or_default(),
+        )
+        .map_err(|x| x.to_string())
+    }) {
         e.status = "failed".into();
-        e.reason = err.to_string();
+        e.reason = err;
     }
     e
 }
@@ -357,20 +459,23 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> Result<Summary, Stri
     let jobs = job.jobs.max(1);
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let workers = (cores / jobs).max(1);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs)
-        .build()
-        .map_err(|e| format!("cannot start {jobs} batch threads: {e}"))?;
-    let entries: Vec<Entry> = pool.install(|| {
-        selected
-            .par_iter()
-            .map(|v| {
+    // `jobs` plain threads take the next video when they finish one: at most `jobs` videos
+    // are ever in flight (a rayon pool would let a thread that waits for its video's
+    // detector steal the next video), so a kill loses at most `jobs` videos' work.
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::Mutex::new(Vec::with_capacity(selected.len()));
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(selected.len()) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some(v) = selected.get(i) else { break };
                 let e = process_one(v, job, workers, hooks);
                 hooks.finish(&e);
-                e
-            })
-            .collect()
+                done.lock().unwrap_or_else(|p| p.into_inner()).push(e);
+            });
+        }
     });
+    let entries = done.into_inner().unwrap_or_else(|p| p.into_inner());
     let mut summary = summarize(
         entries,
         job.shard.map(|s| format!("{}/{}", s.index, s.count)),
@@ -514,7 +619,14 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Summary, String> {
         let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
         let s: Summary = serde_json::from_str(&text)
             .map_err(|e| format!("{}: not a batch summary: {e}", p.display()))?;
-        all.extend(s.videos);
+        // A shard's outputs live beside its summary: resolve them there, wherever the
+        // shard's folder was written from or has moved to since.
+        all.extend(s.videos.into_iter().map(|mut e| {
+            if let Some(name) = e.track_csv.file_name() {
+                e.track_csv = d.join(name);
+            }
+            e
+        }));
     }
     all.sort_by(|a, b| a.video.cmp(&b.video));
     all.dedup_by(|a, b| a.video == b.video);

@@ -60,8 +60,8 @@ struct PoolSpec {
 #[serde(deny_unknown_fields)]
 struct PointSpec {
     name: String,
-    pixel: [f64; 2],
-    world: [f64; 2],
+    pixel: Vec<f64>,
+    world: Vec<f64>,
 }
 
 /// One reference point, world coordinates in metres.
@@ -216,15 +216,31 @@ impl Calibration {
                 })
             }
         };
-        let points: Vec<RefPoint> = file
-            .point
-            .into_iter()
-            .map(|p| RefPoint {
+        let mut points: Vec<RefPoint> = Vec::with_capacity(file.point.len());
+        for p in file.point {
+            for (what, v) in [("pixel", &p.pixel), ("world", &p.world)] {
+                if v.len() != 2 {
+                    return Err(CalibError::Point {
+                        path: path.to_path_buf(),
+                        point: p.name.clone(),
+                        message: format!(
+                            "`{what}` has {} numbers; it takes two ({})",
+                            v.len(),
+                            if what == "pixel" {
+                                "[u, v] in px"
+                            } else {
+                                "[x, y] in `units`"
+                            }
+                        ),
+                    });
+                }
+            }
+            points.push(RefPoint {
                 name: p.name,
-                pixel: p.pixel,
+                pixel: [p.pixel[0], p.pixel[1]],
                 world_m: [p.world[0] * scale, p.world[1] * scale],
-            })
-            .collect();
+            });
+        }
         let mut c = Calibration::from_points(points, path)?;
         if let Some(pool) = file.pool {
             if pool.outline.len() < 3 {
@@ -265,11 +281,36 @@ impl Calibration {
                 ),
             });
         }
+        if points.len() > crate::limits::MAX_CALIB_POINTS {
+            return Err(CalibError::Degenerate {
+                path: path.to_path_buf(),
+                message: format!(
+                    "{} reference points: a calibration takes at most {} (a dozen well spread markers are plenty)",
+                    points.len(),
+                    crate::limits::MAX_CALIB_POINTS
+                ),
+            });
+        }
         for p in &points {
             if p.pixel.iter().chain(&p.world_m).any(|v| !v.is_finite()) {
                 return Err(point_err(
                     p,
                     "has a non-finite coordinate (NaN or infinity)".into(),
+                ));
+            }
+            if p.world_m
+                .iter()
+                .any(|v| v.abs() > crate::limits::MAX_POSITION_M)
+                || p.pixel.iter().any(|v| v.abs() > 1e6)
+            {
+                return Err(point_err(
+                    p,
+                    format!(
+                        "world {:?} m or pixel {:?} px is out of range (|world| ≤ {} m, |pixel| ≤ 1e6 px); check the units",
+                        p.world_m,
+                        p.pixel,
+                        crate::limits::MAX_POSITION_M
+                    ),
                 ));
             }
         }
@@ -298,35 +339,52 @@ impl Calibration {
         let collinear = |a: Vector2<f64>, b: Vector2<f64>, c: Vector2<f64>, scale: f64| {
             cross(a, b, c).abs() < 1e-6 * scale * scale
         };
+        // The diagonal of the bounding box: within √2 of the largest distance, in linear time.
         let extent = |f: &dyn Fn(&RefPoint) -> Vector2<f64>| {
-            let mut m: f64 = 0.0;
-            for a in &points {
-                for b in &points {
-                    m = m.max((f(a) - f(b)).norm());
-                }
+            let (mut lo, mut hi) = (f(&points[0]), f(&points[0]));
+            for p in &points {
+                lo = lo.inf(&f(p));
+                hi = hi.sup(&f(p));
             }
-            m
+            (hi - lo).norm()
         };
         let (sw, sp) = (extent(&wd), extent(&px));
         let n = points.len();
         let mut all_collinear = true;
-        for i in 0..n {
-            for j in i + 1..n {
-                for k in j + 1..n {
-                    let (a, b, c) = (&points[i], &points[j], &points[k]);
-                    let deg =
-                        collinear(wd(a), wd(b), wd(c), sw) || collinear(px(a), px(b), px(c), sp);
-                    if !deg {
-                        all_collinear = false;
-                    } else if n == 4 {
-                        return Err(point_err(
-                            c,
-                            format!(
-                                "is collinear with `{}` and `{}`: 4 points need no three on a line",
-                                a.name, b.name
-                            ),
-                        ));
+        if n == 4 {
+            for i in 0..n {
+                for j in i + 1..n {
+                    for k in j + 1..n {
+                        let (a, b, c) = (&points[i], &points[j], &points[k]);
+                        if collinear(wd(a), wd(b), wd(c), sw) || collinear(px(a), px(b), px(c), sp)
+                        {
+                            return Err(point_err(
+                                c,
+                                format!(
+                                    "is collinear with `{}` and `{}`: 4 points need no three on a line",
+                                    a.name, b.name
+                                ),
+                            ));
+                        }
                     }
+                }
+            }
+            all_collinear = false;
+        } else {
+            // Collinear unless some point leaves the line through the first point and the
+            // point farthest from it (linear in the number of points).
+            let a = &points[0];
+            let far = |f: &dyn Fn(&RefPoint) -> Vector2<f64>| {
+                points
+                    .iter()
+                    .max_by(|p, q| (f(p) - f(a)).norm().total_cmp(&(f(q) - f(a)).norm()))
+                    .unwrap_or(a)
+            };
+            let (bw, bp) = (far(&wd), far(&px));
+            for c in &points {
+                if !collinear(wd(a), wd(bw), wd(c), sw) && !collinear(px(a), px(bp), px(c), sp) {
+                    all_collinear = false;
+                    break;
                 }
             }
         }
@@ -379,6 +437,92 @@ impl Calibration {
             marker_refinement: None,
             points,
         })
+    }
+
+    /// The calibration fits a camera above the pool that sees this `width`×`height` image:
+    /// every reference point is inside the image, the homography's horizon crosses neither
+    /// the image nor the pool region (one orientation everywhere, no fold), and the pool is
+    /// not mirrored (seen from above, the pool's x axis turns to its y axis clockwise in an
+    /// image whose rows grow downwards: the Jacobian of image → pool has a negative
+    /// determinant).
+    pub fn check_image(&self, width: i32, height: i32) -> Result<(), CalibError> {
+        let err = |message: String| CalibError::Degenerate {
+            path: self.path.clone(),
+            message,
+        };
+        let (w, h) = (width as f64, height as f64);
+        let (mx, my) = (0.05 * w, 0.05 * h);
+        for p in &self.points {
+            let [u, v] = p.pixel;
+            if u < -mx || u > w + mx || v < -my || v > h + my {
+                return Err(CalibError::Point {
+                    path: self.path.clone(),
+                    point: p.name.clone(),
+                    message: format!(
+                        "pixel ({u:.1}, {v:.1}) lies outside the {width}×{height} image; check the points' pixel columns and rows (and that this is the calibration of this video)"
+                    ),
+                });
+            }
+        }
+        // The third homogeneous coordinate keeps one sign over a convex region iff the
+        // horizon (where it is 0) misses it: check the image's corners and the region's.
+        let wz = |m: &Matrix3<f64>, p: Vector2<f64>| (m * Vector3::new(p.x, p.y, 1.0)).z;
+        let corners = [
+            Vector2::new(0.0, 0.0),
+            Vector2::new(w, 0.0),
+            Vector2::new(w, h),
+            Vector2::new(0.0, h),
+        ];
+        let s0 = wz(&self.pool_from_image, corners[0]).signum();
+        if corners
+            .iter()
+            .any(|&c| wz(&self.pool_from_image, c).signum() != s0)
+        {
+            return Err(err(
+                "the homography's horizon crosses the image (a bow-tie: some points are given in another order or belong to another camera); check the points' pixels and world positions".into(),
+            ));
+        }
+        let r0 = self.pool_outline_m.first().map_or(1.0, |p| {
+            wz(&self.image_from_pool, Vector2::new(p[0], p[1])).signum()
+        });
+        if self
+            .pool_outline_m
+            .iter()
+            .any(|p| wz(&self.image_from_pool, Vector2::new(p[0], p[1])).signum() != r0)
+        {
+            return Err(err(
+                "the homography's horizon crosses the pool region: parts of the pool would be seen behind the camera; check the points and the [pool] outline".into(),
+            ));
+        }
+        // Orientation at the image centre (the same everywhere, the horizon missing the image).
+        let c = Vector2::new(0.5 * w, 0.5 * h);
+        let d = 1e-3 * w.max(h).max(1.0);
+        let p0 = self.pool_from_pixel(c.x, c.y);
+        let pu = self.pool_from_pixel(c.x + d, c.y) - p0;
+        let pv = self.pool_from_pixel(c.x, c.y + d) - p0;
+        if pu.perp(&pv) > 0.0 {
+            return Err(err(
+                "the calibration is mirrored: a camera above the pool sees its x axis turn to its y axis clockwise, this one counter-clockwise; one world axis is flipped (e.g. x measured from the other wall): check the world coordinates".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether a pool position lies inside the region the robot can be in.
+    pub fn in_region(&self, p: Vector2<f64>) -> bool {
+        let poly = &self.pool_outline_m;
+        let mut inside = false;
+        let mut j = poly.len().wrapping_sub(1);
+        for i in 0..poly.len() {
+            let (a, b) = (poly[i], poly[j]);
+            if (a[1] > p.y) != (b[1] > p.y)
+                && p.x < (b[0] - a[0]) * (p.y - a[1]) / (b[1] - a[1]) + a[0]
+            {
+                inside = !inside;
+            }
+            j = i;
+        }
+        inside
     }
 
     /// The region the robot can be in, as an image polygon [px].

@@ -1,11 +1,23 @@
 //! Command-line arguments (clap derive). Doc comments are the `--help` text. SI units: m, s,
 //! rad, kg; pixels where it says px.
 
+use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use eeltrack::dynamics::DragMode;
+use eeltrack::limits;
 use eeltrack::process::ProcessConfigFile;
 use eeltrack::vision::track::Travel;
 use std::path::PathBuf;
+
+/// A value parser for a finite number in [lo, hi] (clap reports the flag and exits 2).
+fn f64_in(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync {
+    move |s: &str| limits::parse_in(s, lo, hi)
+}
+
+/// A value parser for a finite number in (0, hi].
+fn f64_pos(hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync {
+    move |s: &str| limits::parse_positive(s, hi)
+}
 
 /// Track a robot eel in pool video, simulate its gait with the REEL II model, compare them.
 #[derive(Debug, Parser)]
@@ -78,40 +90,40 @@ pub struct ProcessArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Frame rate [Hz] for image folders, or to override the container's.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(limits::MIN_FPS, limits::MAX_FPS))]
     pub fps: Option<f64>,
     /// σ of the Gaussian blur before Canny [px] (default 1.0).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(0.0, limits::MAX_BLUR_SIGMA_PX))]
     pub blur_sigma: Option<f64>,
     /// Canny's low hysteresis threshold (default 20).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(0.0, 10_000.0))]
     pub canny_low: Option<f64>,
     /// Canny's high hysteresis threshold (default 60).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(0.0, 10_000.0))]
     pub canny_high: Option<f64>,
     /// Diameter of the morphological closing kernel [px] (default 5).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(i32).range(0..=limits::MAX_CLOSE_PX as i64))]
     pub close_px: Option<i32>,
     /// Smallest plausible robot silhouette [m²] (default 0.003).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(100.0))]
     pub min_area: Option<f64>,
     /// Largest plausible robot silhouette [m²] (default 0.2).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(100.0))]
     pub max_area: Option<f64>,
     /// Smallest elongation (ratio of principal axes) of the robot's blob (default 2).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(1.0, 1000.0))]
     pub min_elongation: Option<f64>,
     /// Fastest plausible robot speed for the position gate [m/s] (default 0.6).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(100.0))]
     pub max_speed: Option<f64>,
     /// Longest run of bad frames to interpolate [frames] (default 8).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(u64).range(0..=10_000).map(|v| v as usize))]
     pub max_gap: Option<usize>,
     /// Expected direction of travel, used to tell head from tail (default head-first).
     #[arg(long, value_enum)]
     pub travel: Option<Travel>,
     /// Heading of the robot at its first fix [rad], overriding the head/tail choice there.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-1e3, 1e3))]
     pub initial_heading: Option<f64>,
     /// Run description for the comparison with the simulation (default `<stem>.run.toml` or
     /// `run.toml` beside the video; without one, no comparison is made).
@@ -231,7 +243,7 @@ pub struct DiagnoseArgs {
     #[arg(long)]
     pub self_test: bool,
     /// Noise realisations per injected effect in --self-test.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000).map(|v| v as usize))]
     pub repeats: usize,
     /// The amount of an effect --self-test injects (repeatable), as NAME:P=V,... (SI units,
     /// as for --effect); effects not named are injected at their defaults.
@@ -262,7 +274,7 @@ pub struct BatchArgs {
     #[arg(required_unless_present = "merge")]
     pub input: Option<PathBuf>,
     /// Videos processed at once (default: 1 per 2 cores, at least 1).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(u64).range(1..=1024).map(|v| v as usize))]
     pub jobs: Option<usize>,
     /// Output folder (default: `eeltrack-batch` in the folder, or beside the manifest).
     #[arg(long)]
@@ -318,7 +330,7 @@ pub struct FitArgs {
     #[arg(long, value_enum, default_value = "squared")]
     pub loss: LossArg,
     /// Huber scale [m].
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.01, value_parser = f64_pos(10.0))]
     pub huber_scale: f64,
     /// Write the summary JSON here (keys: params{NAME: {value, stderr, ci95}}, runs[], ...).
     #[arg(long)]
@@ -369,22 +381,22 @@ pub struct GaitArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Simulated time [s] (default: the gait's, 20 s; circular 40 s).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(limits::MAX_DURATION_S))]
     pub duration: Option<f64>,
     /// Joint amplitude ε [rad] (paper: π/6).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_AMPLITUDE_RAD, limits::MAX_AMPLITUDE_RAD))]
     pub amplitude: Option<f64>,
     /// Angular frequency ω [rad/s] (paper: π).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_OMEGA_RAD_S, limits::MAX_OMEGA_RAD_S))]
     pub omega: Option<f64>,
     /// Phase shift φ_s between joints [rad] (paper: π/3, two-wave gaits π/2).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_ANGLE_PARAM_RAD, limits::MAX_ANGLE_PARAM_RAD))]
     pub phase: Option<f64>,
     /// Steering offset φ_offs [rad] (paper: π/12 for circular, turn in place, sideways).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_ANGLE_PARAM_RAD, limits::MAX_ANGLE_PARAM_RAD))]
     pub offset: Option<f64>,
     /// Gait time at t = 0 [s] (a phase shift of the whole run).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-1e6, 1e6))]
     pub time_offset: Option<f64>,
     #[command(flatten)]
     pub effects: EffectArgs,
@@ -394,22 +406,22 @@ pub struct GaitArgs {
     #[arg(long, value_enum, default_value = "dopri5")]
     pub method: MethodArg,
     /// Relative tolerance of dopri5.
-    #[arg(long, default_value_t = 1e-8)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1e-8, value_parser = f64_in(1e-14, 0.5))]
     pub rtol: f64,
     /// Absolute tolerance of dopri5.
-    #[arg(long, default_value_t = 1e-10)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1e-10, value_parser = f64_pos(1.0))]
     pub atol: f64,
     /// Step of rk4 [s].
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1e-3, value_parser = f64_in(limits::MIN_DT_S, 1.0))]
     pub dt: f64,
     /// Initial x [m] of the observed centroid (or of the middle link with --start-middle).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_POSITION_M, limits::MAX_POSITION_M))]
     pub x0: f64,
     /// Initial y [m].
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_POSITION_M, limits::MAX_POSITION_M))]
     pub y0: f64,
     /// Initial heading [rad].
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-1e3, 1e3))]
     pub theta0: f64,
     /// Interpret x0, y0, theta0 as the middle link's pose instead of the observed one.
     #[arg(long)]
@@ -421,7 +433,7 @@ pub struct SimulateArgs {
     #[command(flatten)]
     pub gait: GaitArgs,
     /// Output samples per second [Hz].
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 100.0, value_parser = f64_pos(limits::MAX_RATE_HZ))]
     pub rate: f64,
     /// Output CSV.
     #[arg(short, long)]
@@ -451,10 +463,10 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 0)]
     pub drop: usize,
     /// Sensor noise σ [gray levels].
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 3.0, value_parser = f64_in(0.0, 255.0))]
     pub noise: f64,
     /// JPEG quality of the MJPG stream (0–100).
-    #[arg(long, default_value_t = 90)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 90, value_parser = clap::value_parser!(i32).range(0..=100))]
     pub quality: i32,
     /// Seed of the scene's randomness.
     #[arg(long, default_value_t = 1)]

@@ -6,6 +6,7 @@ pub mod calib;
 pub mod compare;
 pub mod dynamics;
 pub mod geometry;
+pub mod limits;
 pub mod output;
 pub mod plot;
 pub mod process;

@@ -133,6 +133,21 @@ fn run_process(a: ProcessArgs) -> Result<()> {
         done.calibration.reprojection_rms_px,
         done.calibration.reprojection_rms_mm
     );
+    if !done.calibration.outliers.is_empty() {
+        eprintln!(
+            "eeltrack: warning: {}: RANSAC left out the reference points {} (they disagree with the others' homography); check their pixels and world positions",
+            done.calibration.path.display(),
+            done.calibration.outliers.join(", ")
+        );
+    }
+    if s.counts["ok"] == 0 {
+        bail!(
+            "{}: {} (the track {} is written, every row without a fix)",
+            input.display(),
+            s.nothing_tracked(),
+            job.output.display()
+        );
+    }
     println!("{}", job.output.display());
     // With a run description, compare with the simulation of its gait. Tracking has
     // succeeded and its outputs are written: a comparison that cannot run is a warning.
@@ -142,6 +157,44 @@ fn run_process(a: ProcessArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Refuse, before any work, outputs that would overwrite one of the job's inputs or another
+/// of its outputs, or replace anything but a regular file. Each output comes with its flag.
+fn check_outputs(outputs: &[(Option<&Path>, &str)], inputs: &[&Path]) -> Result<()> {
+    let outs: Vec<(&Path, &str)> = outputs
+        .iter()
+        .filter_map(|(p, f)| p.map(|p| (p, *f)))
+        .collect();
+    eeltrack::output::check_outputs(&outs, inputs)?;
+    Ok(())
+}
+
+/// The files every run of a job was read from.
+fn run_inputs(runs: &[Run]) -> Vec<&Path> {
+    runs.iter()
+        .flat_map(|r| r.inputs.iter().map(PathBuf::as_path))
+        .collect()
+}
+
+/// Say how much of the track lies past the end of the commands (not compared): a note for a
+/// frame or two, a warning when it is a noticeable share of the run.
+fn note_clipped(run: &Run) {
+    if run.clipped_s <= 0.0 {
+        return;
+    }
+    let span = run.track.fixes.last().map_or(0.0, |f| f.t) + run.clipped_s;
+    let what = if run.clipped_s > 0.1 * span.max(1e-9) {
+        "warning"
+    } else {
+        "note"
+    };
+    eprintln!(
+        "{what}: the last {:.2} s of the {:.2} s track lie past the end of the commands ({}) and were not compared",
+        run.clipped_s,
+        span,
+        run.run_file.display()
+    );
 }
 
 /// `process`'s comparison of a fresh track with its run's simulation.
@@ -162,12 +215,7 @@ fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
         "{}",
         cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics))
     );
-    if run.clipped_s > 0.0 {
-        eprintln!(
-            "note: the last {:.2} s of the track lie past the end of the replayed commands and were not compared",
-            run.clipped_s
-        );
-    }
+    note_clipped(&run);
     eprintln!(
         "compared with {} ({}): {}, {}",
         run_file.display(),
@@ -188,7 +236,20 @@ fn run_compare(a: CompareArgs) -> Result<()> {
         .residuals
         .clone()
         .unwrap_or_else(|| cmpcmd::default_residuals(&a.track));
+    let mut inputs = run_inputs(std::slice::from_ref(&run));
+    if let (Some(_), Some((video, calib))) = (&a.overlay, &run.video) {
+        inputs.extend([video.as_path(), calib.as_path()]);
+    }
+    check_outputs(
+        &[
+            (Some(residuals.as_path()), "--residuals"),
+            (a.json.as_deref(), "--json"),
+            (a.overlay.as_deref(), "--overlay"),
+        ],
+        &inputs,
+    )?;
     let out = cmpcmd::compare(&run, &residuals, a.report.as_deref()).map_err(anyhow::Error::msg)?;
+    note_clipped(&run);
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
     }
@@ -370,6 +431,7 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         .iter()
         .map(|p| Run::load(p, None, a.model.as_deref()))
         .collect::<Result<_, _>>()?;
+    check_outputs(&[(a.json.as_deref(), "--json")], &run_inputs(&runs))?;
     let opts = eeltrack::compare::diagnose::Options {
         max_steps: a.max_steps,
         refit: a.refit.0,
@@ -477,6 +539,9 @@ fn run_fit(a: FitArgs) -> Result<()> {
     if train.is_empty() {
         bail!("no training runs: give track CSVs (positional or --train)");
     }
+    let mut inputs = run_inputs(&train);
+    inputs.extend(run_inputs(&test));
+    check_outputs(&[(a.json.as_deref(), "--json")], &inputs)?;
     let loss = match a.loss {
         cli::LossArg::Squared => Loss::Squared,
         cli::LossArg::Huber => Loss::Huber(a.huber_scale),
@@ -587,7 +652,20 @@ fn sim_config(a: &cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
     }
 }
 
+/// The files a simulation reads: the command log and the model file.
+fn gait_inputs(a: &cli::GaitArgs) -> Vec<&Path> {
+    a.gait_csv
+        .iter()
+        .chain(&a.model)
+        .map(PathBuf::as_path)
+        .collect()
+}
+
 fn run_simulate(a: SimulateArgs) -> Result<()> {
+    check_outputs(
+        &[(Some(&a.output), "-o"), (a.plot.as_deref(), "--plot")],
+        &gait_inputs(&a.gait),
+    )?;
     let body = load_body(&a.gait)?;
     let gait = build_gait(&a.gait, &body)?;
     let cfg = sim_config(&a.gait, &gait, a.rate);
@@ -660,6 +738,39 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
 }
 
 fn run_render(a: RenderArgs) -> Result<()> {
+    let ext = a
+        .output
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    if ext != "avi" {
+        bail!(
+            "{}: render writes a Motion-JPEG AVI; give an output ending in .avi",
+            a.output.display()
+        );
+    }
+    let stem = a
+        .output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "render".into());
+    let dir = a.output.parent().map(Path::to_path_buf).unwrap_or_default();
+    let truth = a
+        .truth
+        .clone()
+        .unwrap_or_else(|| dir.join(format!("{stem}.truth.csv")));
+    let calib = a
+        .calib
+        .clone()
+        .unwrap_or_else(|| dir.join(format!("{stem}.calib.toml")));
+    check_outputs(
+        &[
+            (Some(&a.output), "-o"),
+            (Some(&truth), "--truth"),
+            (Some(&calib), "--calib"),
+        ],
+        &gait_inputs(&a.gait),
+    )?;
     let body = load_body(&a.gait)?;
     let gait = build_gait(&a.gait, &body)?;
     let mut scene = Scene {
@@ -685,20 +796,6 @@ fn run_render(a: RenderArgs) -> Result<()> {
     };
     scene.glare_frames = spread(a.glare, 3);
     scene.dropped_frames = spread(a.drop, 7).into_iter().filter(|&f| f > 0).collect();
-    let stem = a
-        .output
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "render".into());
-    let dir = a.output.parent().map(Path::to_path_buf).unwrap_or_default();
-    let truth = a
-        .truth
-        .clone()
-        .unwrap_or_else(|| dir.join(format!("{stem}.truth.csv")));
-    let calib = a
-        .calib
-        .clone()
-        .unwrap_or_else(|| dir.join(format!("{stem}.calib.toml")));
     render(&scene, &body, &frames, &a.output, &truth, &calib)?;
     eprintln!(
         "{n} frames; ground truth {}, calibration {}",

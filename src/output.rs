@@ -13,6 +13,59 @@ pub struct WriteError {
     pub message: String,
 }
 
+/// Whether two paths name the same file: the same file once resolved when both exist, else
+/// the same absolute path.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        (Err(_), Err(_)) => std::path::absolute(a).ok() == std::path::absolute(b).ok(),
+        _ => false,
+    }
+}
+
+/// Refuse a job's outputs before any work: none may name one of its inputs or another of its
+/// outputs, and none may replace anything but a regular file (a device node, a folder, a
+/// fifo, a symbolic link). `what` names, for each output, the flag that sets it.
+pub fn check_outputs(outputs: &[(&Path, &str)], inputs: &[&Path]) -> Result<(), WriteError> {
+    for (k, (out, flag)) in outputs.iter().enumerate() {
+        let err = |message: String| WriteError {
+            path: out.to_path_buf(),
+            message,
+        };
+        if let Some(inp) = inputs.iter().find(|i| same_file(i, out)) {
+            return Err(err(format!(
+                "this output would overwrite the input {}; choose another {flag}",
+                inp.display()
+            )));
+        }
+        if let Some((other, oflag)) = outputs[..k].iter().find(|(o, _)| same_file(o, out)) {
+            return Err(err(format!(
+                "{flag} and {oflag} name the same file {}; give them different paths",
+                other.display()
+            )));
+        }
+        check_replaceable(out)?;
+    }
+    Ok(())
+}
+
+/// An output may replace only a regular file (or nothing).
+pub fn check_replaceable(path: &Path) -> Result<(), WriteError> {
+    let kind = match std::fs::symlink_metadata(path) {
+        Err(_) => return Ok(()),
+        Ok(m) if m.file_type().is_file() => return Ok(()),
+        Ok(m) if m.file_type().is_dir() => "a folder",
+        Ok(m) if m.file_type().is_symlink() => "a symbolic link",
+        Ok(_) => "a device node, fifo or socket",
+    };
+    Err(WriteError {
+        path: path.to_path_buf(),
+        message: format!(
+            "is {kind}, not a regular file; an output only ever replaces a regular file: give a file path"
+        ),
+    })
+}
+
 /// Write `path` atomically through `fill`.
 pub fn atomic_write<E: std::fmt::Display>(
     path: &Path,
@@ -22,6 +75,7 @@ pub fn atomic_write<E: std::fmt::Display>(
         path: path.to_path_buf(),
         message,
     };
+    check_replaceable(path)?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
@@ -63,10 +117,35 @@ pub fn atomic_write_str(path: &Path, text: &str) -> Result<(), WriteError> {
     atomic_write(path, |w| w.write_all(text.as_bytes()))
 }
 
-/// A temporary path beside `path` for tools that must write by name (OpenCV's video writer);
-/// rename it with [`commit`] once complete. The name keeps the extension, which picks the
-/// container.
-pub fn temp_sibling(path: &Path) -> Result<PathBuf, WriteError> {
+/// A temporary file beside an output, for tools that must write by name (OpenCV's video
+/// writer): removed when dropped, unless [`commit`] renamed it into place. Any early return
+/// (a writer that cannot open, a failed frame) therefore leaves nothing behind.
+#[derive(Debug)]
+pub struct TempSibling(Option<tempfile::TempPath>);
+
+impl TempSibling {
+    pub fn path(&self) -> &Path {
+        self.0.as_deref().unwrap_or(Path::new(""))
+    }
+}
+
+impl std::ops::Deref for TempSibling {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        self.path()
+    }
+}
+
+impl AsRef<Path> for TempSibling {
+    fn as_ref(&self) -> &Path {
+        self.path()
+    }
+}
+
+/// A temporary path beside `path`; rename it with [`commit`] once complete. The name keeps
+/// the extension, which picks the container.
+pub fn temp_sibling(path: &Path) -> Result<TempSibling, WriteError> {
+    check_replaceable(path)?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
@@ -83,23 +162,22 @@ pub fn temp_sibling(path: &Path) -> Result<PathBuf, WriteError> {
             path: path.to_path_buf(),
             message: format!("cannot create a temporary file in {}: {e}", dir.display()),
         })?;
-    let (_, p) = tmp.keep().map_err(|e| WriteError {
-        path: path.to_path_buf(),
-        message: e.error.to_string(),
-    })?;
-    Ok(p)
+    Ok(TempSibling(Some(tmp.into_temp_path())))
 }
 
-/// Rename a finished temporary file into place.
-pub fn commit(tmp: &Path, path: &Path) -> Result<(), WriteError> {
-    make_readable(tmp);
-    std::fs::rename(tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(tmp);
-        WriteError {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        }
-    })
+/// Rename a finished temporary file into place (on failure the temporary is removed).
+pub fn commit(mut tmp: TempSibling, path: &Path) -> Result<(), WriteError> {
+    let t = tmp.0.take().ok_or_else(|| WriteError {
+        path: path.to_path_buf(),
+        message: "the temporary file was already committed".into(),
+    })?;
+    check_replaceable(path)?; // `t` drops (and is removed) on this return
+    make_readable(&t);
+    t.persist(path).map_err(|e| WriteError {
+        path: path.to_path_buf(),
+        message: e.error.to_string(),
+    })?; // a failed persist hands `t` back inside the error, which drops it: removed
+    Ok(())
 }
 
 /// SHA-256 of a file, hex.

@@ -147,7 +147,7 @@ pub fn save(fig: &Figure, path: &Path, size: (u32, u32)) -> Result<(), String> {
         draw(BitMapBackend::new(&tmp, size).into_drawing_area(), fig)
     };
     match r {
-        Ok(()) => crate::output::commit(&tmp, path).map_err(|e| e.to_string()),
+        Ok(()) => crate::output::commit(tmp, path).map_err(|e| e.to_string()),
         Err(m) => {
             let _ = std::fs::remove_file(&tmp);
             Err(format!("{}: cannot draw: {m}", path.display()))

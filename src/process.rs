@@ -37,8 +37,135 @@ impl ProcessConfigFile {
         let text = std::fs::read_to_string(path).map_err(|e| {
             VisionError::Other(format!("{}: cannot read the config: {e}", path.display()))
         })?;
-        toml::from_str(&text).map_err(|e| VisionError::Other(format!("{}: {e}", path.display())))
+        let c: ProcessConfigFile = toml::from_str(&text)
+            .map_err(|e| VisionError::Other(format!("{}: {e}", path.display())))?;
+        validate_params(&c.edges, &c.track, None)
+            .map_err(|e| VisionError::Other(format!("{}: {e}", path.display())))?;
+        Ok(c)
     }
+}
+
+/// Every threshold of `process` finite and in range (bounds in `crate::limits`); the message
+/// names the config key and its flag.
+pub fn validate_params(e: &EdgeParams, t: &TrackParams, fps: Option<f64>) -> Result<(), String> {
+    use crate::limits::*;
+    let name = |key: &str, flag: &str| {
+        if flag.is_empty() {
+            key.to_string()
+        } else {
+            format!("{key} ({flag})")
+        }
+    };
+    let checks = [
+        in_range(
+            &name("[edges] background_half_window_s", ""),
+            e.background_half_window_s,
+            0.0,
+            60.0,
+        ),
+        in_range(
+            &name("[edges] min_contrast", ""),
+            e.min_contrast,
+            0.0,
+            255.0,
+        ),
+        in_range(
+            &name("[edges] marker_mask_m", ""),
+            e.marker_mask_m,
+            0.0,
+            1.0,
+        ),
+        in_range(
+            &name("[edges] blur_sigma", "--blur-sigma"),
+            e.blur_sigma,
+            0.0,
+            MAX_BLUR_SIGMA_PX,
+        ),
+        in_range(
+            &name("[edges] canny_low", "--canny-low"),
+            e.canny_low,
+            0.0,
+            10_000.0,
+        ),
+        in_range(
+            &name("[edges] canny_high", "--canny-high"),
+            e.canny_high,
+            0.0,
+            10_000.0,
+        ),
+        in_range(
+            &name("[edges] close_px", "--close-px"),
+            e.close_px as f64,
+            0.0,
+            MAX_CLOSE_PX as f64,
+        ),
+        in_range(&name("[edges] min_area_px", ""), e.min_area_px, 0.0, 1e7),
+        positive(
+            &name("[track] min_area_m2", "--min-area"),
+            t.min_area_m2,
+            100.0,
+        ),
+        positive(
+            &name("[track] max_area_m2", "--max-area"),
+            t.max_area_m2,
+            100.0,
+        ),
+        in_range(
+            &name("[track] area_tolerance", ""),
+            t.area_tolerance,
+            0.0,
+            100.0,
+        ),
+        in_range(
+            &name("[track] min_elongation", "--min-elongation"),
+            t.min_elongation,
+            1.0,
+            1000.0,
+        ),
+        positive(
+            &name("[track] max_speed", "--max-speed"),
+            t.max_speed,
+            100.0,
+        ),
+        in_range(&name("[track] gate_margin", ""), t.gate_margin, 0.0, 100.0),
+        in_range(
+            &name("[track] max_gap", "--max-gap"),
+            t.max_gap as f64,
+            0.0,
+            10_000.0,
+        ),
+        positive(&name("[track] max_turn_rate", ""), t.max_turn_rate, 1e4),
+    ];
+    for c in checks {
+        c?;
+    }
+    if let Some(b) = t.body_area_m2 {
+        positive("[track] body_area_m2", b, 100.0)?;
+    }
+    if let Some(h) = t.initial_heading {
+        in_range(
+            &name("[track] initial_heading", "--initial-heading"),
+            h,
+            -1e3,
+            1e3,
+        )?;
+    }
+    if e.canny_low > e.canny_high {
+        return Err(format!(
+            "the Canny thresholds are reversed: low {} > high {} (--canny-low/--canny-high or [edges] canny_low/canny_high)",
+            e.canny_low, e.canny_high
+        ));
+    }
+    if t.min_area_m2 > t.max_area_m2 {
+        return Err(format!(
+            "the area bounds are reversed: min {} m² > max {} m² (--min-area/--max-area or [track] min_area_m2/max_area_m2)",
+            t.min_area_m2, t.max_area_m2
+        ));
+    }
+    if let Some(f) = fps {
+        in_range("frame rate --fps [Hz]", f, MIN_FPS, MAX_FPS)?;
+    }
+    Ok(())
 }
 
 /// Everything `process` needs, validated.
@@ -101,6 +228,28 @@ pub struct Sidecar {
     pub output: PathBuf,
     /// The posture CSV and how it was made.
     pub posture: PostureInfo,
+}
+
+impl Sidecar {
+    /// Why no frame was tracked: the commonest reasons of the frames' statuses.
+    pub fn nothing_tracked(&self) -> String {
+        let mut why: BTreeMap<&str, usize> = BTreeMap::new();
+        for i in &self.issues {
+            *why.entry(i.reason.as_str()).or_default() += 1;
+        }
+        let mut why: Vec<(&str, usize)> = why.into_iter().collect();
+        why.sort_by_key(|w| std::cmp::Reverse(w.1));
+        let top: Vec<String> = why
+            .iter()
+            .take(3)
+            .map(|(r, n)| format!("{n} frames: {r}"))
+            .collect();
+        format!(
+            "no frame of {} was tracked ({}); check the calibration, the thresholds (--config) and that the robot is in view",
+            self.input.frames,
+            if top.is_empty() { "no frames".into() } else { top.join("; ") }
+        )
+    }
 }
 
 /// Provenance of the posture CSV.
@@ -188,15 +337,6 @@ pub struct Processed {
     pub sidecar: Sidecar,
 }
 
-/// Whether two paths name the same existing file (or, when `b` does not exist yet, the same
-/// path once both are made absolute).
-fn same_file(a: &Path, b: &Path) -> bool {
-    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => std::path::absolute(a).ok() == std::path::absolute(b).ok() && a.exists(),
-    }
-}
-
 /// Write the track CSV.
 pub fn write_track_csv(path: &Path, track: &Track, calib: &Calibration) -> Result<(), VisionError> {
     atomic_write(path, |w| -> Result<(), csv::Error> {
@@ -242,16 +382,20 @@ pub fn process_with_workers(
     workers: Option<usize>,
 ) -> Result<Processed, VisionError> {
     // Never write over an input: every output (track, its sidecar, the posture, the overlay)
-    // must name another file than the video, its calibration and its run description.
-    let outputs: Vec<PathBuf> = [
-        Some(job.output.clone()),
-        Some(ProcessJob::sidecar(&job.output)),
-        Some(ProcessJob::posture_output(&job.output)),
-        job.overlay.clone(),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
+    // must name another file than the video, its calibration and its run description, and
+    // replace nothing but a regular file.
+    let (sidecar, posture) = (
+        ProcessJob::sidecar(&job.output),
+        ProcessJob::posture_output(&job.output),
+    );
+    let mut outputs = vec![
+        (job.output.as_path(), "output (-o)"),
+        (sidecar.as_path(), "output (-o; its sidecar .json)"),
+        (posture.as_path(), "output (-o; its .posture.csv)"),
+    ];
+    if let Some(o) = &job.overlay {
+        outputs.push((o.as_path(), "--overlay"));
+    }
     let inputs: Vec<&Path> = [
         Some(job.input.as_path()),
         Some(job.calib.as_path()),
@@ -260,15 +404,9 @@ pub fn process_with_workers(
     .into_iter()
     .flatten()
     .collect();
-    for out in &outputs {
-        if let Some(inp) = inputs.iter().find(|i| same_file(i, out)) {
-            return Err(VisionError::Other(format!(
-                "{}: this output would overwrite the input {}; choose another output with -o or --overlay",
-                out.display(),
-                inp.display()
-            )));
-        }
-    }
+    crate::output::check_outputs(&outputs, &inputs)
+        .map_err(|e| VisionError::Other(e.to_string()))?;
+    validate_params(&job.edges, &job.track, job.fps).map_err(VisionError::Other)?;
     // Fail before any work when an output folder cannot take files.
     for out in std::iter::once(&job.output).chain(job.overlay.iter()) {
         let dir = match out.parent() {
@@ -557,7 +695,7 @@ pub fn write_overlay(
         let _ = std::fs::remove_file(&tmp);
         return Err(e);
     }
-    commit(&tmp, path)?;
+    commit(tmp, path)?;
     Ok(())
 }
 

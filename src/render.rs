@@ -399,7 +399,11 @@ pub fn render(
     let result = (|| -> Result<(), RenderError> {
         for (i, (t, links)) in frames.iter().enumerate() {
             let polys = silhouette(links);
-            let (mut obs, mut m) = observe(body, links, prev_theta);
+            let (mut obs, mut m) = observe(body, links, prev_theta).ok_or_else(|| {
+                RenderError::Cv(format!(
+                    "frame {i}: the body's outline has no area (non-finite link poses)"
+                ))
+            })?;
             if polys.len() > 1 {
                 // Housings make the silhouette a union: its moments by fine rasterisation.
                 if let Some(u) = cv::union_moments(&polys, 0.0005).map_err(RenderError::Cv)? {
@@ -579,6 +583,6 @@ pub fn render(
         Ok(())
     })?;
     atomic_write_str(calib_toml, &scene.calibration_toml()?)?;
-    commit(&tmp_video, video)?;
+    commit(tmp_video, video)?;
     Ok(truth)
 }

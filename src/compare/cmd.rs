@@ -327,6 +327,36 @@ pub fn fit_runs(
     if params.is_empty() {
         return Err("name at least one --param to fit".into());
     }
+    if let Loss::Huber(c) = loss {
+        if !(c.is_finite() && c > 0.0) {
+            return Err(format!(
+                "the Huber scale must be a finite length > 0 m, got {c}"
+            ));
+        }
+    }
+    for (i, p) in params.iter().enumerate() {
+        if params[..i].iter().any(|q| q.name() == p.name()) {
+            return Err(format!(
+                "--param {} is given twice: name each parameter once",
+                p.name()
+            ));
+        }
+    }
+    for (n, v) in init {
+        let Some(p) = params.iter().find(|p| p.name() == *n) else {
+            return Err(format!(
+                "--init {n}={v}: `{n}` is not fitted; add --param {n} or drop the --init"
+            ));
+        };
+        if !v.is_finite() || *v < p.lo() || *v > p.hi() {
+            return Err(format!(
+                "--init {n}={v}: the initial value must be a finite number in [{}, {}] {}",
+                p.lo(),
+                p.hi(),
+                p.unit()
+            ));
+        }
+    }
     let models: Vec<Model> = train.iter().map(|r| r.model()).collect();
     let initial: Vec<f64> = params
         .iter()
@@ -529,7 +559,7 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
         let _ = std::fs::remove_file(&tmp);
         return Err(e);
     }
-    commit(&tmp, out).map_err(|e| e.to_string())
+    commit(tmp, out).map_err(|e| e.to_string())
 }
 
 /// Default residual CSV of a track: `<stem>.residuals.csv` beside it.

@@ -609,6 +609,16 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
                 .map(|c| c[(j, j)])
                 .filter(|v| *v >= 0.0 && v.is_finite())
                 .map(f64::sqrt);
+            if let Some(se) = se.filter(|&se| !at_bound && se > (d.hi() - d.lo()).abs()) {
+                warnings.push(format!(
+                    "{} = {:.6} ± {se:.3} {}: the uncertainty is wider than the whole search range [{}, {}]: the data do not determine it",
+                    d.name(),
+                    x[j],
+                    d.unit(),
+                    d.lo(),
+                    d.hi()
+                ));
+            }
             estimates.push(Estimate {
                 name: d.name(),
                 unit: d.unit().into(),

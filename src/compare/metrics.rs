@@ -22,7 +22,8 @@ pub struct RunMetrics {
     /// Measured / simulated mean speed over one gait period (None when the simulation does
     /// not move).
     pub speed_ratio: Option<f64>,
-    /// Measured / simulated mean turn rate over one gait period.
+    /// Measured / simulated mean turn rate over one gait period (signed: negative when the
+    /// robot turns the other way than the model).
     pub turn_rate_ratio: Option<f64>,
     /// Measured and simulated mean speeds [m/s] and turn rates [rad/s].
     pub measured_speed_m_s: f64,
@@ -289,7 +290,7 @@ fn rates(series: &[(f64, [f64; 3])], period: f64) -> (f64, f64) {
         let dt = series[j].0 - series[i].0;
         let (a, b) = (series[i].1, series[j].1);
         sp += ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt() / dt;
-        tr += (b[2] - a[2]).abs() / dt;
+        tr += (b[2] - a[2]) / dt; // signed: counter-clockwise positive
         n += 1;
     }
     if n == 0 {
@@ -367,7 +368,7 @@ pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comp
                 .sqrt(),
             heading_rmse_rad: (sh / n).sqrt(),
             speed_ratio: ratio(vm, vs),
-            turn_rate_ratio: ratio(wm, ws),
+            turn_rate_ratio: (ws.abs() > 1e-6).then(|| wm / ws),
             measured_speed_m_s: vm,
             simulated_speed_m_s: vs,
             measured_turn_rate_rad_s: wm,

@@ -103,8 +103,26 @@ impl MeasuredTrack {
 
     /// Read a track CSV (`frame,t,x,y,theta,u,v,area,status`).
     pub fn read(path: &Path) -> Result<MeasuredTrack, RunError> {
+        let (rdr, headers) = open_csv(path)?;
+        Self::from_csv(rdr, headers, path)
+    }
+
+    /// Parse a track CSV's bytes; `path` is only used in messages.
+    pub fn parse(bytes: &[u8], path: &Path) -> Result<MeasuredTrack, RunError> {
+        let mut rdr = csv::Reader::from_reader(bytes);
+        let headers = rdr
+            .headers()
+            .map_err(|e| line_error(path, 1, e.to_string()))?
+            .clone();
+        Self::from_csv(rdr, headers, path)
+    }
+
+    fn from_csv<R: std::io::Read>(
+        mut rdr: csv::Reader<R>,
+        headers: csv::StringRecord,
+        path: &Path,
+    ) -> Result<MeasuredTrack, RunError> {
         let err = |line: u64, message: String| line_error(path, line, message);
-        let (mut rdr, headers) = open_csv(path)?;
         let want = ["frame", "t", "x", "y", "theta", "u", "v", "area", "status"];
         if headers.iter().take(want.len()).collect::<Vec<_>>() != want {
             return Err(err(
@@ -115,20 +133,33 @@ impl MeasuredTrack {
                 ),
             ));
         }
+        use crate::limits::{MAX_CSV_ROWS, MAX_DURATION_S, MAX_POSITION_M, MAX_TRACK_SPEED_M_S};
         let mut fixes = Vec::new();
+        let mut lines = Vec::new(); // the line of each fix, for messages
         let mut rows = 0;
+        let mut last: Option<(usize, f64)> = None; // frame and time of the previous row
         for (i, rec) in rdr.records().enumerate() {
             let line = i as u64 + 2;
             let rec = rec.map_err(|e| err(line, e.to_string()))?;
             rows += 1;
+            if rows > MAX_CSV_ROWS {
+                return Err(err(line, format!("more than {MAX_CSV_ROWS} rows")));
+            }
             let num = |k: usize| -> Result<Option<f64>, RunError> {
                 let f = rec.get(k).unwrap_or("");
                 if f.is_empty() {
                     return Ok(None);
                 }
-                f.parse::<f64>()
-                    .map(Some)
-                    .map_err(|_| err(line, format!("`{}` = `{f}` is not a number", want[k])))
+                let v = f
+                    .parse::<f64>()
+                    .map_err(|_| err(line, format!("`{}` = `{f}` is not a number", want[k])))?;
+                if !v.is_finite() {
+                    return Err(err(
+                        line,
+                        format!("`{}` = {f} is not a finite number", want[k]),
+                    ));
+                }
+                Ok(Some(v))
             };
             let status = match rec.get(8).unwrap_or("") {
                 "ok" => Status::Ok,
@@ -137,9 +168,54 @@ impl MeasuredTrack {
                 "rejected" => Status::Rejected,
                 other => return Err(err(line, format!("unknown status `{other}`"))),
             };
-            let frame = num(0)?.ok_or_else(|| err(line, "no frame number".into()))? as usize;
-            let t = num(1)?.ok_or_else(|| err(line, "no time".into()))?;
+            let frame_field = rec.get(0).unwrap_or("");
+            let frame: usize = frame_field.parse().map_err(|_| {
+                err(
+                    line,
+                    format!("`frame` = `{frame_field}` is not a frame number (0, 1, 2, …)"),
+                )
+            })?;
+            let t = num(1)?
+                .ok_or_else(|| err(line, "`t` is empty: every row needs its time".into()))?;
+            if t < 0.0 {
+                return Err(err(
+                    line,
+                    format!(
+                        "`t` = {t} s is negative: a track's times count from the video's start"
+                    ),
+                ));
+            }
+            if t > MAX_DURATION_S {
+                return Err(err(
+                    line,
+                    format!(
+                        "`t` = {t} s: a track may span at most {MAX_DURATION_S} s (is t in s?)"
+                    ),
+                ));
+            }
+            if let Some((f0, t0)) = last {
+                if frame <= f0 || t <= t0 {
+                    return Err(err(
+                        line,
+                        format!(
+                            "frame {frame} at t = {t} s does not follow frame {f0} at t = {t0} s: rows must be sorted by frame and time, each once"
+                        ),
+                    ));
+                }
+            }
+            last = Some((frame, t));
             if let (Some(x), Some(y), Some(th)) = (num(2)?, num(3)?, num(4)?) {
+                for (name, v) in [("x", x), ("y", y)] {
+                    if v.abs() > MAX_POSITION_M {
+                        return Err(err(
+                            line,
+                            format!("`{name}` = {v} m is beyond ±{MAX_POSITION_M} m (is it in m?)"),
+                        ));
+                    }
+                }
+                if th.abs() > 1e4 {
+                    return Err(err(line, format!("`theta` = {th} rad is not a heading")));
+                }
                 if matches!(status, Status::Ok | Status::Interpolated) {
                     fixes.push(Fix {
                         frame,
@@ -147,7 +223,24 @@ impl MeasuredTrack {
                         pose: [x, y, th],
                         status,
                     });
+                    lines.push(line);
                 }
+            }
+        }
+        // A fix metres from its neighbours within a frame is a glitch that would dominate any
+        // fit: refuse it by name rather than fit it.
+        for k in 1..fixes.len() {
+            let (a, b) = (&fixes[k - 1], &fixes[k]);
+            let d = ((b.pose[0] - a.pose[0]).powi(2) + (b.pose[1] - a.pose[1]).powi(2)).sqrt();
+            let v = d / (b.t - a.t);
+            if v > MAX_TRACK_SPEED_M_S {
+                return Err(err(
+                    lines[k],
+                    format!(
+                        "the fix at ({:.3}, {:.3}) m is {d:.3} m from the one on line {} ({:.3} s earlier): {v:.1} m/s, faster than any robot eel (> {MAX_TRACK_SPEED_M_S} m/s); mark the glitch `rejected` or fix it",
+                        b.pose[0], b.pose[1], lines[k - 1], b.t - a.t
+                    ),
+                ));
             }
         }
         Ok(MeasuredTrack {
@@ -295,6 +388,9 @@ pub struct Run {
     /// The run description asks for the measured joint angles to be replayed
     /// (`[gait] joints = "measured"`; `Run::load` does it).
     pub measured_joints: bool,
+    /// Every file this run was read from (track, run description, model, command log,
+    /// posture): no output of a job may name one of them.
+    pub inputs: Vec<PathBuf>,
 }
 
 /// The direction of travel a gait swims in, for the tracker's head/tail choice: head first
@@ -364,7 +460,12 @@ impl RunFile {
             path: path.to_path_buf(),
             source: e,
         })?;
-        toml::from_str(&text).map_err(|e| RunError::Parse {
+        Self::from_toml(&text, path)
+    }
+
+    /// Parse a run description's text; `path` is only used in messages.
+    pub fn from_toml(text: &str, path: &Path) -> Result<RunFile, RunError> {
+        toml::from_str(text).map_err(|e| RunError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
         })
@@ -374,6 +475,36 @@ impl RunFile {
     pub fn gait(&self, path: &Path, body: &Body) -> Result<(String, Gait), RunError> {
         let g = &self.gait;
         let base = path.parent().unwrap_or(Path::new("."));
+        let bad = |message: String| RunError::Parse {
+            path: path.to_path_buf(),
+            message,
+        };
+        if let Some(d) = g.duration {
+            crate::limits::positive("[gait] duration [s]", d, crate::limits::MAX_DURATION_S)
+                .map_err(bad)?;
+        }
+        if g.name != "replay" && g.commands.is_some() {
+            return Err(bad(format!(
+                "[gait] commands is only for name = \"replay\" (this gait is `{}`): remove it, or set name = \"replay\"",
+                g.name
+            )));
+        }
+        if g.name == "replay" {
+            if let Some(k) = [
+                ("amplitude", g.amplitude),
+                ("omega", g.omega),
+                ("phase", g.phase),
+                ("offset", g.offset),
+            ]
+            .iter()
+            .find(|(_, v)| v.is_some())
+            {
+                return Err(bad(format!(
+                    "[gait] {} does not apply to a replay (the command log gives every angle): remove it",
+                    k.0
+                )));
+            }
+        }
         if g.name == "replay" {
             let Some(cmd) = &g.commands else {
                 return Err(RunError::Parse {
@@ -409,6 +540,7 @@ impl RunFile {
                 *slot = v;
             }
         }
+        p.validate().map_err(|e| bad(format!("[gait]: {e}")))?;
         Ok((
             g.name.clone(),
             Gait::Wave(Wave::named(kind, p, body.n_joints())),
@@ -433,6 +565,7 @@ impl Run {
         let posture = crate::process::ProcessJob::posture_output(track);
         if posture.is_file() {
             r.attach_posture(&posture)?;
+            r.inputs.push(posture.clone());
         }
         if r.measured_joints {
             r.replay_measured_joints(&posture)?;
@@ -585,10 +718,14 @@ impl Run {
         };
         // A replay ends where its log ends: the simulation never runs past the commands, so
         // the comparison stops there (a track may run a frame or two longer).
+        // A run file's `duration` is how long the gait was commanded: the same holds for it.
         let mut track_data = track_data;
         let mut clipped_s = 0.0;
-        if let Gait::Replay(_) = &gait {
-            let end = gait.duration();
+        let end = match (&gait, file.gait.duration) {
+            (Gait::Replay(_), d) => Some(d.map_or(gait.duration(), |d| d.min(gait.duration()))),
+            (Gait::Wave(_), d) => d,
+        };
+        if let Some(end) = end {
             let last = track_data.fixes.last().map_or(0.0, |f| f.t);
             track_data.fixes.retain(|f| f.t <= end + 1e-9);
             clipped_s = (last - end).max(0.0);
@@ -603,7 +740,13 @@ impl Run {
                 let c = j["calibration"]["path"].as_str()?.to_string();
                 Some((PathBuf::from(v), PathBuf::from(c)))
             });
+        let mut inputs = vec![track.to_path_buf(), run_path.clone()];
+        inputs.extend(model_path.clone());
+        if let Gait::Replay(r) = &gait {
+            inputs.push(r.source().to_path_buf());
+        }
         Ok(Run {
+            inputs,
             name: run_stem(track),
             track: track_data,
             run_file: run_path,

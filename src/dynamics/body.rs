@@ -159,10 +159,14 @@ impl Body {
             field,
             message: why.to_string(),
         };
-        if self.links.len() < 3 {
+        if !(3..=crate::limits::MAX_LINKS).contains(&self.links.len()) {
             return Err(bad(
                 "n_links".into(),
-                &format!("needs at least 3 links, got {}", self.links.len()),
+                &format!(
+                    "needs 3 to {} links, got {}",
+                    crate::limits::MAX_LINKS,
+                    self.links.len()
+                ),
             ));
         }
         for (k, l) in self.links.iter().enumerate() {
@@ -280,11 +284,11 @@ impl ModelFile {
     fn into_body(self, path: &Path) -> Result<Body, DynError> {
         let base = Body::reel2();
         let n = self.n_links.unwrap_or(base.links.len());
-        if n < 3 {
+        if !(3..=crate::limits::MAX_LINKS).contains(&n) {
             return Err(DynError::Invalid {
                 path: path.to_path_buf(),
                 field: "n_links".into(),
-                message: format!("needs at least 3 links, got {n}"),
+                message: format!("needs 3 to {} links, got {n}", crate::limits::MAX_LINKS),
             });
         }
         let mut proto = base.links[0].clone();
@@ -294,7 +298,18 @@ impl ModelFile {
         for _ in 0..n {
             links.push(proto.clone());
         }
+        let mut seen = vec![false; n];
         for o in &self.link {
+            if o.index >= 1 && o.index <= n && std::mem::replace(&mut seen[o.index - 1], true) {
+                return Err(DynError::Invalid {
+                    path: path.to_path_buf(),
+                    field: "link.index".into(),
+                    message: format!(
+                        "link {} is given twice; merge its [[link]] tables into one",
+                        o.index
+                    ),
+                });
+            }
             if o.index == 0 || o.index > n {
                 return Err(DynError::Invalid {
                     path: path.to_path_buf(),

@@ -40,6 +40,11 @@ pub enum DynError {
         step: f64,
         rejections: usize,
     },
+    /// A request beyond what one job may ask (see `crate::limits`) or an invalid setting.
+    #[error("{0}")]
+    Limit(String),
+    #[error("the integration needs more than {limit} steps (at t = {time:.3} s): the gait is too fast, the tolerance too tight or the step too small for this duration")]
+    StepBudget { time: f64, limit: usize },
     #[error("effect `{effect}`: {message}")]
     Effect { effect: String, message: String },
 }

@@ -157,7 +157,55 @@ pub enum Gait {
     Replay(Replay),
 }
 
+impl WaveParams {
+    /// Every value finite and within what a swimming robot's gait can be (bounds in
+    /// `crate::limits`); the message names the value as a run file's `[gait]` key.
+    pub fn validate(&self) -> Result<(), DynError> {
+        use crate::limits::*;
+        let checks = [
+            in_range(
+                "amplitude [rad]",
+                self.amplitude,
+                -MAX_AMPLITUDE_RAD,
+                MAX_AMPLITUDE_RAD,
+            ),
+            in_range(
+                "omega [rad/s]",
+                self.omega,
+                -MAX_OMEGA_RAD_S,
+                MAX_OMEGA_RAD_S,
+            ),
+            in_range(
+                "phase [rad]",
+                self.phase,
+                -MAX_ANGLE_PARAM_RAD,
+                MAX_ANGLE_PARAM_RAD,
+            ),
+            in_range(
+                "offset [rad]",
+                self.offset,
+                -MAX_ANGLE_PARAM_RAD,
+                MAX_ANGLE_PARAM_RAD,
+            ),
+            positive("duration [s]", self.duration, MAX_DURATION_S),
+            in_range("time offset [s]", self.time_offset, -1e6, 1e6),
+        ];
+        for c in checks {
+            c.map_err(DynError::Gait)?;
+        }
+        Ok(())
+    }
+}
+
 impl Gait {
+    /// The gait's values are within bounds (a replay is checked when it is read).
+    pub fn validate(&self) -> Result<(), DynError> {
+        match self {
+            Gait::Wave(w) => w.params.validate(),
+            Gait::Replay(_) => Ok(()),
+        }
+    }
+
     pub fn n_joints(&self) -> usize {
         match self {
             Gait::Wave(w) => w.a.len(),
@@ -231,6 +279,10 @@ pub struct Replay {
 }
 
 impl Replay {
+    /// The command log this replay was read from.
+    pub fn source(&self) -> &Path {
+        &self.source
+    }
     pub fn t0(&self) -> f64 {
         self.splines[0].t[0]
     }
@@ -338,6 +390,15 @@ impl Replay {
                 if !v.is_finite() {
                     return Err(csv_err(line, format!("column `{}` is not finite", want[j])));
                 }
+                if j > 0 && v.abs() > PI {
+                    return Err(csv_err(
+                        line,
+                        format!(
+                            "column `{}` = {v} is not a joint angle in [−π, π] rad",
+                            want[j]
+                        ),
+                    ));
+                }
                 vals.push(v);
             }
             if let Some(&last) = t.last() {
@@ -350,6 +411,24 @@ impl Replay {
                         ),
                     ));
                 }
+            }
+            if t.len() >= crate::limits::MAX_CSV_ROWS {
+                return Err(csv_err(
+                    line,
+                    format!("more than {} rows", crate::limits::MAX_CSV_ROWS),
+                ));
+            }
+            if vals[0] - t.first().copied().unwrap_or(vals[0]) > crate::limits::MAX_DURATION_S
+                || vals[0].abs() > 1e6
+            {
+                return Err(csv_err(
+                    line,
+                    format!(
+                        "time {} s: a command log may span at most {} s, with |t| ≤ 1e6 s",
+                        vals[0],
+                        crate::limits::MAX_DURATION_S
+                    ),
+                ));
             }
             t.push(vals[0]);
             for j in 0..n_joints {

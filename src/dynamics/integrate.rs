@@ -138,6 +138,12 @@ fn rk4<S: System>(
             }
             t += h;
             stats.steps += 1;
+            if stats.steps > crate::limits::MAX_STEPS {
+                return Err(DynError::StepBudget {
+                    time: t,
+                    limit: crate::limits::MAX_STEPS,
+                });
+            }
             stats.rhs_evals += 4;
         }
         sample(target, &y);
@@ -241,6 +247,12 @@ fn dopri5<S: System>(
     h = h.min(max_step).min(t_end - t).max(1e-10);
     let mut reject_run = 0;
     while t < t_end && next < times.len() {
+        if stats.steps + stats.rejected > crate::limits::MAX_STEPS {
+            return Err(DynError::StepBudget {
+                time: t,
+                limit: crate::limits::MAX_STEPS,
+            });
+        }
         if let Some(it) = replay.as_mut() {
             match it.next() {
                 Some(&hp) => h = hp,

@@ -58,10 +58,15 @@ pub fn body_outline(body: &Body, links: &[LinkState]) -> Vec<Vector2<f64>> {
 }
 
 /// Observed pose (x, y, θ) of the silhouette: centroid [m] and principal axis towards the
-/// head [rad], θ unwrapped to be closest to `previous` when given.
-pub fn observe(body: &Body, links: &[LinkState], previous: Option<f64>) -> ([f64; 3], Moments) {
+/// head [rad], θ unwrapped to be closest to `previous` when given. `None` when the outline
+/// has no area (non-finite link poses).
+pub fn observe(
+    body: &Body,
+    links: &[LinkState],
+    previous: Option<f64>,
+) -> Option<([f64; 3], Moments)> {
     let outline = body_outline(body, links);
-    let m = polygon_moments(&outline).expect("a body outline has positive area");
+    let m = polygon_moments(&outline)?;
     let mut th = m.axis_angle();
     let head_tip = links[0].pos + body.links[0].half_length * links[0].axis;
     let e = Vector2::new(th.cos(), th.sin());
@@ -71,5 +76,5 @@ pub fn observe(body: &Body, links: &[LinkState], previous: Option<f64>) -> ([f64
     if let Some(p) = previous {
         th = unwrap_near(th, p, 2.0 * PI);
     }
-    ([m.centroid.x, m.centroid.y, th], m)
+    Some(([m.centroid.x, m.centroid.y, th], m))
 }

@@ -139,6 +139,27 @@ pub fn simulate(
             cfg.rate
         )));
     }
+    use crate::limits::{MAX_DURATION_S, MAX_RATE_HZ, MAX_SAMPLES};
+    if cfg.duration > MAX_DURATION_S {
+        return Err(DynError::Limit(format!(
+            "duration {} s is longer than the {MAX_DURATION_S} s one simulation may run",
+            cfg.duration
+        )));
+    }
+    if cfg.rate > MAX_RATE_HZ {
+        return Err(DynError::Limit(format!(
+            "rate {} Hz is above the {MAX_RATE_HZ} Hz a simulation may sample",
+            cfg.rate
+        )));
+    }
+    if cfg.duration * cfg.rate > MAX_SAMPLES as f64 {
+        return Err(DynError::Limit(format!(
+            "{} s at {} Hz is {:.0} samples, more than the {MAX_SAMPLES} one simulation may write; lower the rate or the duration",
+            cfg.duration,
+            cfg.rate,
+            cfg.duration * cfg.rate
+        )));
+    }
     let times = sample_times(cfg.duration, cfg.rate);
     simulate_at(body, effects, gait, cfg.method, cfg.start, &times)
 }
@@ -170,13 +191,18 @@ pub fn simulate_planned(
             "sample times must be finite, ≥ 0 s and ascending".into(),
         ));
     }
+    check_request(body, gait, method, start, times)?;
     let mut dynamics = Dynamics::new(body, effects, gait)?;
     let g0 = match start {
         Start::Middle(g) => g,
         Start::Observed(target) => {
             // Observed pose of the body with g = identity, then g = target ∘ local⁻¹.
             dynamics.evaluate(0.0, [0.0; 3], [0.0; 3]);
-            let (local, _) = observe(body, &dynamics.links, None);
+            let (local, _) = observe(body, &dynamics.links, None).ok_or(DynError::NonFinite {
+                time: 0.0,
+                link: body.middle() + 1,
+                quantity: "shape (the gait's joint angles at t = 0)",
+            })?;
             compose(target, inverse(local))
         }
     };
@@ -201,7 +227,12 @@ pub fn simulate_planned(
             });
         }
         dynamics.evaluate_state(t, &y);
-        let (obs, _) = observe(body, &dynamics.links, prev.or(Some(y[2])));
+        let (obs, _) =
+            observe(body, &dynamics.links, prev.or(Some(y[2]))).ok_or(DynError::NonFinite {
+                time: t,
+                link: body.middle() + 1,
+                quantity: "silhouette",
+            })?;
         prev = Some(obs[2]);
         samples.push(Sample {
             t,
@@ -212,4 +243,79 @@ pub fn simulate_planned(
         });
     }
     Ok(SimResult { samples, stats })
+}
+
+/// Everything a simulation is asked, checked before any allocation or step: the body's size,
+/// the gait's values, the integrator's settings and step count, the start pose and the
+/// sample times (bounds in `crate::limits`).
+fn check_request(
+    body: &Body,
+    gait: &Gait,
+    method: Method,
+    start: Start,
+    times: &[f64],
+) -> Result<(), DynError> {
+    use crate::limits::{
+        positive, MAX_DURATION_S, MAX_LINKS, MAX_POSITION_M, MAX_SAMPLES, MAX_STEPS, MIN_DT_S,
+    };
+    let lim = DynError::Limit;
+    if body.n_links() > MAX_LINKS {
+        return Err(lim(format!(
+            "{} links: a body may have at most {MAX_LINKS}",
+            body.n_links()
+        )));
+    }
+    if times.len() > MAX_SAMPLES + 1 {
+        return Err(lim(format!(
+            "{} sample times: one simulation may write at most {MAX_SAMPLES}",
+            times.len()
+        )));
+    }
+    let end = times.last().copied().unwrap_or(0.0);
+    if end > MAX_DURATION_S {
+        return Err(lim(format!(
+            "the simulation would run to {end} s, longer than the {MAX_DURATION_S} s one simulation may run"
+        )));
+    }
+    gait.validate()?;
+    let pose = match start {
+        Start::Middle(g) | Start::Observed(g) => g,
+    };
+    for (v, name) in pose.iter().zip(["x0", "y0", "theta0"]) {
+        if !v.is_finite() || v.abs() > MAX_POSITION_M {
+            return Err(lim(format!(
+                "start pose {name} = {v}: must be a finite number within ±{MAX_POSITION_M}"
+            )));
+        }
+    }
+    match method {
+        Method::Rk4 { dt } => {
+            positive("rk4 step dt [s]", dt, 1.0).map_err(lim)?;
+            if dt < MIN_DT_S {
+                return Err(lim(format!(
+                    "rk4 step dt = {dt} s is below the smallest allowed, {MIN_DT_S} s"
+                )));
+            }
+            if end / dt > MAX_STEPS as f64 {
+                return Err(lim(format!(
+                    "rk4 with dt = {dt} s over {end} s takes {:.0} steps, more than the {MAX_STEPS} one simulation may take; use a larger --dt or dopri5",
+                    end / dt
+                )));
+            }
+        }
+        Method::Dopri5 {
+            rtol,
+            atol,
+            max_step,
+        } => {
+            if !(rtol.is_finite() && (1e-14..1.0).contains(&rtol)) {
+                return Err(lim(format!(
+                    "dopri5 relative tolerance rtol = {rtol}: must lie in [1e-14, 1)"
+                )));
+            }
+            positive("dopri5 absolute tolerance atol", atol, 1.0).map_err(lim)?;
+            positive("dopri5 largest step [s]", max_step, MAX_DURATION_S).map_err(lim)?;
+        }
+    }
+    Ok(())
 }

@@ -78,6 +78,14 @@ pub struct Frame {
     pub damaged: Option<String>,
 }
 
+impl Frame {
+    /// The decoded image's width and height [px], `None` for a damaged (empty) frame.
+    pub fn size(&self) -> Option<(i32, i32)> {
+        (self.damaged.is_none() && !self.image.empty())
+            .then(|| (self.image.cols(), self.image.rows()))
+    }
+}
+
 /// Where frames come from: a video file or a folder of numbered images.
 pub enum FrameSource {
     Video {

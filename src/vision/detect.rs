@@ -315,6 +315,7 @@ pub fn refine(
         moments,
         contour_px,
         glare: glare_px as f64 >= (spec.glare_share * covered_px).max(6.0),
+        outside_region: false,
         posture,
     }))
 }

@@ -38,8 +38,8 @@ pub enum VisionError {
         frame: usize,
         message: String,
     },
-    #[error("{}: no frame rate in the container; pass --fps", path.display())]
-    NoFps { path: PathBuf },
+    #[error("{}: no plausible frame rate in the container (it says {fps} Hz); pass --fps", path.display())]
+    NoFps { path: PathBuf, fps: f64 },
     #[error(transparent)]
     Calib(#[from] CalibError),
     #[error(transparent)]
@@ -200,12 +200,14 @@ pub fn detect(
 ) -> Result<Detections, VisionError> {
     let (mut source, info) = FrameSource::open_luma(path).map_err(|e| source_error(path, e))?;
     let is_folder = matches!(source, FrameSource::Images { .. });
+    calib.check_image(info.width, info.height)?;
     let fps = match cfg.fps {
         Some(f) => f,
-        None if info.fps > 0.0 => info.fps,
+        None if (crate::limits::MIN_FPS..=crate::limits::MAX_FPS).contains(&info.fps) => info.fps,
         None => {
             return Err(VisionError::NoFps {
                 path: path.to_path_buf(),
+                fps: info.fps,
             })
         }
     };
@@ -244,6 +246,20 @@ pub fn detect(
                     .map_err(|e| source_error(path, e))?
                 {
                     count += 1;
+                    // One video, one frame size: a frame of another size would be mapped
+                    // through a calibration made for the first.
+                    let size = f.size();
+                    if let Some((w, h)) = size.filter(|&s| s != (info.width, info.height)) {
+                        return Err(VisionError::Frame {
+                            path: path.to_path_buf(),
+                            frame: f.index,
+                            message: format!(
+                                "the frame is {w}×{h} px, but the video's frames are {}×{} px; a video must keep one frame size (cut it where the size changes and calibrate each part)",
+                                info.width,
+                                info.height
+                            ),
+                        });
+                    }
                     // Frame number: from the folder's numbering, the container's clock, or order.
                     let number = if is_folder {
                         f.index
@@ -443,6 +459,9 @@ pub fn detect(
     }
     frames.sort_by_key(|f| f.frame);
     dropped.sort();
+    for c in frames.iter_mut().flat_map(|f| f.candidates.iter_mut()) {
+        c.outside_region = !calib.in_region(c.moments.centroid);
+    }
     Ok(Detections {
         info,
         fps,
@@ -709,6 +728,7 @@ pub fn detect_frame(
             moments: refined.unwrap_or(outline),
             contour_px: if cfg.keep_contours { c } else { Vec::new() },
             glare: false,
+            outside_region: false,
             posture: None,
         });
     }

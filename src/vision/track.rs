@@ -29,6 +29,9 @@ pub struct Candidate {
     /// Glare (pixels much brighter than the floor) lies over the blob: its moments are not
     /// trustworthy.
     pub glare: bool,
+    /// The blob's centroid lies outside the calibration's pool region: not the robot (the
+    /// homography says nothing trustworthy there).
+    pub outside_region: bool,
     /// The model's chain fitted to the blob's coverage (background detector only).
     pub posture: Option<super::posture::BlobPosture>,
 }
@@ -220,6 +223,10 @@ fn select(frames: &[FrameObs], p: &TrackParams) -> Vec<TrackRow> {
                     why.push("area against the model's body");
                     continue;
                 }
+            }
+            if c.outside_region {
+                why.push("outside the calibrated region");
+                continue;
             }
             if c.glare {
                 why.push("glare over the robot");
@@ -449,6 +456,7 @@ mod tests {
             moments: polygon_moments(&poly).unwrap(),
             contour_px: vec![],
             glare: false,
+            outside_region: false,
             posture: None,
         }
     }

@@ -256,3 +256,113 @@ fn a_batch_killed_mid_way_resumes_to_the_same_outputs() {
         assert_eq!(a, b);
     }
 }
+
+/// Three 3 s runs, the first two with run descriptions; the first names a model file.
+fn make_small_batch(dir: &Path) {
+    for i in 0..3 {
+        let stem = format!("run{i}");
+        super::cli::small_video_secs(dir, &stem, 3.0, i as u64 + 11);
+        std::fs::remove_file(dir.join(format!("{stem}.truth.csv"))).unwrap();
+    }
+    std::fs::write(dir.join("m.toml"), "name = \"bench\"\n").unwrap();
+    std::fs::write(
+        dir.join("run0.run.toml"),
+        "[gait]\nname = \"forward\"\n[model]\nfile = \"m.toml\"\n",
+    )
+    .unwrap();
+    std::fs::write(dir.join("run1.run.toml"), "[gait]\nname = \"forward\"\n").unwrap();
+}
+
+#[test]
+fn a_batch_is_up_to_date_only_when_every_output_and_input_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    make_small_batch(d);
+    let out = d.join("out");
+    let args = [
+        d.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "1",
+    ];
+    let (code, log) = batch(&args);
+    assert_eq!(code, Some(0), "{log}");
+    // --jobs 1: each video finishes before the next starts.
+    let mut in_flight = 0i32;
+    for l in log.lines() {
+        if l.starts_with("batch: start") {
+            in_flight += 1;
+            assert!(in_flight <= 1, "two videos in flight with --jobs 1:\n{log}");
+        } else if l.starts_with("batch: done") || l.starts_with("batch: FAILED") {
+            in_flight -= 1;
+        }
+    }
+    assert_eq!(summary(&out).recomputed, 3);
+    batch(&args);
+    assert_eq!(summary(&out).recomputed, 0, "nothing changed");
+    // A truncated track is not up to date.
+    let t0 = out.join("run2.track.csv");
+    let full = std::fs::read_to_string(&t0).unwrap();
+    std::fs::write(&t0, &full[..full.len() / 2]).unwrap();
+    batch(&args);
+    assert_eq!(summary(&out).recomputed, 1);
+    assert_eq!(std::fs::read_to_string(&t0).unwrap(), full);
+    // A deleted comparison is not up to date.
+    std::fs::remove_file(out.join("run1.compare.json")).unwrap();
+    batch(&args);
+    assert_eq!(summary(&out).recomputed, 1);
+    assert!(out.join("run1.compare.json").is_file());
+    // The model file a run description names is part of the key.
+    std::fs::write(d.join("m.toml"), "name = \"bench\"\n[fluid]\nmu_w = 2.5\n").unwrap();
+    batch(&args);
+    let s = summary(&out);
+    assert_eq!(s.recomputed, 1);
+    assert!(s
+        .videos
+        .iter()
+        .any(|e| e.recomputed && e.video.ends_with("run0.avi")));
+}
+
+#[test]
+fn merged_shards_find_their_outputs_after_the_folders_moved() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    make_small_batch(d);
+    for (i, name) in [(1, "a"), (2, "b")] {
+        let shard = format!("{i}/2");
+        let (code, log) = batch(&[
+            d.to_str().unwrap(),
+            "--out",
+            d.join(name).to_str().unwrap(),
+            "--shard",
+            &shard,
+        ]);
+        assert_eq!(code, Some(0), "{log}");
+    }
+    let moved = d.join("moved");
+    std::fs::create_dir(&moved).unwrap();
+    for name in ["a", "b"] {
+        std::fs::rename(d.join(name), moved.join(name)).unwrap();
+    }
+    let m = d.join("m");
+    let (code, log) = batch(&[
+        "--merge",
+        moved.join("a").to_str().unwrap(),
+        moved.join("b").to_str().unwrap(),
+        "--out",
+        m.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(0), "{log}");
+    let s = summary(&m);
+    assert_eq!(s.videos.len(), 3);
+    for e in &s.videos {
+        assert!(e.track_csv.is_file(), "{} not found", e.track_csv.display());
+    }
+    let diag = s.diagnosis.expect("two compared runs make a diagnosis");
+    assert!(
+        !diag.verdict.iter().any(|v| v.contains("could not run")),
+        "{:?}",
+        diag.verdict
+    );
+}

@@ -8,4 +8,5 @@ mod effect_example;
 mod physics;
 mod practice;
 mod realism;
+mod reliability;
 mod vision;

@@ -1,0 +1,668 @@
+//! Every input checked at the boundary (issue 12): each case a careless or hostile user tried
+//! is a test named after what it protects. A bad value is a clear error (exit 2 for a flag
+//! clap refuses, exit 1 for a file or a combination, naming the file/line/field, never a
+//! panic) or a correct result; no input is ever overwritten; nothing hangs.
+
+use super::cli::small_video;
+use assert_cmd::Command;
+use eeltrack::dynamics::effects::EffectSet;
+use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
+use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
+use std::path::{Path, PathBuf};
+
+fn eeltrack() -> Command {
+    Command::cargo_bin("eeltrack").unwrap()
+}
+
+/// Run the binary: exit code, stderr.
+fn run(args: &[&str]) -> (Option<i32>, String) {
+    let r = eeltrack().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr).into_owned();
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    (r.status.code(), err)
+}
+
+/// Expect exit `code` and a message containing every one of `says`.
+fn refused(args: &[&str], code: i32, says: &[&str]) {
+    let (c, err) = run(args);
+    assert_eq!(c, Some(code), "exit code for {args:?}: {err}");
+    for s in says {
+        assert!(err.contains(s), "{args:?}: message should say `{s}`: {err}");
+    }
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A simulated forward run written as a track CSV (15 Hz, as `process` writes it) with its
+/// run description, `secs` long.
+fn sim_track(dir: &Path, stem: &str, secs: f64) -> PathBuf {
+    let body = Body::reel2();
+    let gait = Gait::Wave(Wave::named(
+        GaitKind::Forward,
+        GaitKind::Forward.paper_params(),
+        4,
+    ));
+    let cfg = SimConfig {
+        duration: secs,
+        rate: 15.0,
+        start: Start::Observed([1.0, 1.0, 0.2]),
+        ..Default::default()
+    };
+    let sim = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg).unwrap();
+    let mut csv = String::from("frame,t,x,y,theta,u,v,area,status\n");
+    for (i, smp) in sim.samples.iter().enumerate() {
+        csv.push_str(&format!(
+            "{i},{:.6},{:.6},{:.6},{:.6},,,0.0154,ok\n",
+            smp.t, smp.obs[0], smp.obs[1], smp.obs[2]
+        ));
+    }
+    let track = dir.join(format!("{stem}.track.csv"));
+    std::fs::write(&track, csv).unwrap();
+    std::fs::write(
+        dir.join(format!("{stem}.run.toml")),
+        "[gait]\nname = \"forward\"\n",
+    )
+    .unwrap();
+    track
+}
+
+#[test]
+fn no_command_overwrites_one_of_its_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let t = sim_track(d, "a", 4.0);
+    let t2 = sim_track(d, "b", 4.0);
+    let run_file = d.join("a.run.toml");
+    let cmd = d.join("cmd.csv");
+    std::fs::write(
+        &cmd,
+        "t,phi1,phi2,phi3,phi4\n0,0,0,0,0\n1,0.1,0,0,0\n2,0,0,0,0\n",
+    )
+    .unwrap();
+    let model = d.join("m.toml");
+    std::fs::write(&model, "name = \"m\"\n").unwrap();
+    let inputs = [&t, &t2, &run_file, &cmd, &model];
+    let before: Vec<Vec<u8>> = inputs.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["compare", s(&t), "--json", s(&t)],
+        vec!["compare", s(&t), "--residuals", s(&t)],
+        vec!["compare", s(&t), "--json", s(&run_file)],
+        vec!["fit", s(&t), s(&t2), "--param", "mu_w", "--json", s(&t2)],
+        vec!["diagnose", s(&t), s(&t2), "--json", s(&t)],
+        vec!["simulate", "--gait-csv", s(&cmd), "-o", s(&cmd)],
+        vec!["simulate", "--model", s(&model), "-o", s(&model)],
+        vec!["simulate", "-o", s(&t), "--plot", s(&t)],
+    ];
+    for args in &cases {
+        let (code, err) = run(args);
+        assert_eq!(code, Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("would overwrite the input") || err.contains("name the same file"),
+            "{args:?}: {err}"
+        );
+    }
+    let video = d.join("r.avi");
+    refused(
+        &[
+            "render",
+            "--duration",
+            "1",
+            "-o",
+            s(&video),
+            "--truth",
+            s(&video),
+        ],
+        1,
+        &["name the same file"],
+    );
+    refused(
+        &[
+            "render",
+            "--duration",
+            "1",
+            "-o",
+            s(&video),
+            "--calib",
+            s(&model),
+            "--model",
+            s(&model),
+        ],
+        1,
+        &["would overwrite the input"],
+    );
+    assert!(!video.exists());
+    for (p, b) in inputs.iter().zip(&before) {
+        assert_eq!(&std::fs::read(p).unwrap(), b, "{} was touched", p.display());
+    }
+}
+
+#[test]
+fn an_output_replaces_only_a_regular_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let folder = d.join("sim.csv");
+    std::fs::create_dir(&folder).unwrap();
+    refused(
+        &["simulate", "--duration", "1", "-o", s(&folder)],
+        1,
+        &["is a folder"],
+    );
+    assert!(folder.is_dir());
+    let fifo = d.join("pipe.csv");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    if made.is_ok_and(|st| st.success()) {
+        refused(
+            &["simulate", "--duration", "1", "-o", s(&fifo)],
+            1,
+            &["not a regular file"],
+        );
+        use std::os::unix::fs::FileTypeExt;
+        assert!(std::fs::symlink_metadata(&fifo)
+            .unwrap()
+            .file_type()
+            .is_fifo());
+    }
+    let target = d.join("real.csv");
+    std::fs::write(&target, "keep\n").unwrap();
+    let link = d.join("link.csv");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    refused(
+        &["simulate", "--duration", "1", "-o", s(&link)],
+        1,
+        &["symbolic link"],
+    );
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), "keep\n");
+    for e in std::fs::read_dir(d).unwrap().flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        assert!(!n.starts_with(".eeltrack-"), "temporary {n} left behind");
+    }
+}
+
+#[test]
+fn impossible_numbers_on_the_command_line_are_usage_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().join("x.csv");
+    let o = s(&o);
+    let v = dir.path().join("v.avi");
+    let v = s(&v);
+    let t = dir.path().join("t.track.csv");
+    let t = s(&t);
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["simulate", "--omega", "nan", "-o", o], "--omega"),
+        (
+            vec!["simulate", "--amplitude", "inf", "-o", o],
+            "--amplitude",
+        ),
+        (
+            vec!["simulate", "--amplitude", "1e9", "-o", o],
+            "--amplitude",
+        ),
+        (vec!["simulate", "--omega", "3e5", "-o", o], "--omega"),
+        (vec!["simulate", "--x0", "1e300", "-o", o], "--x0"),
+        (
+            vec!["simulate", "--time-offset", "nan", "-o", o],
+            "--time-offset",
+        ),
+        (vec!["simulate", "--phase", "1e308", "-o", o], "--phase"),
+        (
+            vec!["simulate", "--method", "rk4", "--dt", "0", "-o", o],
+            "--dt",
+        ),
+        (
+            vec!["simulate", "--method", "rk4", "--dt", "1e-12", "-o", o],
+            "--dt",
+        ),
+        (vec!["simulate", "--duration", "1e9", "-o", o], "--duration"),
+        (vec!["simulate", "--duration", "-3", "-o", o], "--duration"),
+        (vec!["simulate", "--rate", "1e9", "-o", o], "--rate"),
+        (vec!["simulate", "--rtol", "-1", "-o", o], "--rtol"),
+        (vec!["render", "--duration", "1e9", "-o", v], "--duration"),
+        (vec!["render", "--noise", "nan", "-o", v], "--noise"),
+        (vec!["render", "--quality", "200", "-o", v], "--quality"),
+        (vec!["process", v, "--fps", "0"], "--fps"),
+        (vec!["process", v, "--fps", "nan"], "--fps"),
+        (vec!["process", v, "--fps", "-15"], "--fps"),
+        (vec!["process", v, "--fps", "1e-9"], "--fps"),
+        (vec!["process", v, "--close-px", "100000"], "--close-px"),
+        (vec!["process", v, "--blur-sigma", "1e6"], "--blur-sigma"),
+        (vec!["process", v, "--blur-sigma", "nan"], "--blur-sigma"),
+        (
+            vec!["process", v, "--initial-heading", "nan"],
+            "--initial-heading",
+        ),
+        (
+            vec![
+                "fit",
+                t,
+                "--param",
+                "mu_w",
+                "--loss",
+                "huber",
+                "--huber-scale",
+                "0",
+            ],
+            "--huber-scale",
+        ),
+        (
+            vec![
+                "fit",
+                t,
+                "--param",
+                "mu_w",
+                "--loss",
+                "huber",
+                "--huber-scale",
+                "-1",
+            ],
+            "--huber-scale",
+        ),
+        (
+            vec![
+                "fit",
+                t,
+                "--param",
+                "mu_w",
+                "--loss",
+                "huber",
+                "--huber-scale",
+                "nan",
+            ],
+            "--huber-scale",
+        ),
+        (
+            vec!["diagnose", t, t, "--self-test", "--repeats", "0"],
+            "--repeats",
+        ),
+        (
+            vec!["batch", dir.path().to_str().unwrap(), "--jobs", "0"],
+            "--jobs",
+        ),
+    ];
+    for (args, flag) in cases {
+        refused(&args, 2, &[flag]);
+    }
+    assert!(!dir.path().join("x.csv").exists());
+}
+
+#[test]
+fn what_one_job_may_allocate_or_integrate_is_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let o = d.join("x.csv");
+    refused(
+        &[
+            "simulate",
+            "--duration",
+            "3000",
+            "--rate",
+            "1000",
+            "-o",
+            s(&o),
+        ],
+        1,
+        &["samples", "2000000"],
+    );
+    let m = d.join("m.toml");
+    for n in ["100000000", "1000000000000"] {
+        std::fs::write(&m, format!("n_links = {n}\n")).unwrap();
+        refused(
+            &["simulate", "--model", s(&m), "-o", s(&o)],
+            1,
+            &["m.toml", "n_links"],
+        );
+    }
+    std::fs::write(
+        &m,
+        "[[link]]\nindex = 2\nmass = 0.2\n[[link]]\nindex = 2\nwidth = 0.05\n",
+    )
+    .unwrap();
+    refused(
+        &["simulate", "--model", s(&m), "-o", s(&o)],
+        1,
+        &["m.toml", "link.index", "twice"],
+    );
+    assert!(!o.exists());
+}
+
+#[test]
+fn run_files_with_impossible_gaits_are_refused_by_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let t = sim_track(d, "r", 4.0);
+    let run_file = d.join("r.run.toml");
+    let cases = [
+        ("amplitude = 1e9", "amplitude"),
+        ("omega = 3e5", "omega"),
+        ("phase = 1e308", "phase"),
+        ("duration = -3.0", "duration"),
+        ("duration = 0.0", "duration"),
+        ("duration = 1e9", "duration"),
+        ("commands = \"c.csv\"", "commands is only for"),
+    ];
+    for (line, key) in cases {
+        std::fs::write(&run_file, format!("[gait]\nname = \"forward\"\n{line}\n")).unwrap();
+        refused(&["compare", s(&t)], 1, &["r.run.toml", key]);
+    }
+}
+
+#[test]
+fn a_track_is_refused_at_the_row_and_field_that_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let t = sim_track(d, "r", 4.0);
+    let good = std::fs::read_to_string(&t).unwrap();
+    let lines: Vec<&str> = good.lines().collect();
+    let edit = |row: usize, f: &dyn Fn(&str) -> String| {
+        let mut v: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+        v[row] = f(&v[row]);
+        v.join("\n") + "\n"
+    };
+    let field = |l: &str, k: usize, val: &str| {
+        let mut c: Vec<String> = l.split(',').map(String::from).collect();
+        c[k] = val.to_string();
+        c.join(",")
+    };
+    let cases: Vec<(String, &str, &str)> = vec![
+        (edit(10, &|l| field(l, 2, "nan")), "line 11", "`x`"),
+        (edit(10, &|l| field(l, 2, "1e300")), "line 11", "`x`"),
+        (
+            edit(10, &|l| field(l, 1, "0.1")),
+            "line 11",
+            "does not follow",
+        ),
+        (edit(1, &|l| field(l, 1, "-100")), "line 2", "negative"),
+        (edit(20, &|l| field(l, 2, "50.0")), "line 21", "m/s"),
+        (edit(5, &|l| field(l, 0, "4.5")), "line 6", "`frame`"),
+    ];
+    for (text, line, what) in cases {
+        std::fs::write(&t, text).unwrap();
+        refused(&["compare", s(&t)], 1, &["r.track.csv", line, what]);
+        refused(
+            &["fit", s(&t), "--param", "mu_w"],
+            1,
+            &["r.track.csv", line],
+        );
+    }
+}
+
+#[test]
+fn fit_refuses_an_init_or_a_param_it_cannot_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = sim_track(dir.path(), "r", 4.0);
+    refused(
+        &["fit", s(&t), "--param", "mu_w", "--init", "drag_factor=2"],
+        1,
+        &["--init drag_factor=2", "not fitted"],
+    );
+    refused(
+        &["fit", s(&t), "--param", "mu_w", "--param", "mu_w"],
+        1,
+        &["--param mu_w is given twice"],
+    );
+    refused(
+        &["fit", s(&t), "--param", "mu_w", "--init", "mu_w=nan"],
+        1,
+        &["--init mu_w=NaN", "finite"],
+    );
+}
+
+#[test]
+fn a_replay_log_much_shorter_than_the_track_is_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let t = sim_track(d, "r", 6.0);
+    // 2.5 s of commands (ω = 2π: a period of 1 s) for a 6 s track.
+    let mut cmd = String::from("t,phi1,phi2,phi3,phi4\n");
+    for i in 0..=250 {
+        let tt = i as f64 * 0.01;
+        let w = |k: f64| {
+            format!(
+                "{:.6}",
+                std::f64::consts::FRAC_PI_6
+                    * (2.0 * std::f64::consts::PI * tt - k * std::f64::consts::FRAC_PI_3).sin()
+            )
+        };
+        cmd.push_str(&format!(
+            "{tt},{},{},{},{}\n",
+            w(1.0),
+            w(2.0),
+            w(3.0),
+            w(4.0)
+        ));
+    }
+    std::fs::write(d.join("c.csv"), cmd).unwrap();
+    std::fs::write(
+        d.join("r.run.toml"),
+        "[gait]\nname = \"replay\"\ncommands = \"c.csv\"\n",
+    )
+    .unwrap();
+    let (code, err) = run(&["compare", s(&t)]);
+    assert!(
+        err.contains("warning") && err.contains("past the end of the commands"),
+        "exit {code:?}: {err}"
+    );
+}
+
+/// The small video's calibration with `edit` applied to every point's (pixel, world).
+/// A point's (pixel, world).
+type PointEdit = dyn Fn(&str, [f64; 2], [f64; 2]) -> ([f64; 2], [f64; 2]);
+
+fn edited_calibration(dir: &Path, edit: &PointEdit) {
+    let p = dir.join("run.calib.toml");
+    let text = std::fs::read_to_string(&p).unwrap();
+    let c = eeltrack::calib::Calibration::from_toml(&text, &p).unwrap();
+    let pts: Vec<eeltrack::calib::RefPoint> = c
+        .points
+        .iter()
+        .map(|q| {
+            let (px, w) = edit(&q.name, q.pixel, q.world_m);
+            eeltrack::calib::RefPoint {
+                name: q.name.clone(),
+                pixel: px,
+                world_m: w,
+            }
+        })
+        .collect();
+    std::fs::write(&p, eeltrack::calib::Calibration::to_toml(&pts)).unwrap();
+}
+
+#[test]
+fn calibrations_that_no_camera_above_the_pool_could_have_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let v = small_video(d, "run");
+    let good = std::fs::read_to_string(d.join("run.calib.toml")).unwrap();
+    let out = d.join("run.track.csv");
+    // Mirrored: x measured from the other wall.
+    edited_calibration(d, &|_, px, w| (px, [3.0 - w[0], w[1]]));
+    refused(&["process", s(&v)], 1, &["run.calib.toml", "mirrored"]);
+    // Every pixel 2000 px off the image.
+    std::fs::write(d.join("run.calib.toml"), &good).unwrap();
+    edited_calibration(d, &|_, px, w| ([px[0] + 2000.0, px[1] - 2000.0], w));
+    refused(
+        &["process", s(&v)],
+        1,
+        &["run.calib.toml", "outside the 640×480 image"],
+    );
+    // A bow-tie: the four corner markers, two of them with their world positions exchanged
+    // (the homography folds the pool over itself).
+    let c = eeltrack::calib::Calibration::from_toml(&good, &d.join("x")).unwrap();
+    let corner = |n: &str| c.points.iter().find(|p| p.name == n).unwrap().clone();
+    let (m5, m7) = (corner("M5"), corner("M7"));
+    let mut pts = vec![corner("M1"), corner("M3"), m5.clone(), m7.clone()];
+    pts[2].world_m = m7.world_m;
+    pts[3].world_m = m5.world_m;
+    std::fs::write(
+        d.join("run.calib.toml"),
+        eeltrack::calib::Calibration::to_toml(&pts),
+    )
+    .unwrap();
+    let (code, err) = run(&["process", s(&v)]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("run.calib.toml"), "{err}");
+    assert!(
+        !out.exists(),
+        "a track was written from an impossible calibration"
+    );
+}
+
+#[test]
+fn a_calibration_of_thousands_of_points_is_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("big.calib.toml");
+    let pts: Vec<eeltrack::calib::RefPoint> = (0..5000)
+        .map(|i| {
+            let (x, y) = ((i % 100) as f64 * 0.03, (i / 100) as f64 * 0.04);
+            eeltrack::calib::RefPoint {
+                name: format!("P{i}"),
+                pixel: [50.0 + 180.0 * x, 430.0 - 180.0 * y],
+                world_m: [x, y],
+            }
+        })
+        .collect();
+    std::fs::write(&p, eeltrack::calib::Calibration::to_toml(&pts)).unwrap();
+    let started = std::time::Instant::now();
+    let e = eeltrack::calib::Calibration::load(&p)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("5000 reference points") && e.contains("at most"),
+        "{e}"
+    );
+    // A generous bound: the check comes before any quadratic work.
+    assert!(started.elapsed().as_secs() < 10);
+    // 900 points (under the limit) calibrate: the geometry checks are linear.
+    let p2 = dir.path().join("many.calib.toml");
+    std::fs::write(&p2, eeltrack::calib::Calibration::to_toml(&pts[..900])).unwrap();
+    let c = eeltrack::calib::Calibration::load(&p2).unwrap();
+    assert!(c.reprojection_rms_px < 0.01);
+}
+
+#[test]
+fn a_calibration_point_with_three_numbers_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("c.toml");
+    let mut text = String::from("units = \"m\"\n");
+    for (i, (u, v, x, y)) in [
+        (10.0, 400.0, 0.0, 0.0),
+        (600.0, 400.0, 3.0, 0.0),
+        (600.0, 20.0, 3.0, 2.0),
+        (10.0, 20.0, 0.0, 2.0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let px = if i == 2 {
+            format!("[{u}, {v}, 7.0]")
+        } else {
+            format!("[{u}, {v}]")
+        };
+        text.push_str(&format!(
+            "[[point]]\nname = \"M{i}\"\npixel = {px}\nworld = [{x}, {y}]\n"
+        ));
+    }
+    std::fs::write(&p, text).unwrap();
+    let e = eeltrack::calib::Calibration::load(&p)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("c.toml") && e.contains("`M2`") && e.contains("3 numbers"),
+        "{e}"
+    );
+}
+
+#[test]
+fn thresholds_that_contradict_each_other_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = small_video(dir.path(), "run");
+    refused(
+        &["process", s(&v), "--canny-low", "80", "--canny-high", "20"],
+        1,
+        &["Canny thresholds are reversed"],
+    );
+    refused(
+        &["process", s(&v), "--min-area", "0.1", "--max-area", "0.01"],
+        1,
+        &["area bounds are reversed"],
+    );
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, "[edges]\nclose_px = 100000\n").unwrap();
+    refused(
+        &["process", s(&v), "--config", s(&cfg)],
+        1,
+        &["c.toml", "close_px"],
+    );
+    assert!(!dir.path().join("run.track.csv").exists());
+}
+
+#[test]
+fn a_process_that_tracks_nothing_fails_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = small_video(dir.path(), "run");
+    // No blob of the robot's size can pass gates of 5–6 m².
+    refused(
+        &["process", s(&v), "--min-area", "5", "--max-area", "6"],
+        1,
+        &["no frame of", "was tracked", "area"],
+    );
+}
+
+#[test]
+fn frames_of_another_size_are_an_error_naming_the_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    small_video(d, "ref"); // for its calibration
+    let frames = d.join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    std::fs::copy(d.join("ref.calib.toml"), d.join("frames.calib.toml")).unwrap();
+    for i in 0..12u32 {
+        let (w, h) = if i < 6 { (640, 480) } else { (800, 600) };
+        let img = image::GrayImage::from_pixel(w, h, image::Luma([120u8]));
+        img.save(frames.join(format!("{i:04}.png"))).unwrap();
+    }
+    refused(
+        &["process", s(&frames), "--fps", "15"],
+        1,
+        &["frame 6", "800×600", "640×480"],
+    );
+}
+
+#[test]
+fn render_to_an_unknown_container_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().join("x.txt");
+    refused(
+        &["render", "--duration", "1", "-o", s(&o)],
+        1,
+        &["x.txt", ".avi"],
+    );
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+}
+
+#[test]
+fn the_library_checks_a_simulation_request_before_any_step() {
+    // A library user can ask for what no flag allows: the request is checked all the same.
+    use eeltrack::dynamics::Method;
+    let body = Body::reel2();
+    let gait = Gait::Wave(Wave::named(
+        GaitKind::Forward,
+        GaitKind::Forward.paper_params(),
+        4,
+    ));
+    let cfg = SimConfig {
+        duration: 1.0,
+        method: Method::Rk4 { dt: 1e-9 },
+        ..Default::default()
+    };
+    let e = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg).unwrap_err();
+    assert!(e.to_string().contains("dt = 0.000000001 s"), "{e}");
+    let cfg = SimConfig {
+        duration: 1.0,
+        start: Start::Observed([f64::NAN, 0.0, 0.0]),
+        ..Default::default()
+    };
+    let e = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg).unwrap_err();
+    assert!(e.to_string().contains("x0"), "{e}");
+}
