@@ -612,3 +612,43 @@ impl Calibration {
         apply(&self.image_from_pool, p)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene_calibration() -> Calibration {
+        let text = crate::render::Scene::default().calibration_toml().unwrap();
+        Calibration::from_toml(&text, Path::new("scene.calib.toml")).unwrap()
+    }
+
+    #[test]
+    fn the_region_holds_the_pool_and_nothing_beyond_its_margin() {
+        let c = scene_calibration();
+        assert!(c.in_region(Vector2::new(1.5, 1.0)));
+        assert!(c.in_region(Vector2::new(0.1, 0.1)));
+        assert!(!c.in_region(Vector2::new(-0.5, 1.0)));
+        assert!(!c.in_region(Vector2::new(1.5, 2.5)));
+        assert!(!c.in_region(Vector2::new(72.6, -51.2)));
+    }
+
+    #[test]
+    fn a_camera_above_the_pool_passes_the_image_checks_and_its_mirror_does_not() {
+        let c = scene_calibration();
+        c.check_image(640, 480).unwrap();
+        let mirrored: Vec<RefPoint> = c
+            .points
+            .iter()
+            .map(|p| RefPoint {
+                world_m: [p.world_m[0], 2.0 - p.world_m[1]],
+                ..p.clone()
+            })
+            .collect();
+        let m = Calibration::from_points(mirrored, Path::new("m.toml")).unwrap();
+        let e = m.check_image(640, 480).unwrap_err().to_string();
+        assert!(e.contains("mirrored"), "{e}");
+        // A smaller image than the one the points were clicked in.
+        let e = c.check_image(320, 240).unwrap_err().to_string();
+        assert!(e.contains("outside the 320×240 image"), "{e}");
+    }
+}

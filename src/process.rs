@@ -37,7 +37,12 @@ impl ProcessConfigFile {
         let text = std::fs::read_to_string(path).map_err(|e| {
             VisionError::Other(format!("{}: cannot read the config: {e}", path.display()))
         })?;
-        let c: ProcessConfigFile = toml::from_str(&text)
+        Self::from_toml(&text, path)
+    }
+
+    /// Parse a config's text; `path` is only used in messages.
+    pub fn from_toml(text: &str, path: &Path) -> Result<ProcessConfigFile, VisionError> {
+        let c: ProcessConfigFile = toml::from_str(text)
             .map_err(|e| VisionError::Other(format!("{}: {e}", path.display())))?;
         validate_params(&c.edges, &c.track, None)
             .map_err(|e| VisionError::Other(format!("{}: {e}", path.display())))?;

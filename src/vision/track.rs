@@ -497,6 +497,35 @@ mod tests {
     }
 
     #[test]
+    fn a_blob_outside_the_calibrated_region_is_never_the_robot() {
+        let frames: Vec<FrameObs> = (0..20)
+            .map(|i| {
+                let mut c = body_at(1.0 + 0.01 * i as f64, 1.0, 0.0, 0.5, 0.04);
+                c.outside_region = i >= 10;
+                FrameObs {
+                    frame: i,
+                    t: i as f64 / 15.0,
+                    lost: None,
+                    candidates: vec![c],
+                }
+            })
+            .collect();
+        let p = TrackParams {
+            max_gap: 0,
+            ..TrackParams::default()
+        };
+        let tr = track(&frames, &p);
+        assert!(tr.rows[..10].iter().all(|r| r.status == Status::Ok));
+        for r in &tr.rows[10..] {
+            assert_eq!(r.status, Status::Rejected);
+            assert!(r
+                .reason
+                .as_deref()
+                .is_some_and(|w| w.contains("outside the calibrated region")));
+        }
+    }
+
+    #[test]
     fn initial_heading_overrides_travel() {
         let frames: Vec<_> = (0..30)
             .map(|i| {

@@ -366,3 +366,76 @@ fn merged_shards_find_their_outputs_after_the_folders_moved() {
         diag.verdict
     );
 }
+
+#[test]
+fn the_slurm_script_shards_and_merges_like_one_batch() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    make_small_batch(d);
+    let videos = d.to_str().unwrap();
+    let whole = d.join("whole");
+    let (code, log) = batch(&[videos, "--out", whole.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{log}");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/slurm-batch.sh");
+    let bin = assert_cmd::cargo::cargo_bin("eeltrack");
+    let out = d.join("cluster");
+    // Each array task as its own process, with the variables Slurm sets.
+    for i in 1..=2 {
+        let o = std::process::Command::new("bash")
+            .arg(&script)
+            .args(["shard", videos, out.to_str().unwrap()])
+            .env("EELTRACK", &bin)
+            .env("SLURM_ARRAY_TASK_ID", i.to_string())
+            .env("SLURM_ARRAY_TASK_COUNT", "2")
+            .env("SLURM_CPUS_PER_TASK", "2")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = std::process::Command::new("bash")
+        .arg(&script)
+        .args(["merge", out.to_str().unwrap(), "2"])
+        .env("EELTRACK", &bin)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let merged = summary(&out.join("merged"));
+    let single = summary(&whole);
+    assert_eq!(essence(&merged), essence(&single));
+    let (dm, ds) = (merged.diagnosis.unwrap(), single.diagnosis.unwrap());
+    assert_eq!((dm.selected, dm.verdict), (ds.selected, ds.verdict));
+    assert!(out.join("merged/report/report.html").is_file());
+    // `submit` makes an array and a merge job that waits for all of it.
+    let fake = d.join("bin");
+    std::fs::create_dir(&fake).unwrap();
+    let record = d.join("sbatch.log");
+    std::fs::write(
+        fake.join("sbatch"),
+        format!(
+            "#!/bin/sh\necho \"$@\" >> {}\necho 4242\n",
+            record.display()
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(fake.join("sbatch"), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let path = format!("{}:{}", fake.display(), std::env::var("PATH").unwrap());
+    let o = std::process::Command::new("bash")
+        .arg(&script)
+        .args(["submit", videos, d.join("sub").to_str().unwrap(), "8"])
+        .env("PATH", path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let calls = std::fs::read_to_string(&record).unwrap();
+    let calls: Vec<&str> = calls.lines().collect();
+    assert_eq!(calls.len(), 2, "{calls:?}");
+    assert!(
+        calls[0].contains("--array=1-8") && calls[0].contains(" shard "),
+        "{calls:?}"
+    );
+    assert!(
+        calls[1].contains("--dependency=afterany:4242") && calls[1].contains(" merge "),
+        "{calls:?}"
+    );
+}

@@ -5,6 +5,7 @@ mod cli;
 mod compare;
 mod diagnose;
 mod effect_example;
+mod fuzz;
 mod physics;
 mod practice;
 mod realism;

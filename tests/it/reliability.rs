@@ -35,15 +35,17 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// A simulated forward run written as a track CSV (15 Hz, as `process` writes it) with its
-/// run description, `secs` long.
-fn sim_track(dir: &Path, stem: &str, secs: f64) -> PathBuf {
+/// A simulated run of `kind` written as a track CSV (15 Hz, as `process` writes it) with its
+/// run description, `secs` long; `seen` maps each simulated pose to the measured one.
+fn simulated_track(
+    dir: &Path,
+    stem: &str,
+    kind: GaitKind,
+    secs: f64,
+    seen: &dyn Fn([f64; 3]) -> [f64; 3],
+) -> PathBuf {
     let body = Body::reel2();
-    let gait = Gait::Wave(Wave::named(
-        GaitKind::Forward,
-        GaitKind::Forward.paper_params(),
-        4,
-    ));
+    let gait = Gait::Wave(Wave::named(kind, kind.paper_params(), 4));
     let cfg = SimConfig {
         duration: secs,
         rate: 15.0,
@@ -53,19 +55,25 @@ fn sim_track(dir: &Path, stem: &str, secs: f64) -> PathBuf {
     let sim = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg).unwrap();
     let mut csv = String::from("frame,t,x,y,theta,u,v,area,status\n");
     for (i, smp) in sim.samples.iter().enumerate() {
+        let p = seen(smp.obs);
         csv.push_str(&format!(
             "{i},{:.6},{:.6},{:.6},{:.6},,,0.0154,ok\n",
-            smp.t, smp.obs[0], smp.obs[1], smp.obs[2]
+            smp.t, p[0], p[1], p[2]
         ));
     }
     let track = dir.join(format!("{stem}.track.csv"));
     std::fs::write(&track, csv).unwrap();
     std::fs::write(
         dir.join(format!("{stem}.run.toml")),
-        "[gait]\nname = \"forward\"\n",
+        format!("[gait]\nname = \"{}\"\n", kind.name()),
     )
     .unwrap();
     track
+}
+
+/// A simulated forward run, seen as simulated.
+fn sim_track(dir: &Path, stem: &str, secs: f64) -> PathBuf {
+    simulated_track(dir, stem, GaitKind::Forward, secs, &|p| p)
 }
 
 #[test]
@@ -375,6 +383,11 @@ fn a_track_is_refused_at_the_row_and_field_that_is_wrong() {
         (edit(1, &|l| field(l, 1, "-100")), "line 2", "negative"),
         (edit(20, &|l| field(l, 2, "50.0")), "line 21", "m/s"),
         (edit(5, &|l| field(l, 0, "4.5")), "line 6", "`frame`"),
+        (
+            edit(30, &|l| field(l, 1, "2000000")),
+            "line 31",
+            "at most 3600 s",
+        ),
     ];
     for (text, line, what) in cases {
         std::fs::write(&t, text).unwrap();
@@ -447,9 +460,9 @@ fn a_replay_log_much_shorter_than_the_track_is_a_warning() {
 
 /// The small video's calibration with `edit` applied to every point's (pixel, world).
 /// A point's (pixel, world).
-type PointEdit = dyn Fn(&str, [f64; 2], [f64; 2]) -> ([f64; 2], [f64; 2]);
+type PointEdit<'a> = dyn Fn(&str, [f64; 2], [f64; 2]) -> ([f64; 2], [f64; 2]) + 'a;
 
-fn edited_calibration(dir: &Path, edit: &PointEdit) {
+fn edited_calibration(dir: &Path, edit: &PointEdit<'_>) {
     let p = dir.join("run.calib.toml");
     let text = std::fs::read_to_string(&p).unwrap();
     let c = eeltrack::calib::Calibration::from_toml(&text, &p).unwrap();
@@ -665,4 +678,49 @@ fn the_library_checks_a_simulation_request_before_any_step() {
     };
     let e = simulate(&body, &EffectSet::baseline(&body), &gait, &cfg).unwrap_err();
     assert!(e.to_string().contains("x0"), "{e}");
+}
+
+#[test]
+fn reference_points_ransac_left_out_are_named_on_the_terminal() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let v = small_video(d, "run");
+    // Two of eight points with their world positions exchanged: RANSAC leaves both out.
+    let text = std::fs::read_to_string(d.join("run.calib.toml")).unwrap();
+    let c = eeltrack::calib::Calibration::from_toml(&text, &d.join("x")).unwrap();
+    let (a, b) = (c.points[1].clone(), c.points[5].clone());
+    edited_calibration(d, &|n, px, w| {
+        if n == a.name {
+            (px, b.world_m)
+        } else if n == b.name {
+            (px, a.world_m)
+        } else {
+            (px, w)
+        }
+    });
+    let (code, err) = run(&["process", s(&v)]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("RANSAC left out") && err.contains(&a.name) && err.contains(&b.name),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_robot_turning_the_other_way_has_a_negative_turn_rate_ratio() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The measured robot is the simulated one seen in a mirror: it turns the other way.
+    let t = simulated_track(d, "m", GaitKind::Circular, 12.0, &|p| {
+        [p[0], 2.0 - p[1], -p[2]]
+    });
+    let j = d.join("m.json");
+    let (code, err) = run(&["compare", s(&t), "--json", s(&j)]);
+    assert_eq!(code, Some(0), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    let r = v["runs"][0]["turn_rate_ratio"].as_f64().unwrap();
+    assert!(
+        r < -0.5,
+        "turn-rate ratio {r}: the opposite turn must show as negative"
+    );
 }
