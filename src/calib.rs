@@ -53,7 +53,7 @@ struct CalibFile {
 #[serde(deny_unknown_fields)]
 struct PoolSpec {
     /// Corners of the region the robot can be in, world `units`, in order around it.
-    outline: Vec<[f64; 2]>,
+    outline: Vec<Vec<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -249,10 +249,25 @@ impl Calibration {
                     message: "[pool] outline needs at least 3 corners".into(),
                 });
             }
-            if pool.outline.iter().flatten().any(|v| !v.is_finite()) {
+            if let Some((k, c)) = pool.outline.iter().enumerate().find(|(_, c)| c.len() != 2) {
                 return Err(CalibError::Parse {
                     path: path.to_path_buf(),
-                    message: "[pool] outline has a non-finite coordinate".into(),
+                    message: format!(
+                        "[pool] outline corner {} has {} numbers; each corner takes two ([x, y] in `units`)",
+                        k + 1,
+                        c.len()
+                    ),
+                });
+            }
+            if pool
+                .outline
+                .iter()
+                .flatten()
+                .any(|v| !v.is_finite() || v.abs() > crate::limits::MAX_POSITION_M)
+            {
+                return Err(CalibError::Parse {
+                    path: path.to_path_buf(),
+                    message: "[pool] outline has a non-finite or out-of-range coordinate".into(),
                 });
             }
             c.pool_outline_m = pool

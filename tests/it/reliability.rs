@@ -576,12 +576,26 @@ fn a_calibration_point_with_three_numbers_is_refused() {
             "[[point]]\nname = \"M{i}\"\npixel = {px}\nworld = [{x}, {y}]\n"
         ));
     }
-    std::fs::write(&p, text).unwrap();
+    std::fs::write(&p, &text).unwrap();
     let e = eeltrack::calib::Calibration::load(&p)
         .unwrap_err()
         .to_string();
     assert!(
         e.contains("c.toml") && e.contains("`M2`") && e.contains("3 numbers"),
+        "{e}"
+    );
+    // The same for a corner of the pool outline.
+    let fixed = text.replace(", 7.0]", "]");
+    std::fs::write(
+        &p,
+        format!("{fixed}[pool]\noutline = [[0, 0], [3, 0, 1], [3, 2], [0, 2]]\n"),
+    )
+    .unwrap();
+    let e = eeltrack::calib::Calibration::load(&p)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("c.toml") && e.contains("corner 2") && e.contains("3 numbers"),
         "{e}"
     );
 }
