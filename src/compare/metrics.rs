@@ -391,6 +391,9 @@ pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comp
 }
 
 /// Runs whose error is far above their noise floor, as sentences with numbers.
+/// A mean turn rate below this is no turn [rad/s] (a full circle in more than five minutes).
+pub const MIN_TURN_RATE_RAD_S: f64 = 0.02;
+
 pub fn failures(metrics: &[RunMetrics], factor: f64) -> Vec<String> {
     metrics
         .iter()
@@ -403,8 +406,20 @@ pub fn failures(metrics: &[RunMetrics], factor: f64) -> Vec<String> {
                     m.measured_speed_m_s
                 ),
             };
+            // A turning run that turns the other way: a mirrored calibration or a gait
+            // commanded with the opposite sign, not a missing force.
+            let sense = if m.simulated_turn_rate_rad_s.abs() > MIN_TURN_RATE_RAD_S
+                && m.turn_rate_ratio.is_some_and(|r| r < 0.0)
+            {
+                format!(
+                    "; it turns the other way than the model ({:+.3} rad/s measured, {:+.3} rad/s simulated): check the calibration's axes and the sign of the gait's offset",
+                    m.measured_turn_rate_rad_s, m.simulated_turn_rate_rad_s
+                )
+            } else {
+                String::new()
+            };
             format!(
-                "{} ({}): {}; position RMSE {} against a floor of {}",
+                "{} ({}): {}; position RMSE {} against a floor of {}{sense}",
                 m.name,
                 m.gait,
                 speed,

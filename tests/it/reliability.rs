@@ -737,4 +737,11 @@ fn a_robot_turning_the_other_way_has_a_negative_turn_rate_ratio() {
         r < -0.5,
         "turn-rate ratio {r}: the opposite turn must show as negative"
     );
+    let o = eeltrack().args(["compare", s(&t)]).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("FAILS:") && l.contains("turns the other way")),
+        "{text}"
+    );
 }
