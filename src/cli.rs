@@ -96,34 +96,34 @@ pub struct ProcessArgs {
     #[arg(long, allow_hyphen_values = true, value_parser = f64_in(0.0, limits::MAX_BLUR_SIGMA_PX))]
     pub blur_sigma: Option<f64>,
     /// Canny's low hysteresis threshold (default 20).
-    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(0.0, 10_000.0))]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(0.0, limits::MAX_CANNY))]
     pub canny_low: Option<f64>,
     /// Canny's high hysteresis threshold (default 60).
-    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(0.0, 10_000.0))]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(0.0, limits::MAX_CANNY))]
     pub canny_high: Option<f64>,
     /// Diameter of the morphological closing kernel [px] (default 5).
     #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(i32).range(0..=limits::MAX_CLOSE_PX as i64))]
     pub close_px: Option<i32>,
     /// Smallest plausible robot silhouette [m²] (default 0.003).
-    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(100.0))]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(limits::MAX_AREA_M2))]
     pub min_area: Option<f64>,
     /// Largest plausible robot silhouette [m²] (default 0.2).
-    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(100.0))]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(limits::MAX_AREA_M2))]
     pub max_area: Option<f64>,
     /// Smallest elongation (ratio of principal axes) of the robot's blob (default 2).
-    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(1.0, 1000.0))]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(1.0, limits::MAX_ELONGATION))]
     pub min_elongation: Option<f64>,
     /// Fastest plausible robot speed for the position gate [m/s] (default 0.6).
-    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(100.0))]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_pos(limits::MAX_GATE_SPEED_M_S))]
     pub max_speed: Option<f64>,
     /// Longest run of bad frames to interpolate [frames] (default 8).
-    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(u64).range(0..=10_000).map(|v| v as usize))]
+    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(u64).range(0..=limits::MAX_GAP_FRAMES as u64).map(|v| v as usize))]
     pub max_gap: Option<usize>,
     /// Expected direction of travel, used to tell head from tail (default head-first).
     #[arg(long, value_enum)]
     pub travel: Option<Travel>,
     /// Heading of the robot at its first fix [rad], overriding the head/tail choice there.
-    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-1e3, 1e3))]
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_HEADING_RAD, limits::MAX_HEADING_RAD))]
     pub initial_heading: Option<f64>,
     /// Run description for the comparison with the simulation (default `<stem>.run.toml` or
     /// `run.toml` beside the video; without one, no comparison is made).
@@ -421,7 +421,7 @@ pub struct GaitArgs {
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_POSITION_M, limits::MAX_POSITION_M))]
     pub y0: f64,
     /// Initial heading [rad].
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-1e3, 1e3))]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_HEADING_RAD, limits::MAX_HEADING_RAD))]
     pub theta0: f64,
     /// Interpret x0, y0, theta0 as the middle link's pose instead of the observed one.
     #[arg(long)]

@@ -23,6 +23,18 @@ pub const MAX_FPS: f64 = 10_000.0;
 pub const MAX_CLOSE_PX: i32 = 101;
 /// σ of the Gaussian blur before Canny [px].
 pub const MAX_BLUR_SIGMA_PX: f64 = 25.0;
+/// Canny's hysteresis thresholds [gray levels of gradient].
+pub const MAX_CANNY: f64 = 10_000.0;
+/// A plausible robot silhouette's area bounds [m²].
+pub const MAX_AREA_M2: f64 = 100.0;
+/// Smallest elongation bound [-].
+pub const MAX_ELONGATION: f64 = 1000.0;
+/// The tracker's speed gate [m/s].
+pub const MAX_GATE_SPEED_M_S: f64 = 100.0;
+/// Longest interpolated gap [frames].
+pub const MAX_GAP_FRAMES: usize = 10_000;
+/// Any heading given as a value (initial heading, θ₀) [rad].
+pub const MAX_HEADING_RAD: f64 = 1e3;
 /// Reference points of one calibration.
 pub const MAX_CALIB_POINTS: usize = 1000;
 /// Rows of a track, posture or command CSV.

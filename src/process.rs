@@ -54,106 +54,111 @@ impl ProcessConfigFile {
 /// names the config key and its flag.
 pub fn validate_params(e: &EdgeParams, t: &TrackParams, fps: Option<f64>) -> Result<(), String> {
     use crate::limits::*;
-    let name = |key: &str, flag: &str| {
-        if flag.is_empty() {
+    // (config key, flag, value, lower bound (None: strictly positive), upper bound).
+    let ranges: [(&str, &str, f64, Option<f64>, f64); 16] = [
+        (
+            "[edges] background_half_window_s",
+            "",
+            e.background_half_window_s,
+            Some(0.0),
+            60.0,
+        ),
+        ("[edges] min_contrast", "", e.min_contrast, Some(0.0), 255.0),
+        ("[edges] marker_mask_m", "", e.marker_mask_m, Some(0.0), 1.0),
+        (
+            "[edges] blur_sigma",
+            "--blur-sigma",
+            e.blur_sigma,
+            Some(0.0),
+            MAX_BLUR_SIGMA_PX,
+        ),
+        (
+            "[edges] canny_low",
+            "--canny-low",
+            e.canny_low,
+            Some(0.0),
+            MAX_CANNY,
+        ),
+        (
+            "[edges] canny_high",
+            "--canny-high",
+            e.canny_high,
+            Some(0.0),
+            MAX_CANNY,
+        ),
+        (
+            "[edges] close_px",
+            "--close-px",
+            e.close_px as f64,
+            Some(0.0),
+            MAX_CLOSE_PX as f64,
+        ),
+        ("[edges] min_area_px", "", e.min_area_px, Some(0.0), 1e7),
+        (
+            "[track] area_tolerance",
+            "",
+            t.area_tolerance,
+            Some(0.0),
+            100.0,
+        ),
+        (
+            "[track] min_elongation",
+            "--min-elongation",
+            t.min_elongation,
+            Some(1.0),
+            MAX_ELONGATION,
+        ),
+        ("[track] gate_margin", "", t.gate_margin, Some(0.0), 100.0),
+        (
+            "[track] max_gap",
+            "--max-gap",
+            t.max_gap as f64,
+            Some(0.0),
+            MAX_GAP_FRAMES as f64,
+        ),
+        (
+            "[track] initial_heading",
+            "--initial-heading",
+            t.initial_heading.unwrap_or(0.0),
+            Some(-MAX_HEADING_RAD),
+            MAX_HEADING_RAD,
+        ),
+        (
+            "[track] min_area_m2",
+            "--min-area",
+            t.min_area_m2,
+            None,
+            MAX_AREA_M2,
+        ),
+        (
+            "[track] max_area_m2",
+            "--max-area",
+            t.max_area_m2,
+            None,
+            MAX_AREA_M2,
+        ),
+        (
+            "[track] max_speed",
+            "--max-speed",
+            t.max_speed,
+            None,
+            MAX_GATE_SPEED_M_S,
+        ),
+    ];
+    for (key, flag, v, lo, hi) in ranges {
+        let what = if flag.is_empty() {
             key.to_string()
         } else {
             format!("{key} ({flag})")
-        }
-    };
-    let checks = [
-        in_range(
-            &name("[edges] background_half_window_s", ""),
-            e.background_half_window_s,
-            0.0,
-            60.0,
-        ),
-        in_range(
-            &name("[edges] min_contrast", ""),
-            e.min_contrast,
-            0.0,
-            255.0,
-        ),
-        in_range(
-            &name("[edges] marker_mask_m", ""),
-            e.marker_mask_m,
-            0.0,
-            1.0,
-        ),
-        in_range(
-            &name("[edges] blur_sigma", "--blur-sigma"),
-            e.blur_sigma,
-            0.0,
-            MAX_BLUR_SIGMA_PX,
-        ),
-        in_range(
-            &name("[edges] canny_low", "--canny-low"),
-            e.canny_low,
-            0.0,
-            10_000.0,
-        ),
-        in_range(
-            &name("[edges] canny_high", "--canny-high"),
-            e.canny_high,
-            0.0,
-            10_000.0,
-        ),
-        in_range(
-            &name("[edges] close_px", "--close-px"),
-            e.close_px as f64,
-            0.0,
-            MAX_CLOSE_PX as f64,
-        ),
-        in_range(&name("[edges] min_area_px", ""), e.min_area_px, 0.0, 1e7),
-        positive(
-            &name("[track] min_area_m2", "--min-area"),
-            t.min_area_m2,
-            100.0,
-        ),
-        positive(
-            &name("[track] max_area_m2", "--max-area"),
-            t.max_area_m2,
-            100.0,
-        ),
-        in_range(
-            &name("[track] area_tolerance", ""),
-            t.area_tolerance,
-            0.0,
-            100.0,
-        ),
-        in_range(
-            &name("[track] min_elongation", "--min-elongation"),
-            t.min_elongation,
-            1.0,
-            1000.0,
-        ),
-        positive(
-            &name("[track] max_speed", "--max-speed"),
-            t.max_speed,
-            100.0,
-        ),
-        in_range(&name("[track] gate_margin", ""), t.gate_margin, 0.0, 100.0),
-        in_range(
-            &name("[track] max_gap", "--max-gap"),
-            t.max_gap as f64,
-            0.0,
-            10_000.0,
-        ),
-        positive(&name("[track] max_turn_rate", ""), t.max_turn_rate, 1e4),
-    ];
-    for c in checks {
-        c?;
+        };
+        match lo {
+            Some(lo) => in_range(&what, v, lo, hi)?,
+            None => positive(&what, v, hi)?,
+        };
     }
+    positive("[track] max_turn_rate", t.max_turn_rate, 1e4)?;
     if let Some(b) = t.body_area_m2 {
-        positive("[track] body_area_m2", b, 100.0)?;
-    }
-    if let Some(h) = t.initial_heading {
-        in_range(
-            &name("[track] initial_heading", "--initial-heading"),
-            h,
-            -1e3,
-            1e3,
-        )?;
+        positive("[track] body_area_m2", b, MAX_AREA_M2)?;
     }
     if e.canny_low > e.canny_high {
         return Err(format!(

@@ -241,45 +241,6 @@ fn impossible_numbers_on_the_command_line_are_usage_errors() {
             "--initial-heading",
         ),
         (
-            vec![
-                "fit",
-                t,
-                "--param",
-                "mu_w",
-                "--loss",
-                "huber",
-                "--huber-scale",
-                "0",
-            ],
-            "--huber-scale",
-        ),
-        (
-            vec![
-                "fit",
-                t,
-                "--param",
-                "mu_w",
-                "--loss",
-                "huber",
-                "--huber-scale",
-                "-1",
-            ],
-            "--huber-scale",
-        ),
-        (
-            vec![
-                "fit",
-                t,
-                "--param",
-                "mu_w",
-                "--loss",
-                "huber",
-                "--huber-scale",
-                "nan",
-            ],
-            "--huber-scale",
-        ),
-        (
             vec!["diagnose", t, t, "--self-test", "--repeats", "0"],
             "--repeats",
         ),
@@ -290,6 +251,14 @@ fn impossible_numbers_on_the_command_line_are_usage_errors() {
     ];
     for (args, flag) in cases {
         refused(&args, 2, &[flag]);
+    }
+    for scale in ["0", "-1", "nan"] {
+        let fit = ["fit", t, "--param", "mu_w", "--loss", "huber"];
+        refused(
+            &[&fit[..], &["--huber-scale", scale]].concat(),
+            2,
+            &["--huber-scale"],
+        );
     }
     assert!(!dir.path().join("x.csv").exists());
 }
