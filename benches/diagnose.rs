@@ -5,14 +5,14 @@
 //! (issue 11): the six practice runs of `../shared/practice` (independent physics and footage),
 //! tracked at default settings, diagnosed together as `eeltrack diagnose p?.track.csv` does.
 
-use eeltrack::compare::diagnose::{diagnose_with, Options};
-use eeltrack::compare::model::Param;
-use eeltrack::compare::run::Run;
+use eeltrack::estimate::diagnose::{diagnose_with, Options};
+use eeltrack::estimate::model::Param;
+use eeltrack::estimate::run::Run;
 use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
-use eeltrack::process::{process, ProcessJob};
-use eeltrack::render::{frames_from_simulation, render, Scene};
+use eeltrack::jobs::process::{process, ProcessJob};
+use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use eeltrack::vision::track::TrackParams;
 
 fn main() {
@@ -75,7 +75,7 @@ fn main() {
             overlay: None,
             edges: Default::default(),
             track: TrackParams {
-                travel: eeltrack::compare::run::expected_travel(kind.name()),
+                travel: eeltrack::estimate::run::expected_travel(kind.name()),
                 ..Default::default()
             },
             fps: None,

@@ -9,8 +9,8 @@ use criterion::{criterion_group, Criterion, Throughput};
 use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
-use eeltrack::process::{process, ProcessJob};
-use eeltrack::render::{frames_from_simulation, render, Scene};
+use eeltrack::jobs::process::{process, ProcessJob};
+use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use eeltrack::vision::cv::{EdgeParams, FrameSource};
 use eeltrack::vision::track::TrackParams;
 

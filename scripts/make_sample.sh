@@ -4,6 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-cargo run --release --quiet -- render --gait forward --duration 20 --x0 0.6 --y0 0.5 --theta0 0.3 \
+cargo build --release --quiet
+target/release/eeltrack render --gait forward --duration 20 --x0 0.6 --y0 0.5 --theta0 0.3 \
   --glare 8 --drop 4 --noise 1.5 --quality 40 --seed 7 \
   -o videos/pool_run.avi --calib calib/pool_run.calib.toml --truth fixtures/pool_run.truth.csv

@@ -4,4 +4,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-cargo run --release --quiet -- process --overlay videos/pool_run.overlay.avi "$@"
+cargo build --release --quiet
+target/release/eeltrack process --overlay videos/pool_run.overlay.avi "$@"

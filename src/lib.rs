@@ -1,14 +1,13 @@
 //! eeltrack: track a robot eel in pool video, simulate its gait with the REEL II model, and
-//! compare the two. See ARCHITECTURE.md for the map.
+//! compare the two. See ARCHITECTURE.md for the map; the folders are the layers:
+//! [`dynamics`] (pure physics) and [`vision`] (frames → track) compute, [`estimate`] fits and
+//! diagnoses on typed data, [`report`] formats, [`jobs`] names files and runs the commands.
 
-pub mod batch;
-pub mod calib;
-pub mod compare;
 pub mod dynamics;
+pub mod estimate;
 pub mod geometry;
+pub mod jobs;
 pub mod limits;
 pub mod output;
-pub mod plot;
-pub mod process;
-pub mod render;
+pub mod report;
 pub mod vision;

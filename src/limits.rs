@@ -53,44 +53,70 @@ pub const MAX_ANGLE_PARAM_RAD: f64 = 4.0 * std::f64::consts::PI;
 /// centimetres per second, a tracker's glitch jumps metres in a frame.
 pub const MAX_TRACK_SPEED_M_S: f64 = 5.0;
 
-/// `v` is a finite number in [lo, hi]; the message names `what` and the range.
-pub fn in_range(what: &str, v: f64, lo: f64, hi: f64) -> Result<f64, String> {
+/// A value outside what one job may ask, or not a number at all; `what` names the value as the
+/// user wrote it (a flag, a file's key).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LimitError {
+    #[error("{what} must be a finite number, got {value}")]
+    NotFinite { what: String, value: f64 },
+    #[error("{what} must lie in [{lo}, {hi}], got {value}")]
+    OutOfRange {
+        what: String,
+        value: f64,
+        lo: f64,
+        hi: f64,
+    },
+    #[error("{what} must be a finite number > 0, got {value}")]
+    NotPositive { what: String, value: f64 },
+    #[error("{what} must be at most {hi}, got {value}")]
+    TooLarge { what: String, value: f64, hi: f64 },
+    #[error("`{text}` is not a number")]
+    NotANumber { text: String },
+}
+
+/// `v` is a finite number in [lo, hi]; the error names `what` and the range.
+pub fn in_range(what: &str, v: f64, lo: f64, hi: f64) -> Result<f64, LimitError> {
+    let what = what.to_string();
     if !v.is_finite() {
-        return Err(format!("{what} must be a finite number, got {v}"));
+        return Err(LimitError::NotFinite { what, value: v });
     }
     if v < lo || v > hi {
-        return Err(format!("{what} must lie in [{lo}, {hi}], got {v}"));
+        return Err(LimitError::OutOfRange {
+            what,
+            value: v,
+            lo,
+            hi,
+        });
     }
     Ok(v)
 }
 
 /// `v` is a finite number > 0 and ≤ hi.
-pub fn positive(what: &str, v: f64, hi: f64) -> Result<f64, String> {
+pub fn positive(what: &str, v: f64, hi: f64) -> Result<f64, LimitError> {
+    let what = what.to_string();
     if !v.is_finite() || v <= 0.0 {
-        return Err(format!("{what} must be a finite number > 0, got {v}"));
+        return Err(LimitError::NotPositive { what, value: v });
     }
     if v > hi {
-        return Err(format!("{what} must be at most {hi}, got {v}"));
+        return Err(LimitError::TooLarge { what, value: v, hi });
     }
     Ok(v)
 }
 
+fn number(s: &str) -> Result<f64, LimitError> {
+    s.trim().parse().map_err(|_| LimitError::NotANumber {
+        text: s.to_string(),
+    })
+}
+
 /// Parse a command-line value: a finite number in [lo, hi].
-pub fn parse_in(s: &str, lo: f64, hi: f64) -> Result<f64, String> {
-    let v: f64 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}` is not a number"))?;
-    in_range("the value", v, lo, hi)
+pub fn parse_in(s: &str, lo: f64, hi: f64) -> Result<f64, LimitError> {
+    in_range("the value", number(s)?, lo, hi)
 }
 
 /// Parse a command-line value: a finite number in (0, hi].
-pub fn parse_positive(s: &str, hi: f64) -> Result<f64, String> {
-    let v: f64 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}` is not a number"))?;
-    positive("the value", v, hi)
+pub fn parse_positive(s: &str, hi: f64) -> Result<f64, LimitError> {
+    positive("the value", number(s)?, hi)
 }
 
 #[cfg(test)]
@@ -100,11 +126,11 @@ mod tests {
     #[test]
     fn ranges_refuse_non_finite_and_outside_values() {
         assert!(in_range("x", f64::NAN, 0.0, 1.0).is_err());
-        assert!(in_range("x", 2.0, 0.0, 1.0).unwrap_err().contains("[0, 1]"));
+        assert!(in_range("x", 2.0, 0.0, 1.0).unwrap_err().to_string().contains("[0, 1]"));
         assert_eq!(in_range("x", 0.5, 0.0, 1.0), Ok(0.5));
         assert!(positive("dt", 0.0, 1.0).is_err());
         assert!(positive("dt", f64::INFINITY, 1.0).is_err());
-        assert!(positive("dt", 2.0, 1.0).unwrap_err().contains("at most 1"));
+        assert!(positive("dt", 2.0, 1.0).unwrap_err().to_string().contains("at most 1"));
         assert_eq!(positive("dt", 1e-3, 1.0), Ok(1e-3));
     }
 }

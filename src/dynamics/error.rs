@@ -28,6 +28,12 @@ pub enum DynError {
     UnknownGait(String),
     #[error("gait: {0}")]
     Gait(String),
+    /// A gait value outside its range.
+    #[error("gait: {0}")]
+    GaitValue(crate::limits::LimitError),
+    /// A setting outside its range.
+    #[error("{0}")]
+    Range(#[from] crate::limits::LimitError),
     #[error("simulation diverged at t = {time:.6} s: link {link} has a non-finite {quantity}; try a smaller step or tolerance, or check the model's parameters")]
     NonFinite {
         time: f64,

@@ -191,7 +191,7 @@ impl WaveParams {
             in_range("time offset [s]", self.time_offset, -1e6, 1e6),
         ];
         for c in checks {
-            c.map_err(DynError::Gait)?;
+            c.map_err(DynError::GaitValue)?;
         }
         Ok(())
     }

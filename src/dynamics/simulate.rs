@@ -290,7 +290,7 @@ fn check_request(
     }
     match method {
         Method::Rk4 { dt } => {
-            positive("rk4 step dt [s]", dt, 1.0).map_err(lim)?;
+            positive("rk4 step dt [s]", dt, 1.0)?;
             if dt < MIN_DT_S {
                 return Err(lim(format!(
                     "rk4 step dt = {dt} s is below the smallest allowed, {MIN_DT_S} s"
@@ -313,8 +313,8 @@ fn check_request(
                     "dopri5 relative tolerance rtol = {rtol}: must lie in [1e-14, 1)"
                 )));
             }
-            positive("dopri5 absolute tolerance atol", atol, 1.0).map_err(lim)?;
-            positive("dopri5 largest step [s]", max_step, MAX_DURATION_S).map_err(lim)?;
+            positive("dopri5 absolute tolerance atol", atol, 1.0)?;
+            positive("dopri5 largest step [s]", max_step, MAX_DURATION_S)?;
         }
     }
     Ok(())

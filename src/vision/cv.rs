@@ -7,10 +7,33 @@ use opencv::prelude::*;
 use opencv::{calib3d, imgcodecs, imgproc, videoio};
 use std::path::{Path, PathBuf};
 
-type CvResult<T> = Result<T, String>;
+/// An OpenCV call that failed, or an image this module cannot use.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CvError {
+    /// OpenCV's own error: its code (`cv::Error::Code`) and message.
+    #[error("{message}")]
+    OpenCv { code: i32, message: String },
+    /// A JPEG frame that does not decode.
+    #[error("{0}")]
+    Jpeg(String),
+    /// Four or more point pairs that fix no homography.
+    #[error("OpenCV found no homography (degenerate points)")]
+    NoHomography,
+    /// An output video OpenCV cannot open.
+    #[error("cannot open {} for writing an MJPG video", path.display())]
+    CannotWrite { path: PathBuf },
+    /// A frame of another size than the video's first.
+    #[error("the frame is {width}×{height} px, but the video started at another size")]
+    FrameSize { width: i32, height: i32 },
+}
 
-fn msg(e: opencv::Error) -> String {
-    e.message
+type CvResult<T> = Result<T, CvError>;
+
+fn msg(e: opencv::Error) -> CvError {
+    CvError::OpenCv {
+        code: e.code,
+        message: e.message,
+    }
 }
 
 static INIT: std::sync::Once = std::sync::Once::new();
@@ -40,7 +63,7 @@ pub fn find_homography(
     let method = if ransac { calib3d::RANSAC } else { 0 };
     let h = calib3d::find_homography(&s, &d, &mut mask, method, threshold).map_err(msg)?;
     if h.rows() != 3 || h.cols() != 3 {
-        return Err("OpenCV found no homography (degenerate points)".into());
+        return Err(CvError::NoHomography);
     }
     let mut m = Matrix3::zeros();
     for r in 0..3 {
@@ -160,7 +183,7 @@ impl FrameSource {
             let files = numbered_images(path)?;
             let first = files.first().ok_or(SourceError::Empty)?;
             let img = imgcodecs::imread(&first.1, imgcodecs::IMREAD_COLOR)
-                .map_err(|e| SourceError::CannotOpen(msg(e)))?;
+                .map_err(|e| SourceError::CannotOpen(msg(e).to_string()))?;
             if img.empty() {
                 return Err(SourceError::Decode {
                     frame: first.0,
@@ -177,7 +200,7 @@ impl FrameSource {
         }
         let cap =
             videoio::VideoCapture::from_file(path.to_string_lossy().as_ref(), videoio::CAP_FFMPEG)
-                .map_err(|e| SourceError::CannotOpen(msg(e)))?;
+                .map_err(|e| SourceError::CannotOpen(msg(e).to_string()))?;
         if !cap.is_opened().unwrap_or(false) {
             return Err(SourceError::CannotOpen(
                 "OpenCV's FFmpeg backend cannot decode it (not a video, or an unsupported codec)"
@@ -268,7 +291,7 @@ impl FrameSource {
                 let mut image = image;
                 let ok = cap.read(&mut image).map_err(|e| SourceError::Decode {
                     frame: *next,
-                    message: msg(e),
+                    message: msg(e).to_string(),
                 })?;
                 if !ok || image.empty() {
                     return Ok(None);
@@ -297,15 +320,15 @@ impl FrameSource {
                     frame: *next,
                     message,
                 };
-                let ok = cap.read(packet).map_err(|e| decode_err(msg(e)))?;
+                let ok = cap.read(packet).map_err(|e| decode_err(msg(e).to_string()))?;
                 if !ok || packet.empty() {
                     return Ok(None);
                 }
                 let (image, damaged) =
-                    match decode_luma(packet.data_bytes().map_err(msg).map_err(decode_err)?, image)
+                    match decode_luma(packet.data_bytes().map_err(|e| decode_err(msg(e).to_string()))?, image)
                     {
                         Ok(m) => (m, None),
-                        Err(e) => (Mat::default(), Some(e)),
+                        Err(e) => (Mat::default(), Some(e.to_string())),
                     };
                 let f = Frame {
                     index: *next,
@@ -323,7 +346,7 @@ impl FrameSource {
                 let image = imgcodecs::imread(p, imgcodecs::IMREAD_COLOR).map_err(|e| {
                     SourceError::Decode {
                         frame: *n,
-                        message: msg(e),
+                        message: msg(e).to_string(),
                     }
                 })?;
                 if image.empty() {
@@ -346,16 +369,16 @@ impl FrameSource {
 
 /// The luma plane of one JPEG image (`zune-jpeg`: only the Y component is decoded, not the
 /// chroma), into `image`'s buffer when it has the size.
-fn decode_luma(jpeg: &[u8], image: Mat) -> Result<Mat, String> {
+fn decode_luma(jpeg: &[u8], image: Mat) -> CvResult<Mat> {
     use zune_jpeg::zune_core::{colorspace::ColorSpace, options::DecoderOptions};
     let options = DecoderOptions::new_fast().jpeg_set_out_colorspace(ColorSpace::Luma);
     let mut decoder = zune_jpeg::JpegDecoder::new_with_options(jpeg, options);
     decoder
         .decode_headers()
-        .map_err(|e| format!("not a readable JPEG image ({e})"))?;
+        .map_err(|e| CvError::Jpeg(format!("not a readable JPEG image ({e})")))?;
     let (w, h) = decoder
         .dimensions()
-        .ok_or_else(|| "a JPEG image without dimensions".to_string())?;
+        .ok_or_else(|| CvError::Jpeg("a JPEG image without dimensions".to_string()))?;
     let (w, h) = (w as i32, h as i32);
     let mut image = image;
     if image.rows() != h || image.cols() != w || image.typ() != core::CV_8UC1 {
@@ -365,7 +388,7 @@ fn decode_luma(jpeg: &[u8], image: Mat) -> Result<Mat, String> {
     let out = image.data_bytes_mut().map_err(msg)?;
     decoder
         .decode_into(out)
-        .map_err(|e| format!("a damaged JPEG image ({e})"))?;
+        .map_err(|e| CvError::Jpeg(format!("a damaged JPEG image ({e})")))?;
     Ok(image)
 }
 
@@ -984,10 +1007,9 @@ impl VideoOut {
         )
         .map_err(msg)?;
         if !writer.is_opened().map_err(msg)? {
-            return Err(format!(
-                "cannot open {} for writing an MJPG video",
-                path.display()
-            ));
+            return Err(CvError::CannotWrite {
+                path: path.to_path_buf(),
+            });
         }
         let mut writer = writer;
         writer
@@ -1125,9 +1147,7 @@ pub fn coarse_detect(
     let (width, height) = (gray.cols(), gray.rows());
     let hs = half_size(width, height);
     if spec.region_half.size().map_err(msg)? != hs {
-        return Err(format!(
-            "the frame is {width}×{height} px, but the video started at another size"
-        ));
+        return Err(CvError::FrameSize { width, height });
     }
     imgproc::resize(gray, &mut s.half, hs, 0.0, 0.0, imgproc::INTER_AREA).map_err(msg)?;
     let k = spec.kernel_half_px.max(3) | 1;

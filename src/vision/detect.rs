@@ -115,7 +115,7 @@ pub fn refine(
     pool_from_image: &Matrix3<f64>,
     spec: &FineSpec,
     s: &mut FineScratch,
-) -> Result<Option<Candidate>, String> {
+) -> Result<Option<Candidate>, crate::vision::cv::CvError> {
     let f = window[center];
     let (wf, hf) = (f.width, f.height);
     let pad = (2.0 * spec.body_width_px).ceil() as i32 + 3;

@@ -1,7 +1,10 @@
-//! Vision: frames → blobs → the robot's silhouette in pool coordinates → a trajectory.
+//! Vision: frames → blobs → the robot's silhouette in pool coordinates → a trajectory, the
+//! camera calibration, and the synthetic renderer that makes frames with a known truth.
 
+pub mod calib;
 pub mod cv;
 pub mod detect;
 pub mod pipeline;
 pub mod posture;
+pub mod render;
 pub mod track;

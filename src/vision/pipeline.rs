@@ -10,7 +10,7 @@
 use super::cv::{self, DetectorKind, EdgeParams, FrameSource, SourceError, SourceInfo};
 use super::detect;
 use super::track::{Candidate, FrameObs};
-use crate::calib::{apply, CalibError, Calibration};
+use crate::vision::calib::{apply, CalibError, Calibration};
 use crate::geometry::polygon_moments;
 use crate::output::WriteError;
 use nalgebra::Vector2;
@@ -38,12 +38,34 @@ pub enum VisionError {
         frame: usize,
         message: String,
     },
+    /// OpenCV failed on one frame.
+    #[error("{}: frame {frame}: {source}", path.display())]
+    FrameCv {
+        path: PathBuf,
+        frame: usize,
+        source: cv::CvError,
+    },
     #[error("{}: no plausible frame rate in the container (it says {fps} Hz); pass --fps", path.display())]
     NoFps { path: PathBuf, fps: f64 },
     #[error(transparent)]
     Calib(#[from] CalibError),
     #[error(transparent)]
     Write(#[from] WriteError),
+    /// Drawing or writing the QA overlay video failed.
+    #[error("{}: overlay: {source}", path.display())]
+    Overlay {
+        path: PathBuf,
+        source: cv::CvError,
+    },
+    /// A process config file that cannot be read or parsed.
+    #[error("{}: {message}", path.display())]
+    Config { path: PathBuf, message: String },
+    /// A threshold outside its range.
+    #[error("{0}")]
+    Limit(#[from] crate::limits::LimitError),
+    /// Thresholds that contradict each other.
+    #[error("{0}")]
+    Settings(String),
     #[error("{0}")]
     Other(String),
 }
@@ -527,10 +549,10 @@ fn first_stage(
             candidates: vec![],
         })),
         Item::Frame { frame, t, image } => {
-            let frame_err = |message: String| VisionError::Frame {
+            let frame_err = |source: cv::CvError| VisionError::FrameCv {
                 path: path.to_path_buf(),
                 frame,
-                message,
+                source,
             };
             let (coarse, candidates) = match bg {
                 Some(b) => {
@@ -622,11 +644,11 @@ fn second_stage(
         match r {
             Ok(Some(cand)) => obs.candidates.push(cand),
             Ok(None) => {}
-            Err(message) => {
-                return Err(VisionError::Frame {
+            Err(source) => {
+                return Err(VisionError::FrameCv {
                     path: path.to_path_buf(),
                     frame: f.frame,
-                    message,
+                    source,
                 })
             }
         }
@@ -692,7 +714,7 @@ pub fn detect_frame(
     image: &opencv::core::Mat,
     calib: &Calibration,
     cfg: &DetectConfig,
-) -> Result<Vec<Candidate>, String> {
+) -> Result<Vec<Candidate>, cv::CvError> {
     let (gray, contours) = cv::blob_contours(image, &cfg.edges)?;
     let mut out = Vec::with_capacity(contours.len());
     for c in contours {

@@ -1,7 +1,7 @@
 //! `eeltrack batch` (issue 6): failure isolation, resumability, kill-and-resume, shards.
 
 use assert_cmd::Command;
-use eeltrack::batch::Summary;
+use eeltrack::jobs::batch::Summary;
 use std::path::Path;
 
 /// 8 runs: 6 good (two with a run description), one corrupt video, one without calibration.

@@ -5,7 +5,7 @@ use assert_cmd::Command;
 use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
-use eeltrack::render::{frames_from_simulation, render, Scene};
+use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use std::path::{Path, PathBuf};
 
 fn eeltrack() -> Command {

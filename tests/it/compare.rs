@@ -3,14 +3,14 @@
 //! inputs.
 
 use assert_cmd::Command;
-use eeltrack::compare::cmd::{compare, fit_runs, parse_params};
-use eeltrack::compare::fit::Loss;
-use eeltrack::compare::run::Run;
+use eeltrack::jobs::compare::{compare, fit_runs, parse_params};
+use eeltrack::estimate::fit::Loss;
+use eeltrack::estimate::run::Run;
 use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
-use eeltrack::process::{process, ProcessJob};
-use eeltrack::render::{frames_from_simulation, render, Scene};
+use eeltrack::jobs::process::{process, ProcessJob};
+use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use eeltrack::vision::cv::EdgeParams;
 use eeltrack::vision::track::TrackParams;
 use std::path::{Path, PathBuf};
@@ -107,7 +107,7 @@ pub fn make_run_detected(
         overlay: None,
         edges,
         track: TrackParams {
-            travel: eeltrack::compare::run::expected_travel(kind.name()),
+            travel: eeltrack::estimate::run::expected_travel(kind.name()),
             ..TrackParams::default()
         },
         fps: None,
@@ -546,8 +546,8 @@ fn a_hidden_current_is_fitted_through_its_effect_parameters() {
 /// differences are smooth).
 #[test]
 fn initial_pose_columns_equal_finite_differences() {
-    use eeltrack::compare::fit::{fit, run_residuals_planned, FitSetup, FIT_EVALUATIONS, FIT_TOL};
-    use eeltrack::compare::model::Param;
+    use eeltrack::estimate::fit::{fit, run_residuals_planned, FitSetup, FIT_EVALUATIONS, FIT_TOL};
+    use eeltrack::estimate::model::Param;
     use eeltrack::dynamics::{Plan, StepPlan};
     let dir = tempfile::tempdir().unwrap();
     let t = make_run(

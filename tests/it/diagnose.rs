@@ -2,9 +2,9 @@
 //! video → process → diagnose with the baseline that lacks it.
 
 use super::compare::make_run_with;
-use eeltrack::compare::diagnose::diagnose;
-use eeltrack::compare::model::Param;
-use eeltrack::compare::run::Run;
+use eeltrack::estimate::diagnose::diagnose;
+use eeltrack::estimate::model::Param;
+use eeltrack::estimate::run::Run;
 use eeltrack::dynamics::gait::GaitKind;
 use eeltrack::dynamics::Body;
 use std::path::Path;
@@ -54,7 +54,7 @@ fn a_hidden_current_is_found_recovered_and_then_nothing_else() {
         second.delta_bic,
         second.effect
     );
-    let v = |n: &str| first.params[n]["value"].as_f64().unwrap();
+    let v = |n: &str| first.params[n].value;
     assert!(
         (v("current.V_x") - vx).abs() <= 0.15 * vx.abs(),
         "V_x {}",
@@ -65,11 +65,11 @@ fn a_hidden_current_is_found_recovered_and_then_nothing_else() {
         "V_y {}",
         v("current.V_y")
     );
-    let cv_before = d.ladder[0].3.unwrap();
-    let cv_after = d.ladder[1].3.unwrap();
+    let cv_before = d.ladder[0].cv_position_rmse_m.unwrap();
+    let cv_after = d.ladder[1].cv_position_rmse_m.unwrap();
     let floor = runs
         .iter()
-        .map(eeltrack::compare::metrics::noise_floor)
+        .map(eeltrack::estimate::metrics::noise_floor)
         .fold(0.0, f64::max);
     assert!(
         cv_after <= cv_before / 5.0 || cv_after <= 3.0 * floor,
@@ -81,7 +81,7 @@ fn a_hidden_current_is_found_recovered_and_then_nothing_else() {
         "{}",
         d.verdict[0]
     );
-    let j = eeltrack::compare::diagnose::to_json(&d);
+    let j = eeltrack::report::diagnosis::to_json(&d);
     assert!(j["steps"][0]["effect"] == "current" && j["steps"][0]["delta_bic"].is_number());
     assert!(j["steps"][0]["params"]["current.V_x"]["ci95"].is_array());
     assert!(j["steps"][0]["cv_position_rmse_m"].is_number());
@@ -188,7 +188,7 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
     }
     for (name, t) in truth {
         let p = &first.params[*name];
-        let v = p["value"].as_f64().unwrap();
+        let v = p.value;
         if must.contains(name) {
             assert!(
                 (v - t).abs() <= 0.15 * t.abs(),
@@ -197,18 +197,17 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
             );
         } else {
             // Weakly identified: its 95 % interval must still cover the truth.
-            let ci = p["ci95"].as_array().unwrap();
-            let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+            let [lo, hi] = p.ci95.unwrap();
             assert!(
                 lo <= *t && *t <= hi,
                 "{hidden}: {name} = {v}, interval [{lo}, {hi}] misses {t}"
             );
         }
     }
-    let (before, after) = (d.ladder[0].3.unwrap(), d.ladder[1].3.unwrap());
+    let (before, after) = (d.ladder[0].cv_position_rmse_m.unwrap(), d.ladder[1].cv_position_rmse_m.unwrap());
     let floor = runs
         .iter()
-        .map(eeltrack::compare::metrics::noise_floor)
+        .map(eeltrack::estimate::metrics::noise_floor)
         .fold(0.0, f64::max);
     assert!(
         after <= before / 5.0 || after <= 3.0 * floor,
@@ -278,7 +277,7 @@ fn two_hidden_effects_are_both_found_stepwise() {
         "{:#?}",
         d.verdict
     );
-    assert!(d.ladder.len() == 3 && d.ladder[2].2 < d.ladder[1].2 && d.ladder[1].2 < d.ladder[0].2);
+    assert!(d.ladder.len() == 3 && d.ladder[2].position_rmse_m < d.ladder[1].position_rmse_m && d.ladder[1].position_rmse_m < d.ladder[0].position_rmse_m);
 }
 
 /// `diagnose --self-test`: every effect injected in turn into simulations of the user's gaits
@@ -353,7 +352,7 @@ fn self_test_injects_every_effect_and_reports_the_rates() {
 /// fitted, absorbs part of it), and it says what is left unexplained.
 #[test]
 fn a_calibration_scale_error_is_no_effect_of_the_library() {
-    use eeltrack::process::{process, ProcessJob};
+    use eeltrack::jobs::process::{process, ProcessJob};
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let _ = dataset(d, &[], 12.0);
@@ -389,7 +388,7 @@ fn a_calibration_scale_error_is_no_effect_of_the_library() {
                 overlay: None,
                 edges: Default::default(),
                 track: eeltrack::vision::track::TrackParams {
-                    travel: eeltrack::compare::run::expected_travel(kind),
+                    travel: eeltrack::estimate::run::expected_travel(kind),
                     ..Default::default()
                 },
                 fps: None,

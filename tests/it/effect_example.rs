@@ -88,9 +88,9 @@ fn the_worked_example_runs_end_to_end() {
         .unwrap_or_else(|| panic!("{j}"));
     assert!((m_a - 2.0).abs() < 0.3, "fit: m_a = {m_a}");
     // diagnose knows it as a candidate, and names it.
-    let dg = eeltrack::compare::diagnose::diagnose(
+    let dg = eeltrack::estimate::diagnose::diagnose(
         &runs,
-        &[eeltrack::compare::model::Param::parse("mu_w").unwrap()],
+        &[eeltrack::estimate::model::Param::parse("mu_w").unwrap()],
         1,
     )
     .unwrap();

@@ -4,11 +4,11 @@
 //! clear error or a valid result — never a panic, never a hang. The `fuzz/` targets run the
 //! same parsers under libFuzzer for longer.
 
-use eeltrack::calib::Calibration;
-use eeltrack::compare::run::{MeasuredTrack, RunFile};
+use eeltrack::vision::calib::Calibration;
+use eeltrack::estimate::run::{MeasuredTrack, RunFile};
 use eeltrack::dynamics::gait::Replay;
 use eeltrack::dynamics::Body;
-use eeltrack::process::ProcessConfigFile;
+use eeltrack::jobs::process::ProcessConfigFile;
 use proptest::prelude::*;
 use std::path::Path;
 
@@ -118,7 +118,7 @@ fn mutate(text: &str, muts: &[Mutation]) -> Vec<u8> {
 }
 
 fn calibration_text() -> String {
-    eeltrack::render::Scene::default()
+    eeltrack::vision::render::Scene::default()
         .calibration_toml()
         .unwrap()
 }
@@ -212,7 +212,7 @@ proptest! {
     fn config_parser_errs_or_gives_valid_thresholds(muts in prop::collection::vec(mutation(), 1..4)) {
         let text = String::from_utf8_lossy(&mutate(CONFIG, &muts)).into_owned();
         if let Ok(c) = ProcessConfigFile::from_toml(&text, Path::new("c.toml")) {
-            prop_assert!(eeltrack::process::validate_params(&c.edges, &c.track, None).is_ok());
+            prop_assert!(eeltrack::jobs::process::validate_params(&c.edges, &c.track, None).is_ok());
         }
     }
 

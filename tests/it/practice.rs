@@ -4,8 +4,8 @@
 //! joint housings, MJPG), against their `pN.truth.csv`. Only the input paths are given:
 //! every threshold is the default, the run description is found beside the video.
 
-use eeltrack::compare::run::locate_run;
-use eeltrack::process::{process, ProcessJob};
+use eeltrack::estimate::run::locate_run;
+use eeltrack::jobs::process::{process, ProcessJob};
 use eeltrack::vision::cv::EdgeParams;
 use eeltrack::vision::track::{Status, TrackParams, Travel};
 use std::f64::consts::PI;
@@ -36,9 +36,9 @@ fn practice_job(name: &str, out: &Path) -> ProcessJob {
     let mut track = TrackParams::default();
     if let Some(g) = run
         .as_deref()
-        .and_then(eeltrack::compare::run::gait_name_of)
+        .and_then(eeltrack::estimate::run::gait_name_of)
     {
-        track.travel = eeltrack::compare::run::expected_travel(&g);
+        track.travel = eeltrack::estimate::run::expected_travel(&g);
     }
     assert_eq!(
         track.travel,
@@ -188,25 +188,25 @@ fn practice_p6_backward_replay_tail_first() {
 
 /// The practice runs `names` tracked at default settings into `out`, loaded for the diagnosis
 /// with their run descriptions.
-fn practice_runs(names: &[&str], out: &Path) -> Vec<eeltrack::compare::run::Run> {
+fn practice_runs(names: &[&str], out: &Path) -> Vec<eeltrack::estimate::run::Run> {
     names
         .iter()
         .map(|name| {
             let job = practice_job(name, out);
             process(&job, &|_| {}).unwrap();
-            eeltrack::compare::run::Run::load(&job.output, job.run.as_deref(), None).unwrap()
+            eeltrack::estimate::run::Run::load(&job.output, job.run.as_deref(), None).unwrap()
         })
         .collect()
 }
 
 /// Diagnose practice runs as `eeltrack diagnose` does by default (μ_w fitted, 3 steps) and
 /// print what it found.
-fn practice_diagnosis(names: &[&str]) -> eeltrack::compare::diagnose::Diagnosis {
+fn practice_diagnosis(names: &[&str]) -> eeltrack::estimate::diagnose::Diagnosis {
     let out = tempfile::tempdir().unwrap();
     let runs = practice_runs(names, out.path());
-    let d = eeltrack::compare::diagnose::diagnose(
+    let d = eeltrack::estimate::diagnose::diagnose(
         &runs,
-        &[eeltrack::compare::model::Param::parse("mu_w").unwrap()],
+        &[eeltrack::estimate::model::Param::parse("mu_w").unwrap()],
         3,
     )
     .unwrap();
@@ -218,7 +218,7 @@ fn practice_diagnosis(names: &[&str]) -> eeltrack::compare::diagnose::Diagnosis 
 }
 
 /// A candidate whose estimates sit at a bound is never decisive, on any practice pair.
-fn assert_no_bound_is_decisive(d: &eeltrack::compare::diagnose::Diagnosis) {
+fn assert_no_bound_is_decisive(d: &eeltrack::estimate::diagnose::Diagnosis) {
     for s in &d.steps {
         for c in &s.candidates {
             assert!(
@@ -263,7 +263,7 @@ fn practice_current_runs_name_no_wrong_body() {
     assert_no_bound_is_decisive(&d);
     // The asymmetric body's refit, if any, is flagged as absorbing misfit.
     for c in d.steps.iter().flat_map(|s| &s.candidates) {
-        if c.effect == "asymmetric" && c.method == "fit" {
+        if c.effect == "asymmetric" && c.method == eeltrack::estimate::diagnose::CandidateMethod::Fit {
             assert!(!c.decisive, "{c:#?}");
         }
     }
@@ -309,7 +309,7 @@ fn practice_current_runs_find_the_current() {
         .iter()
         .find(|s| s.effect.as_deref() == Some("current"))
         .unwrap();
-    let v = |k: &str| step.params[k]["value"].as_f64().unwrap();
+    let v = |k: &str| step.params[k].value;
     let (vx, vy) = (v("current.V_x"), v("current.V_y"));
     let err = ((vx + 0.00940).powi(2) + (vy + 0.00342).powi(2)).sqrt();
     assert!(err <= 0.25 * 0.01000, "V = ({vx}, {vy}) m/s");
@@ -335,7 +335,7 @@ fn practice_slew_limited_runs_find_the_servo_limit() {
         .iter()
         .find(|s| s.effect.as_deref() == Some("servo_limit"))
         .unwrap_or_else(|| panic!("servo_limit not selected: {:#?}", d.verdict));
-    let rate = step.params["servo_limit.rate"]["value"].as_f64().unwrap();
+    let rate = step.params["servo_limit.rate"].value;
     assert!((rate - 1.047).abs() <= 0.25 * 1.047, "rate {rate} rad/s");
 }
 
@@ -345,16 +345,16 @@ fn practice_slew_limited_runs_find_the_servo_limit() {
 fn duplicate_runs_count_once_and_zero_steps_is_refused() {
     let out = tempfile::tempdir().unwrap();
     let mut runs = practice_runs(&["p1", "p2"], out.path());
-    let mu = [eeltrack::compare::model::Param::parse("mu_w").unwrap()];
-    let e = eeltrack::compare::diagnose::diagnose(&runs, &mu, 0).unwrap_err();
-    assert!(e.contains("--max-steps 0"), "{e}");
+    let mu = [eeltrack::estimate::model::Param::parse("mu_w").unwrap()];
+    let e = eeltrack::estimate::diagnose::diagnose(&runs, &mu, 0).unwrap_err();
+    assert!(e.to_string().contains("--max-steps 0"), "{e}");
     let mut copy = runs[0].clone();
     copy.name = "p1_copy".into();
     let two = [runs[0].clone(), copy.clone()];
-    let e = eeltrack::compare::diagnose::diagnose(&two, &mu, 1).unwrap_err();
-    assert!(e.contains("same track"), "{e}");
+    let e = eeltrack::estimate::diagnose::diagnose(&two, &mu, 1).unwrap_err();
+    assert!(e.to_string().contains("same track"), "{e}");
     runs.push(copy);
-    let d = eeltrack::compare::diagnose::diagnose(&runs, &mu, 1).unwrap();
+    let d = eeltrack::estimate::diagnose::diagnose(&runs, &mu, 1).unwrap();
     assert!(
         d.verdict
             .iter()

@@ -434,20 +434,20 @@ type PointEdit<'a> = dyn Fn(&str, [f64; 2], [f64; 2]) -> ([f64; 2], [f64; 2]) + 
 fn edited_calibration(dir: &Path, edit: &PointEdit<'_>) {
     let p = dir.join("run.calib.toml");
     let text = std::fs::read_to_string(&p).unwrap();
-    let c = eeltrack::calib::Calibration::from_toml(&text, &p).unwrap();
-    let pts: Vec<eeltrack::calib::RefPoint> = c
+    let c = eeltrack::vision::calib::Calibration::from_toml(&text, &p).unwrap();
+    let pts: Vec<eeltrack::vision::calib::RefPoint> = c
         .points
         .iter()
         .map(|q| {
             let (px, w) = edit(&q.name, q.pixel, q.world_m);
-            eeltrack::calib::RefPoint {
+            eeltrack::vision::calib::RefPoint {
                 name: q.name.clone(),
                 pixel: px,
                 world_m: w,
             }
         })
         .collect();
-    std::fs::write(&p, eeltrack::calib::Calibration::to_toml(&pts)).unwrap();
+    std::fs::write(&p, eeltrack::vision::calib::Calibration::to_toml(&pts)).unwrap();
 }
 
 #[test]
@@ -470,7 +470,7 @@ fn calibrations_that_no_camera_above_the_pool_could_have_are_refused() {
     );
     // A bow-tie: the four corner markers, two of them with their world positions exchanged
     // (the homography folds the pool over itself).
-    let c = eeltrack::calib::Calibration::from_toml(&good, &d.join("x")).unwrap();
+    let c = eeltrack::vision::calib::Calibration::from_toml(&good, &d.join("x")).unwrap();
     let corner = |n: &str| c.points.iter().find(|p| p.name == n).unwrap().clone();
     let (m5, m7) = (corner("M5"), corner("M7"));
     let mut pts = vec![corner("M1"), corner("M3"), m5.clone(), m7.clone()];
@@ -478,7 +478,7 @@ fn calibrations_that_no_camera_above_the_pool_could_have_are_refused() {
     pts[3].world_m = m5.world_m;
     std::fs::write(
         d.join("run.calib.toml"),
-        eeltrack::calib::Calibration::to_toml(&pts),
+        eeltrack::vision::calib::Calibration::to_toml(&pts),
     )
     .unwrap();
     let (code, err) = run(&["process", s(&v)]);
@@ -494,19 +494,19 @@ fn calibrations_that_no_camera_above_the_pool_could_have_are_refused() {
 fn a_calibration_of_thousands_of_points_is_refused_at_once() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("big.calib.toml");
-    let pts: Vec<eeltrack::calib::RefPoint> = (0..5000)
+    let pts: Vec<eeltrack::vision::calib::RefPoint> = (0..5000)
         .map(|i| {
             let (x, y) = ((i % 100) as f64 * 0.03, (i / 100) as f64 * 0.04);
-            eeltrack::calib::RefPoint {
+            eeltrack::vision::calib::RefPoint {
                 name: format!("P{i}"),
                 pixel: [50.0 + 180.0 * x, 430.0 - 180.0 * y],
                 world_m: [x, y],
             }
         })
         .collect();
-    std::fs::write(&p, eeltrack::calib::Calibration::to_toml(&pts)).unwrap();
+    std::fs::write(&p, eeltrack::vision::calib::Calibration::to_toml(&pts)).unwrap();
     let started = std::time::Instant::now();
-    let e = eeltrack::calib::Calibration::load(&p)
+    let e = eeltrack::vision::calib::Calibration::load(&p)
         .unwrap_err()
         .to_string();
     assert!(
@@ -517,8 +517,8 @@ fn a_calibration_of_thousands_of_points_is_refused_at_once() {
     assert!(started.elapsed().as_secs() < 10);
     // 900 points (under the limit) calibrate: the geometry checks are linear.
     let p2 = dir.path().join("many.calib.toml");
-    std::fs::write(&p2, eeltrack::calib::Calibration::to_toml(&pts[..900])).unwrap();
-    let c = eeltrack::calib::Calibration::load(&p2).unwrap();
+    std::fs::write(&p2, eeltrack::vision::calib::Calibration::to_toml(&pts[..900])).unwrap();
+    let c = eeltrack::vision::calib::Calibration::load(&p2).unwrap();
     assert!(c.reprojection_rms_px < 0.01);
 }
 
@@ -546,7 +546,7 @@ fn a_calibration_point_with_three_numbers_is_refused() {
         ));
     }
     std::fs::write(&p, &text).unwrap();
-    let e = eeltrack::calib::Calibration::load(&p)
+    let e = eeltrack::vision::calib::Calibration::load(&p)
         .unwrap_err()
         .to_string();
     assert!(
@@ -560,7 +560,7 @@ fn a_calibration_point_with_three_numbers_is_refused() {
         format!("{fixed}[pool]\noutline = [[0, 0], [3, 0, 1], [3, 2], [0, 2]]\n"),
     )
     .unwrap();
-    let e = eeltrack::calib::Calibration::load(&p)
+    let e = eeltrack::vision::calib::Calibration::load(&p)
         .unwrap_err()
         .to_string();
     assert!(
@@ -670,7 +670,7 @@ fn reference_points_ransac_left_out_are_named_on_the_terminal() {
     let v = small_video(d, "run");
     // Two of eight points with their world positions exchanged: RANSAC leaves both out.
     let text = std::fs::read_to_string(d.join("run.calib.toml")).unwrap();
-    let c = eeltrack::calib::Calibration::from_toml(&text, &d.join("x")).unwrap();
+    let c = eeltrack::vision::calib::Calibration::from_toml(&text, &d.join("x")).unwrap();
     let (a, b) = (c.points[1].clone(), c.points[5].clone());
     edited_calibration(d, &|n, px, w| {
         if n == a.name {

@@ -1,11 +1,11 @@
 //! The `compare` and `fit` jobs: load runs, fit, measure, write CSV/JSON/report/overlay.
 
-use super::fit::{fit, FitResult, FitSetup, Loss};
-use super::metrics::{compare_run, failures, human_length, Comparison, RunMetrics};
-use super::model::{Model, Nuisance, Param, PARAMS};
-use super::report::{run_figures, write_figure, Page};
-use super::run::Run;
-use crate::calib::Calibration;
+use crate::estimate::fit::{fit, FitResult, FitSetup, Loss};
+use crate::estimate::metrics::{compare_run, failures, human_length, Comparison, RunMetrics};
+use crate::estimate::model::{Model, Nuisance, Param, PARAMS};
+use crate::report::html::{run_figures, write_figure, Page};
+use crate::estimate::run::Run;
+use crate::vision::calib::Calibration;
 use crate::dynamics::effects::catalog::CATALOG;
 use crate::dynamics::gait::JointState;
 use crate::dynamics::kinematics::{link_states, LinkState};
@@ -20,32 +20,8 @@ use std::path::{Path, PathBuf};
 /// Runs whose error exceeds this many times their noise floor are flagged.
 pub const FAILURE_FACTOR: f64 = 10.0;
 
-/// Check a run is usable for a comparison; the message says what is wrong.
-pub fn validate(run: &Run) -> Result<(), String> {
-    let ok = run.track.ok().count();
-    if ok == 0 {
-        return Err(format!(
-            "{}: the track has no `ok` rows: nothing was tracked (see its .track.json for why)",
-            run.track.path.display()
-        ));
-    }
-    let first = run.track.ok().next().map(|f| f.t).unwrap_or(0.0);
-    let last = run.track.ok().last().map(|f| f.t).unwrap_or(0.0);
-    let period = run.gait.period();
-    if last - first < period {
-        return Err(format!(
-            "{}: the track covers {:.2} s, shorter than one gait period ({:.2} s of `{}`): too short to compare",
-            run.track.path.display(),
-            last - first,
-            period,
-            run.gait_name
-        ));
-    }
-    Ok(())
-}
-
 /// Write the residual series: `t,along,cross,heading` (s, m, m, rad).
-pub fn write_residuals(path: &Path, c: &Comparison) -> Result<(), String> {
+pub fn write_residuals(path: &Path, c: &Comparison) -> anyhow::Result<()> {
     atomic_write(path, |w| -> Result<(), csv::Error> {
         let mut wr = csv::Writer::from_writer(w);
         wr.write_record(["t", "along", "cross", "heading"])?;
@@ -60,7 +36,7 @@ pub fn write_residuals(path: &Path, c: &Comparison) -> Result<(), String> {
         wr.flush()?;
         Ok(())
     })
-    .map_err(|e| e.to_string())
+    .map_err(anyhow::Error::from)
 }
 
 fn metrics_rows(ms: &[RunMetrics]) -> Vec<Vec<String>> {
@@ -133,7 +109,7 @@ pub fn joint_lines(ms: &[RunMetrics]) -> Vec<String> {
     let mut out = Vec::new();
     for m in ms {
         let Some(js) = &m.joints else { continue };
-        let join = |f: &dyn Fn(&super::metrics::JointFollow) -> String| {
+        let join = |f: &dyn Fn(&crate::estimate::metrics::JointFollow) -> String| {
             js.iter().map(f).collect::<Vec<_>>().join("/")
         };
         out.push(format!(
@@ -147,7 +123,7 @@ pub fn joint_lines(ms: &[RunMetrics]) -> Vec<String> {
             join(&|j| format!("{:.0}", j.peak_rate_model_rad_s.to_degrees())),
             join(&|j| format!("{:.1}", j.rmse_commanded_rad.to_degrees())),
         ));
-        out.extend(super::metrics::joint_findings(&m.name, js));
+        out.extend(crate::estimate::metrics::joint_findings(&m.name, js));
     }
     out
 }
@@ -188,7 +164,7 @@ fn per_gait(ms: &[RunMetrics]) -> Vec<Vec<String>> {
 }
 
 /// The parts of a report shared by compare and fit.
-fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> Result<(), String> {
+fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> anyhow::Result<()> {
     let ms: Vec<RunMetrics> = comps.iter().map(|c| c.metrics.clone()).collect();
     page.heading("Runs");
     page.table(&METRIC_HEADER, &metrics_rows(&ms));
@@ -240,8 +216,8 @@ pub fn compare(
     run: &Run,
     residuals_csv: &Path,
     report: Option<&Path>,
-) -> Result<CompareOutcome, String> {
-    validate(run)?;
+) -> anyhow::Result<CompareOutcome> {
+    run.check_comparable()?;
     let model = run.model();
     let setup = FitSetup {
         params: vec![],
@@ -250,8 +226,8 @@ pub fn compare(
         runs: std::slice::from_ref(run),
         models: vec![model.clone()],
         start: None,
-        tol: super::fit::FIT_TOL,
-        max_evaluations: super::fit::FIT_EVALUATIONS,
+        tol: crate::estimate::fit::FIT_TOL,
+        max_evaluations: crate::estimate::fit::FIT_EVALUATIONS,
         uncertainties: true,
     };
     let f = fit(&setup)?;
@@ -261,13 +237,13 @@ pub fn compare(
     let json = json!({
         "runs": ms,
         "failures": failures(&ms, FAILURE_FACTOR),
-        "joint_findings": ms.iter().flat_map(|m| m.joints.as_ref().map(|j| super::metrics::joint_findings(&m.name, j)).unwrap_or_default()).collect::<Vec<_>>(),
+        "joint_findings": ms.iter().flat_map(|m| m.joints.as_ref().map(|j| crate::estimate::metrics::joint_findings(&m.name, j)).unwrap_or_default()).collect::<Vec<_>>(),
         "model": run.model_label,
         "run_file": run.run_file,
         "residuals_csv": residuals_csv,
     });
     if let Some(dir) = report {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
         let mut page = Page::new(&format!("eeltrack compare: {}", run.name));
         page.para(&format!(
             "Model {} against the track {}; gait `{}` from {}. Nuisance parameters fitted: time offset {:.3} s, initial pose ({:.4} m, {:.4} m, {:.4} rad).",
@@ -281,7 +257,7 @@ pub fn compare(
             f.nuisance[0].initial_pose[2]
         ));
         report_runs(&mut page, dir, std::slice::from_ref(&c))?;
-        page.write(dir, &json).map_err(|e| e.to_string())?;
+        page.write(dir, &json).map_err(anyhow::Error::from)?;
     }
     Ok(CompareOutcome {
         comparison: c,
@@ -298,7 +274,7 @@ pub struct FitOutcome {
     pub json: serde_json::Value,
 }
 
-pub fn parse_params(names: &[String]) -> Result<Vec<Param>, String> {
+pub fn parse_params(names: &[String]) -> anyhow::Result<Vec<Param>> {
     names
         .iter()
         .map(|n| {
@@ -307,7 +283,7 @@ pub fn parse_params(names: &[String]) -> Result<Vec<Param>, String> {
                 for d in CATALOG {
                     known.extend(d.params.iter().map(|p| format!("{}.{}", d.name, p.name)));
                 }
-                format!("unknown parameter `{n}`; known: {}", known.join(", "))
+                anyhow::anyhow!("unknown parameter `{n}`; known: {}", known.join(", "))
             })
         })
         .collect()
@@ -320,23 +296,23 @@ pub fn fit_runs(
     init: &[(String, f64)],
     loss: Loss,
     report: Option<&Path>,
-) -> Result<FitOutcome, String> {
+) -> anyhow::Result<FitOutcome> {
     for r in train.iter().chain(test) {
-        validate(r)?;
+        r.check_comparable()?;
     }
     if params.is_empty() {
-        return Err("name at least one --param to fit".into());
+        anyhow::bail!("name at least one --param to fit");
     }
     if let Loss::Huber(c) = loss {
         if !(c.is_finite() && c > 0.0) {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "the Huber scale must be a finite length > 0 m, got {c}"
             ));
         }
     }
     for (i, p) in params.iter().enumerate() {
         if params[..i].iter().any(|q| q.name() == p.name()) {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "--param {} is given twice: name each parameter once",
                 p.name()
             ));
@@ -344,12 +320,12 @@ pub fn fit_runs(
     }
     for (n, v) in init {
         let Some(p) = params.iter().find(|p| p.name() == *n) else {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "--init {n}={v}: `{n}` is not fitted; add --param {n} or drop the --init"
             ));
         };
         if !v.is_finite() || *v < p.lo() || *v > p.hi() {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "--init {n}={v}: the initial value must be a finite number in [{}, {}] {}",
                 p.lo(),
                 p.hi(),
@@ -374,8 +350,8 @@ pub fn fit_runs(
         runs: train,
         models,
         start: None,
-        tol: super::fit::FIT_TOL,
-        max_evaluations: super::fit::FIT_EVALUATIONS,
+        tol: crate::estimate::fit::FIT_TOL,
+        max_evaluations: crate::estimate::fit::FIT_EVALUATIONS,
         uncertainties: true,
     };
     let result = fit(&setup)?;
@@ -400,8 +376,8 @@ pub fn fit_runs(
             runs: std::slice::from_ref(r),
             models: vec![m.clone()],
             start: None,
-            tol: super::fit::FIT_TOL,
-            max_evaluations: super::fit::FIT_EVALUATIONS,
+            tol: crate::estimate::fit::FIT_TOL,
+            max_evaluations: crate::estimate::fit::FIT_EVALUATIONS,
             uncertainties: true,
         };
         let f = fit(&s)?;
@@ -433,7 +409,7 @@ pub fn fit_runs(
         "loss": format!("{loss:?}"),
     });
     if let Some(dir) = report {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
         let mut page = Page::new("eeltrack fit");
         page.heading("Parameters");
         let rows: Vec<Vec<String>> = result
@@ -469,7 +445,7 @@ pub fn fit_runs(
             page.heading("Test runs (parameters fixed at the training estimates)");
             report_runs(&mut page, dir, &test_c)?;
         }
-        page.write(dir, &json).map_err(|e| e.to_string())?;
+        page.write(dir, &json).map_err(anyhow::Error::from)?;
     }
     Ok(FitOutcome {
         result,
@@ -481,16 +457,16 @@ pub fn fit_runs(
 
 /// The ghost overlay: every frame of the run's video with the simulated body (projected back
 /// into the image through the inverse homography) beside the tracked robot.
-pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Result<(), String> {
+pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> anyhow::Result<()> {
     let Some((video, calib_path)) = &run.video else {
-        return Err(format!(
+        return Err(anyhow::anyhow!(
             "{}: no video recorded in the track's .track.json sidecar; the ghost overlay needs it",
             run.track.path.display()
         ));
     };
-    let calib = Calibration::load(calib_path).map_err(|e| e.to_string())?;
+    let calib = Calibration::load(calib_path).map_err(anyhow::Error::from)?;
     let (mut src, info) =
-        FrameSource::open(video).map_err(|_| format!("{}: cannot open", video.display()))?;
+        FrameSource::open(video).map_err(|_| anyhow::anyhow!("{}: cannot open", video.display()))?;
     let fps = if info.fps > 0.0 { info.fps } else { 15.0 };
     let count = info.frame_count.max(1);
     let times: Vec<f64> = (0..count).map(|i| i as f64 / fps).collect();
@@ -500,21 +476,21 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
         &body,
         &effects,
         &shifted,
-        super::model::FIT_METHOD,
+        crate::estimate::model::FIT_METHOD,
         crate::dynamics::Start::Observed(n.initial_pose),
         &times,
     )
-    .map_err(|e| e.to_string())?;
+    .map_err(anyhow::Error::from)?;
     let nl = body.n_links();
-    let tmp = temp_sibling(out).map_err(|e| e.to_string())?;
+    let tmp = temp_sibling(out).map_err(anyhow::Error::from)?;
     let mut w = VideoOut::create(&tmp, fps, info.width, info.height, 85)?;
     let fixes: std::collections::HashMap<usize, [f64; 3]> =
         run.track.fixes.iter().map(|f| (f.frame, f.pose)).collect();
     let mut k = 0;
-    let result = (|| -> Result<(), String> {
+    let result = (|| -> anyhow::Result<()> {
         while let Some(f) = src
             .next_frame()
-            .map_err(|_| format!("{}: decode failed", video.display()))?
+            .map_err(|_| anyhow::anyhow!("{}: decode failed", video.display()))?
         {
             let mut canvas = Canvas::from_frame(&f.image);
             if let Some(s) = sim.samples.get(k) {
@@ -555,28 +531,28 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> Resu
         Ok(())
     })();
     let fin = w.finish();
-    if let Err(e) = result.and(fin) {
+    if let Err(e) = result.and(fin.map_err(anyhow::Error::from)) {
         let _ = std::fs::remove_file(&tmp);
         return Err(e);
     }
-    commit(tmp, out).map_err(|e| e.to_string())
+    commit(tmp, out).map_err(anyhow::Error::from)
 }
 
 /// Default residual CSV of a track: `<stem>.residuals.csv` beside it.
 pub fn default_residuals(track: &Path) -> PathBuf {
     let dir = track.parent().unwrap_or(Path::new("."));
-    dir.join(format!("{}.residuals.csv", super::run::run_stem(track)))
+    dir.join(format!("{}.residuals.csv", crate::estimate::run::run_stem(track)))
 }
 
 /// The diagnosis report: verdict, every step's candidates, the error ladder, and each run's
 /// figures before (baseline) and after (the selected model).
 pub fn diagnosis_report(
     runs: &[Run],
-    d: &super::diagnose::Diagnosis,
+    d: &crate::estimate::diagnose::Diagnosis,
     json: &serde_json::Value,
     dir: &Path,
-) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     let mut page = Page::new("eeltrack diagnose");
     page.heading("Verdict");
     for v in &d.verdict {
@@ -663,7 +639,7 @@ pub fn diagnosis_report(
     }
     page.heading("Error ladder");
     let names: Vec<String> = runs.iter().map(|r| r.name.clone()).collect();
-    let png = super::diagnose::ladder_figure(d, &names, dir)?;
+    let png = crate::report::diagnosis::ladder_figure(d, &names, dir)?;
     page.image(&png, "position error against model version")?;
     let last = d
         .steps
@@ -692,5 +668,5 @@ pub fn diagnosis_report(
             page.image(&png, &format!("{} ({label})", figs[0].1.title))?;
         }
     }
-    page.write(dir, json).map_err(|e| e.to_string())
+    page.write(dir, json).map_err(anyhow::Error::from)
 }

@@ -5,17 +5,33 @@ use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use eeltrack::dynamics::DragMode;
 use eeltrack::limits;
-use eeltrack::process::ProcessConfigFile;
+use eeltrack::jobs::process::ProcessConfigFile;
 use eeltrack::vision::track::Travel;
 use std::path::PathBuf;
 
+/// The environment variable through which `eeltrack` tells `eeltrack-vision` its build.
+pub const SOURCE_ID_VAR: &str = "EELTRACK_SOURCE_ID";
+/// A hash of the sources both executables were built from (`build.rs`).
+pub const SOURCE_ID: &str = env!("EELTRACK_SOURCE_ID");
+
+/// The exit code of a command: 0, or 1 with the error and its causes on stderr.
+pub fn finish(r: anyhow::Result<()>) -> std::process::ExitCode {
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("eeltrack: error: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
 /// A value parser for a finite number in [lo, hi] (clap reports the flag and exits 2).
-fn f64_in(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync {
+fn f64_in(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, limits::LimitError> + Clone + Send + Sync {
     move |s: &str| limits::parse_in(s, lo, hi)
 }
 
 /// A value parser for a finite number in (0, hi].
-fn f64_pos(hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync {
+fn f64_pos(hi: f64) -> impl Fn(&str) -> Result<f64, limits::LimitError> + Clone + Send + Sync {
     move |s: &str| limits::parse_positive(s, hi)
 }
 
@@ -281,7 +297,7 @@ pub struct BatchArgs {
     pub out: Option<PathBuf>,
     /// Process the share I of N (1-based) of the sorted video list, for a cluster job array.
     #[arg(long)]
-    pub shard: Option<eeltrack::batch::Shard>,
+    pub shard: Option<eeltrack::jobs::batch::Shard>,
     /// Recompute every video, even when its outputs are up to date.
     #[arg(long)]
     pub force: bool,

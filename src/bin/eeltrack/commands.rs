@@ -1,48 +1,25 @@
-//! The `eeltrack` command line: parses arguments into validated jobs, runs them, reports.
-//! Exit codes: 0 success, 1 a failure with its message, 2 a usage error (from clap).
-
-mod cli;
+//! The commands behind the command line: each `run_*` turns its parsed arguments into a job of
+//! the library, runs it and prints what the user reads. Shared by both executables (`main.rs`,
+//! `eeltrack-vision`); each calls only the commands it links.
 
 use anyhow::{bail, Context, Result};
-use clap::Parser;
-use cli::{
-    BatchArgs, Cli, Command, CompareArgs, DiagnoseArgs, FitArgs, ProcessArgs, RenderArgs,
+use crate::cli::{
+    BatchArgs, CompareArgs, DiagnoseArgs, FitArgs, ProcessArgs, RenderArgs,
     SimulateArgs,
 };
-use eeltrack::calib::Calibration;
-use eeltrack::compare::cmd as cmpcmd;
-use eeltrack::compare::fit::Loss;
-use eeltrack::compare::run::{locate_run, Run};
+use eeltrack::vision::calib::Calibration;
+use eeltrack::jobs::compare as cmpcmd;
+use eeltrack::estimate::fit::Loss;
+use eeltrack::estimate::run::{locate_run, Run};
 use eeltrack::dynamics::effects::catalog::EffectInstance;
 use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Replay, Wave};
 use eeltrack::dynamics::{simulate, Body, Method, SimConfig, Start};
 use eeltrack::output::atomic_write;
-use eeltrack::process::{process, ProcessConfigFile, ProcessJob};
-use eeltrack::render::{frames_from_simulation, render, Scene};
+use eeltrack::jobs::process::{process, ProcessConfigFile, ProcessJob};
+use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
-
-fn main() -> ExitCode {
-    let cli = Cli::parse();
-    let r = match cli.command {
-        Command::Process(a) => run_process(a),
-        Command::Simulate(a) => run_simulate(a),
-        Command::Render(a) => run_render(a),
-        Command::Compare(a) => run_compare(a),
-        Command::Fit(a) => run_fit(a),
-        Command::Batch(a) => run_batch(a),
-        Command::Diagnose(a) => run_diagnose(a),
-    };
-    match r {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("eeltrack: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
-}
 
 fn progress_bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
@@ -64,7 +41,7 @@ fn sample_paths() -> (PathBuf, PathBuf) {
     )
 }
 
-fn run_process(a: ProcessArgs) -> Result<()> {
+pub fn run_process(a: ProcessArgs) -> Result<()> {
     let (input, default_calib) = match &a.input {
         Some(p) => (p.clone(), None),
         None => {
@@ -88,9 +65,9 @@ fn run_process(a: ProcessArgs) -> Result<()> {
     if a.travel.is_none() {
         if let Some(g) = run_file
             .as_deref()
-            .and_then(eeltrack::compare::run::gait_name_of)
+            .and_then(eeltrack::estimate::run::gait_name_of)
         {
-            file_cfg.track.travel = eeltrack::compare::run::expected_travel(&g);
+            file_cfg.track.travel = eeltrack::estimate::run::expected_travel(&g);
         }
     }
     let explicit = a.calib.clone().or(default_calib);
@@ -204,12 +181,12 @@ fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
     let out = cmpcmd::compare(&run, &residuals, None).map_err(anyhow::Error::msg)?;
     let json_path = track.with_file_name(format!(
         "{}.compare.json",
-        eeltrack::compare::run::run_stem(track)
+        eeltrack::estimate::run::run_stem(track)
     ));
     eeltrack::output::atomic_write_str(&json_path, &serde_json::to_string_pretty(&out.json)?)?;
-    let figs = eeltrack::compare::report::run_figures(&out.comparison);
+    let figs = eeltrack::report::html::run_figures(&out.comparison);
     let dir = track.parent().unwrap_or(Path::new("."));
-    let png = eeltrack::compare::report::write_figure(dir, &figs[0].0, &figs[0].1)
+    let png = eeltrack::report::html::write_figure(dir, &figs[0].0, &figs[0].1)
         .map_err(anyhow::Error::msg)?;
     eprint!(
         "{}",
@@ -226,7 +203,7 @@ fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
     Ok(())
 }
 
-fn run_compare(a: CompareArgs) -> Result<()> {
+pub fn run_compare(a: CompareArgs) -> Result<()> {
     let mut run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
     for spec in &a.effects.effect {
         run.effects
@@ -255,7 +232,7 @@ fn run_compare(a: CompareArgs) -> Result<()> {
     }
     if let Some(ov) = &a.overlay {
         let model = run.model();
-        let n = eeltrack::compare::model::Nuisance {
+        let n = eeltrack::estimate::model::Nuisance {
             time_offset_s: out.comparison.metrics.time_offset_s,
             initial_pose: out.comparison.metrics.initial_pose,
         };
@@ -265,7 +242,7 @@ fn run_compare(a: CompareArgs) -> Result<()> {
         "{}",
         cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics))
     );
-    for f in eeltrack::compare::metrics::failures(
+    for f in eeltrack::estimate::metrics::failures(
         std::slice::from_ref(&out.comparison.metrics),
         cmpcmd::FAILURE_FACTOR,
     ) {
@@ -281,7 +258,7 @@ struct BatchProgress {
     terminal: bool,
 }
 
-impl eeltrack::batch::BatchHooks for BatchProgress {
+impl eeltrack::jobs::batch::BatchHooks for BatchProgress {
     fn start(&self, video: &Path, frames: usize) -> Box<dyn Fn(usize) + Sync + Send> {
         if !self.terminal {
             eprintln!("batch: start {}", video.display());
@@ -299,7 +276,7 @@ impl eeltrack::batch::BatchHooks for BatchProgress {
         );
         Box::new(move |n| pb.inc(n as u64))
     }
-    fn finish(&self, e: &eeltrack::batch::Entry) {
+    fn finish(&self, e: &eeltrack::jobs::batch::Entry) {
         self.overall.inc(1);
         let what = if e.status == "ok" {
             if e.recomputed {
@@ -327,7 +304,7 @@ impl eeltrack::batch::BatchHooks for BatchProgress {
     }
 }
 
-fn run_batch(a: BatchArgs) -> Result<()> {
+pub fn run_batch(a: BatchArgs) -> Result<()> {
     use std::io::IsTerminal;
     if !a.merge.is_empty() {
         let out = a
@@ -336,9 +313,9 @@ fn run_batch(a: BatchArgs) -> Result<()> {
             .context("--merge needs --out DIR for the joined summary")?;
         std::fs::create_dir_all(&out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
-        let s = eeltrack::batch::merge_into(&a.merge, &out).map_err(anyhow::Error::msg)?;
+        let s = eeltrack::jobs::batch::merge_into(&a.merge, &out).map_err(anyhow::Error::msg)?;
         if let Some(r) = &a.report {
-            eeltrack::batch::report(r, &s).map_err(anyhow::Error::msg)?;
+            eeltrack::jobs::batch::report(r, &s).map_err(anyhow::Error::msg)?;
         }
         return finish_batch(&s, &out);
     }
@@ -346,7 +323,7 @@ fn run_batch(a: BatchArgs) -> Result<()> {
     if !input.exists() {
         bail!("{}: no such folder or manifest", input.display());
     }
-    let videos = eeltrack::batch::discover(&input).map_err(anyhow::Error::msg)?;
+    let videos = eeltrack::jobs::batch::discover(&input).map_err(anyhow::Error::msg)?;
     let base = if input.is_dir() {
         input.clone()
     } else {
@@ -358,7 +335,7 @@ fn run_batch(a: BatchArgs) -> Result<()> {
         None => ProcessConfigFile::default(),
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let job = eeltrack::batch::BatchJob {
+    let job = eeltrack::jobs::batch::BatchJob {
         videos,
         out: out.clone(),
         jobs: a.jobs.unwrap_or((cores / 2).max(1)),
@@ -389,10 +366,10 @@ fn run_batch(a: BatchArgs) -> Result<()> {
         overall,
         terminal,
     };
-    let s = eeltrack::batch::run_batch(&job, &hooks).map_err(anyhow::Error::msg)?;
+    let s = eeltrack::jobs::batch::run_batch(&job, &hooks).map_err(anyhow::Error::msg)?;
     hooks.overall.finish_and_clear();
     if let Some(r) = &a.report {
-        eeltrack::batch::report(r, &s).map_err(anyhow::Error::msg)?;
+        eeltrack::jobs::batch::report(r, &s).map_err(anyhow::Error::msg)?;
     }
     eprintln!(
         "batch: {} videos, {} ok, {} failed, {} recomputed; {}",
@@ -406,7 +383,7 @@ fn run_batch(a: BatchArgs) -> Result<()> {
 }
 
 /// Print where the summary is; fail when any video failed.
-fn finish_batch(s: &eeltrack::batch::Summary, out: &Path) -> Result<()> {
+fn finish_batch(s: &eeltrack::jobs::batch::Summary, out: &Path) -> Result<()> {
     println!("{}", out.join("summary.json").display());
     if s.failed > 0 {
         bail!(
@@ -419,7 +396,7 @@ fn finish_batch(s: &eeltrack::batch::Summary, out: &Path) -> Result<()> {
     Ok(())
 }
 
-fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
+pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
     let names = if a.params.is_empty() {
         vec!["mu_w".to_string()]
     } else {
@@ -432,7 +409,7 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         .map(|p| Run::load(p, None, a.model.as_deref()))
         .collect::<Result<_, _>>()?;
     check_outputs(&[(a.json.as_deref(), "--json")], &run_inputs(&runs))?;
-    let opts = eeltrack::compare::diagnose::Options {
+    let opts = eeltrack::estimate::diagnose::Options {
         max_steps: a.max_steps,
         refit: a.refit.0,
     };
@@ -442,19 +419,19 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
             .iter()
             .map(|s| EffectInstance::parse(s).map_err(|e| anyhow::anyhow!("--inject `{s}`: {e}")))
             .collect::<Result<Vec<_>>>()?;
-        let st = eeltrack::compare::selftest::self_test(&runs, &params, &opts, a.repeats, &amounts)
+        let st = eeltrack::estimate::selftest::self_test(&runs, &params, &opts, a.repeats, &amounts)
             .map_err(anyhow::Error::msg)?;
         if let Some(j) = &a.json {
             eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&st)?)?;
         }
-        for line in eeltrack::compare::selftest::describe(&st) {
+        for line in eeltrack::estimate::selftest::describe(&st) {
             println!("{line}");
         }
         return Ok(());
     }
-    let d = eeltrack::compare::diagnose::diagnose_with(&runs, &params, &opts)
+    let d = eeltrack::estimate::diagnose::diagnose_with(&runs, &params, &opts)
         .map_err(anyhow::Error::msg)?;
-    let json = eeltrack::compare::diagnose::to_json(&d);
+    let json = eeltrack::report::diagnosis::to_json(&d);
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&json)?)?;
     }
@@ -471,7 +448,7 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
                 c.delta_bic,
                 c.delta_bic_naive,
                 100.0 * c.explained,
-                c.cv_position_rmse_m.map(eeltrack::compare::metrics::human_length).unwrap_or_else(|| "—".into()),
+                c.cv_position_rmse_m.map(eeltrack::estimate::metrics::human_length).unwrap_or_else(|| "—".into()),
                 c.cv_improved.map(|n| format!("{n}/{}", runs.len())).unwrap_or_else(|| "—".into()),
                 c.excludes_off,
                 if c.decisive { "  DECISIVE" } else { "" }
@@ -497,7 +474,7 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
                 println!(
                     "  residuals {when}, {}: {}",
                     t.run,
-                    eeltrack::compare::resid::describe(t)
+                    eeltrack::estimate::resid::describe(t)
                 );
             }
         }
@@ -508,7 +485,7 @@ fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
     Ok(())
 }
 
-fn run_fit(a: FitArgs) -> Result<()> {
+pub fn run_fit(a: FitArgs) -> Result<()> {
     let params = cmpcmd::parse_params(&a.params).map_err(anyhow::Error::msg)?;
     let mut init = Vec::new();
     for s in &a.init {
@@ -543,8 +520,8 @@ fn run_fit(a: FitArgs) -> Result<()> {
     inputs.extend(run_inputs(&test));
     check_outputs(&[(a.json.as_deref(), "--json")], &inputs)?;
     let loss = match a.loss {
-        cli::LossArg::Squared => Loss::Squared,
-        cli::LossArg::Huber => Loss::Huber(a.huber_scale),
+        crate::cli::LossArg::Squared => Loss::Squared,
+        crate::cli::LossArg::Huber => Loss::Huber(a.huber_scale),
     };
     let out = cmpcmd::fit_runs(&train, &test, params, &init, loss, a.report.as_deref())
         .map_err(anyhow::Error::msg)?;
@@ -576,7 +553,7 @@ fn run_fit(a: FitArgs) -> Result<()> {
 }
 
 /// Build the gait from the CLI's options.
-fn build_gait(a: &cli::GaitArgs, body: &Body) -> Result<Gait> {
+fn build_gait(a: &crate::cli::GaitArgs, body: &Body) -> Result<Gait> {
     if let Some(csv) = &a.gait_csv {
         return Ok(Gait::Replay(Replay::from_csv(csv, body.n_joints())?));
     }
@@ -611,7 +588,7 @@ fn build_gait(a: &cli::GaitArgs, body: &Body) -> Result<Gait> {
 }
 
 /// The model file's `[[effect]]`s and the `--effect`s, applied to the body.
-fn build_effects(a: &cli::GaitArgs, body: &Body) -> Result<(Body, EffectSet)> {
+fn build_effects(a: &crate::cli::GaitArgs, body: &Body) -> Result<(Body, EffectSet)> {
     let mut list = match &a.model {
         Some(p) => eeltrack::dynamics::effects::catalog::effects_from_model_file(p)?,
         None => Vec::new(),
@@ -622,7 +599,7 @@ fn build_effects(a: &cli::GaitArgs, body: &Body) -> Result<(Body, EffectSet)> {
     Ok(eeltrack::dynamics::effects::catalog::build(body, &list))
 }
 
-fn load_body(a: &cli::GaitArgs) -> Result<Body> {
+fn load_body(a: &crate::cli::GaitArgs) -> Result<Body> {
     let mut body = Body::load(a.model.as_deref())?;
     if let Some(d) = a.drag {
         body.fluid.drag = d.into();
@@ -630,14 +607,14 @@ fn load_body(a: &cli::GaitArgs) -> Result<Body> {
     Ok(body)
 }
 
-fn sim_config(a: &cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
+fn sim_config(a: &crate::cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
     let method = match a.method {
-        cli::MethodArg::Dopri5 => Method::Dopri5 {
+        crate::cli::MethodArg::Dopri5 => Method::Dopri5 {
             rtol: a.rtol,
             atol: a.atol,
             max_step: 0.1,
         },
-        cli::MethodArg::Rk4 => Method::Rk4 { dt: a.dt },
+        crate::cli::MethodArg::Rk4 => Method::Rk4 { dt: a.dt },
     };
     let pose = [a.x0, a.y0, a.theta0];
     SimConfig {
@@ -653,7 +630,7 @@ fn sim_config(a: &cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
 }
 
 /// The files a simulation reads: the command log and the model file.
-fn gait_inputs(a: &cli::GaitArgs) -> Vec<&Path> {
+fn gait_inputs(a: &crate::cli::GaitArgs) -> Vec<&Path> {
     a.gait_csv
         .iter()
         .chain(&a.model)
@@ -661,7 +638,7 @@ fn gait_inputs(a: &cli::GaitArgs) -> Vec<&Path> {
         .collect()
 }
 
-fn run_simulate(a: SimulateArgs) -> Result<()> {
+pub fn run_simulate(a: SimulateArgs) -> Result<()> {
     check_outputs(
         &[(Some(&a.output), "-o"), (a.plot.as_deref(), "--plot")],
         &gait_inputs(&a.gait),
@@ -698,18 +675,18 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
             cfg.duration,
             body.name
         );
-        let fig = eeltrack::plot::Figure {
+        let fig = eeltrack::report::figure::Figure {
             title,
             x_label: "x [m]".into(),
             y_label: "y [m]".into(),
             series: vec![
-                eeltrack::plot::Series {
+                eeltrack::report::figure::Series {
                     label: "silhouette centroid (observed)".into(),
                     points: obs,
                     color: plotters::style::RGBColor(20, 60, 200),
                     dashed: false,
                 },
-                eeltrack::plot::Series {
+                eeltrack::report::figure::Series {
                     label: "middle link".into(),
                     points: mid,
                     color: plotters::style::RGBColor(200, 60, 20),
@@ -718,7 +695,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
             ],
             equal_axes: true,
         };
-        eeltrack::plot::save(&fig, plot, (900, 700)).map_err(anyhow::Error::msg)?;
+        eeltrack::report::figure::save(&fig, plot, (900, 700)).map_err(anyhow::Error::msg)?;
     }
     let last = res.samples.last().context("no samples")?;
     let first = &res.samples[0];
@@ -737,7 +714,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
-fn run_render(a: RenderArgs) -> Result<()> {
+pub fn run_render(a: RenderArgs) -> Result<()> {
     let ext = a
         .output
         .extension()
@@ -778,9 +755,9 @@ fn run_render(a: RenderArgs) -> Result<()> {
         seed: a.seed,
         quality: a.quality,
         realism: if a.realistic {
-            eeltrack::render::Realism::pool()
+            eeltrack::vision::render::Realism::pool()
         } else {
-            eeltrack::render::Realism::default()
+            eeltrack::vision::render::Realism::default()
         },
         ..Scene::default()
     };

@@ -2,9 +2,10 @@
 //! report: one self-contained HTML page (figures embedded as data URIs, opens offline) with
 //! Markdown and JSON summaries beside it.
 
-use super::metrics::Comparison;
+use crate::estimate::metrics::Comparison;
+use crate::report::ReportError;
 use crate::output::{atomic_write_str, WriteError};
-use crate::plot::{save, Figure, Series};
+use crate::report::figure::{save, Figure, Series};
 use base64::Engine;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
@@ -129,7 +130,7 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
         let mut series = Vec::new();
         for j in 0..first.1.len() {
             let off = -(j as f64);
-            let color = crate::plot::colour(j);
+            let color = crate::report::figure::colour(j);
             series.push(Series {
                 label: format!("φ{} measured (−{j} rad)", j + 1),
                 points: c.joints.iter().map(|s| (s.0, s.1[j] + off)).collect(),
@@ -166,7 +167,7 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
 }
 
 /// Write a figure as PNG and SVG in `dir`; returns the PNG's path.
-pub fn write_figure(dir: &Path, stem: &str, fig: &Figure) -> Result<PathBuf, String> {
+pub fn write_figure(dir: &Path, stem: &str, fig: &Figure) -> Result<PathBuf, ReportError> {
     let png = dir.join(format!("{stem}.png"));
     save(fig, &png, (900, 650))?;
     save(fig, &dir.join(format!("{stem}.svg")), (900, 650))?;
@@ -232,8 +233,11 @@ impl Page {
         self.md.push('\n');
     }
     /// Embed a PNG (as a data URI) and link it from the Markdown.
-    pub fn image(&mut self, png: &Path, alt: &str) -> Result<(), String> {
-        let bytes = std::fs::read(png).map_err(|e| format!("{}: {e}", png.display()))?;
+    pub fn image(&mut self, png: &Path, alt: &str) -> Result<(), ReportError> {
+        let bytes = std::fs::read(png).map_err(|source| ReportError::Read {
+            path: png.to_path_buf(),
+            source,
+        })?;
         let b64 = base64::engine::general_purpose::STANDARD.encode(bytes);
         self.html.push_str(&format!(
             "<figure><img alt=\"{}\" src=\"data:image/png;base64,{b64}\"><figcaption>{}</figcaption></figure>\n",

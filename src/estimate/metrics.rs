@@ -3,6 +3,7 @@
 
 use super::model::{predict, Model, Nuisance};
 use super::run::Run;
+use super::EstimateError;
 use crate::geometry::unwrap_near;
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -85,14 +86,14 @@ pub fn joint_following(
     run: &Run,
     model: &Model,
     nuisance: &Nuisance,
-) -> Result<Option<(Vec<JointFollow>, JointSeries)>, String> {
+) -> Result<Option<(Vec<JointFollow>, JointSeries)>, EstimateError> {
     let Some(post) = &run.posture else {
         return Ok(None);
     };
     let fixes: Vec<_> = run.track.ok().copied().collect();
     let times: Vec<f64> = post.fixes.iter().map(|(i, _)| fixes[*i].t).collect();
     let pred = super::model::predict_joints(model, &run.gait, nuisance, &times)
-        .map_err(|e| e.to_string())?;
+?;
     let gait = run.gait.shifted(nuisance.time_offset_s);
     let nj = run.body.n_joints();
     let mut js = crate::dynamics::gait::JointState::zeros(nj);
@@ -301,22 +302,25 @@ fn rates(series: &[(f64, [f64; 3])], period: f64) -> (f64, f64) {
 }
 
 /// Compare one run with `model` at `nuisance`.
-pub fn compare_run(run: &Run, model: &Model, nuisance: &Nuisance) -> Result<Comparison, String> {
+pub fn compare_run(
+    run: &Run,
+    model: &Model,
+    nuisance: &Nuisance,
+) -> Result<Comparison, EstimateError> {
     let fixes: Vec<_> = run.track.ok().copied().collect();
     if fixes.len() < 3 {
-        return Err(format!(
-            "{}: only {} ok rows; nothing to compare",
-            run.track.path.display(),
-            fixes.len()
-        ));
+        return Err(EstimateError::TooFewRows {
+            track: run.track.path.clone(),
+            ok_rows: fixes.len(),
+        });
     }
     let times: Vec<f64> = fixes.iter().map(|f| f.t).collect();
-    let pred = predict(model, &run.gait, nuisance, &times).map_err(|e| e.to_string())?;
+    let pred = predict(model, &run.gait, nuisance, &times)?;
     let t_end = times.last().copied().unwrap_or(0.0);
     let fine: Vec<f64> = (0..=((t_end * 50.0) as usize))
         .map(|i| i as f64 / 50.0)
         .collect();
-    let fine_pred = predict(model, &run.gait, nuisance, &fine).map_err(|e| e.to_string())?;
+    let fine_pred = predict(model, &run.gait, nuisance, &fine)?;
     let mut series = Vec::with_capacity(fixes.len());
     let mut residuals = Vec::with_capacity(fixes.len());
     let (mut se, mut sh) = (0.0, 0.0);

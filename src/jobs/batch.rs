@@ -9,11 +9,11 @@
 //! the tool version — is not recomputed. Every file is written to a temporary file and renamed,
 //! so a batch killed mid-way loses nothing finished and leaves nothing half-written.
 
-use crate::calib::Calibration;
-use crate::compare::cmd::{compare, FAILURE_FACTOR};
-use crate::compare::run::{locate_run, Run};
+use crate::vision::calib::Calibration;
+use crate::jobs::compare::{compare, FAILURE_FACTOR};
+use crate::estimate::run::{locate_run, Run};
 use crate::output::{atomic_write, atomic_write_str, sha256_file};
-use crate::process::{ProcessConfigFile, ProcessJob};
+use crate::jobs::process::{ProcessConfigFile, ProcessJob};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -83,22 +83,28 @@ pub struct Shard {
     pub count: usize,
 }
 
+/// A `--shard` value that is not I/N with 1 ≤ I ≤ N.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct ShardError(String);
+
 impl std::str::FromStr for Shard {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Shard, String> {
+    type Err = ShardError;
+    fn from_str(s: &str) -> Result<Shard, ShardError> {
+        let bad = |m: String| ShardError(m);
         let (a, b) = s
             .split_once('/')
-            .ok_or_else(|| format!("--shard `{s}`: expected I/N, e.g. 1/4"))?;
+            .ok_or_else(|| bad(format!("--shard `{s}`: expected I/N, e.g. 1/4")))?;
         let (i, n): (usize, usize) = (
             a.trim()
                 .parse()
-                .map_err(|_| format!("--shard `{s}`: `{a}` is not a number"))?,
+                .map_err(|_| bad(format!("--shard `{s}`: `{a}` is not a number")))?,
             b.trim()
                 .parse()
-                .map_err(|_| format!("--shard `{s}`: `{b}` is not a number"))?,
+                .map_err(|_| bad(format!("--shard `{s}`: `{b}` is not a number")))?,
         );
         if n == 0 || i == 0 || i > n {
-            return Err(format!("--shard `{s}`: need 1 ≤ I ≤ N"));
+            return Err(bad(format!("--shard `{s}`: need 1 ≤ I ≤ N")));
         }
         Ok(Shard { index: i, count: n })
     }
@@ -117,9 +123,9 @@ pub struct BatchJob {
 
 /// The videos of a folder (sorted) or of a manifest (one path per line, relative to the
 /// manifest; `#` comments and blank lines ignored).
-pub fn discover(input: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn discover(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
     if input.is_dir() {
-        let rd = std::fs::read_dir(input).map_err(|e| format!("{}: {e}", input.display()))?;
+        let rd = std::fs::read_dir(input).map_err(|e| anyhow::anyhow!("{}: {e}", input.display()))?;
         let mut v: Vec<PathBuf> = rd
             .flatten()
             .map(|e| e.path())
@@ -138,7 +144,7 @@ pub fn discover(input: &Path) -> Result<Vec<PathBuf>, String> {
         v.sort();
         let v: Vec<PathBuf> = v.into_iter().map(absolute).collect();
         if v.is_empty() {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "{}: no videos ({}) in this folder",
                 input.display(),
                 VIDEO_EXTENSIONS.join(", ")
@@ -147,7 +153,7 @@ pub fn discover(input: &Path) -> Result<Vec<PathBuf>, String> {
         return Ok(v);
     }
     let text = std::fs::read_to_string(input)
-        .map_err(|e| format!("{}: cannot read the manifest: {e}", input.display()))?;
+        .map_err(|e| anyhow::anyhow!("{}: cannot read the manifest: {e}", input.display()))?;
     let base = input.parent().unwrap_or(Path::new("."));
     let mut v: Vec<PathBuf> = text
         .lines()
@@ -158,7 +164,7 @@ pub fn discover(input: &Path) -> Result<Vec<PathBuf>, String> {
     v.sort();
     v.dedup();
     if v.is_empty() {
-        return Err(format!("{}: the manifest lists no videos", input.display()));
+        return Err(anyhow::anyhow!("{}: the manifest lists no videos", input.display()));
     }
     Ok(v)
 }
@@ -189,7 +195,7 @@ fn build_id() -> &'static str {
 
 /// The files a run description names (its model file, its command log), resolved beside it.
 fn files_of_run(run: &Path) -> Vec<PathBuf> {
-    let Ok(file) = crate::compare::run::RunFile::load(run) else {
+    let Ok(file) = crate::estimate::run::RunFile::load(run) else {
         return Vec::new();
     };
     let base = run.parent().unwrap_or(Path::new("."));
@@ -209,13 +215,13 @@ fn input_key(
     calib: &Path,
     run: Option<&Path>,
     cfg: &ProcessConfigFile,
-) -> Result<String, String> {
+) -> anyhow::Result<String> {
     let mut h = Sha256::new();
     h.update(env!("CARGO_PKG_VERSION").as_bytes());
     h.update(build_id().as_bytes());
     h.update(
         sha256_file(video)
-            .map_err(|e| format!("{}: {e}", video.display()))?
+            .map_err(|e| anyhow::anyhow!("{}: {e}", video.display()))?
             .as_bytes(),
     );
     let mut files = vec![calib.to_path_buf()];
@@ -225,7 +231,7 @@ fn input_key(
     }
     for f in files {
         h.update(f.to_string_lossy().as_bytes());
-        h.update(std::fs::read(&f).map_err(|e| format!("{}: {e}", f.display()))?);
+        h.update(std::fs::read(&f).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?);
     }
     h.update(serde_json::to_string(cfg).unwrap_or_default().as_bytes());
     Ok(format!("{:x}", h.finalize()))
@@ -241,12 +247,12 @@ struct Stamp {
 
 impl Stamp {
     /// The stamp of `entry` over the outputs that exist.
-    fn of(entry: &Entry, outputs: &[PathBuf]) -> Result<Stamp, String> {
+    fn of(entry: &Entry, outputs: &[PathBuf]) -> anyhow::Result<Stamp> {
         let mut hashed = Vec::new();
         for o in outputs.iter().filter(|o| o.is_file()) {
             hashed.push((
                 o.clone(),
-                sha256_file(o).map_err(|e| format!("{}: {e}", o.display()))?,
+                sha256_file(o).map_err(|e| anyhow::anyhow!("{}: {e}", o.display()))?,
             ));
         }
         Ok(Stamp {
@@ -324,7 +330,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     let key = match input_key(video, &calib, run.as_deref(), &job.config) {
         Ok(k) => k,
         Err(r) => {
-            e.reason = r;
+            e.reason = r.to_string();
             return e;
         }
     };
@@ -350,8 +356,8 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     let outputs = outputs_of(out, video);
     e.recomputed = true;
     let mut track = job.config.track;
-    if let Some(g) = run.as_deref().and_then(crate::compare::run::gait_name_of) {
-        track.travel = crate::compare::run::expected_travel(&g);
+    if let Some(g) = run.as_deref().and_then(crate::estimate::run::gait_name_of) {
+        track.travel = crate::estimate::run::expected_travel(&g);
     }
     let pjob = ProcessJob {
         input: video.to_path_buf(),
@@ -367,7 +373,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         .map(|i| i.frame_count)
         .unwrap_or(0);
     let tick = hooks.start(video, frames);
-    let done = match crate::process::process_with_workers(&pjob, &*tick, Some(workers)) {
+    let done = match crate::jobs::process::process_with_workers(&pjob, &*tick, Some(workers)) {
         Ok(d) => d,
         Err(err) => {
             e.reason = err.to_string();
@@ -388,7 +394,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     e.missing = c["missing"];
     if let Some(rf) = &run {
         let compared = Run::load(&track_csv, Some(rf), None)
-            .map_err(|err| err.to_string())
+            .map_err(anyhow::Error::from)
             .and_then(|r| {
                 let res = out.join(format!("{}.residuals.csv", stem(video)));
                 let o = compare(&r, &res, None)?;
@@ -396,7 +402,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
                     &out.join(format!("{}.compare.json", stem(video))),
                     &serde_json::to_string_pretty(&o.json).unwrap_or_default(),
                 )
-                .map_err(|err| err.to_string())?;
+                .map_err(anyhow::Error::from)?;
                 Ok((r.gait_name.clone(), o.comparison.metrics))
             });
         match compared {
@@ -429,18 +435,18 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
             &stamp,
             &serde_json::to_string_pretty(&st).unwrap_or_default(),
         )
-        .map_err(|x| x.to_string())
+        .map_err(anyhow::Error::from)
     }) {
         e.status = "failed".into();
-        e.reason = err;
+        e.reason = err.to_string();
     }
     e
 }
 
 /// Run the batch.
-pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> Result<Summary, String> {
+pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> anyhow::Result<Summary> {
     std::fs::create_dir_all(&job.out).map_err(|e| {
-        format!(
+        anyhow::anyhow!(
             "{}: cannot create the output folder: {e}",
             job.out.display()
         )
@@ -510,19 +516,19 @@ pub fn diagnose_batch(out: &Path, videos: &[Entry]) -> Option<BatchDiagnosis> {
     if previous.is_some() {
         return previous;
     }
-    let runs: Result<Vec<Run>, String> = compared
+    let runs: anyhow::Result<Vec<Run>> = compared
         .iter()
         .map(|e| {
-            let rf = locate_run(&e.video, None).map_err(|x| x.to_string())?;
-            Run::load(&e.track_csv, Some(&rf), None).map_err(|x| x.to_string())
+            let rf = locate_run(&e.video, None).map_err(anyhow::Error::from)?;
+            Run::load(&e.track_csv, Some(&rf), None).map_err(anyhow::Error::from)
         })
         .collect();
-    let mu = crate::compare::model::Param::parse("mu_w").expect("mu_w is a body parameter");
+    let mu = crate::estimate::model::Param::parse("mu_w").expect("mu_w is a body parameter");
     let (selected, verdict) = match runs
-        .and_then(|r| crate::compare::diagnose::diagnose(&r, &[mu], 3))
+        .and_then(|r| Ok(crate::estimate::diagnose::diagnose(&r, &[mu], 3)?))
     {
         Ok(d) => {
-            let j = crate::compare::diagnose::to_json(&d);
+            let j = crate::report::diagnosis::to_json(&d);
             let _ = atomic_write_str(&json, &serde_json::to_string_pretty(&j).unwrap_or_default());
             (d.selected, d.verdict)
         }
@@ -564,12 +570,12 @@ pub fn summarize(mut videos: Vec<Entry>, shard: Option<String>) -> Summary {
 }
 
 /// `summary.json` and `summary.csv` in `dir`.
-pub fn write_summary(dir: &Path, s: &Summary) -> Result<(), String> {
+pub fn write_summary(dir: &Path, s: &Summary) -> anyhow::Result<()> {
     atomic_write_str(
         &dir.join("summary.json"),
         &serde_json::to_string_pretty(s).unwrap_or_default(),
     )
-    .map_err(|e| e.to_string())?;
+    .map_err(anyhow::Error::from)?;
     atomic_write(&dir.join("summary.csv"), |w| -> Result<(), csv::Error> {
         let mut wr = csv::Writer::from_writer(w);
         wr.write_record([
@@ -608,17 +614,17 @@ pub fn write_summary(dir: &Path, s: &Summary) -> Result<(), String> {
         wr.flush()?;
         Ok(())
     })
-    .map_err(|e| e.to_string())
+    .map_err(anyhow::Error::from)
 }
 
 /// Join shard summaries (each `DIR/summary.json`) into one.
-pub fn merge(dirs: &[PathBuf]) -> Result<Summary, String> {
+pub fn merge(dirs: &[PathBuf]) -> anyhow::Result<Summary> {
     let mut all = Vec::new();
     for d in dirs {
         let p = d.join("summary.json");
-        let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+        let text = std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
         let s: Summary = serde_json::from_str(&text)
-            .map_err(|e| format!("{}: not a batch summary: {e}", p.display()))?;
+            .map_err(|e| anyhow::anyhow!("{}: not a batch summary: {e}", p.display()))?;
         // A shard's outputs live beside its summary: resolve them there, wherever the
         // shard's folder was written from or has moved to since.
         all.extend(s.videos.into_iter().map(|mut e| {
@@ -634,7 +640,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Summary, String> {
 }
 
 /// [`merge`], then the diagnosis across all shards' compared runs, written into `out`.
-pub fn merge_into(dirs: &[PathBuf], out: &Path) -> Result<Summary, String> {
+pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
     let mut s = merge(dirs)?;
     s.diagnosis = diagnose_batch(out, &s.videos);
     write_summary(out, &s)?;
@@ -642,10 +648,10 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> Result<Summary, String> {
 }
 
 /// The batch's HTML/Markdown/JSON report: every video's status and errors, and the paths.
-pub fn report(dir: &Path, s: &Summary) -> Result<(), String> {
-    use crate::compare::report::{write_figure, Page};
-    use crate::plot::{Figure, Series};
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<()> {
+    use crate::report::html::{write_figure, Page};
+    use crate::report::figure::{Figure, Series};
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     let mut page = Page::new("eeltrack batch");
     page.para(&format!(
         "{} videos: {} succeeded, {} failed.",
@@ -663,11 +669,11 @@ pub fn report(dir: &Path, s: &Summary) -> Result<(), String> {
                 format!("{}/{}", e.ok + e.interpolated, e.frames),
                 e.gait.clone(),
                 e.position_rmse_m
-                    .map(crate::compare::metrics::human_length)
+                    .map(crate::estimate::metrics::human_length)
                     .unwrap_or_default(),
                 e.speed_ratio.map(|r| format!("{r:.2}")).unwrap_or_default(),
                 e.noise_floor_m
-                    .map(crate::compare::metrics::human_length)
+                    .map(crate::estimate::metrics::human_length)
                     .unwrap_or_default(),
                 e.reason.clone(),
             ]
@@ -693,11 +699,11 @@ pub fn report(dir: &Path, s: &Summary) -> Result<(), String> {
     }
     let mut series = Vec::new();
     for (i, e) in s.videos.iter().filter(|e| e.status == "ok").enumerate() {
-        if let Ok(t) = crate::compare::run::MeasuredTrack::read(&e.track_csv) {
+        if let Ok(t) = crate::estimate::run::MeasuredTrack::read(&e.track_csv) {
             series.push(Series {
                 label: stem(&e.video),
                 points: t.fixes.iter().map(|f| (f.pose[0], f.pose[1])).collect(),
-                color: crate::plot::colour(i),
+                color: crate::report::figure::colour(i),
                 dashed: false,
             });
         }
@@ -714,5 +720,5 @@ pub fn report(dir: &Path, s: &Summary) -> Result<(), String> {
         page.image(&png, "Tracked paths")?;
     }
     page.write(dir, &serde_json::to_value(s).unwrap_or_default())
-        .map_err(|e| e.to_string())
+        .map_err(anyhow::Error::from)
 }

@@ -26,12 +26,14 @@ use super::fit::{fit, run_residuals, FitResult, FitSetup, Loss};
 use super::metrics::{compare_run, human_length};
 use super::model::{Model, Nuisance, Param};
 use super::run::Run;
+use super::EstimateError;
 use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
 use crate::dynamics::gait::{Gait, GaitKind, Wave};
 use crate::dynamics::{simulate, SimConfig, Start};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::time::Instant;
 
 /// Evaluation budget of each fit in a diagnosis: a candidate whose optimum sits on a bound
@@ -80,7 +82,7 @@ pub struct Scored {
     /// Effects beyond the baseline, in order of addition.
     pub effects: Vec<String>,
     /// Every fitted physical parameter: value, standard error, 95 % interval.
-    pub params: serde_json::Map<String, serde_json::Value>,
+    pub params: ParamValues,
     pub rss: f64,
     pub n: usize,
     pub n_eff: f64,
@@ -103,6 +105,52 @@ impl Scored {
     }
 }
 
+/// One parameter's estimate as a diagnosis reports it. JSON keys are an interface (fields in
+/// the keys' alphabetical order, as the JSON has always listed them).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParamValue {
+    /// 95 % interval, when estimable.
+    pub ci95: Option<[f64; 2]>,
+    pub stderr: Option<f64>,
+    pub unit: String,
+    pub value: f64,
+}
+
+/// Estimates by parameter name (`EFFECT.PARAM`, `mu_w`).
+pub type ParamValues = BTreeMap<String, ParamValue>;
+
+/// How a candidate's numbers were obtained. JSON: `fit`, `score`, `fit_failed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CandidateMethod {
+    /// Its parameters fitted with the baseline's.
+    Fit,
+    /// The score test's linearised step only: values and intervals are first-order estimates.
+    Score,
+    /// The full fit failed (`fit_error` says why); no values.
+    FitFailed,
+}
+
+impl std::fmt::Display for CandidateMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            CandidateMethod::Fit => "fit",
+            CandidateMethod::Score => "score",
+            CandidateMethod::FitFailed => "fit_failed",
+        })
+    }
+}
+
+/// One step of the error ladder [m].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Rung {
+    /// The model version (`baseline`, `+ current`, …).
+    pub model: String,
+    pub run_position_rmse_m: Vec<f64>,
+    pub position_rmse_m: f64,
+    pub cv_position_rmse_m: Option<f64>,
+}
+
 fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
 }
@@ -111,10 +159,8 @@ fn rms(v: &[f64]) -> f64 {
 #[derive(Debug, Clone, Serialize)]
 pub struct CandidateScore {
     pub effect: String,
-    /// `fit` (its parameters fitted with the baseline's) or `score` (the score test's
-    /// linearised step only: values and intervals are then first-order estimates).
-    pub method: &'static str,
-    pub params: serde_json::Map<String, serde_json::Value>,
+    pub method: CandidateMethod,
+    pub params: ParamValues,
     /// ΔBIC with the adjusted sample size (fitted, or the score test's when not fitted).
     pub delta_bic: f64,
     pub delta_bic_naive: f64,
@@ -123,7 +169,7 @@ pub struct CandidateScore {
     /// Share of the current model's residual sum of squares the candidate removes.
     pub explained: f64,
     /// Correlation of each of its parameters with each baseline parameter (fitted only).
-    pub correlation_with_baseline: serde_json::Map<String, serde_json::Value>,
+    pub correlation_with_baseline: BTreeMap<String, BTreeMap<String, f64>>,
     pub cv_position_rmse_m: Option<f64>,
     /// Held-out runs whose error falls with the effect.
     pub cv_improved: Option<usize>,
@@ -155,7 +201,7 @@ pub struct Step {
     pub from: Vec<String>,
     /// The effect added at this step, if any.
     pub effect: Option<String>,
-    pub params: serde_json::Map<String, serde_json::Value>,
+    pub params: ParamValues,
     pub delta_bic: Option<f64>,
     pub cv_position_rmse_m: Option<f64>,
     pub candidates: Vec<CandidateScore>,
@@ -184,8 +230,8 @@ pub struct Diagnosis {
     pub steps: Vec<Step>,
     pub selected: Vec<String>,
     pub verdict: Vec<String>,
-    /// The error ladder: (model version, per-run RMSE, total RMSE, cross-validated RMSE) [m].
-    pub ladder: Vec<(String, Vec<f64>, f64, Option<f64>)>,
+    /// The error ladder, baseline first.
+    pub ladder: Vec<Rung>,
     /// Wall time of each stage [s]: baseline fit, screening, refits, cross-validation.
     pub timing_s: std::collections::BTreeMap<&'static str, f64>,
     /// The tracking noise floor over the runs [m].
@@ -210,15 +256,19 @@ pub struct Unexplained {
 /// library" (the floor is per-fix white noise; a model at 3× it leaves structure behind).
 pub const UNEXPLAINED_FLOOR_RATIO: f64 = 3.0;
 
-fn param_json(f: &FitResult) -> serde_json::Map<String, serde_json::Value> {
-    let mut m = serde_json::Map::new();
-    for e in &f.estimates {
-        m.insert(
-            e.name.clone(),
-            serde_json::json!({"value": e.value, "stderr": e.stderr, "ci95": e.ci95, "unit": e.unit}),
-        );
-    }
-    m
+fn param_values(f: &FitResult) -> ParamValues {
+    f.estimates
+        .iter()
+        .map(|e| {
+            let v = ParamValue {
+                ci95: e.ci95,
+                stderr: e.stderr,
+                unit: e.unit.clone(),
+                value: e.value,
+            };
+            (e.name.clone(), v)
+        })
+        .collect()
 }
 
 /// Fit `params` over `runs` with `models` (warm-started at `start`); per-run RMSE of the fit.
@@ -228,7 +278,7 @@ fn score(
     params: &[Param],
     effects: Vec<String>,
     start: Option<Vec<Nuisance>>,
-) -> Result<Scored, String> {
+) -> Result<Scored, EstimateError> {
     score_to(runs, models, params, effects, start, false)
 }
 
@@ -240,7 +290,7 @@ fn score_to(
     effects: Vec<String>,
     start: Option<Vec<Nuisance>>,
     polish: bool,
-) -> Result<Scored, String> {
+) -> Result<Scored, EstimateError> {
     let initial: Vec<f64> = params.iter().map(|p| p.get(&models[0])).collect();
     let setup = FitSetup {
         params: params.to_vec(),
@@ -265,7 +315,7 @@ fn score_to(
     let run_rmse_m = run_rmses(runs, &f);
     Ok(Scored {
         effects,
-        params: param_json(&f),
+        params: param_values(&f),
         rss: f.rss,
         n: f.n,
         n_eff: f.n_eff,
@@ -372,7 +422,11 @@ fn fold_start(
 
 /// Leave-one-run-out: for each run, fit on the others and predict it (phase and pose
 /// fitted). Each fold starts from the full fit `full`, moved by its first-order step.
-fn cross_validate(runs: &[Run], full: &FitResult, params: &[Param]) -> Result<Vec<f64>, String> {
+fn cross_validate(
+    runs: &[Run],
+    full: &FitResult,
+    params: &[Param],
+) -> Result<Vec<f64>, EstimateError> {
     let (models, start) = (&full.models, &full.nuisance);
     (0..runs.len())
         .into_par_iter()
@@ -706,8 +760,8 @@ fn baseline_correlations(
     f: &FitResult,
     n_base: usize,
     effect: &str,
-) -> serde_json::Map<String, serde_json::Value> {
-    let mut m = serde_json::Map::new();
+) -> BTreeMap<String, BTreeMap<String, f64>> {
+    let mut m = BTreeMap::new();
     let Some(c) = f.correlation.as_ref() else {
         return m;
     };
@@ -715,11 +769,9 @@ fn baseline_correlations(
         if !e.name.starts_with(&format!("{effect}.")) {
             continue;
         }
-        let mut row = serde_json::Map::new();
-        for (j, b) in f.estimates.iter().enumerate().take(n_base) {
-            row.insert(b.name.clone(), serde_json::json!(c[(i, j)]));
-        }
-        m.insert(e.name.clone(), serde_json::Value::Object(row));
+        let row = f.estimates.iter().enumerate().take(n_base);
+        let row = row.map(|(j, b)| (b.name.clone(), c[(i, j)])).collect();
+        m.insert(e.name.clone(), row);
     }
     m
 }
@@ -782,7 +834,7 @@ pub fn diagnose(
     runs: &[Run],
     baseline_params: &[Param],
     max_steps: usize,
-) -> Result<Diagnosis, String> {
+) -> Result<Diagnosis, EstimateError> {
     diagnose_with(
         runs,
         baseline_params,
@@ -798,18 +850,18 @@ pub fn diagnose_with(
     runs: &[Run],
     baseline_params: &[Param],
     opts: &Options,
-) -> Result<Diagnosis, String> {
+) -> Result<Diagnosis, EstimateError> {
     if runs.len() < 2 {
-        return Err(
+        return Err(EstimateError::TooFewRuns(
             "diagnose needs at least two runs (it cross-validates by leaving one out)".into(),
-        );
+        ));
     }
     if opts.max_steps == 0 {
-        return Err(
+        return Err(EstimateError::NothingToSearch(
             "--max-steps 0 searches nothing, so it could not say whether an effect is missing: \
              give at least 1 (the default is 3)"
                 .into(),
-        );
+        ));
     }
     // The same data twice is not two experiments: it would let an effect "improve" a held-out
     // run that was also in the training set. Identical tracks (by content hash) count once.
@@ -830,14 +882,14 @@ pub fn diagnose_with(
         }
     }
     if unique.len() < 2 {
-        return Err(format!(
+        return Err(EstimateError::TooFewRuns(format!(
             "diagnose needs at least two different runs; {}",
             notes.join("; ")
-        ));
+        )));
     }
     let runs: &[Run] = &unique;
     for r in runs {
-        super::cmd::validate(r)?;
+        r.check_comparable()?;
     }
     let mut timing: std::collections::BTreeMap<&'static str, f64> = Default::default();
     let mut clock = |stage: &'static str, t0: Instant| {
@@ -856,16 +908,16 @@ pub fn diagnose_with(
     let mut current = score(runs, &models, &params, vec![], None)?;
     clock("baseline_fit", t0);
     let t0 = Instant::now();
-    let base_fit = current.fit.clone().ok_or("the baseline fit failed")?;
+    let base_fit = current.fit.clone().ok_or(EstimateError::BaselineFit)?;
     current.cv_run_rmse_m = Some(cross_validate(runs, &base_fit, &params)?);
     clock("cross_validation", t0);
     let baseline = current.clone();
-    let mut ladder = vec![(
-        "baseline".to_string(),
-        current.run_rmse_m.clone(),
-        current.total_rmse(),
-        current.cv_rmse(),
-    )];
+    let mut ladder = vec![Rung {
+        model: "baseline".to_string(),
+        run_position_rmse_m: current.run_rmse_m.clone(),
+        position_rmse_m: current.total_rmse(),
+        cv_position_rmse_m: current.cv_rmse(),
+    }];
     let mut steps = Vec::new();
     let mut verdict = notes;
     for _ in 0..opts.max_steps {
@@ -899,16 +951,17 @@ pub fn diagnose_with(
                 let (dbic, dbic_naive, explained, params, excl) = match sc {
                     Some(sc) => {
                         let after = current.rss - sc.delta_rss;
-                        let mut pj = serde_json::Map::new();
+                        let mut pj = ParamValues::new();
                         for (i, spec) in searched(d).into_iter().map(|j| &d.params[j]).enumerate() {
+                            let (v, se) = (sc.values[i], sc.stderr[i]);
                             pj.insert(
                                 format!("{}.{}", d.name, spec.name),
-                                serde_json::json!({
-                                    "value": sc.values[i],
-                                    "stderr": sc.stderr[i],
-                                    "ci95": sc.stderr[i].map(|s| [sc.values[i] - 1.96 * s, sc.values[i] + 1.96 * s]),
-                                    "unit": spec.unit,
-                                }),
+                                ParamValue {
+                                    ci95: se.map(|s| [v - 1.96 * s, v + 1.96 * s]),
+                                    stderr: se,
+                                    unit: spec.unit.to_string(),
+                                    value: v,
+                                },
                             );
                         }
                         let vals: Vec<(f64, Option<f64>)> =
@@ -925,7 +978,7 @@ pub fn diagnose_with(
                 };
                 CandidateScore {
                     effect: d.name.into(),
-                    method: "score",
+                    method: CandidateMethod::Score,
                     params,
                     delta_bic: dbic,
                     delta_bic_naive: dbic_naive,
@@ -961,13 +1014,13 @@ pub fn diagnose_with(
             cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
             let best_fitted = cands
                 .iter()
-                .find(|c| c.method == "fit")
+                .find(|c| c.method == CandidateMethod::Fit)
                 .map(|c| c.delta_bic)
                 .unwrap_or(f64::INFINITY);
             let unfitted = cands
                 .iter()
                 .enumerate()
-                .filter(|(_, c)| c.method == "score" && c.delta_bic.is_finite());
+                .filter(|(_, c)| c.method == CandidateMethod::Score && c.delta_bic.is_finite());
             let todo: Vec<usize> = if first_round {
                 unfitted
                     .filter(|(i, c)| {
@@ -1004,7 +1057,7 @@ pub fn diagnose_with(
                         .map(|d| (i, *d))
                 })
                 .collect();
-            let fits: Vec<(usize, Result<Scored, String>)> = jobs
+            let fits: Vec<(usize, Result<Scored, EstimateError>)> = jobs
                 .par_iter()
                 .map(|&(i, d)| {
                     // Physical values from the model as adopted so far (the user's at the
@@ -1025,7 +1078,7 @@ pub fn diagnose_with(
                 .collect();
             for (i, res) in fits {
                 let c = &mut cands[i];
-                c.method = "fit";
+                c.method = CandidateMethod::Fit;
                 let Some(d) = defs.iter().find(|d| d.name == c.effect) else {
                     continue;
                 };
@@ -1040,7 +1093,7 @@ pub fn diagnose_with(
                                 .collect();
                             c.excludes_off = excludes_off(d, &vals);
                             c.at_bound = at_bound(d, &vals);
-                            c.params = param_json(f);
+                            c.params = param_values(f);
                             c.correlation_with_baseline =
                                 baseline_correlations(f, n_base, &c.effect);
                         }
@@ -1051,8 +1104,8 @@ pub fn diagnose_with(
                     }
                     Err(e) => {
                         // Reported as failed: no first-order values passed off as a fit.
-                        c.method = "fit_failed";
-                        c.fit_error = Some(e);
+                        c.method = CandidateMethod::FitFailed;
+                        c.fit_error = Some(e.to_string());
                         c.params = Default::default();
                         c.delta_bic = f64::INFINITY;
                         c.delta_bic_naive = f64::INFINITY;
@@ -1064,7 +1117,7 @@ pub fn diagnose_with(
         cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
         // The joints as a witness: a fitted model whose joints move slower than the measured
         // ones has used the servo to absorb something else (a timing misfit).
-        for c in cands.iter_mut().filter(|c| c.method == "fit") {
+        for c in cands.iter_mut().filter(|c| c.method == CandidateMethod::Fit) {
             if let Some(f) = c.scored.fit.as_ref() {
                 c.joints_contradict = joints_contradict(runs, f);
             }
@@ -1077,7 +1130,7 @@ pub fn diagnose_with(
         let best_bic = cands.first().map(|c| c.delta_bic).unwrap_or(f64::INFINITY);
         for (rank, c) in cands.iter_mut().take(2).enumerate() {
             // Only a candidate that can still be decisive is worth a cross-validation.
-            if c.method != "fit"
+            if c.method != CandidateMethod::Fit
                 || c.delta_bic >= DECISIVE_BIC
                 || (rank == 1 && c.delta_bic - best_bic >= 2.0)
             {
@@ -1111,13 +1164,13 @@ pub fn diagnose_with(
         let residual_tests_before = tests_of(runs, current.fit.as_ref());
         let residual_tests_after = tests_of(
             runs,
-            best.scored.fit.as_ref().filter(|_| best.method == "fit"),
+            best.scored.fit.as_ref().filter(|_| best.method == CandidateMethod::Fit),
         );
         if !best.decisive {
             steps.push(Step {
                 from,
                 effect: None,
-                params: serde_json::Map::new(),
+                params: ParamValues::new(),
                 delta_bic: None,
                 cv_position_rmse_m: None,
                 candidates: cands,
@@ -1178,7 +1231,7 @@ pub fn diagnose_with(
                 ));
                 starts.push((with_defaults(&models, d), None));
             }
-            let tries: Vec<Result<Scored, String>> = starts
+            let tries: Vec<Result<Scored, EstimateError>> = starts
                 .into_par_iter()
                 .map(|(ms, start)| {
                     score_to(runs, &ms, &ps, best.scored.effects.clone(), start, false)
@@ -1205,7 +1258,7 @@ pub fn diagnose_with(
                 if p.rss <= best.scored.rss {
                     p.cv_run_rmse_m = best.scored.cv_run_rmse_m.clone();
                     if let Some(pf) = p.fit.as_ref() {
-                        best.params = param_json(pf);
+                        best.params = param_values(pf);
                         best.correlation_with_baseline =
                             baseline_correlations(pf, n_base, &best.effect);
                     }
@@ -1229,12 +1282,12 @@ pub fn diagnose_with(
         }
         selected.push(best.effect.clone());
         current = best.scored.clone();
-        ladder.push((
-            format!("+ {}", best.effect),
-            current.run_rmse_m.clone(),
-            current.total_rmse(),
-            current.cv_rmse(),
-        ));
+        ladder.push(Rung {
+            model: format!("+ {}", best.effect),
+            run_position_rmse_m: current.run_rmse_m.clone(),
+            position_rmse_m: current.total_rmse(),
+            cv_position_rmse_m: current.cv_rmse(),
+        });
         verdict.push(format!(
             "{}: {}; explains {:.0} % of the residual; improves {} of {} held-out runs; ΔBIC {:.0} (naive {:.0}); position error {} → {} (cross-validated {} → {})",
             best.effect,
@@ -1311,107 +1364,6 @@ pub fn diagnose_with(
         timing_s: timing,
         noise_floor_m: floor,
         unexplained,
-    })
-}
-
-/// The error ladder: each run's and the total position error against model version (PNG and
-/// SVG in `dir`); returns the PNG.
-pub fn ladder_figure(
-    d: &Diagnosis,
-    run_names: &[String],
-    dir: &std::path::Path,
-) -> Result<std::path::PathBuf, String> {
-    use crate::plot::{Figure, Series};
-    use plotters::style::RGBColor;
-    let mut series = Vec::new();
-    for (i, name) in run_names.iter().enumerate() {
-        series.push(Series {
-            label: name.clone(),
-            points: d
-                .ladder
-                .iter()
-                .enumerate()
-                .map(|(v, l)| (v as f64, 1000.0 * l.1[i]))
-                .collect(),
-            color: crate::plot::colour(i),
-            dashed: true,
-        });
-    }
-    series.push(Series {
-        label: "total".into(),
-        points: d
-            .ladder
-            .iter()
-            .enumerate()
-            .map(|(v, l)| (v as f64, 1000.0 * l.2))
-            .collect(),
-        color: RGBColor(0, 0, 0),
-        dashed: false,
-    });
-    if d.ladder.iter().all(|l| l.3.is_some()) {
-        series.push(Series {
-            label: "total, cross-validated".into(),
-            points: d
-                .ladder
-                .iter()
-                .enumerate()
-                .map(|(v, l)| (v as f64, 1000.0 * l.3.unwrap_or(0.0)))
-                .collect(),
-            color: RGBColor(120, 120, 120),
-            dashed: false,
-        });
-    }
-    let last = d.ladder.len().saturating_sub(1) as f64;
-    series.push(Series {
-        label: "tracking noise floor".into(),
-        points: vec![
-            (0.0, 1000.0 * d.noise_floor_m),
-            (last, 1000.0 * d.noise_floor_m),
-        ],
-        color: RGBColor(0, 150, 0),
-        dashed: true,
-    });
-    if let Some(u) = &d.unexplained {
-        series.push(Series {
-            label: format!(
-                "not explained by the library ({:.0} % of the baseline's)",
-                100.0 * u.share
-            ),
-            points: vec![
-                (last, 1000.0 * d.noise_floor_m),
-                (last, 1000.0 * u.position_rmse_m),
-            ],
-            color: RGBColor(200, 0, 0),
-            dashed: false,
-        });
-    }
-    let versions: Vec<String> = d.ladder.iter().map(|l| l.0.clone()).collect();
-    let fig = Figure {
-        title: format!("Error ladder: {}", versions.join(" → ")),
-        x_label: "model version (0 = baseline)".into(),
-        y_label: "position RMSE [mm]".into(),
-        series,
-        equal_axes: false,
-    };
-    super::report::write_figure(dir, "error_ladder", &fig)
-}
-
-/// JSON of a diagnosis (keys: `steps[]` with `effect`, `params{NAME: {value, ci95}}`,
-/// `delta_bic`, `cv_position_rmse_m`; `selected[]`; `verdict[]`; `ladder[]`; `baseline`).
-pub fn to_json(d: &Diagnosis) -> serde_json::Value {
-    let ladder: Vec<serde_json::Value> = d
-        .ladder
-        .iter()
-        .map(|l| serde_json::json!({"model": l.0, "run_position_rmse_m": l.1, "position_rmse_m": l.2, "cv_position_rmse_m": l.3}))
-        .collect();
-    serde_json::json!({
-        "baseline": d.baseline,
-        "steps": d.steps,
-        "selected": d.selected,
-        "verdict": d.verdict,
-        "ladder": ladder,
-        "noise_floor_m": d.noise_floor_m,
-        "unexplained": d.unexplained,
     })
 }
 

@@ -633,7 +633,7 @@ mod tests {
     use super::*;
 
     fn scene_calibration() -> Calibration {
-        let text = crate::render::Scene::default().calibration_toml().unwrap();
+        let text = crate::vision::render::Scene::default().calibration_toml().unwrap();
         Calibration::from_toml(&text, Path::new("scene.calib.toml")).unwrap()
     }
 

@@ -13,7 +13,7 @@
 //! when the chain does not explain the silhouette), `residual` [m, coverage-weighted RMS
 //! distance of the silhouette to the chain].
 
-use crate::calib::Calibration;
+use crate::vision::calib::Calibration;
 use crate::output::{atomic_write, atomic_write_str, commit, sha256_file, temp_sibling};
 use crate::vision::cv::{Canvas, EdgeParams, FrameSource, VideoOut};
 use crate::vision::pipeline::{detect, BodyPrior, DetectConfig, Detections, VisionError};
@@ -34,25 +34,32 @@ pub struct ProcessConfigFile {
 
 impl ProcessConfigFile {
     pub fn load(path: &Path) -> Result<ProcessConfigFile, VisionError> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            VisionError::Other(format!("{}: cannot read the config: {e}", path.display()))
+        let text = std::fs::read_to_string(path).map_err(|e| VisionError::Config {
+            path: path.to_path_buf(),
+            message: format!("cannot read the config: {e}"),
         })?;
         Self::from_toml(&text, path)
     }
 
     /// Parse a config's text; `path` is only used in messages.
     pub fn from_toml(text: &str, path: &Path) -> Result<ProcessConfigFile, VisionError> {
-        let c: ProcessConfigFile = toml::from_str(text)
-            .map_err(|e| VisionError::Other(format!("{}: {e}", path.display())))?;
-        validate_params(&c.edges, &c.track, None)
-            .map_err(|e| VisionError::Other(format!("{}: {e}", path.display())))?;
+        let bad = |message: String| VisionError::Config {
+            path: path.to_path_buf(),
+            message,
+        };
+        let c: ProcessConfigFile = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
+        validate_params(&c.edges, &c.track, None).map_err(|e| bad(e.to_string()))?;
         Ok(c)
     }
 }
 
 /// Every threshold of `process` finite and in range (bounds in `crate::limits`); the message
 /// names the config key and its flag.
-pub fn validate_params(e: &EdgeParams, t: &TrackParams, fps: Option<f64>) -> Result<(), String> {
+pub fn validate_params(
+    e: &EdgeParams,
+    t: &TrackParams,
+    fps: Option<f64>,
+) -> Result<(), VisionError> {
     use crate::limits::*;
     // (config key, flag, value, lower bound (None: strictly positive), upper bound).
     let ranges: [(&str, &str, f64, Option<f64>, f64); 16] = [
@@ -161,16 +168,16 @@ pub fn validate_params(e: &EdgeParams, t: &TrackParams, fps: Option<f64>) -> Res
         positive("[track] body_area_m2", b, MAX_AREA_M2)?;
     }
     if e.canny_low > e.canny_high {
-        return Err(format!(
+        return Err(VisionError::Settings(format!(
             "the Canny thresholds are reversed: low {} > high {} (--canny-low/--canny-high or [edges] canny_low/canny_high)",
             e.canny_low, e.canny_high
-        ));
+        )));
     }
     if t.min_area_m2 > t.max_area_m2 {
-        return Err(format!(
+        return Err(VisionError::Settings(format!(
             "the area bounds are reversed: min {} m² > max {} m² (--min-area/--max-area or [track] min_area_m2/max_area_m2)",
             t.min_area_m2, t.max_area_m2
-        ));
+        )));
     }
     if let Some(f) = fps {
         in_range("frame rate --fps [Hz]", f, MIN_FPS, MAX_FPS)?;
@@ -416,7 +423,7 @@ pub fn process_with_workers(
     .collect();
     crate::output::check_outputs(&outputs, &inputs)
         .map_err(|e| VisionError::Other(e.to_string()))?;
-    validate_params(&job.edges, &job.track, job.fps).map_err(VisionError::Other)?;
+    validate_params(&job.edges, &job.track, job.fps)?;
     // Fail before any work when an output folder cannot take files.
     for out in std::iter::once(&job.output).chain(job.overlay.iter()) {
         let dir = match out.parent() {
@@ -442,7 +449,7 @@ pub fn process_with_workers(
     }
     let body = match &job.run {
         Some(r) => {
-            crate::compare::run::body_of_run(r).map_err(|e| VisionError::Other(e.to_string()))?
+            crate::estimate::run::body_of_run(r).map_err(|e| VisionError::Other(e.to_string()))?
         }
         None => crate::dynamics::Body::reel2(),
     };
@@ -595,7 +602,10 @@ pub fn write_overlay(
     postures: &[PostureRow],
     calib: &Calibration,
 ) -> Result<(), VisionError> {
-    let cv_err = |m: String| VisionError::Other(format!("{}: overlay: {m}", path.display()));
+    let cv_err = |source: crate::vision::cv::CvError| VisionError::Overlay {
+        path: path.to_path_buf(),
+        source,
+    };
     let (mut source, info) = FrameSource::open(input).map_err(|_| {
         VisionError::Other(format!(
             "{}: cannot reopen for the overlay",
@@ -734,15 +744,15 @@ fn flip_track(track: &mut Track) {
 }
 
 /// The track as the comparison reads it (ok and interpolated rows with a pose).
-fn measured(track: &Track, path: &Path) -> crate::compare::run::MeasuredTrack {
-    crate::compare::run::MeasuredTrack {
+fn measured(track: &Track, path: &Path) -> crate::estimate::run::MeasuredTrack {
+    crate::estimate::run::MeasuredTrack {
         path: path.to_path_buf(),
         fixes: track
             .rows
             .iter()
             .filter(|r| matches!(r.status, Status::Ok | Status::Interpolated))
             .filter_map(|r| {
-                r.pose.map(|pose| crate::compare::run::Fix {
+                r.pose.map(|pose| crate::estimate::run::Fix {
                     frame: r.frame,
                     t: r.t,
                     pose,
@@ -764,16 +774,15 @@ fn head_tail_from_dynamics(
     track: &Track,
     output: &Path,
     run_file: &Path,
-) -> Result<HeadTail, String> {
-    use crate::compare::fit::{fit, FitSetup, Loss, FIT_EVALUATIONS, FIT_TOL};
-    use crate::compare::model::{predict, Nuisance};
-    use crate::compare::run::Run;
-    let run = Run::with_track(measured(track, output), Some(run_file), None)
-        .map_err(|e| e.to_string())?;
+) -> anyhow::Result<HeadTail> {
+    use crate::estimate::fit::{fit, FitSetup, Loss, FIT_EVALUATIONS, FIT_TOL};
+    use crate::estimate::model::{predict, Nuisance};
+    use crate::estimate::run::Run;
+    let run = Run::with_track(measured(track, output), Some(run_file), None)?;
     let model = run.model();
     let times: Vec<f64> = run.track.fixes.iter().map(|f| f.t).collect();
     if times.len() < 3 {
-        return Err("too few fixes".into());
+        anyhow::bail!("too few fixes");
     }
     let sim = predict(
         &model,
@@ -783,8 +792,7 @@ fn head_tail_from_dynamics(
             initial_pose: [0.0, 0.0, 0.0],
         },
         &times,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let (mut along, mut total) = (0.0, 0.0);
     for w in sim.windows(2) {
         let d = Vector2::new(w[1][0] - w[0][0], w[1][1] - w[0][1]);
@@ -811,7 +819,7 @@ fn head_tail_from_dynamics(
     }
     let mut flipped = track.clone();
     flip_track(&mut flipped);
-    let cost = |r: &Run| -> Result<f64, String> {
+    let cost = |r: &Run| -> anyhow::Result<f64> {
         let setup = FitSetup {
             params: vec![],
             initial: vec![],

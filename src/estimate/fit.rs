@@ -13,6 +13,7 @@
 
 use super::model::{predict_with_joints, Model, Nuisance, Param};
 use super::run::Run;
+use super::EstimateError;
 use crate::dynamics::{Plan, StepPlan};
 use crate::geometry::unwrap_near;
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
@@ -448,11 +449,11 @@ fn initial_nuisance(model: &Model, run: &Run) -> Nuisance {
 
 /// Fit the physical parameters (possibly none) and every run's nuisance parameters (started
 /// from a grid search over the gait phase).
-pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
+pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
     let k = setup.params.len();
     let runs = setup.runs;
     if runs.is_empty() {
-        return Err("no runs to fit".into());
+        return Err(EstimateError::NoRuns);
     }
     let mut models0 = setup.models.clone();
     for m in &mut models0 {
@@ -489,7 +490,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
     };
     problem.set_params(&z0);
     if problem.blocks.iter().any(|b| b.is_none()) {
-        return Err("the simulation fails at the initial parameters".into());
+        return Err(EstimateError::InitialSimulation);
     }
     let (problem, report) = LevenbergMarquardt::new()
         .with_patience(setup.max_evaluations.div_ceil(z0.len() + 1).max(1))
@@ -510,7 +511,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, String> {
         .iter()
         .cloned()
         .collect::<Option<_>>()
-        .ok_or("the simulation failed at the optimum")?;
+        .ok_or(EstimateError::OptimumSimulation)?;
     let n: usize = blocks.iter().map(|b| b.len()).sum();
     let rss: f64 = blocks.iter().flatten().map(|v| v * v).sum();
     let tau = autocorrelation_time(runs, &blocks);

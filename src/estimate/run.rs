@@ -41,6 +41,11 @@ pub enum RunError {
     },
     #[error("no run description for {}; looked for {}. Pass --run FILE or write one (see `eeltrack compare --help`)", track.display(), tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
     NotFound { track: PathBuf, tried: Vec<PathBuf> },
+    #[error("{}: {source}", path.display())]
+    Value {
+        path: PathBuf,
+        source: crate::limits::LimitError,
+    },
     #[error(transparent)]
     Dynamics(#[from] crate::dynamics::DynError),
 }
@@ -481,7 +486,10 @@ impl RunFile {
         };
         if let Some(d) = g.duration {
             crate::limits::positive("[gait] duration [s]", d, crate::limits::MAX_DURATION_S)
-                .map_err(bad)?;
+                .map_err(|source| RunError::Value {
+                    path: path.to_path_buf(),
+                    source,
+                })?;
         }
         if g.name != "replay" && g.commands.is_some() {
             return Err(bad(format!(
@@ -549,6 +557,30 @@ impl RunFile {
 }
 
 impl Run {
+    /// Whether the run can be compared with a simulation: something tracked, over at least one
+    /// period of its gait.
+    pub fn check_comparable(&self) -> Result<(), crate::estimate::EstimateError> {
+        use crate::estimate::EstimateError;
+        let ok = self.track.ok().count();
+        if ok == 0 {
+            return Err(EstimateError::NothingTracked {
+                track: self.track.path.clone(),
+            });
+        }
+        let first = self.track.ok().next().map(|f| f.t).unwrap_or(0.0);
+        let last = self.track.ok().last().map(|f| f.t).unwrap_or(0.0);
+        let period = self.gait.period();
+        if last - first < period {
+            return Err(EstimateError::TooShort {
+                track: self.track.path.clone(),
+                covered_s: last - first,
+                period_s: period,
+                gait: self.gait_name.clone(),
+            });
+        }
+        Ok(())
+    }
+
     /// The run's model: its body and its effects.
     pub fn model(&self) -> super::model::Model {
         super::model::Model {
@@ -562,7 +594,7 @@ impl Run {
     pub fn load(track: &Path, run: Option<&Path>, model: Option<&Path>) -> Result<Run, RunError> {
         let track_data = MeasuredTrack::read(track)?;
         let mut r = Run::with_track(track_data, run, model)?;
-        let posture = crate::process::ProcessJob::posture_output(track);
+        let posture = crate::jobs::process::ProcessJob::posture_output(track);
         if posture.is_file() {
             r.attach_posture(&posture)?;
             r.inputs.push(posture.clone());

@@ -13,6 +13,7 @@
 //! errors that follow the body's shape) are not simulated, so the rates are an upper bound on
 //! what real data allow.
 
+use crate::estimate::EstimateError;
 use super::diagnose::{diagnose_with, Options};
 use super::fit::{fit, FitSetup, Loss, SELECT_TOL};
 use super::metrics::noise_floor;
@@ -89,13 +90,16 @@ fn synthetic(
     nuisance: &super::model::Nuisance,
     sigma: (f64, f64),
     seed: u64,
-) -> Result<Run, String> {
+) -> Result<Run, EstimateError> {
     let times: Vec<f64> = run.track.ok().map(|f| f.t).collect();
     let pred = super::model::predict_joints(model, &run.gait, nuisance, &times)
-        .map_err(|e| format!("{}: the injected model cannot be simulated: {e}", run.name))?;
+        .map_err(|source| EstimateError::Injected {
+            run: run.name.clone(),
+            source,
+        })?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let pos = Normal::new(0.0, sigma.0.max(1e-9)).map_err(|e| e.to_string())?;
-    let head = Normal::new(0.0, sigma.1.max(1e-9)).map_err(|e| e.to_string())?;
+    let pos = Normal::new(0.0, sigma.0.max(1e-9))?;
+    let head = Normal::new(0.0, sigma.1.max(1e-9))?;
     let mut out = run.clone();
     let mut k = 0;
     for f in out.track.fixes.iter_mut() {
@@ -116,7 +120,7 @@ fn synthetic(
         for (i, phi) in post.fixes.iter_mut() {
             let model_phi = &pred[*i].1;
             for (j, v) in phi.iter_mut().enumerate() {
-                let n = Normal::new(0.0, post.sigma_rad[j].max(1e-9)).map_err(|e| e.to_string())?;
+                let n = Normal::new(0.0, post.sigma_rad[j].max(1e-9))?;
                 *v = model_phi[j] + n.sample(&mut rng);
             }
         }
@@ -134,12 +138,14 @@ pub fn self_test(
     opts: &Options,
     repeats: usize,
     amounts: &[crate::dynamics::effects::catalog::EffectInstance],
-) -> Result<SelfTest, String> {
+) -> Result<SelfTest, EstimateError> {
     if runs.len() < 2 {
-        return Err("the self-test needs at least two runs (diagnose cross-validates)".into());
+        return Err(EstimateError::TooFewRuns(
+            "the self-test needs at least two runs (diagnose cross-validates)".into(),
+        ));
     }
     for r in runs {
-        super::cmd::validate(r)?;
+        r.check_comparable()?;
     }
     let models: Vec<Model> = runs.iter().map(Run::model).collect();
     let base = fit(&FitSetup {
@@ -214,7 +220,7 @@ pub fn self_test(
                 seed: *seed,
                 error: None,
             };
-            let synth: Result<Vec<Run>, String> = runs
+            let synth: Result<Vec<Run>, EstimateError> = runs
                 .iter()
                 .enumerate()
                 .map(|(r, run)| {
@@ -232,11 +238,11 @@ pub fn self_test(
                 .collect();
             let d = synth.and_then(|s| diagnose_with(&s, baseline_params, opts));
             match d {
-                Err(e) => trial.error = Some(e),
+                Err(e) => trial.error = Some(e.to_string()),
                 Ok(d) => {
                     trial.selected = d.selected.clone();
-                    trial.baseline_position_rmse_m = d.ladder.first().map(|l| l.2);
-                    trial.final_position_rmse_m = d.ladder.last().map(|l| l.2);
+                    trial.baseline_position_rmse_m = d.ladder.first().map(|l| l.position_rmse_m);
+                    trial.final_position_rmse_m = d.ladder.last().map(|l| l.position_rmse_m);
                     let first = d.steps.first();
                     trial.best = first
                         .and_then(|s| s.candidates.first())
@@ -267,9 +273,7 @@ pub fn self_test(
                         {
                             for (k, t) in &trial.truth {
                                 let (Some(v), Some(t)) = (
-                                    step.params
-                                        .get(k)
-                                        .and_then(|p| p["value"].as_f64()),
+                                    step.params.get(k).map(|p| p.value),
                                     t.as_f64(),
                                 ) else {
                                     continue;

@@ -9,7 +9,7 @@ static FONT: Once = Once::new();
 
 fn register_font() {
     FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
+        let bytes: &'static [u8] = include_bytes!("../../assets/DejaVuSans.ttf");
         // The font is part of the binary; registration only fails on a corrupt build.
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
     });
@@ -79,14 +79,17 @@ fn bounds(series: &[Series], equal: bool, aspect: f64) -> ((f64, f64), (f64, f64
     (xr, yr)
 }
 
+/// What plotters said when it could not draw (the backend's error type is generic).
+struct DrawFailure(String);
+
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     fig: &Figure,
-) -> Result<(), String>
+) -> Result<(), DrawFailure>
 where
     DB::ErrorType: 'static,
 {
-    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| DrawFailure(x.to_string());
     root.fill(&WHITE).map_err(e)?;
     let (w, h) = root.dim_in_pixel();
     let aspect = (w as f64 - 90.0) / (h as f64 - 90.0);
@@ -135,22 +138,25 @@ where
 
 /// Render to `path`: PNG, or SVG when the extension is `.svg`. Written to a temporary file
 /// and renamed.
-pub fn save(fig: &Figure, path: &Path, size: (u32, u32)) -> Result<(), String> {
+pub fn save(fig: &Figure, path: &Path, size: (u32, u32)) -> Result<(), super::ReportError> {
     register_font();
     let svg = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("svg"));
-    let tmp = crate::output::temp_sibling(path).map_err(|e| e.to_string())?;
+    let tmp = crate::output::temp_sibling(path)?;
     let r = if svg {
         draw(SVGBackend::new(&tmp, size).into_drawing_area(), fig)
     } else {
         draw(BitMapBackend::new(&tmp, size).into_drawing_area(), fig)
     };
     match r {
-        Ok(()) => crate::output::commit(tmp, path).map_err(|e| e.to_string()),
-        Err(m) => {
+        Ok(()) => Ok(crate::output::commit(tmp, path)?),
+        Err(DrawFailure(m)) => {
             let _ = std::fs::remove_file(&tmp);
-            Err(format!("{}: cannot draw: {m}", path.display()))
+            Err(super::ReportError::Draw {
+                path: path.to_path_buf(),
+                message: m,
+            })
         }
     }
 }

@@ -8,7 +8,7 @@
 //! and filled anti-aliased. OpenCV draws and encodes (MJPG). The ground truth is the outline's
 //! exact moments in pool coordinates: what the tracker is meant to measure.
 
-use crate::calib::{apply, Calibration, RefPoint};
+use crate::vision::calib::{apply, Calibration, RefPoint};
 use crate::dynamics::body::Body;
 use crate::dynamics::gait::JointState;
 use crate::dynamics::kinematics::{link_states, LinkState};
@@ -27,7 +27,11 @@ pub enum RenderError {
     #[error(transparent)]
     Write(#[from] WriteError),
     #[error("render: {0}")]
-    Cv(String),
+    Cv(#[from] super::cv::CvError),
+    #[error("render: singular scene homography")]
+    SingularCamera,
+    #[error("render: frame {frame}: the body's outline has no area (non-finite link poses)")]
+    NoOutline { frame: usize },
 }
 
 /// The camera and the pool.
@@ -323,7 +327,7 @@ pub fn render(
     let h = scene.image_from_pool()?;
     let inv = h
         .try_inverse()
-        .ok_or_else(|| RenderError::Cv("singular scene homography".into()))?;
+        .ok_or(RenderError::SingularCamera)?;
     let mut rng = Rng(scene.seed);
     let phase = [
         rng.next() * 6.3,
@@ -400,9 +404,7 @@ pub fn render(
         for (i, (t, links)) in frames.iter().enumerate() {
             let polys = silhouette(links);
             let (mut obs, mut m) = observe(body, links, prev_theta).ok_or_else(|| {
-                RenderError::Cv(format!(
-                    "frame {i}: the body's outline has no area (non-finite link poses)"
-                ))
+                RenderError::NoOutline { frame: i }
             })?;
             if polys.len() > 1 {
                 // Housings make the silhouette a union: its moments by fine rasterisation.

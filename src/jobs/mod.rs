@@ -1,0 +1,6 @@
+//! The commands as library functions: the only code that decides file names, writes outputs
+//! beside their inputs, and turns errors into messages for the terminal.
+
+pub mod batch;
+pub mod compare;
+pub mod process;

@@ -1,0 +1,24 @@
+//! Presentation: figures (plotters), HTML pages, JSON documents and terminal tables made from
+//! the typed results of `estimate` and `vision`.
+
+pub mod figure;
+pub mod html;
+pub mod diagnosis;
+
+use std::path::PathBuf;
+
+/// Errors of the presentation layer: a figure that cannot be drawn, a file that cannot be
+/// read back or written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// plotters could not draw (its message).
+    #[error("{}: cannot draw: {message}", path.display())]
+    Draw { path: PathBuf, message: String },
+    #[error("{}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Write(#[from] crate::output::WriteError),
+}
