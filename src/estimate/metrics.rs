@@ -249,32 +249,11 @@ pub struct Comparison {
     pub joints: JointSeries,
 }
 
-/// σ of white noise from its second differences v (x_{k+1} − 2x_k + x_{k−1}, variance 6σ²),
-/// robustly: the median absolute deviation / 0.6745 / √6. Sorts `v`; 0 when it is empty.
-pub fn second_difference_sigma(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    let med = v[v.len() / 2];
-    let mut d: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
-    d.sort_by(f64::total_cmp);
-    d[d.len() / 2] / 0.6745 / 6f64.sqrt()
-}
+pub use super::noise::second_difference_sigma;
 
-/// Tracking noise floor: the robust spread of second differences of consecutive ok positions,
-/// σ ≈ MAD/0.6745/√6 per axis (the smooth motion contributes little at video rates).
+/// Tracking noise floor of a run [m] (see [`super::noise::position_noise_floor`]).
 pub fn noise_floor(run: &Run) -> f64 {
-    let ok: Vec<_> = run.track.ok().collect();
-    let mut dx = Vec::new();
-    let mut dy = Vec::new();
-    for w in ok.windows(3) {
-        if w[1].frame == w[0].frame + 1 && w[2].frame == w[1].frame + 1 {
-            dx.push(w[2].pose[0] - 2.0 * w[1].pose[0] + w[0].pose[0]);
-            dy.push(w[2].pose[1] - 2.0 * w[1].pose[1] + w[0].pose[1]);
-        }
-    }
-    (second_difference_sigma(&mut dx).powi(2) + second_difference_sigma(&mut dy).powi(2)).sqrt()
+    super::noise::position_noise_floor(run.track.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]])))
 }
 
 /// Mean speed and mean |turn rate| over windows of one period.

@@ -7,6 +7,7 @@ pub mod error;
 pub mod fit;
 pub mod metrics;
 pub mod model;
+pub mod noise;
 pub mod resid;
 pub mod run;
 pub mod selftest;

@@ -414,22 +414,7 @@ pub fn gait_name_of(run_file: &Path) -> Option<String> {
     RunFile::load(run_file).ok().map(|f| f.gait.name)
 }
 
-/// `pool_run.track.csv` → `pool_run`.
-pub fn run_stem(track: &Path) -> String {
-    let name = track
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    for suffix in [".track.csv", ".csv", ".avi"] {
-        if let Some(s) = name.strip_suffix(suffix) {
-            return s.to_string();
-        }
-    }
-    track
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or(name)
-}
+pub use crate::names::run_stem;
 
 /// The body of a run description's model (the built-in `reel2` when it names none).
 pub fn body_of_run(run_path: &Path) -> Result<Body, RunError> {
@@ -594,7 +579,7 @@ impl Run {
     pub fn load(track: &Path, run: Option<&Path>, model: Option<&Path>) -> Result<Run, RunError> {
         let track_data = MeasuredTrack::read(track)?;
         let mut r = Run::with_track(track_data, run, model)?;
-        let posture = crate::jobs::process::ProcessJob::posture_output(track);
+        let posture = crate::names::posture_beside_track(track);
         if posture.is_file() {
             r.attach_posture(&posture)?;
             r.inputs.push(posture.clone());
@@ -704,9 +689,10 @@ impl Run {
                     d2.push(b[j] - 2.0 * a[j] + p[j]);
                 }
             }
-            sigma.push(super::metrics::second_difference_sigma(&mut d2).max(MIN_JOINT_SIGMA_RAD));
+            sigma.push(super::noise::second_difference_sigma(&mut d2).max(MIN_JOINT_SIGMA_RAD));
         }
-        let floor = super::metrics::noise_floor(self).max(MIN_POSITION_SIGMA_M);
+        let ok = self.track.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]]));
+        let floor = super::noise::position_noise_floor(ok).max(MIN_POSITION_SIGMA_M);
         self.posture = Some(RunPosture {
             path: path.to_path_buf(),
             fixes,

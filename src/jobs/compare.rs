@@ -541,7 +541,7 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> anyh
 /// Default residual CSV of a track: `<stem>.residuals.csv` beside it.
 pub fn default_residuals(track: &Path) -> PathBuf {
     let dir = track.parent().unwrap_or(Path::new("."));
-    dir.join(format!("{}.residuals.csv", crate::estimate::run::run_stem(track)))
+    crate::names::residuals_in(dir, track)
 }
 
 /// The diagnosis report: verdict, every step's candidates, the error ladder, and each run's

@@ -217,15 +217,7 @@ impl ProcessJob {
     /// The posture CSV beside a track CSV: `x.track.csv` → `x.posture.csv` (another name
     /// `y.csv` → `y.posture.csv`).
     pub fn posture_output(output: &Path) -> PathBuf {
-        let name = output
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let stem = name
-            .strip_suffix(".track.csv")
-            .or_else(|| name.strip_suffix(".csv"))
-            .unwrap_or(&name);
-        output.with_file_name(format!("{stem}.posture.csv"))
+        crate::names::posture_beside_track(output)
     }
 }
 

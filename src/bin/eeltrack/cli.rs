@@ -19,10 +19,24 @@ pub fn finish(r: anyhow::Result<()>) -> std::process::ExitCode {
     match r {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("eeltrack: error: {e:#}");
+            eprintln!("eeltrack: error: {}", message(&e));
             std::process::ExitCode::from(1)
         }
     }
+}
+
+/// An error and its causes in one line, each cause once: typed errors that already print
+/// their source (`{path}: cannot read: {source}`) do not repeat it.
+pub fn message(e: &anyhow::Error) -> String {
+    let mut out = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !out.contains(&c) {
+            out.push_str(": ");
+            out.push_str(&c);
+        }
+    }
+    out
 }
 
 /// A value parser for a finite number in [lo, hi] (clap reports the flag and exits 2).

@@ -178,7 +178,7 @@ fn note_clipped(run: &Run) {
 fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
     let run = Run::load(track, Some(run_file), None)?;
     let residuals = cmpcmd::default_residuals(track);
-    let out = cmpcmd::compare(&run, &residuals, None).map_err(anyhow::Error::msg)?;
+    let out = cmpcmd::compare(&run, &residuals, None)?;
     let json_path = track.with_file_name(format!(
         "{}.compare.json",
         eeltrack::estimate::run::run_stem(track)
@@ -187,7 +187,7 @@ fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
     let figs = eeltrack::report::html::run_figures(&out.comparison);
     let dir = track.parent().unwrap_or(Path::new("."));
     let png = eeltrack::report::html::write_figure(dir, &figs[0].0, &figs[0].1)
-        .map_err(anyhow::Error::msg)?;
+        ?;
     eprint!(
         "{}",
         cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics))
@@ -207,7 +207,7 @@ pub fn run_compare(a: CompareArgs) -> Result<()> {
     let mut run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
     for spec in &a.effects.effect {
         run.effects
-            .push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
+            .push(EffectInstance::parse(spec)?);
     }
     let residuals = a
         .residuals
@@ -225,7 +225,7 @@ pub fn run_compare(a: CompareArgs) -> Result<()> {
         ],
         &inputs,
     )?;
-    let out = cmpcmd::compare(&run, &residuals, a.report.as_deref()).map_err(anyhow::Error::msg)?;
+    let out = cmpcmd::compare(&run, &residuals, a.report.as_deref())?;
     note_clipped(&run);
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
@@ -236,7 +236,7 @@ pub fn run_compare(a: CompareArgs) -> Result<()> {
             time_offset_s: out.comparison.metrics.time_offset_s,
             initial_pose: out.comparison.metrics.initial_pose,
         };
-        cmpcmd::ghost_overlay(&run, &model, &n, ov).map_err(anyhow::Error::msg)?;
+        cmpcmd::ghost_overlay(&run, &model, &n, ov)?;
     }
     print!(
         "{}",
@@ -313,9 +313,9 @@ pub fn run_batch(a: BatchArgs) -> Result<()> {
             .context("--merge needs --out DIR for the joined summary")?;
         std::fs::create_dir_all(&out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
-        let s = eeltrack::jobs::batch::merge_into(&a.merge, &out).map_err(anyhow::Error::msg)?;
+        let s = eeltrack::jobs::batch::merge_into(&a.merge, &out)?;
         if let Some(r) = &a.report {
-            eeltrack::jobs::batch::report(r, &s).map_err(anyhow::Error::msg)?;
+            eeltrack::jobs::batch::report(r, &s)?;
         }
         return finish_batch(&s, &out);
     }
@@ -323,7 +323,7 @@ pub fn run_batch(a: BatchArgs) -> Result<()> {
     if !input.exists() {
         bail!("{}: no such folder or manifest", input.display());
     }
-    let videos = eeltrack::jobs::batch::discover(&input).map_err(anyhow::Error::msg)?;
+    let videos = eeltrack::jobs::batch::discover(&input)?;
     let base = if input.is_dir() {
         input.clone()
     } else {
@@ -366,10 +366,10 @@ pub fn run_batch(a: BatchArgs) -> Result<()> {
         overall,
         terminal,
     };
-    let s = eeltrack::jobs::batch::run_batch(&job, &hooks).map_err(anyhow::Error::msg)?;
+    let s = eeltrack::jobs::batch::run_batch(&job, &hooks)?;
     hooks.overall.finish_and_clear();
     if let Some(r) = &a.report {
-        eeltrack::jobs::batch::report(r, &s).map_err(anyhow::Error::msg)?;
+        eeltrack::jobs::batch::report(r, &s)?;
     }
     eprintln!(
         "batch: {} videos, {} ok, {} failed, {} recomputed; {}",
@@ -402,7 +402,7 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
     } else {
         a.params.clone()
     };
-    let params = cmpcmd::parse_params(&names).map_err(anyhow::Error::msg)?;
+    let params = cmpcmd::parse_params(&names)?;
     let runs: Vec<Run> = a
         .runs
         .iter()
@@ -420,7 +420,7 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
             .map(|s| EffectInstance::parse(s).map_err(|e| anyhow::anyhow!("--inject `{s}`: {e}")))
             .collect::<Result<Vec<_>>>()?;
         let st = eeltrack::estimate::selftest::self_test(&runs, &params, &opts, a.repeats, &amounts)
-            .map_err(anyhow::Error::msg)?;
+            ?;
         if let Some(j) = &a.json {
             eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&st)?)?;
         }
@@ -430,13 +430,13 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         return Ok(());
     }
     let d = eeltrack::estimate::diagnose::diagnose_with(&runs, &params, &opts)
-        .map_err(anyhow::Error::msg)?;
+        ?;
     let json = eeltrack::report::diagnosis::to_json(&d);
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&json)?)?;
     }
     if let Some(dir) = &a.report {
-        cmpcmd::diagnosis_report(&runs, &d, &json, dir).map_err(anyhow::Error::msg)?;
+        cmpcmd::diagnosis_report(&runs, &d, &json, dir)?;
     }
     for s in &d.steps {
         println!("step from [{}]:", s.from.join(", "));
@@ -486,7 +486,7 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
 }
 
 pub fn run_fit(a: FitArgs) -> Result<()> {
-    let params = cmpcmd::parse_params(&a.params).map_err(anyhow::Error::msg)?;
+    let params = cmpcmd::parse_params(&a.params)?;
     let mut init = Vec::new();
     for s in &a.init {
         let (n, v) = s
@@ -502,7 +502,7 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
         let mut r = Run::load(p, None, a.model.as_deref())?;
         for spec in &a.effects.effect {
             r.effects
-                .push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
+                .push(EffectInstance::parse(spec)?);
         }
         Ok(r)
     };
@@ -524,7 +524,7 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
         crate::cli::LossArg::Huber => Loss::Huber(a.huber_scale),
     };
     let out = cmpcmd::fit_runs(&train, &test, params, &init, loss, a.report.as_deref())
-        .map_err(anyhow::Error::msg)?;
+        ?;
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
     }
@@ -594,7 +594,7 @@ fn build_effects(a: &crate::cli::GaitArgs, body: &Body) -> Result<(Body, EffectS
         None => Vec::new(),
     };
     for spec in &a.effects.effect {
-        list.push(EffectInstance::parse(spec).map_err(anyhow::Error::msg)?);
+        list.push(EffectInstance::parse(spec)?);
     }
     Ok(eeltrack::dynamics::effects::catalog::build(body, &list))
 }
@@ -695,7 +695,7 @@ pub fn run_simulate(a: SimulateArgs) -> Result<()> {
             ],
             equal_axes: true,
         };
-        eeltrack::report::figure::save(&fig, plot, (900, 700)).map_err(anyhow::Error::msg)?;
+        eeltrack::report::figure::save(&fig, plot, (900, 700))?;
     }
     let last = res.samples.last().context("no samples")?;
     let first = &res.samples[0];

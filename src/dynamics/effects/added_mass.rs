@@ -43,9 +43,6 @@ impl AddedMass {
 }
 
 impl Effect for AddedMass {
-    fn name(&self) -> &str {
-        "added_mass"
-    }
     fn added_mass(&self, body: &Body, k: usize) -> [f64; 3] {
         self.coefficients(body, k)
     }

@@ -6,86 +6,10 @@
 
 use super::added_mass::AddedMass;
 use super::extra::{Current, FluidTorque, LinearDrag, TangentialDrag};
-use super::{Effect, EffectSet, ServoLimit};
+pub use super::spec::{opt, p, Contribution, EffectDef, ParamSpec};
+use super::{EffectSet, ServoLimit};
 use crate::dynamics::body::Body;
 use nalgebra::Vector2;
-
-/// One parameter of an effect. SI units.
-#[derive(Debug)]
-pub struct ParamSpec {
-    pub name: &'static str,
-    pub unit: &'static str,
-    pub lo: f64,
-    pub hi: f64,
-    /// The value that turns the effect off.
-    pub off: f64,
-    /// The value used when the effect is named without this parameter.
-    pub default: f64,
-    /// Whether `diagnose` estimates it. An option of the effect (`false`) stays at its
-    /// default there: the data cannot tell it from the other parameters, or hardly see it at
-    /// all (`fit --param` still takes it).
-    pub search: bool,
-}
-
-/// What an effect contributes to a model.
-pub enum Contribution {
-    /// A force law added to the effect set.
-    Force(Box<dyn Effect>),
-    /// A change of the body (applied before any force law is built from it).
-    Body(Box<dyn Fn(&mut Body)>),
-    /// A limit on how fast the joints follow their commands.
-    Servo(ServoLimit),
-}
-
-/// One entry of the library.
-pub struct EffectDef {
-    pub name: &'static str,
-    pub description: &'static str,
-    pub source: &'static str,
-    pub params: &'static [ParamSpec],
-    pub build: fn(&[f64]) -> Contribution,
-}
-
-impl std::fmt::Debug for EffectDef {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name)
-    }
-}
-
-/// A parameter's spec (for the entries of [`CATALOG`] and effects' own `DEF`s).
-pub const fn p(
-    name: &'static str,
-    unit: &'static str,
-    lo: f64,
-    hi: f64,
-    off: f64,
-    default: f64,
-) -> ParamSpec {
-    ParamSpec {
-        name,
-        unit,
-        lo,
-        hi,
-        off,
-        default,
-        search: true,
-    }
-}
-
-/// An option of an effect: like [`p`], but `diagnose` holds it at its default.
-pub const fn opt(
-    name: &'static str,
-    unit: &'static str,
-    lo: f64,
-    hi: f64,
-    off: f64,
-    default: f64,
-) -> ParamSpec {
-    ParamSpec {
-        search: false,
-        ..p(name, unit, lo, hi, off, default)
-    }
-}
 
 /// Every effect eeltrack knows.
 pub static CATALOG: &[EffectDef] = &[
@@ -191,53 +115,97 @@ pub struct EffectInstance {
     pub values: Vec<f64>,
 }
 
+/// An effect named or set wrongly (`--effect`, `--inject`, a model file's `[[effect]]`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EffectError {
+    #[error("unknown effect `{name}`; known: {}", names().join(", "))]
+    Unknown { name: String },
+    #[error("effect `{effect}`: `{item}` is not PARAM=VALUE")]
+    NotKeyValue { effect: String, item: String },
+    #[error("effect `{effect}` has no parameter `{param}`; it has {}", known.join(", "))]
+    UnknownParam {
+        effect: String,
+        param: String,
+        known: Vec<&'static str>,
+    },
+    #[error("effect `{effect}`: `{text}` is not a number")]
+    NotANumber { effect: String, text: String },
+    #[error("effect `{effect}`: {param} = {value} {unit} is outside [{lo}, {hi}]")]
+    OutOfRange {
+        effect: String,
+        param: &'static str,
+        value: f64,
+        unit: &'static str,
+        lo: f64,
+        hi: f64,
+    },
+}
+
+/// The names of every effect, in the library's order (for help texts and messages).
+pub fn names() -> Vec<&'static str> {
+    CATALOG.iter().map(|d| d.name).collect()
+}
+
 impl EffectInstance {
     /// `name` or `name:P=V,P=V` (other parameters take their defaults).
-    pub fn parse(spec: &str) -> Result<EffectInstance, String> {
+    pub fn parse(spec: &str) -> Result<EffectInstance, EffectError> {
         let (name, rest) = spec.split_once(':').unwrap_or((spec, ""));
-        let def = find(name.trim()).ok_or_else(|| {
-            format!(
-                "unknown effect `{name}`; known: {}",
-                CATALOG
-                    .iter()
-                    .map(|d| d.name)
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
+        let def = find(name.trim()).ok_or_else(|| EffectError::Unknown {
+            name: name.to_string(),
         })?;
-        let mut values: Vec<f64> = def.params.iter().map(|p| p.default).collect();
+        let mut values = Vec::new();
         for kv in rest.split(',').filter(|s| !s.trim().is_empty()) {
-            let (k, v) = kv
-                .split_once('=')
-                .ok_or_else(|| format!("effect `{name}`: `{kv}` is not PARAM=VALUE"))?;
+            let (k, v) = kv.split_once('=').ok_or_else(|| EffectError::NotKeyValue {
+                effect: name.to_string(),
+                item: kv.to_string(),
+            })?;
+            if !def.params.iter().any(|p| p.name == k.trim()) {
+                return Err(EffectError::UnknownParam {
+                    effect: name.to_string(),
+                    param: k.to_string(),
+                    known: def.params.iter().map(|p| p.name).collect(),
+                });
+            }
+            let x: f64 = v.trim().parse().map_err(|_| EffectError::NotANumber {
+                effect: name.to_string(),
+                text: v.to_string(),
+            })?;
+            values.push((k, x));
+        }
+        Self::with_values(name, &values)
+    }
+
+    /// Effect `name` with the parameters `values` set (by name; the others at their
+    /// defaults), each checked against its range.
+    pub fn with_values(name: &str, values: &[(&str, f64)]) -> Result<EffectInstance, EffectError> {
+        let def = find(name.trim()).ok_or_else(|| EffectError::Unknown {
+            name: name.to_string(),
+        })?;
+        let mut out: Vec<f64> = def.params.iter().map(|p| p.default).collect();
+        for &(k, x) in values {
             let i = def
                 .params
                 .iter()
                 .position(|p| p.name == k.trim())
-                .ok_or_else(|| {
-                    format!(
-                        "effect `{name}` has no parameter `{k}`; it has {}",
-                        def.params
-                            .iter()
-                            .map(|p| p.name)
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    )
+                .ok_or_else(|| EffectError::UnknownParam {
+                    effect: name.to_string(),
+                    param: k.to_string(),
+                    known: def.params.iter().map(|p| p.name).collect(),
                 })?;
-            let x: f64 = v
-                .trim()
-                .parse()
-                .map_err(|_| format!("effect `{name}`: `{v}` is not a number"))?;
             let ps = &def.params[i];
             if !(ps.lo..=ps.hi).contains(&x) {
-                return Err(format!(
-                    "effect `{name}`: {} = {x} {} is outside [{}, {}]",
-                    ps.name, ps.unit, ps.lo, ps.hi
-                ));
+                return Err(EffectError::OutOfRange {
+                    effect: name.to_string(),
+                    param: ps.name,
+                    value: x,
+                    unit: ps.unit,
+                    lo: ps.lo,
+                    hi: ps.hi,
+                });
             }
-            values[i] = x;
+            out[i] = x;
         }
-        Ok(EffectInstance { def, values })
+        Ok(EffectInstance { def, values: out })
     }
     /// The instance with every parameter at its off value (the baseline).
     pub fn off(def: &'static EffectDef) -> EffectInstance {
@@ -307,7 +275,6 @@ pub fn effects_from_model_file(
             .get("name")
             .and_then(|n| n.as_str())
             .ok_or_else(|| err(format!("effect #{}: missing field `name`", i + 1)))?;
-        let mut spec = name.to_string();
         let mut kv = Vec::new();
         for (k, val) in t {
             if k == "name" {
@@ -317,12 +284,10 @@ pub fn effects_from_model_file(
                 .as_float()
                 .or_else(|| val.as_integer().map(|i| i as f64))
                 .ok_or_else(|| err(format!("effect `{name}`: `{k}` must be a number")))?;
-            kv.push(format!("{k}={x}"));
+            kv.push((k.as_str(), x));
         }
-        if !kv.is_empty() {
-            spec = format!("{spec}:{}", kv.join(","));
-        }
-        out.push(EffectInstance::parse(&spec).map_err(err)?);
+        let e = EffectInstance::with_values(name, &kv).map_err(|e| err(e.to_string()))?;
+        out.push(e);
     }
     Ok(out)
 }

@@ -50,9 +50,6 @@ pub fn linear_mu(mu_w: f64, v_max: f64) -> f64 {
 }
 
 impl Effect for PerpendicularDrag {
-    fn name(&self) -> &str {
-        "drag"
-    }
     fn add_wrenches(&self, _body: &Body, env: &FluidEnv, links: &[LinkState], out: &mut [Wrench]) {
         for (k, s) in links.iter().enumerate() {
             let v_perp = (s.vel - env.current).dot(&s.normal);

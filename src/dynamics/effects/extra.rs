@@ -14,9 +14,6 @@ pub struct Current {
 }
 
 impl Effect for Current {
-    fn name(&self) -> &str {
-        "current"
-    }
     fn modify_fluid(&self, env: &mut FluidEnv) {
         env.current += self.v;
     }
@@ -32,9 +29,6 @@ pub struct TangentialDrag {
 }
 
 impl Effect for TangentialDrag {
-    fn name(&self) -> &str {
-        "tangential_drag"
-    }
     fn add_wrenches(&self, _: &Body, env: &FluidEnv, links: &[LinkState], out: &mut [Wrench]) {
         for (s, w) in links.iter().zip(out.iter_mut()) {
             let u = (s.vel - env.current).dot(&s.axis);
@@ -51,9 +45,6 @@ pub struct FluidTorque {
 }
 
 impl Effect for FluidTorque {
-    fn name(&self) -> &str {
-        "fluid_torque"
-    }
     fn add_wrenches(&self, _: &Body, _: &FluidEnv, links: &[LinkState], out: &mut [Wrench]) {
         for (s, w) in links.iter().zip(out.iter_mut()) {
             w.torque -= self.lambda2 * s.omega + self.lambda3 * s.omega * s.omega.abs();
@@ -71,9 +62,6 @@ pub struct LinearDrag {
 }
 
 impl Effect for LinearDrag {
-    fn name(&self) -> &str {
-        "linear_drag"
-    }
     fn add_wrenches(&self, _: &Body, env: &FluidEnv, links: &[LinkState], out: &mut [Wrench]) {
         for (s, w) in links.iter().zip(out.iter_mut()) {
             let v = s.vel - env.current;

@@ -7,6 +7,7 @@
 
 mod added_mass;
 pub mod catalog;
+pub mod spec;
 mod drag;
 pub mod extra;
 pub mod wake;
@@ -34,10 +35,9 @@ pub struct FluidEnv {
     pub current: Vector2<f64>,
 }
 
-/// One physical effect.
+/// One physical effect (its name, parameters and description are its library entry,
+/// [`spec::EffectDef`]).
 pub trait Effect: Send + Sync + std::fmt::Debug {
-    /// Short machine name (`drag`, `current`, ...).
-    fn name(&self) -> &str;
     /// Adjust the fluid environment seen by every effect (a current sets V_c). Default: nothing.
     fn modify_fluid(&self, _env: &mut FluidEnv) {}
     /// Added mass of link `k` in its own frame: (along the axis, along the normal, rotation)

@@ -8,7 +8,7 @@
 //! instantaneously, along the tail link's axis towards the head, at the tail tip; the force is
 //! along the link's axis, so it has no torque about the link's centre.
 
-use super::catalog::{p, Contribution, EffectDef};
+use super::spec::{p, Contribution, EffectDef};
 use super::{Effect, FluidEnv, Wrench};
 use crate::dynamics::body::Body;
 use crate::dynamics::kinematics::LinkState;
@@ -31,9 +31,6 @@ pub struct WakeThrust {
 }
 
 impl Effect for WakeThrust {
-    fn name(&self) -> &str {
-        "wake_thrust"
-    }
     fn add_wrenches(&self, body: &Body, env: &FluidEnv, links: &[LinkState], out: &mut [Wrench]) {
         let (Some(tail), Some(w_out), Some(link)) =
             (links.last(), out.last_mut(), body.links.last())

@@ -1,0 +1,41 @@
+//! The file-name conventions every command shares: what sits beside a track or a video. Pure
+//! functions of paths (nothing is read here); `jobs` applies them, the run loader looks for
+//! the files they name.
+
+use std::path::{Path, PathBuf};
+
+/// `pool_run.track.csv` → `pool_run`.
+pub fn run_stem(track: &Path) -> String {
+    let name = track
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    for suffix in [".track.csv", ".csv", ".avi"] {
+        if let Some(s) = name.strip_suffix(suffix) {
+            return s.to_string();
+        }
+    }
+    track
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or(name)
+}
+
+/// The posture CSV beside a track CSV: `x.track.csv` → `x.posture.csv` (another name
+/// `y.csv` → `y.posture.csv`).
+pub fn posture_beside_track(track: &Path) -> PathBuf {
+    let name = track
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name
+        .strip_suffix(".track.csv")
+        .or_else(|| name.strip_suffix(".csv"))
+        .unwrap_or(&name);
+    track.with_file_name(format!("{stem}.posture.csv"))
+}
+
+/// The residual series of a comparison, `<stem>.residuals.csv`, in `dir`.
+pub fn residuals_in(dir: &Path, track: &Path) -> PathBuf {
+    dir.join(format!("{}.residuals.csv", run_stem(track)))
+}
