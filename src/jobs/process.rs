@@ -17,7 +17,7 @@ use crate::vision::calib::Calibration;
 use crate::output::{atomic_write, atomic_write_str, commit, sha256_file, temp_sibling};
 use crate::vision::cv::{Canvas, EdgeParams, FrameSource, VideoOut};
 use crate::vision::pipeline::{detect, BodyPrior, DetectConfig, Detections, VisionError};
-use crate::vision::posture::{posture_rows, PostureRow};
+use crate::vision::posture_track::{posture_rows, PostureRow};
 use crate::vision::track::{track, Status, Track, TrackParams, Travel};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -534,8 +534,8 @@ pub fn process_with_workers(
             "chain fit to the coverage"
         },
         link_lengths_m: prior.link_lengths_m.clone(),
-        max_outside_share: crate::vision::posture::MAX_OUTSIDE_SHARE,
-        max_rms_widths: crate::vision::posture::MAX_RMS_WIDTHS,
+        max_outside_share: crate::vision::posture_track::MAX_OUTSIDE_SHARE,
+        max_rms_widths: crate::vision::posture_track::MAX_RMS_WIDTHS,
         counts: posture_counts,
         median_residual_m: residuals.get(residuals.len() / 2).copied(),
     };

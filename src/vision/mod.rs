@@ -6,5 +6,6 @@ pub mod cv;
 pub mod detect;
 pub mod pipeline;
 pub mod posture;
+pub mod posture_track;
 pub mod render;
 pub mod track;

@@ -462,12 +462,15 @@ mod effects {
     fn bad_effect_specs_are_refused_with_the_reason() {
         assert!(EffectInstance::parse("wake")
             .unwrap_err()
+            .to_string()
             .contains("unknown effect `wake`"));
         assert!(EffectInstance::parse("current:V_z=1")
             .unwrap_err()
+            .to_string()
             .contains("no parameter `V_z`"));
         assert!(EffectInstance::parse("current:V_x=9")
             .unwrap_err()
+            .to_string()
             .contains("outside"));
     }
 }

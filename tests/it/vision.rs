@@ -13,7 +13,7 @@ use std::path::Path;
 pub struct Outcome {
     pub truth: Vec<TruthRow>,
     pub rows: Vec<eeltrack::vision::track::TrackRow>,
-    pub postures: Vec<eeltrack::vision::posture::PostureRow>,
+    pub postures: Vec<eeltrack::vision::posture_track::PostureRow>,
 }
 
 /// Render `kind` for `duration` s in the default scene (3.0 × 2.0 m pool, 640×480, 15 fps,
