@@ -2,10 +2,10 @@
 //! everything each time), in videos per second.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use eeltrack::jobs::batch::{discover, run_batch, BatchJob};
 use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
+use eeltrack::jobs::batch::{discover, run_batch, BatchJob};
 use eeltrack::jobs::process::ProcessConfigFile;
 use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 

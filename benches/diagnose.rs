@@ -5,12 +5,12 @@
 //! (issue 11): the six practice runs of `../shared/practice` (independent physics and footage),
 //! tracked at default settings, diagnosed together as `eeltrack diagnose p?.track.csv` does.
 
-use eeltrack::estimate::diagnose::{diagnose_with, Options};
-use eeltrack::estimate::model::Param;
-use eeltrack::estimate::run::Run;
 use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
+use eeltrack::estimate::diagnose::{diagnose_with, Options};
+use eeltrack::estimate::model::Param;
+use eeltrack::estimate::run::Run;
 use eeltrack::jobs::process::{process, ProcessJob};
 use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use eeltrack::vision::track::TrackParams;

@@ -10,8 +10,8 @@ use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
 use eeltrack::jobs::process::{process, ProcessJob};
-use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use eeltrack::vision::cv::{EdgeParams, FrameSource};
+use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use eeltrack::vision::track::TrackParams;
 
 fn vision(c: &mut Criterion) {

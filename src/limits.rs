@@ -126,11 +126,17 @@ mod tests {
     #[test]
     fn ranges_refuse_non_finite_and_outside_values() {
         assert!(in_range("x", f64::NAN, 0.0, 1.0).is_err());
-        assert!(in_range("x", 2.0, 0.0, 1.0).unwrap_err().to_string().contains("[0, 1]"));
+        assert!(in_range("x", 2.0, 0.0, 1.0)
+            .unwrap_err()
+            .to_string()
+            .contains("[0, 1]"));
         assert_eq!(in_range("x", 0.5, 0.0, 1.0), Ok(0.5));
         assert!(positive("dt", 0.0, 1.0).is_err());
         assert!(positive("dt", f64::INFINITY, 1.0).is_err());
-        assert!(positive("dt", 2.0, 1.0).unwrap_err().to_string().contains("at most 1"));
+        assert!(positive("dt", 2.0, 1.0)
+            .unwrap_err()
+            .to_string()
+            .contains("at most 1"));
         assert_eq!(positive("dt", 1e-3, 1.0), Ok(1e-3));
     }
 }

@@ -24,7 +24,7 @@ pub enum DynError {
         line: u64,
         message: String,
     },
-    #[error("unknown gait `{0}`; expected one of forward, backward, circular, turn_in_place, sideways, replay")]
+    #[error("unknown gait `{0}`; expected one of {known}, replay", known = crate::dynamics::gait::GaitKind::ALL.map(|g| g.name()).join(", "))]
     UnknownGait(String),
     #[error("gait: {0}")]
     Gait(String),

@@ -511,6 +511,140 @@ impl Spline {
     }
 }
 
+/// Where a [`GaitSpec`] came from, so that its messages name the values as the user wrote
+/// them: a run file's `[gait]` keys or the command line's flags.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpecSource {
+    RunFile,
+    Flags,
+}
+
+impl SpecSource {
+    fn key(self, k: &str) -> String {
+        match self {
+            SpecSource::RunFile => format!("[gait] {k}"),
+            SpecSource::Flags => format!("--{k}"),
+        }
+    }
+}
+
+/// A gait as a user describes it. A run file's `[gait]` table and the command line's gait
+/// flags fill this one struct, and [`GaitSpec::build`] validates it once.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GaitSpec {
+    /// A [`GaitKind`] name or `replay`.
+    pub name: String,
+    /// Joint amplitude ε [rad].
+    pub amplitude: Option<f64>,
+    /// Angular frequency ω [rad/s].
+    pub omega: Option<f64>,
+    /// Phase shift between joints φ_s [rad].
+    pub phase: Option<f64>,
+    /// Steering offset φ_offs [rad].
+    pub offset: Option<f64>,
+    /// Duration of the run [s].
+    pub duration: Option<f64>,
+    /// Gait time at t = 0 [s] (the command line's `--time-offset`).
+    #[serde(skip)]
+    pub time_offset: Option<f64>,
+    /// The command log of a replay (`t,phi1..phi{N-1}`), relative to the run file.
+    pub commands: Option<PathBuf>,
+    /// `"commanded"` (the default: the gait above) or `"measured"`: the simulation replays the
+    /// joint angles measured in the video (the posture CSV beside the track), so that what
+    /// remains is the fluid model's, not the servos'. Used by the run loader, not by `build`.
+    pub joints: Option<String>,
+}
+
+/// A gait spec that does not describe a gait.
+#[derive(Debug, thiserror::Error)]
+pub enum GaitSpecError {
+    #[error("{}", match .from { SpecSource::RunFile => format!("[gait] commands is only for name = \"replay\" (this gait is `{name}`): remove it, or set name = \"replay\""), SpecSource::Flags => format!("--gait-csv replays a command log; it does not go with --gait {name}") })]
+    CommandsNotReplay { name: String, from: SpecSource },
+    #[error("{key} does not apply to a replay (the command log gives every angle): remove it")]
+    NotForReplay { key: String },
+    #[error("{}", match .from { SpecSource::RunFile => "gait `replay` needs `commands = \"FILE.csv\"`".to_string(), SpecSource::Flags => format!("gait `replay` needs --gait-csv FILE (t,phi1..phi{n_joints} in s, rad)") })]
+    ReplayNeedsCommands { n_joints: usize, from: SpecSource },
+    #[error("{}", match .from { SpecSource::RunFile => format!("[gait] name: unknown gait `{name}`; expected {}, or replay", GaitKind::ALL.map(|g| g.name()).join(", ")), SpecSource::Flags => DynError::UnknownGait(name.clone()).to_string() })]
+    Unknown { name: String, from: SpecSource },
+    #[error("[gait]: every value must be a finite number")]
+    NotFinite,
+    /// A value outside its range (the limit names the key).
+    #[error(transparent)]
+    Value(crate::limits::LimitError),
+    /// The wave's values together (`WaveParams::validate`).
+    #[error("{}{inner}", if *.from == SpecSource::RunFile { "[gait]: " } else { "" })]
+    Invalid { inner: DynError, from: SpecSource },
+    /// The command log could not be read.
+    #[error(transparent)]
+    Replay(DynError),
+}
+
+impl GaitSpec {
+    /// The gait on `n_joints` joints; a replay's `commands` are relative to `base`.
+    pub fn build(
+        &self,
+        base: &Path,
+        n_joints: usize,
+        src: SpecSource,
+    ) -> Result<Gait, GaitSpecError> {
+        if let Some(d) = self.duration {
+            crate::limits::positive(&src.key("duration [s]"), d, crate::limits::MAX_DURATION_S)
+                .map_err(GaitSpecError::Value)?;
+        }
+        let replay = self.name == "replay";
+        if !replay && self.commands.is_some() {
+            return Err(GaitSpecError::CommandsNotReplay {
+                name: self.name.clone(),
+                from: src,
+            });
+        }
+        if replay {
+            let given = [
+                ("amplitude", self.amplitude),
+                ("omega", self.omega),
+                ("phase", self.phase),
+                ("offset", self.offset),
+            ];
+            if let Some((k, _)) = given.iter().find(|(_, v)| v.is_some()) {
+                return Err(GaitSpecError::NotForReplay { key: src.key(k) });
+            }
+            let Some(cmd) = &self.commands else {
+                return Err(GaitSpecError::ReplayNeedsCommands {
+                    n_joints,
+                    from: src,
+                });
+            };
+            let replay =
+                Replay::from_csv(&base.join(cmd), n_joints).map_err(GaitSpecError::Replay)?;
+            return Ok(Gait::Replay(replay));
+        }
+        let kind = GaitKind::parse(&self.name).map_err(|_| GaitSpecError::Unknown {
+            name: self.name.clone(),
+            from: src,
+        })?;
+        let mut p = kind.paper_params();
+        for (v, slot) in [
+            (self.amplitude, &mut p.amplitude),
+            (self.omega, &mut p.omega),
+            (self.phase, &mut p.phase),
+            (self.offset, &mut p.offset),
+            (self.duration, &mut p.duration),
+            (self.time_offset, &mut p.time_offset),
+        ] {
+            if let Some(v) = v {
+                if !v.is_finite() {
+                    return Err(GaitSpecError::NotFinite);
+                }
+                *slot = v;
+            }
+        }
+        p.validate()
+            .map_err(|inner| GaitSpecError::Invalid { inner, from: src })?;
+        Ok(Gait::Wave(Wave::named(kind, p, n_joints)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

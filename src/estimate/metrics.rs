@@ -92,8 +92,7 @@ pub fn joint_following(
     };
     let fixes: Vec<_> = run.track.ok().copied().collect();
     let times: Vec<f64> = post.fixes.iter().map(|(i, _)| fixes[*i].t).collect();
-    let pred = super::model::predict_joints(model, &run.gait, nuisance, &times)
-?;
+    let pred = super::model::predict_joints(model, &run.gait, nuisance, &times)?;
     let gait = run.gait.shifted(nuisance.time_offset_s);
     let nj = run.body.n_joints();
     let mut js = crate::dynamics::gait::JointState::zeros(nj);

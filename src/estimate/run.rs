@@ -18,7 +18,7 @@
 //! file. Unknown keys are refused.
 
 use crate::dynamics::body::Body;
-use crate::dynamics::gait::{Gait, GaitKind, Replay, Wave};
+use crate::dynamics::gait::{Gait, Replay};
 use crate::vision::track::Status;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -58,21 +58,7 @@ pub struct RunFile {
     pub model: ModelSpec,
 }
 
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GaitSpec {
-    pub name: String,
-    pub amplitude: Option<f64>,
-    pub omega: Option<f64>,
-    pub phase: Option<f64>,
-    pub offset: Option<f64>,
-    pub duration: Option<f64>,
-    pub commands: Option<PathBuf>,
-    /// `"commanded"` (the default: the gait above) or `"measured"`: the simulation replays the
-    /// joint angles measured in the video (the posture CSV beside the track), so that what
-    /// remains is the fluid model's, not the servos'.
-    pub joints: Option<String>,
-}
+pub use crate::dynamics::gait::GaitSpec;
 
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -463,81 +449,20 @@ impl RunFile {
 
     /// The gait on `body`'s joints.
     pub fn gait(&self, path: &Path, body: &Body) -> Result<(String, Gait), RunError> {
-        let g = &self.gait;
+        use crate::dynamics::gait::{GaitSpecError, SpecSource};
         let base = path.parent().unwrap_or(Path::new("."));
-        let bad = |message: String| RunError::Parse {
-            path: path.to_path_buf(),
-            message,
-        };
-        if let Some(d) = g.duration {
-            crate::limits::positive("[gait] duration [s]", d, crate::limits::MAX_DURATION_S)
-                .map_err(|source| RunError::Value {
-                    path: path.to_path_buf(),
-                    source,
-                })?;
+        match self.gait.build(base, body.n_joints(), SpecSource::RunFile) {
+            Ok(g) => Ok((self.gait.name.clone(), g)),
+            Err(GaitSpecError::Replay(e)) => Err(RunError::Dynamics(e)),
+            Err(GaitSpecError::Value(source)) => Err(RunError::Value {
+                path: path.to_path_buf(),
+                source,
+            }),
+            Err(e) => Err(RunError::Parse {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            }),
         }
-        if g.name != "replay" && g.commands.is_some() {
-            return Err(bad(format!(
-                "[gait] commands is only for name = \"replay\" (this gait is `{}`): remove it, or set name = \"replay\"",
-                g.name
-            )));
-        }
-        if g.name == "replay" {
-            if let Some(k) = [
-                ("amplitude", g.amplitude),
-                ("omega", g.omega),
-                ("phase", g.phase),
-                ("offset", g.offset),
-            ]
-            .iter()
-            .find(|(_, v)| v.is_some())
-            {
-                return Err(bad(format!(
-                    "[gait] {} does not apply to a replay (the command log gives every angle): remove it",
-                    k.0
-                )));
-            }
-        }
-        if g.name == "replay" {
-            let Some(cmd) = &g.commands else {
-                return Err(RunError::Parse {
-                    path: path.to_path_buf(),
-                    message: "gait `replay` needs `commands = \"FILE.csv\"`".into(),
-                });
-            };
-            let replay = Replay::from_csv(&base.join(cmd), body.n_joints())?;
-            return Ok((g.name.clone(), Gait::Replay(replay)));
-        }
-        let kind = GaitKind::parse(&g.name).map_err(|_| RunError::Parse {
-            path: path.to_path_buf(),
-            message: format!(
-                "[gait] name: unknown gait `{}`; expected forward, backward, circular, turn_in_place, sideways or replay",
-                g.name
-            ),
-        })?;
-        let mut p = kind.paper_params();
-        for (v, slot) in [
-            (g.amplitude, &mut p.amplitude),
-            (g.omega, &mut p.omega),
-            (g.phase, &mut p.phase),
-            (g.offset, &mut p.offset),
-            (g.duration, &mut p.duration),
-        ] {
-            if let Some(v) = v {
-                if !v.is_finite() {
-                    return Err(RunError::Parse {
-                        path: path.to_path_buf(),
-                        message: "[gait]: every value must be a finite number".into(),
-                    });
-                }
-                *slot = v;
-            }
-        }
-        p.validate().map_err(|e| bad(format!("[gait]: {e}")))?;
-        Ok((
-            g.name.clone(),
-            Gait::Wave(Wave::named(kind, p, body.n_joints())),
-        ))
     }
 }
 

@@ -13,13 +13,13 @@
 //! errors that follow the body's shape) are not simulated, so the rates are an upper bound on
 //! what real data allow.
 
-use crate::estimate::EstimateError;
 use super::diagnose::{diagnose_with, Options};
 use super::fit::{fit, FitSetup, Loss, SELECT_TOL};
 use super::metrics::noise_floor;
 use super::model::{Model, Param};
 use super::run::Run;
 use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
+use crate::estimate::EstimateError;
 use crate::geometry::unwrap_near;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -92,10 +92,12 @@ fn synthetic(
     seed: u64,
 ) -> Result<Run, EstimateError> {
     let times: Vec<f64> = run.track.ok().map(|f| f.t).collect();
-    let pred = super::model::predict_joints(model, &run.gait, nuisance, &times)
-        .map_err(|source| EstimateError::Injected {
-            run: run.name.clone(),
-            source,
+    let pred =
+        super::model::predict_joints(model, &run.gait, nuisance, &times).map_err(|source| {
+            EstimateError::Injected {
+                run: run.name.clone(),
+                source,
+            }
         })?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let pos = Normal::new(0.0, sigma.0.max(1e-9))?;

@@ -9,11 +9,11 @@
 //! the tool version — is not recomputed. Every file is written to a temporary file and renamed,
 //! so a batch killed mid-way loses nothing finished and leaves nothing half-written.
 
-use crate::vision::calib::Calibration;
-use crate::jobs::compare::{compare, FAILURE_FACTOR};
 use crate::estimate::run::{locate_run, Run};
-use crate::output::{atomic_write, atomic_write_str, sha256_file};
+use crate::jobs::compare::{compare, FAILURE_FACTOR};
 use crate::jobs::process::{ProcessConfigFile, ProcessJob};
+use crate::output::{atomic_write, atomic_write_str, sha256_file};
+use crate::vision::calib::Calibration;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -125,7 +125,8 @@ pub struct BatchJob {
 /// manifest; `#` comments and blank lines ignored).
 pub fn discover(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
     if input.is_dir() {
-        let rd = std::fs::read_dir(input).map_err(|e| anyhow::anyhow!("{}: {e}", input.display()))?;
+        let rd =
+            std::fs::read_dir(input).map_err(|e| anyhow::anyhow!("{}: {e}", input.display()))?;
         let mut v: Vec<PathBuf> = rd
             .flatten()
             .map(|e| e.path())
@@ -164,7 +165,10 @@ pub fn discover(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
     v.sort();
     v.dedup();
     if v.is_empty() {
-        return Err(anyhow::anyhow!("{}: the manifest lists no videos", input.display()));
+        return Err(anyhow::anyhow!(
+            "{}: the manifest lists no videos",
+            input.display()
+        ));
     }
     Ok(v)
 }
@@ -622,7 +626,8 @@ pub fn merge(dirs: &[PathBuf]) -> anyhow::Result<Summary> {
     let mut all = Vec::new();
     for d in dirs {
         let p = d.join("summary.json");
-        let text = std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        let text =
+            std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
         let s: Summary = serde_json::from_str(&text)
             .map_err(|e| anyhow::anyhow!("{}: not a batch summary: {e}", p.display()))?;
         // A shard's outputs live beside its summary: resolve them there, wherever the
@@ -649,8 +654,8 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
 
 /// The batch's HTML/Markdown/JSON report: every video's status and errors, and the paths.
 pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<()> {
-    use crate::report::html::{write_figure, Page};
     use crate::report::figure::{Figure, Series};
+    use crate::report::html::{write_figure, Page};
     std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     let mut page = Page::new("eeltrack batch");
     page.para(&format!(

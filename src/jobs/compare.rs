@@ -1,17 +1,17 @@
 //! The `compare` and `fit` jobs: load runs, fit, measure, write CSV/JSON/report/overlay.
 
-use crate::estimate::fit::{fit, FitResult, FitSetup, Loss};
-use crate::estimate::metrics::{compare_run, failures, human_length, Comparison, RunMetrics};
-use crate::estimate::model::{Model, Nuisance, Param, PARAMS};
-use crate::report::html::{run_figures, write_figure, Page};
-use crate::estimate::run::Run;
-use crate::vision::calib::Calibration;
 use crate::dynamics::effects::catalog::CATALOG;
 use crate::dynamics::gait::JointState;
 use crate::dynamics::kinematics::{link_states, LinkState};
 use crate::dynamics::observe::body_outline;
 use crate::dynamics::simulate_at;
+use crate::estimate::fit::{fit, FitResult, FitSetup, Loss};
+use crate::estimate::metrics::{compare_run, failures, human_length, Comparison, RunMetrics};
+use crate::estimate::model::{Model, Nuisance, Param, PARAMS};
+use crate::estimate::run::Run;
 use crate::output::{atomic_write, commit, temp_sibling};
+use crate::report::html::{run_figures, write_figure, Page};
+use crate::vision::calib::Calibration;
 use crate::vision::cv::{Canvas, FrameSource, VideoOut};
 use nalgebra::Vector2;
 use serde_json::json;
@@ -465,8 +465,8 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> anyh
         ));
     };
     let calib = Calibration::load(calib_path).map_err(anyhow::Error::from)?;
-    let (mut src, info) =
-        FrameSource::open(video).map_err(|_| anyhow::anyhow!("{}: cannot open", video.display()))?;
+    let (mut src, info) = FrameSource::open(video)
+        .map_err(|_| anyhow::anyhow!("{}: cannot open", video.display()))?;
     let fps = if info.fps > 0.0 { info.fps } else { 15.0 };
     let count = info.frame_count.max(1);
     let times: Vec<f64> = (0..count).map(|i| i as f64 / fps).collect();

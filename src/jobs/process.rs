@@ -13,8 +13,8 @@
 //! when the chain does not explain the silhouette), `residual` [m, coverage-weighted RMS
 //! distance of the silhouette to the chain].
 
-use crate::vision::calib::Calibration;
 use crate::output::{atomic_write, atomic_write_str, commit, sha256_file, temp_sibling};
+use crate::vision::calib::Calibration;
 use crate::vision::cv::{Canvas, EdgeParams, FrameSource, VideoOut};
 use crate::vision::pipeline::{detect, BodyPrior, DetectConfig, Detections, VisionError};
 use crate::vision::posture_track::{posture_rows, PostureRow};

@@ -103,4 +103,3 @@ pub fn to_json(d: &Diagnosis) -> serde_json::Value {
         "unexplained": d.unexplained,
     })
 }
-

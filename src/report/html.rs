@@ -3,9 +3,9 @@
 //! Markdown and JSON summaries beside it.
 
 use crate::estimate::metrics::Comparison;
-use crate::report::ReportError;
 use crate::output::{atomic_write_str, WriteError};
 use crate::report::figure::{save, Figure, Series};
+use crate::report::ReportError;
 use base64::Engine;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};

@@ -1,9 +1,9 @@
 //! Presentation: figures (plotters), HTML pages, JSON documents and terminal tables made from
 //! the typed results of `estimate` and `vision`.
 
+pub mod diagnosis;
 pub mod figure;
 pub mod html;
-pub mod diagnosis;
 
 use std::path::PathBuf;
 

@@ -633,7 +633,9 @@ mod tests {
     use super::*;
 
     fn scene_calibration() -> Calibration {
-        let text = crate::vision::render::Scene::default().calibration_toml().unwrap();
+        let text = crate::vision::render::Scene::default()
+            .calibration_toml()
+            .unwrap();
         Calibration::from_toml(&text, Path::new("scene.calib.toml")).unwrap()
     }
 

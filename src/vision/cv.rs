@@ -320,16 +320,21 @@ impl FrameSource {
                     frame: *next,
                     message,
                 };
-                let ok = cap.read(packet).map_err(|e| decode_err(msg(e).to_string()))?;
+                let ok = cap
+                    .read(packet)
+                    .map_err(|e| decode_err(msg(e).to_string()))?;
                 if !ok || packet.empty() {
                     return Ok(None);
                 }
-                let (image, damaged) =
-                    match decode_luma(packet.data_bytes().map_err(|e| decode_err(msg(e).to_string()))?, image)
-                    {
-                        Ok(m) => (m, None),
-                        Err(e) => (Mat::default(), Some(e.to_string())),
-                    };
+                let (image, damaged) = match decode_luma(
+                    packet
+                        .data_bytes()
+                        .map_err(|e| decode_err(msg(e).to_string()))?,
+                    image,
+                ) {
+                    Ok(m) => (m, None),
+                    Err(e) => (Mat::default(), Some(e.to_string())),
+                };
                 let f = Frame {
                     index: *next,
                     timestamp: (*fps > 0.0).then(|| *next as f64 / *fps),

@@ -10,9 +10,9 @@
 use super::cv::{self, DetectorKind, EdgeParams, FrameSource, SourceError, SourceInfo};
 use super::detect;
 use super::track::{Candidate, FrameObs};
-use crate::vision::calib::{apply, CalibError, Calibration};
 use crate::geometry::polygon_moments;
 use crate::output::WriteError;
+use crate::vision::calib::{apply, CalibError, Calibration};
 use nalgebra::Vector2;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -53,10 +53,7 @@ pub enum VisionError {
     Write(#[from] WriteError),
     /// Drawing or writing the QA overlay video failed.
     #[error("{}: overlay: {source}", path.display())]
-    Overlay {
-        path: PathBuf,
-        source: cv::CvError,
-    },
+    Overlay { path: PathBuf, source: cv::CvError },
     /// A process config file that cannot be read or parsed.
     #[error("{}: {message}", path.display())]
     Config { path: PathBuf, message: String },

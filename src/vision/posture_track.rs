@@ -3,8 +3,8 @@
 //! is — the rows of `<stem>.posture.csv`.
 
 use super::posture::wrap;
-use nalgebra::Vector2;
 use super::track::{FrameObs, Track};
+use nalgebra::Vector2;
 
 /// Status of a posture row: as the track's, and `rejected` also when the chain does not
 /// explain the silhouette.
@@ -40,11 +40,7 @@ pub const MAX_RMS_WIDTHS: f64 = 0.5;
 /// Per-frame postures along a track: the chosen blob's chain turned head first with the
 /// track's heading; interpolated track rows get joint angles interpolated between the `ok`
 /// postures around them (none when either side is not `ok`).
-pub fn posture_rows(
-    frames: &[FrameObs],
-    track: &Track,
-    width_m: f64,
-) -> Vec<PostureRow> {
+pub fn posture_rows(frames: &[FrameObs], track: &Track, width_m: f64) -> Vec<PostureRow> {
     let by_frame: std::collections::HashMap<usize, &FrameObs> =
         frames.iter().map(|f| (f.frame, f)).collect();
     let mut rows: Vec<PostureRow> = track
@@ -117,4 +113,3 @@ pub fn posture_rows(
     }
     rows
 }
-

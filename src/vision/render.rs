@@ -8,13 +8,13 @@
 //! and filled anti-aliased. OpenCV draws and encodes (MJPG). The ground truth is the outline's
 //! exact moments in pool coordinates: what the tracker is meant to measure.
 
-use crate::vision::calib::{apply, Calibration, RefPoint};
 use crate::dynamics::body::Body;
 use crate::dynamics::gait::JointState;
 use crate::dynamics::kinematics::{link_states, LinkState};
 use crate::dynamics::observe::{body_outline, observe};
 use crate::dynamics::simulate::SimResult;
 use crate::output::{atomic_write, atomic_write_str, commit, temp_sibling, WriteError};
+use crate::vision::calib::{apply, Calibration, RefPoint};
 use crate::vision::cv::{self, Canvas, VideoOut};
 use nalgebra::{Matrix3, Vector2};
 use rayon::prelude::*;
@@ -325,9 +325,7 @@ pub fn render(
     calib_toml: &Path,
 ) -> Result<Vec<TruthRow>, RenderError> {
     let h = scene.image_from_pool()?;
-    let inv = h
-        .try_inverse()
-        .ok_or(RenderError::SingularCamera)?;
+    let inv = h.try_inverse().ok_or(RenderError::SingularCamera)?;
     let mut rng = Rng(scene.seed);
     let phase = [
         rng.next() * 6.3,
@@ -403,9 +401,8 @@ pub fn render(
     let result = (|| -> Result<(), RenderError> {
         for (i, (t, links)) in frames.iter().enumerate() {
             let polys = silhouette(links);
-            let (mut obs, mut m) = observe(body, links, prev_theta).ok_or_else(|| {
-                RenderError::NoOutline { frame: i }
-            })?;
+            let (mut obs, mut m) = observe(body, links, prev_theta)
+                .ok_or_else(|| RenderError::NoOutline { frame: i })?;
             if polys.len() > 1 {
                 // Housings make the silhouette a union: its moments by fine rasterisation.
                 if let Some(u) = cv::union_moments(&polys, 0.0005).map_err(RenderError::Cv)? {

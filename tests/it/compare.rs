@@ -3,15 +3,15 @@
 //! inputs.
 
 use assert_cmd::Command;
-use eeltrack::jobs::compare::{compare, fit_runs, parse_params};
-use eeltrack::estimate::fit::Loss;
-use eeltrack::estimate::run::Run;
 use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
+use eeltrack::estimate::fit::Loss;
+use eeltrack::estimate::run::Run;
+use eeltrack::jobs::compare::{compare, fit_runs, parse_params};
 use eeltrack::jobs::process::{process, ProcessJob};
-use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use eeltrack::vision::cv::EdgeParams;
+use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use eeltrack::vision::track::TrackParams;
 use std::path::{Path, PathBuf};
 
@@ -546,9 +546,9 @@ fn a_hidden_current_is_fitted_through_its_effect_parameters() {
 /// differences are smooth).
 #[test]
 fn initial_pose_columns_equal_finite_differences() {
+    use eeltrack::dynamics::{Plan, StepPlan};
     use eeltrack::estimate::fit::{fit, run_residuals_planned, FitSetup, FIT_EVALUATIONS, FIT_TOL};
     use eeltrack::estimate::model::Param;
-    use eeltrack::dynamics::{Plan, StepPlan};
     let dir = tempfile::tempdir().unwrap();
     let t = make_run(
         dir.path(),

@@ -2,11 +2,11 @@
 //! video → process → diagnose with the baseline that lacks it.
 
 use super::compare::make_run_with;
+use eeltrack::dynamics::gait::GaitKind;
+use eeltrack::dynamics::Body;
 use eeltrack::estimate::diagnose::diagnose;
 use eeltrack::estimate::model::Param;
 use eeltrack::estimate::run::Run;
-use eeltrack::dynamics::gait::GaitKind;
-use eeltrack::dynamics::Body;
 use std::path::Path;
 
 pub fn dataset(dir: &Path, hidden: &[&str], secs: f64) -> Vec<Run> {
@@ -204,7 +204,10 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
             );
         }
     }
-    let (before, after) = (d.ladder[0].cv_position_rmse_m.unwrap(), d.ladder[1].cv_position_rmse_m.unwrap());
+    let (before, after) = (
+        d.ladder[0].cv_position_rmse_m.unwrap(),
+        d.ladder[1].cv_position_rmse_m.unwrap(),
+    );
     let floor = runs
         .iter()
         .map(eeltrack::estimate::metrics::noise_floor)
@@ -277,7 +280,11 @@ fn two_hidden_effects_are_both_found_stepwise() {
         "{:#?}",
         d.verdict
     );
-    assert!(d.ladder.len() == 3 && d.ladder[2].position_rmse_m < d.ladder[1].position_rmse_m && d.ladder[1].position_rmse_m < d.ladder[0].position_rmse_m);
+    assert!(
+        d.ladder.len() == 3
+            && d.ladder[2].position_rmse_m < d.ladder[1].position_rmse_m
+            && d.ladder[1].position_rmse_m < d.ladder[0].position_rmse_m
+    );
 }
 
 /// `diagnose --self-test`: every effect injected in turn into simulations of the user's gaits

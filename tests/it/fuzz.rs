@@ -4,11 +4,11 @@
 //! clear error or a valid result — never a panic, never a hang. The `fuzz/` targets run the
 //! same parsers under libFuzzer for longer.
 
-use eeltrack::vision::calib::Calibration;
-use eeltrack::estimate::run::{MeasuredTrack, RunFile};
 use eeltrack::dynamics::gait::Replay;
 use eeltrack::dynamics::Body;
+use eeltrack::estimate::run::{MeasuredTrack, RunFile};
 use eeltrack::jobs::process::ProcessConfigFile;
+use eeltrack::vision::calib::Calibration;
 use proptest::prelude::*;
 use std::path::Path;
 

@@ -263,7 +263,9 @@ fn practice_current_runs_name_no_wrong_body() {
     assert_no_bound_is_decisive(&d);
     // The asymmetric body's refit, if any, is flagged as absorbing misfit.
     for c in d.steps.iter().flat_map(|s| &s.candidates) {
-        if c.effect == "asymmetric" && c.method == eeltrack::estimate::diagnose::CandidateMethod::Fit {
+        if c.effect == "asymmetric"
+            && c.method == eeltrack::estimate::diagnose::CandidateMethod::Fit
+        {
             assert!(!c.decisive, "{c:#?}");
         }
     }

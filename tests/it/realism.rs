@@ -9,8 +9,8 @@ use eeltrack::dynamics::effects::EffectSet;
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
 use eeltrack::jobs::process::{process, ProcessJob};
-use eeltrack::vision::render::{frames_from_simulation, render, Realism, Scene};
 use eeltrack::vision::cv::EdgeParams;
+use eeltrack::vision::render::{frames_from_simulation, render, Realism, Scene};
 use eeltrack::vision::track::{Status, TrackParams, Travel};
 use std::f64::consts::PI;
 

@@ -517,7 +517,11 @@ fn a_calibration_of_thousands_of_points_is_refused_at_once() {
     assert!(started.elapsed().as_secs() < 10);
     // 900 points (under the limit) calibrate: the geometry checks are linear.
     let p2 = dir.path().join("many.calib.toml");
-    std::fs::write(&p2, eeltrack::vision::calib::Calibration::to_toml(&pts[..900])).unwrap();
+    std::fs::write(
+        &p2,
+        eeltrack::vision::calib::Calibration::to_toml(&pts[..900]),
+    )
+    .unwrap();
     let c = eeltrack::vision::calib::Calibration::load(&p2).unwrap();
     assert!(c.reprojection_rms_px < 0.01);
 }

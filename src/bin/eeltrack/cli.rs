@@ -4,8 +4,8 @@
 use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use eeltrack::dynamics::DragMode;
-use eeltrack::limits;
 use eeltrack::jobs::process::ProcessConfigFile;
+use eeltrack::limits;
 use eeltrack::vision::track::Travel;
 use std::path::PathBuf;
 
@@ -40,7 +40,10 @@ pub fn message(e: &anyhow::Error) -> String {
 }
 
 /// A value parser for a finite number in [lo, hi] (clap reports the flag and exits 2).
-fn f64_in(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, limits::LimitError> + Clone + Send + Sync {
+fn f64_in(
+    lo: f64,
+    hi: f64,
+) -> impl Fn(&str) -> Result<f64, limits::LimitError> + Clone + Send + Sync {
     move |s: &str| limits::parse_in(s, lo, hi)
 }
 
@@ -49,7 +52,8 @@ fn f64_pos(hi: f64) -> impl Fn(&str) -> Result<f64, limits::LimitError> + Clone 
     move |s: &str| limits::parse_positive(s, hi)
 }
 
-/// Track a robot eel in pool video, simulate its gait with the REEL II model, compare them.
+/// Track a robot eel in pool video, simulate its gait with the REEL II model, and find where the
+/// model disagrees. SI units throughout (m, s, rad, kg); `eeltrack COMMAND --help` for details.
 #[derive(Debug, Parser)]
 #[command(name = "eeltrack", version, about)]
 pub struct Cli {
@@ -59,48 +63,89 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Track the robot in a video (or a folder of numbered images) and write its world
-    /// trajectory: `<stem>.track.csv` with columns frame,t,x,y,theta,u,v,area,status
-    /// (t in s; x, y in m in the pool frame; theta in rad, towards the head, unwrapped; u, v in
-    /// px; area in m²; status ok|missing|rejected|interpolated), a JSON sidecar
-    /// `<stem>.track.json` with provenance, and the posture `<stem>.posture.csv` with columns
+    /// Track the robot in a video and write its world trajectory (m, rad) and posture.
+    ///
+    /// Tracks a video (or a folder of numbered images) and writes `<stem>.track.csv` with
+    /// columns frame,t,x,y,theta,u,v,area,status (t in s; x, y in m in the pool frame; theta in
+    /// rad, towards the head, unwrapped; u, v in px; area in m²; status
+    /// ok|missing|rejected|interpolated), a JSON sidecar `<stem>.track.json` with provenance,
+    /// and the posture `<stem>.posture.csv` with columns
     /// frame,t,phi1..phi{N-1},length,area,status,residual (joint angles head to tail in rad;
     /// silhouette length in m along the fitted chain; area in m²; residual in m, the RMS
     /// distance of the silhouette to the chain). Without VIDEO, runs on the shipped sample.
     Process(ProcessArgs),
-    /// Simulate a gait with the dynamics engine and write
-    /// t,x,y,theta,x_mid,y_mid,theta_mid,phi1,... (s; m; rad): x,y,theta are what the camera
-    /// sees (silhouette centroid, axis towards the head), *_mid the middle link's pose, phi the
-    /// joint angles head to tail.
+    /// Simulate a gait with the dynamics engine and write the path (s, m, rad).
+    ///
+    /// Writes t,x,y,theta,x_mid,y_mid,theta_mid,phi1,... (s; m; rad): x,y,theta are what the
+    /// camera sees (silhouette centroid, axis towards the head), *_mid the middle link's pose,
+    /// phi the joint angles head to tail.
     Simulate(SimulateArgs),
-    /// Compare a track with the simulation of its run's gait: fits the gait phase and initial
-    /// pose, then reports position RMSE (m), final error (m), heading RMSE (rad), speed and
-    /// turn-rate ratios (measured/simulated), the noise floor, and writes the residual series
-    /// `<stem>.residuals.csv` (t,along,cross,heading in s, m, m, rad); with a posture CSV
-    /// beside the track, how each joint follows its command (amplitude ratio, lag in ms, peak
-    /// rates in rad/s). The run description is
-    /// `--run FILE`, else `<stem>.run.toml`, else `run.toml` beside the track.
+    /// Compare a track with the simulation of its run's gait: errors in m and rad, ratios.
+    ///
+    /// Fits the gait phase and initial pose, then reports position RMSE (m), final error (m),
+    /// heading RMSE (rad), speed and turn-rate ratios (measured/simulated), the noise floor,
+    /// and writes the residual series `<stem>.residuals.csv` (t,along,cross,heading in s, m,
+    /// m, rad); with a posture CSV beside the track, how each joint follows its command
+    /// (amplitude ratio, lag in ms, peak rates in rad/s). The run description is `--run FILE`,
+    /// else `<stem>.run.toml`, else `run.toml` beside the track.
     Compare(CompareArgs),
-    /// Fit physical parameters (e.g. --param mu_w) by Levenberg–Marquardt over one or more runs
-    /// jointly (nuisance gait phase and initial pose per run); standard errors, 95 % intervals,
-    /// correlations and loud warnings. With --train/--test: fit on the training runs, report
-    /// every test run's error with the parameters fixed.
+    /// Fit physical parameters (e.g. --param mu_w) over one or more runs jointly.
+    ///
+    /// Levenberg–Marquardt over the runs jointly (nuisance gait phase and initial pose per
+    /// run); standard errors, 95 % intervals, correlations and loud warnings. With
+    /// --train/--test: fit on the training runs, report every test run's error with the
+    /// parameters fixed.
     Fit(FitArgs),
-    /// Find the missing physics: fit the baseline jointly over the runs, screen every effect of
-    /// the library by a score test, fit those that could be decisive with the baseline, rank
-    /// by ΔBIC (naive and autocorrelation-adjusted), referee by leave-one-run-out
-    /// cross-validation; add the decisive winner and search again. Prints the verdict in
-    /// numbers and the residual tests; --report adds the error ladder and the overlays;
-    /// --self-test measures what these experiments can detect.
+    /// Find the missing physics: which effect of the library the runs need, and how much.
+    ///
+    /// Fits the baseline jointly over the runs, screens every effect of the library by a score
+    /// test, fits those that could be decisive with the baseline, ranks by ΔBIC (naive and
+    /// autocorrelation-adjusted), referees by leave-one-run-out cross-validation; adds the
+    /// decisive winner and searches again. Prints the verdict in numbers and the residual
+    /// tests; --report adds the error ladder and the overlays; --self-test measures what these
+    /// experiments can detect.
     Diagnose(DiagnoseArgs),
-    /// Track every video of a folder (or of a manifest: one path per line) in parallel, compare
-    /// each with its simulation when it has a run description, and write `summary.csv` and
+    /// Track (and compare) every video of a folder or manifest in parallel.
+    ///
+    /// Tracks every video of a folder (or of a manifest: one path per line), compares each
+    /// with its simulation when it has a run description, and writes `summary.csv` and
     /// `summary.json` (every video with its status and reason). Unchanged inputs are not
     /// recomputed; one failed video never stops the others (exit code 1 if any failed).
     Batch(BatchArgs),
-    /// Render a synthetic pool video of a simulated gait through a tilted camera, with its
-    /// exact ground truth (`<stem>.truth.csv`) and calibration (`<stem>.calib.toml`).
+    /// Render a synthetic pool video of a simulated gait, with its truth and calibration.
+    ///
+    /// Renders through a tilted camera, with the exact ground truth (`<stem>.truth.csv`) and
+    /// the calibration (`<stem>.calib.toml`).
     Render(RenderArgs),
+}
+
+/// The help of `--effect`: every effect of the library with its parameters and units.
+fn effect_help() -> String {
+    use eeltrack::dynamics::effects::catalog::CATALOG;
+    let list: Vec<String> = CATALOG
+        .iter()
+        .map(|d| {
+            let ps: Vec<String> = d
+                .params
+                .iter()
+                .map(|p| format!("{} [{}]", p.name, p.unit))
+                .collect();
+            format!("{} ({})", d.name, ps.join(", "))
+        })
+        .collect();
+    format!(
+        "Add an effect (repeatable): NAME or NAME:P=V,... — {}",
+        list.join(", ")
+    )
+}
+
+/// The help of `--gait`: every gait kind.
+fn gait_help() -> String {
+    let names: Vec<&str> = eeltrack::dynamics::GaitKind::ALL
+        .iter()
+        .map(|g| g.name())
+        .collect();
+    format!("{} (paper values by default)", names.join(" | "))
 }
 
 #[derive(Debug, Args)]
@@ -205,11 +250,7 @@ impl ProcessArgs {
 /// `--effect`, shared by every command that builds a model.
 #[derive(Debug, Args)]
 pub struct EffectArgs {
-    /// Add an effect (repeatable): NAME or NAME:P=V,... — current (V_x, V_y m/s),
-    /// tangential_drag (c_t kg/m), added_mass (C_A, C_M), asymmetric (length_factor,
-    /// head_mass_factor, head_drag_factor), servo_limit (rate rad/s, tau s), servo_lag (tau s), fluid_torque
-    /// (lambda2 N m s, lambda3 N m s²), linear_drag (mu_n, mu_t kg/s), wake_thrust (m_a kg/m).
-    #[arg(long)]
+    #[arg(long, help = effect_help())]
     pub effect: Vec<String>,
 }
 
@@ -401,8 +442,7 @@ impl From<DragArg> for DragMode {
 /// The body, the gait and the solver.
 #[derive(Debug, Args)]
 pub struct GaitArgs {
-    /// forward | backward | circular | turn_in_place | sideways (paper values by default).
-    #[arg(long)]
+    #[arg(long, help = gait_help())]
     pub gait: Option<String>,
     /// Replay commanded joint angles from a CSV `t,phi1,...,phi{N-1}` (s, rad, head to tail).
     #[arg(long)]
@@ -456,6 +496,28 @@ pub struct GaitArgs {
     /// Interpret x0, y0, theta0 as the middle link's pose instead of the observed one.
     #[arg(long)]
     pub start_middle: bool,
+}
+
+impl GaitArgs {
+    /// The gait flags as the one gait spec run files also fill (`--gait-csv` names a replay).
+    pub fn spec(&self) -> eeltrack::dynamics::gait::GaitSpec {
+        let name = match (&self.gait, &self.gait_csv) {
+            (Some(g), _) => g.clone(),
+            (None, Some(_)) => "replay".to_string(),
+            (None, None) => "forward".to_string(),
+        };
+        eeltrack::dynamics::gait::GaitSpec {
+            name,
+            amplitude: self.amplitude,
+            omega: self.omega,
+            phase: self.phase,
+            offset: self.offset,
+            duration: self.duration,
+            time_offset: self.time_offset,
+            commands: self.gait_csv.clone(),
+            joints: None,
+        }
+    }
 }
 
 #[derive(Debug, Args)]

@@ -2,21 +2,20 @@
 //! the library, runs it and prints what the user reads. Shared by both executables (`main.rs`,
 //! `eeltrack-vision`); each calls only the commands it links.
 
-use anyhow::{bail, Context, Result};
 use crate::cli::{
-    BatchArgs, CompareArgs, DiagnoseArgs, FitArgs, ProcessArgs, RenderArgs,
-    SimulateArgs,
+    BatchArgs, CompareArgs, DiagnoseArgs, FitArgs, ProcessArgs, RenderArgs, SimulateArgs,
 };
-use eeltrack::vision::calib::Calibration;
-use eeltrack::jobs::compare as cmpcmd;
-use eeltrack::estimate::fit::Loss;
-use eeltrack::estimate::run::{locate_run, Run};
+use anyhow::{bail, Context, Result};
 use eeltrack::dynamics::effects::catalog::EffectInstance;
 use eeltrack::dynamics::effects::EffectSet;
-use eeltrack::dynamics::gait::{Gait, GaitKind, Replay, Wave};
+use eeltrack::dynamics::gait::{Gait, SpecSource};
 use eeltrack::dynamics::{simulate, Body, Method, SimConfig, Start};
-use eeltrack::output::atomic_write;
+use eeltrack::estimate::fit::Loss;
+use eeltrack::estimate::run::{locate_run, Run};
+use eeltrack::jobs::compare as cmpcmd;
 use eeltrack::jobs::process::{process, ProcessConfigFile, ProcessJob};
+use eeltrack::output::atomic_write;
+use eeltrack::vision::calib::Calibration;
 use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -186,8 +185,7 @@ fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
     eeltrack::output::atomic_write_str(&json_path, &serde_json::to_string_pretty(&out.json)?)?;
     let figs = eeltrack::report::html::run_figures(&out.comparison);
     let dir = track.parent().unwrap_or(Path::new("."));
-    let png = eeltrack::report::html::write_figure(dir, &figs[0].0, &figs[0].1)
-        ?;
+    let png = eeltrack::report::html::write_figure(dir, &figs[0].0, &figs[0].1)?;
     eprint!(
         "{}",
         cmpcmd::metrics_text(std::slice::from_ref(&out.comparison.metrics))
@@ -206,8 +204,7 @@ fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
 pub fn run_compare(a: CompareArgs) -> Result<()> {
     let mut run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
     for spec in &a.effects.effect {
-        run.effects
-            .push(EffectInstance::parse(spec)?);
+        run.effects.push(EffectInstance::parse(spec)?);
     }
     let residuals = a
         .residuals
@@ -419,8 +416,8 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
             .iter()
             .map(|s| EffectInstance::parse(s).map_err(|e| anyhow::anyhow!("--inject `{s}`: {e}")))
             .collect::<Result<Vec<_>>>()?;
-        let st = eeltrack::estimate::selftest::self_test(&runs, &params, &opts, a.repeats, &amounts)
-            ?;
+        let st =
+            eeltrack::estimate::selftest::self_test(&runs, &params, &opts, a.repeats, &amounts)?;
         if let Some(j) = &a.json {
             eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&st)?)?;
         }
@@ -429,8 +426,7 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         }
         return Ok(());
     }
-    let d = eeltrack::estimate::diagnose::diagnose_with(&runs, &params, &opts)
-        ?;
+    let d = eeltrack::estimate::diagnose::diagnose_with(&runs, &params, &opts)?;
     let json = eeltrack::report::diagnosis::to_json(&d);
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&json)?)?;
@@ -501,8 +497,7 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
     let load = |p: &PathBuf| -> Result<Run> {
         let mut r = Run::load(p, None, a.model.as_deref())?;
         for spec in &a.effects.effect {
-            r.effects
-                .push(EffectInstance::parse(spec)?);
+            r.effects.push(EffectInstance::parse(spec)?);
         }
         Ok(r)
     };
@@ -523,8 +518,7 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
         crate::cli::LossArg::Squared => Loss::Squared,
         crate::cli::LossArg::Huber => Loss::Huber(a.huber_scale),
     };
-    let out = cmpcmd::fit_runs(&train, &test, params, &init, loss, a.report.as_deref())
-        ?;
+    let out = cmpcmd::fit_runs(&train, &test, params, &init, loss, a.report.as_deref())?;
     if let Some(j) = &a.json {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
     }
@@ -554,37 +548,8 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
 
 /// Build the gait from the CLI's options.
 fn build_gait(a: &crate::cli::GaitArgs, body: &Body) -> Result<Gait> {
-    if let Some(csv) = &a.gait_csv {
-        return Ok(Gait::Replay(Replay::from_csv(csv, body.n_joints())?));
-    }
-    let name = a.gait.as_deref().unwrap_or("forward");
-    if name == "replay" {
-        bail!(
-            "gait `replay` needs --gait-csv FILE (t,phi1..phi{} in s, rad)",
-            body.n_joints()
-        );
-    }
-    let kind = GaitKind::parse(name)?;
-    let mut p = kind.paper_params();
-    if let Some(v) = a.amplitude {
-        p.amplitude = v;
-    }
-    if let Some(v) = a.omega {
-        p.omega = v;
-    }
-    if let Some(v) = a.phase {
-        p.phase = v;
-    }
-    if let Some(v) = a.offset {
-        p.offset = v;
-    }
-    if let Some(v) = a.time_offset {
-        p.time_offset = v;
-    }
-    if let Some(v) = a.duration {
-        p.duration = v;
-    }
-    Ok(Gait::Wave(Wave::named(kind, p, body.n_joints())))
+    let spec = a.spec();
+    Ok(spec.build(Path::new(""), body.n_joints(), SpecSource::Flags)?)
 }
 
 /// The model file's `[[effect]]`s and the `--effect`s, applied to the body.

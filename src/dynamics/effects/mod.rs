@@ -7,9 +7,9 @@
 
 mod added_mass;
 pub mod catalog;
-pub mod spec;
 mod drag;
 pub mod extra;
+pub mod spec;
 pub mod wake;
 
 pub use added_mass::AddedMass;

@@ -81,4 +81,3 @@ pub const fn opt(
         ..p(name, unit, lo, hi, off, default)
     }
 }
-

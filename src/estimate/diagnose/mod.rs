@@ -964,8 +964,12 @@ pub fn diagnose_with(
                                 },
                             );
                         }
-                        let vals: Vec<(f64, Option<f64>)> =
-                            sc.values.iter().copied().zip(sc.stderr.iter().copied()).collect();
+                        let vals: Vec<(f64, Option<f64>)> = sc
+                            .values
+                            .iter()
+                            .copied()
+                            .zip(sc.stderr.iter().copied())
+                            .collect();
                         (
                             bic_of(after, d.params.len(), current.n_eff),
                             bic_of(after, d.params.len(), current.n as f64),
@@ -1117,7 +1121,10 @@ pub fn diagnose_with(
         cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
         // The joints as a witness: a fitted model whose joints move slower than the measured
         // ones has used the servo to absorb something else (a timing misfit).
-        for c in cands.iter_mut().filter(|c| c.method == CandidateMethod::Fit) {
+        for c in cands
+            .iter_mut()
+            .filter(|c| c.method == CandidateMethod::Fit)
+        {
             if let Some(f) = c.scored.fit.as_ref() {
                 c.joints_contradict = joints_contradict(runs, f);
             }
@@ -1164,7 +1171,10 @@ pub fn diagnose_with(
         let residual_tests_before = tests_of(runs, current.fit.as_ref());
         let residual_tests_after = tests_of(
             runs,
-            best.scored.fit.as_ref().filter(|_| best.method == CandidateMethod::Fit),
+            best.scored
+                .fit
+                .as_ref()
+                .filter(|_| best.method == CandidateMethod::Fit),
         );
         if !best.decisive {
             steps.push(Step {
