@@ -16,7 +16,7 @@ pub struct Moments {
 }
 
 impl Moments {
-    /// Angle of the major principal axis, defined modulo π, in (−π/2, π/2] [rad].
+    /// Angle of the major principal axis, defined modulo π, in (−π/2, π/2] \[rad\].
     pub fn axis_angle(&self) -> f64 {
         0.5 * (2.0 * self.mu11).atan2(self.mu20 - self.mu02)
     }
@@ -53,8 +53,8 @@ impl MomentSum {
             s: [0.0; 6],
         }
     }
-    /// Add pixel (u, v) [px] with weight `w`; returns the pixel's centre in the pool [m] and
-    /// the weighted area it added [m²].
+    /// Add pixel (u, v) \[px\] with weight `w`; returns the pixel's centre in the pool \[m\] and
+    /// the weighted area it added \[m²\].
     #[inline]
     pub fn add(&mut self, u: f64, v: f64, w: f64) -> (Vector2<f64>, f64) {
         let q = self.h * nalgebra::Vector3::new(u, v, 1.0);

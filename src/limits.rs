@@ -6,48 +6,48 @@
 
 /// Links of a body.
 pub const MAX_LINKS: usize = 64;
-/// Simulated or tracked time of one run [s] (an hour).
+/// Simulated or tracked time of one run \[s\] (an hour).
 pub const MAX_DURATION_S: f64 = 3600.0;
-/// Output samples per second of a simulation [Hz].
+/// Output samples per second of a simulation \[Hz\].
 pub const MAX_RATE_HZ: f64 = 10_000.0;
 /// Output samples of one simulation (duration × rate + 1).
 pub const MAX_SAMPLES: usize = 2_000_000;
 /// Integration steps of one simulation, accepted and rejected (RK4: duration / dt).
 pub const MAX_STEPS: usize = 20_000_000;
-/// Smallest fixed step of RK4 [s].
+/// Smallest fixed step of RK4 \[s\].
 pub const MIN_DT_S: f64 = 1e-6;
-/// Frame rate of a video or of a render [Hz].
+/// Frame rate of a video or of a render \[Hz\].
 pub const MIN_FPS: f64 = 0.1;
 pub const MAX_FPS: f64 = 10_000.0;
-/// Diameter of the morphological closing kernel [px].
+/// Diameter of the morphological closing kernel \[px\].
 pub const MAX_CLOSE_PX: i32 = 101;
-/// σ of the Gaussian blur before Canny [px].
+/// σ of the Gaussian blur before Canny \[px\].
 pub const MAX_BLUR_SIGMA_PX: f64 = 25.0;
 /// Canny's hysteresis thresholds [gray levels of gradient].
 pub const MAX_CANNY: f64 = 10_000.0;
-/// A plausible robot silhouette's area bounds [m²].
+/// A plausible robot silhouette's area bounds \[m²\].
 pub const MAX_AREA_M2: f64 = 100.0;
 /// Smallest elongation bound [-].
 pub const MAX_ELONGATION: f64 = 1000.0;
 /// The tracker's speed gate [m/s].
 pub const MAX_GATE_SPEED_M_S: f64 = 100.0;
-/// Longest interpolated gap [frames].
+/// Longest interpolated gap \[frames\].
 pub const MAX_GAP_FRAMES: usize = 10_000;
-/// Any heading given as a value (initial heading, θ₀) [rad].
+/// Any heading given as a value (initial heading, θ₀) \[rad\].
 pub const MAX_HEADING_RAD: f64 = 1e3;
 /// Reference points of one calibration.
 pub const MAX_CALIB_POINTS: usize = 1000;
 /// Rows of a track, posture or command CSV.
 pub const MAX_CSV_ROWS: usize = 10_000_000;
 /// Largest coordinate of any position: a pose, a track's x and y, a calibration's world
-/// point [m].
+/// point \[m\].
 pub const MAX_POSITION_M: f64 = 10_000.0;
-/// Joint amplitude of a travelling-wave gait [rad]: beyond ±π/2 neighbouring links fold onto
+/// Joint amplitude of a travelling-wave gait \[rad\]: beyond ±π/2 neighbouring links fold onto
 /// each other.
 pub const MAX_AMPLITUDE_RAD: f64 = std::f64::consts::FRAC_PI_2;
 /// |ω| of a gait [rad/s] (16 Hz: no servo of a swimming robot beats faster).
 pub const MAX_OMEGA_RAD_S: f64 = 100.0;
-/// |phase| and |offset| of a gait [rad] (angles modulo 2π need no more).
+/// |phase| and |offset| of a gait \[rad\] (angles modulo 2π need no more).
 pub const MAX_ANGLE_PARAM_RAD: f64 = 4.0 * std::f64::consts::PI;
 /// Fastest speed between consecutive fixes of a measured track [m/s]: a robot eel swims at
 /// centimetres per second, a tracker's glitch jumps metres in a frame.

@@ -14,22 +14,22 @@ pub const WATER_DENSITY: f64 = 1000.0;
 /// One rigid link of the chain. All values SI.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Link {
-    /// Half-length d [m].
+    /// Half-length d \[m\].
     pub half_length: f64,
-    /// Mass m [kg].
+    /// Mass m \[kg\].
     pub mass: f64,
     /// Moment of inertia J about the link's centre [kg m²].
     pub inertia: f64,
-    /// Width seen from above (the silhouette's width) [m].
+    /// Width seen from above (the silhouette's width) \[m\].
     pub width: f64,
-    /// Height (vertical extent; with the length it gives the side area for drag) [m].
+    /// Height (vertical extent; with the length it gives the side area for drag) \[m\].
     pub height: f64,
     /// Multiplier on the normal drag of this link (1 for the reference link) [-].
     pub drag_factor: f64,
 }
 
 impl Link {
-    /// Side area A = 2d·h [m²], the area that meets the flow normal to the link.
+    /// Side area A = 2d·h \[m²\], the area that meets the flow normal to the link.
     pub fn side_area(&self) -> f64 {
         2.0 * self.half_length * self.height
     }

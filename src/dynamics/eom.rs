@@ -268,7 +268,7 @@ impl<'a> Dynamics<'a> {
         (lin, ang)
     }
 
-    /// Centre of mass of the body (without added mass) [m].
+    /// Centre of mass of the body (without added mass) \[m\].
     pub fn centre_of_mass(&self) -> Vector2<f64> {
         let mut c = Vector2::zeros();
         for (k, s) in self.links.iter().enumerate() {

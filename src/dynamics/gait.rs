@@ -69,17 +69,17 @@ impl GaitKind {
 /// Parameters of a travelling-wave gait. Angles in rad, ω in rad/s, times in s.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WaveParams {
-    /// ε, the joint amplitude [rad].
+    /// ε, the joint amplitude \[rad\].
     pub amplitude: f64,
     /// ω [rad/s].
     pub omega: f64,
-    /// φ_s, the phase shift between neighbouring joints [rad].
+    /// φ_s, the phase shift between neighbouring joints \[rad\].
     pub phase: f64,
-    /// φ_offs, the steering offset [rad].
+    /// φ_offs, the steering offset \[rad\].
     pub offset: f64,
-    /// Run length [s].
+    /// Run length \[s\].
     pub duration: f64,
-    /// Gait time at simulation time 0 [s]: φ(t) uses t + time_offset (a phase shift of the run).
+    /// Gait time at simulation time 0 \[s\]: φ(t) uses t + time_offset (a phase shift of the run).
     pub time_offset: f64,
 }
 
@@ -256,7 +256,7 @@ impl Gait {
             }
         }
     }
-    /// The gait's period [s] (2π/ω; for a replay, its commands' dominant period, else its
+    /// The gait's period \[s\] (2π/ω; for a replay, its commands' dominant period, else its
     /// duration).
     pub fn period(&self) -> f64 {
         match self {
@@ -274,7 +274,7 @@ impl Gait {
 pub struct Replay {
     splines: Vec<Spline>,
     source: PathBuf,
-    /// Command time at simulation time 0, after the first row's time [s].
+    /// Command time at simulation time 0, after the first row's time \[s\].
     time_offset: f64,
 }
 
@@ -290,7 +290,7 @@ impl Replay {
         *self.splines[0].t.last().unwrap_or(&0.0)
     }
 
-    /// The commands' dominant period [s]: the mean interval between upward crossings of its
+    /// The commands' dominant period \[s\]: the mean interval between upward crossings of its
     /// mean by the first joint's command (a replayed wave gait repeats at 2π/ω, not at the
     /// log's length). `None` with fewer than two crossings.
     pub fn dominant_period(&self) -> Option<f64> {
@@ -315,8 +315,8 @@ impl Replay {
         }
     }
 
-    /// A replay of sampled joint angles (`t` [s] strictly increasing, one column per joint
-    /// [rad]); simulation time 0 is the first sample's time. `None` with fewer than two
+    /// A replay of sampled joint angles (`t` \[s\] strictly increasing, one column per joint
+    /// \[rad\]); simulation time 0 is the first sample's time. `None` with fewer than two
     /// samples or times that do not increase.
     pub fn from_samples(source: &Path, t: Vec<f64>, cols: Vec<Vec<f64>>) -> Option<Replay> {
         if t.len() < 2
@@ -535,17 +535,17 @@ impl SpecSource {
 pub struct GaitSpec {
     /// A [`GaitKind`] name or `replay`.
     pub name: String,
-    /// Joint amplitude ε [rad].
+    /// Joint amplitude ε \[rad\].
     pub amplitude: Option<f64>,
     /// Angular frequency ω [rad/s].
     pub omega: Option<f64>,
-    /// Phase shift between joints φ_s [rad].
+    /// Phase shift between joints φ_s \[rad\].
     pub phase: Option<f64>,
-    /// Steering offset φ_offs [rad].
+    /// Steering offset φ_offs \[rad\].
     pub offset: Option<f64>,
-    /// Duration of the run [s].
+    /// Duration of the run \[s\].
     pub duration: Option<f64>,
-    /// Gait time at t = 0 [s] (the command line's `--time-offset`).
+    /// Gait time at t = 0 \[s\] (the command line's `--time-offset`).
     #[serde(skip)]
     pub time_offset: Option<f64>,
     /// The command log of a replay (`t,phi1..phi{N-1}`), relative to the run file.

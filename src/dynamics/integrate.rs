@@ -13,7 +13,7 @@ pub trait System {
 /// Which integrator, with its settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Method {
-    /// Classical RK4 with fixed step `dt` [s] (output times must be multiples of it for exact
+    /// Classical RK4 with fixed step `dt` \[s\] (output times must be multiples of it for exact
     /// sampling; otherwise the last step before a sample is shortened to land on it).
     Rk4 { dt: f64 },
     /// Dormand–Prince 5(4), error per step ≤ atol + rtol·|y| (RMS norm).

@@ -18,11 +18,11 @@ pub fn perp(v: Vector2<f64>) -> Vector2<f64> {
 /// State of one link, world frame, about its centre.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct LinkState {
-    /// Absolute angle θ_k [rad].
+    /// Absolute angle θ_k \[rad\].
     pub theta: f64,
     /// Angular rate ω_k [rad/s].
     pub omega: f64,
-    /// Centre c_k [m].
+    /// Centre c_k \[m\].
     pub pos: Vector2<f64>,
     /// Centre velocity ċ_k [m/s].
     pub vel: Vector2<f64>,
@@ -109,7 +109,7 @@ pub fn link_states(
     }
 }
 
-/// The joint points from head tip to tail tip (N+1 points) [m].
+/// The joint points from head tip to tail tip (N+1 points) \[m\].
 pub fn joint_points(body: &Body, links: &[LinkState]) -> Vec<Vector2<f64>> {
     let mut pts = Vec::with_capacity(links.len() + 1);
     pts.push(links[0].pos + body.links[0].half_length * links[0].axis);

@@ -28,7 +28,7 @@ fn intersect(
 }
 
 /// The outline polygon, counter-clockwise: down the left (+n) side from the head, back up the
-/// right side from the tail [m].
+/// right side from the tail \[m\].
 pub fn body_outline(body: &Body, links: &[LinkState]) -> Vec<Vector2<f64>> {
     let n = links.len();
     let mut left = Vec::with_capacity(n + 1);
@@ -57,8 +57,8 @@ pub fn body_outline(body: &Body, links: &[LinkState]) -> Vec<Vector2<f64>> {
     left
 }
 
-/// Observed pose (x, y, θ) of the silhouette: centroid [m] and principal axis towards the
-/// head [rad], θ unwrapped to be closest to `previous` when given. `None` when the outline
+/// Observed pose (x, y, θ) of the silhouette: centroid \[m\] and principal axis towards the
+/// head \[rad\], θ unwrapped to be closest to `previous` when given. `None` when the outline
 /// has no area (non-finite link poses).
 pub fn observe(
     body: &Body,

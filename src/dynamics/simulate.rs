@@ -57,9 +57,9 @@ pub enum Start {
 /// Settings of one simulation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimConfig {
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub duration: f64,
-    /// Output samples per second [Hz].
+    /// Output samples per second \[Hz\].
     pub rate: f64,
     pub method: Method,
     pub start: Start,
@@ -79,15 +79,15 @@ impl Default for SimConfig {
 /// One output sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
-    /// Time [s].
+    /// Time \[s\].
     pub t: f64,
-    /// Observed pose: silhouette centroid [m] and axis towards the head [rad].
+    /// Observed pose: silhouette centroid \[m\] and axis towards the head \[rad\].
     pub obs: [f64; 3],
     /// Middle link pose g [m, m, rad].
     pub mid: [f64; 3],
     /// Middle link velocity ġ [m/s, m/s, rad/s].
     pub mid_rate: [f64; 3],
-    /// Joint angles φ_1..φ_{N−1} [rad].
+    /// Joint angles φ_1..φ_{N−1} \[rad\].
     pub phi: Vec<f64>,
 }
 

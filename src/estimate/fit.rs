@@ -1,7 +1,7 @@
 //! Output-error fitting with Levenberg–Marquardt (the `levenberg-marquardt` crate): physical
 //! parameters shared by all runs, nuisance parameters (gait phase, initial pose) per run.
 //!
-//! Residuals are measured minus predicted observed pose at every `ok` frame: Δx, Δy [m] and
+//! Residuals are measured minus predicted observed pose at every `ok` frame: Δx, Δy \[m\] and
 //! L_θ·Δθ with L_θ = 0.1 m/rad (a heading error of 0.1 rad weighs like 1 cm). A robust Huber
 //! loss is available (`Loss::Huber`): each residual r becomes sign(r)·√(2ρ(r)).
 //!
@@ -35,7 +35,7 @@ pub const HEADING_WEIGHT: f64 = 0.1;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Loss {
     Squared,
-    /// Huber with this scale [m].
+    /// Huber with this scale \[m\].
     Huber(f64),
 }
 

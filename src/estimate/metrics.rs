@@ -14,11 +14,11 @@ pub struct RunMetrics {
     pub name: String,
     pub gait: String,
     pub frames_compared: usize,
-    /// RMS distance between measured and simulated centroid [m].
+    /// RMS distance between measured and simulated centroid \[m\].
     pub position_rmse_m: f64,
-    /// Distance at the last compared frame [m].
+    /// Distance at the last compared frame \[m\].
     pub final_error_m: f64,
-    /// RMS heading difference [rad].
+    /// RMS heading difference \[rad\].
     pub heading_rmse_rad: f64,
     /// Measured / simulated mean speed over one gait period (None when the simulation does
     /// not move).
@@ -31,7 +31,7 @@ pub struct RunMetrics {
     pub simulated_speed_m_s: f64,
     pub measured_turn_rate_rad_s: f64,
     pub simulated_turn_rate_rad_s: f64,
-    /// Tracking noise floor estimated from the track itself [m].
+    /// Tracking noise floor estimated from the track itself \[m\].
     pub noise_floor_m: f64,
     /// position_rmse_m / noise_floor_m.
     pub error_over_floor: f64,
@@ -52,7 +52,7 @@ pub struct JointFollow {
     /// RMS of the measured angle about its mean over that of the commanded one [-].
     pub amplitude_ratio: f64,
     /// The delay of the measured angle behind the commanded one that fits best, at 5 ms
-    /// steps within ±0.5 s [ms] (positive: the joint lags).
+    /// steps within ±0.5 s \[ms\] (positive: the joint lags).
     pub lag_ms: f64,
     /// Fastest rate reached (95th percentile of |Δφ/Δt|, central differences over two
     /// frames) [rad/s]:
@@ -63,7 +63,7 @@ pub struct JointFollow {
     /// The noise of a measured rate (the joint's angle noise through the two-frame central
     /// difference) [rad/s].
     pub rate_noise_rad_s: f64,
-    /// RMS of measured − commanded and of measured − the model's [rad].
+    /// RMS of measured − commanded and of measured − the model's \[rad\].
     pub rmse_commanded_rad: f64,
     pub rmse_model_rad: f64,
     /// The joint does not keep up: its peak rate is under 85 % of the command's.
@@ -225,8 +225,8 @@ pub fn joint_findings(name: &str, joints: &[JointFollow]) -> Vec<String> {
     out
 }
 
-/// One residual sample: along-track, cross-track [m] (in the simulated path's direction of
-/// travel) and heading [rad].
+/// One residual sample: along-track, cross-track \[m\] (in the simulated path's direction of
+/// travel) and heading \[rad\].
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Residual {
     pub t: f64,
@@ -250,7 +250,7 @@ pub struct Comparison {
 
 pub use super::noise::second_difference_sigma;
 
-/// Tracking noise floor of a run [m] (see [`super::noise::position_noise_floor`]).
+/// Tracking noise floor of a run \[m\] (see [`super::noise::position_noise_floor`]).
 pub fn noise_floor(run: &Run) -> f64 {
     super::noise::position_noise_floor(run.track.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]])))
 }

@@ -162,9 +162,9 @@ pub static PARAMS: &[BodyParam] = &[
 /// Per-run nuisance parameters.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Nuisance {
-    /// Gait time at the track's t = 0 [s] (the phase the video started at).
+    /// Gait time at the track's t = 0 \[s\] (the phase the video started at).
     pub time_offset_s: f64,
-    /// Observed pose at t = 0: centroid [m] and heading [rad].
+    /// Observed pose at t = 0: centroid \[m\] and heading \[rad\].
     pub initial_pose: [f64; 3],
 }
 
@@ -187,7 +187,7 @@ pub const SERVO_FIT_METHOD: Method = Method::Dopri5 {
     max_step: 0.1,
 };
 
-/// The observed pose (silhouette centroid, heading) the model predicts at `times` [s].
+/// The observed pose (silhouette centroid, heading) the model predicts at `times` \[s\].
 pub fn predict(
     model: &Model,
     gait: &Gait,
@@ -221,11 +221,11 @@ pub fn predict_planned(
         .collect())
 }
 
-/// An observed pose [m, m, rad] with the joint angles at that instant [rad].
+/// An observed pose [m, m, rad] with the joint angles at that instant \[rad\].
 pub type PosedJoints = ([f64; 3], Vec<f64>);
 
 /// [`predict_planned`] with the model's joint angles at each time (the commanded ones, or a
-/// servo model's actual ones) [rad].
+/// servo model's actual ones) \[rad\].
 pub fn predict_with_joints(
     model: &Model,
     gait: &Gait,

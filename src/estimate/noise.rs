@@ -15,7 +15,7 @@ pub fn second_difference_sigma(v: &mut [f64]) -> f64 {
     d[d.len() / 2] / 0.6745 / 6f64.sqrt()
 }
 
-/// Tracking noise floor [m] of positions `(frame, [x, y])` in frame order: the robust spread of
+/// Tracking noise floor \[m\] of positions `(frame, [x, y])` in frame order: the robust spread of
 /// second differences of three consecutive frames, σ ≈ MAD/0.6745/√6 per axis, both axes
 /// combined.
 pub fn position_noise_floor(fixes: impl Iterator<Item = (usize, [f64; 2])>) -> f64 {

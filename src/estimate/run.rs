@@ -70,9 +70,9 @@ pub struct ModelSpec {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Fix {
     pub frame: usize,
-    /// [s]
+    /// \[s\]
     pub t: f64,
-    /// Centroid [m] and heading [rad].
+    /// Centroid \[m\] and heading \[rad\].
     pub pose: [f64; 3],
     pub status: Status,
 }
@@ -248,21 +248,21 @@ impl MeasuredTrack {
 #[derive(Debug, Clone)]
 pub struct RunPosture {
     pub path: PathBuf,
-    /// (index among the track's ok fixes, φ₁…φ_{N−1} head to tail [rad]) for every frame whose
+    /// (index among the track's ok fixes, φ₁…φ_{N−1} head to tail \[rad\]) for every frame whose
     /// track row and posture row are both `ok`.
     pub fixes: Vec<(usize, Vec<f64>)>,
     /// Each joint's measurement noise, from second differences (the estimator of the track's
-    /// noise floor) [rad].
+    /// noise floor) \[rad\].
     pub sigma_rad: Vec<f64>,
     /// Residual weight of each joint [m/rad]: the track's noise floor over the joint's noise,
     /// so that one noise σ of a joint weighs as one noise σ of the position.
     pub weight_m_per_rad: Vec<f64>,
 }
 
-/// Smallest joint-angle noise a weight assumes [rad] (0.1°: a perfect synthetic posture
+/// Smallest joint-angle noise a weight assumes \[rad\] (0.1°: a perfect synthetic posture
 /// must not outweigh everything else).
 pub const MIN_JOINT_SIGMA_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
-/// Smallest position noise a weight assumes [m].
+/// Smallest position noise a weight assumes \[m\].
 pub const MIN_POSITION_SIGMA_M: f64 = 1e-4;
 
 /// An error on `line` of the CSV `path`.
@@ -288,7 +288,7 @@ fn open_csv(path: &Path) -> Result<(csv::Reader<std::fs::File>, csv::StringRecor
     Ok((rdr, headers))
 }
 
-/// The rows of a posture CSV: frame, t [s], φ [rad] (when ok).
+/// The rows of a posture CSV: frame, t \[s\], φ \[rad\] (when ok).
 pub type PostureRows = Vec<(usize, f64, Option<Vec<f64>>)>;
 
 /// Read a posture CSV (`frame,t,phi1..phi{N−1},length,area,status[,residual]`).
@@ -372,7 +372,7 @@ pub struct Run {
     /// The video the track came from, with its calibration, when its JSON sidecar says so.
     pub video: Option<(PathBuf, PathBuf)>,
     /// How much of the track lies past the end of a replayed command log and is left out of
-    /// the comparison [s].
+    /// the comparison \[s\].
     pub clipped_s: f64,
     /// Measured joint angles, when the track has a posture CSV beside it (`Run::load`).
     pub posture: Option<RunPosture>,

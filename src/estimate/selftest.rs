@@ -43,7 +43,7 @@ pub struct Trial {
     /// The first step's best candidate and its adjusted ΔBIC.
     pub best: Option<String>,
     pub best_delta_bic: Option<f64>,
-    /// Position RMSE of the baseline and of the diagnosed model [m].
+    /// Position RMSE of the baseline and of the diagnosed model \[m\].
     pub baseline_position_rmse_m: Option<f64>,
     pub final_position_rmse_m: Option<f64>,
     /// The first step's candidates: name, method, ΔBIC, decisive.
@@ -56,8 +56,8 @@ pub struct Trial {
 /// The self-test. JSON keys are an interface.
 #[derive(Debug, Clone, Serialize)]
 pub struct SelfTest {
-    /// Noise per run, as measured on its track and injected: position σ per axis [m] and
-    /// heading σ [rad].
+    /// Noise per run, as measured on its track and injected: position σ per axis \[m\] and
+    /// heading σ \[rad\].
     pub noise: Vec<(String, f64, f64)>,
     pub trials: Vec<Trial>,
     /// Trials with an injected effect that diagnose selected, over trials with one.
@@ -66,7 +66,7 @@ pub struct SelfTest {
     pub false_alarm_rate: f64,
 }
 
-/// Heading noise σ [rad] from second differences of consecutive ok frames (as
+/// Heading noise σ \[rad\] from second differences of consecutive ok frames (as
 /// [`noise_floor`] does for position).
 fn heading_noise(run: &Run) -> f64 {
     let ok: Vec<_> = run.track.ok().collect();

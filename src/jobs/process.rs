@@ -2,14 +2,14 @@
 //! and optionally the QA overlay video.
 //!
 //! Track CSV columns (one row per frame, none dropped):
-//! `frame` (number), `t` [s], `x`, `y` [m, pool frame], `theta` [rad, towards the head,
-//! unwrapped], `u`, `v` [px, the centroid in the image], `area` [m²], `status`
+//! `frame` (number), `t` \[s\], `x`, `y` [m, pool frame], `theta` [rad, towards the head,
+//! unwrapped], `u`, `v` [px, the centroid in the image], `area` \[m²\], `status`
 //! (`ok|missing|rejected|interpolated`). Fields without a trustworthy value are empty.
 //!
 //! Posture CSV (`<stem>.posture.csv`, one row per frame, the same frames):
-//! `frame`, `t` [s], `phi1`…`phi{N−1}` [rad, joint angles head to tail, φ_j = θ_{j+1} − θ_j
+//! `frame`, `t` \[s\], `phi1`…`phi{N−1}` [rad, joint angles head to tail, φ_j = θ_{j+1} − θ_j
 //! counter-clockwise seen from above, N the model's links], `length` [m, the silhouette along
-//! the fitted chain], `area` [m²], `status` (`ok|missing|rejected|interpolated`: rejected also
+//! the fitted chain], `area` \[m²\], `status` (`ok|missing|rejected|interpolated`: rejected also
 //! when the chain does not explain the silhouette), `residual` [m, coverage-weighted RMS
 //! distance of the silhouette to the chain].
 
@@ -268,14 +268,14 @@ pub struct PostureInfo {
     /// `"chain fit to the coverage"` (background detector) or `"none"` (edge detector: no
     /// coverage, every row `missing`).
     pub method: &'static str,
-    /// The chain's links' lengths, head to tail [m] (from the run's model).
+    /// The chain's links' lengths, head to tail \[m\] (from the run's model).
     pub link_lengths_m: Vec<f64>,
     /// Quality gates: largest share of the silhouette farther than a body width from the
     /// chain, largest RMS distance in body widths.
     pub max_outside_share: f64,
     pub max_rms_widths: f64,
     pub counts: BTreeMap<&'static str, usize>,
-    /// Median RMS distance of the ok rows to their chain [m].
+    /// Median RMS distance of the ok rows to their chain \[m\].
     pub median_residual_m: Option<f64>,
 }
 

@@ -6,7 +6,7 @@
 //! units = "m"            # m | cm | mm: the unit of every `world` value
 //! [[point]]
 //! name = "M1"
-//! pixel = [71.95, 422.43] # image column u, row v [px]
+//! pixel = [71.95, 422.43] # image column u, row v \[px\]
 //! world = [0.12, 0.12]    # pool x, y in `units`
 //! ```
 //! The homography is OpenCV's `findHomography` (least squares for 4 points, RANSAC from 5 on),
@@ -83,13 +83,13 @@ pub struct Calibration {
     /// Image (px) → pool (m).
     #[serde(skip)]
     pub pool_from_image: Matrix3<f64>,
-    /// RMS reprojection error of the reference points in the image [px].
+    /// RMS reprojection error of the reference points in the image \[px\].
     pub reprojection_rms_px: f64,
-    /// RMS error of the reference points mapped into the pool [mm].
+    /// RMS error of the reference points mapped into the pool \[mm\].
     pub reprojection_rms_mm: f64,
     /// Points RANSAC left out (empty with 4 points or when all agree).
     pub outliers: Vec<String>,
-    /// Where the robot can be, pool frame [m], in order around it: the file's `[pool]
+    /// Where the robot can be, pool frame \[m\], in order around it: the file's `[pool]
     /// outline`, or the reference points' convex hull grown by [`HULL_MARGIN_M`].
     pub pool_outline_m: Vec<[f64; 2]>,
     /// `"file"` or `"reference points"`.
@@ -98,16 +98,16 @@ pub struct Calibration {
     pub marker_refinement: Option<MarkerRefinement>,
 }
 
-/// The default region reaches this far beyond the reference points' hull [m]: markers sit
+/// The default region reaches this far beyond the reference points' hull \[m\]: markers sit
 /// near the walls, and a robot brushing past one is still inside.
 pub const HULL_MARGIN_M: f64 = 0.05;
 
 /// What refining the clicked reference points did.
 #[derive(Debug, Clone, Serialize)]
 pub struct MarkerRefinement {
-    /// RMS reprojection error with the clicked pixels [px].
+    /// RMS reprojection error with the clicked pixels \[px\].
     pub clicked_reprojection_rms_px: f64,
-    /// Per point: name, shift from the click [px] (None: kept as clicked), dark core radius [px].
+    /// Per point: name, shift from the click \[px\] (None: kept as clicked), dark core radius \[px\].
     pub points: Vec<(String, Option<f64>, Option<f64>)>,
 }
 
@@ -540,7 +540,7 @@ impl Calibration {
         inside
     }
 
-    /// The region the robot can be in, as an image polygon [px].
+    /// The region the robot can be in, as an image polygon \[px\].
     pub fn region_px(&self) -> Vec<Vector2<f64>> {
         self.pool_outline_m
             .iter()
@@ -548,7 +548,7 @@ impl Calibration {
             .collect()
     }
 
-    /// The reference markers in the image [px], each with the radius to mask around it [px]
+    /// The reference markers in the image \[px\], each with the radius to mask around it \[px\]
     /// when the refinement measured the marker (twice its dark core, which covers a light
     /// ring around it, plus 2 px).
     pub fn markers_px(&self) -> Vec<(Vector2<f64>, Option<f64>)> {

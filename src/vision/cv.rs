@@ -80,7 +80,7 @@ pub fn find_homography(
 /// Properties of an opened source.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SourceInfo {
-    /// Frames per second from the container (0 when unknown) [Hz].
+    /// Frames per second from the container (0 when unknown) \[Hz\].
     pub fps: f64,
     /// Frame count the container announces (0 when unknown).
     pub frame_count: usize,
@@ -92,7 +92,7 @@ pub struct SourceInfo {
 pub struct Frame {
     /// Position in the sequence: decode order for video, the file's number for image folders.
     pub index: usize,
-    /// Container timestamp [s], when the container has one.
+    /// Container timestamp \[s\], when the container has one.
     pub timestamp: Option<f64>,
     pub image: Mat,
     /// Why the frame's image could not be decoded (it is then empty): a damaged frame in the
@@ -102,7 +102,7 @@ pub struct Frame {
 }
 
 impl Frame {
-    /// The decoded image's width and height [px], `None` for a damaged (empty) frame.
+    /// The decoded image's width and height \[px\], `None` for a damaged (empty) frame.
     pub fn size(&self) -> Option<(i32, i32)> {
         (self.damaged.is_none() && !self.image.empty())
             .then(|| (self.image.cols(), self.image.rows()))
@@ -421,22 +421,22 @@ pub struct EdgeParams {
     /// The detector (default `background`).
     pub detector: DetectorKind,
     /// Background detector: frames within ± this time lend their uncovered pixels to a
-    /// frame's background [s].
+    /// frame's background \[s\].
     pub background_half_window_s: f64,
     /// Background detector: the faintest robot, darkness against the background [gray levels].
     pub min_contrast: f64,
-    /// Radius masked around a reference marker whose size could not be measured [m].
+    /// Radius masked around a reference marker whose size could not be measured \[m\].
     pub marker_mask_m: f64,
     /// Refine the clicked reference points to the markers' centres in the first frame.
     pub refine_markers: bool,
-    /// σ of the Gaussian blur before Canny [px] (0: none).
+    /// σ of the Gaussian blur before Canny \[px\] (0: none).
     pub blur_sigma: f64,
     /// Canny hysteresis thresholds (gray levels of gradient).
     pub canny_low: f64,
     pub canny_high: f64,
-    /// Diameter of the elliptical closing kernel [px].
+    /// Diameter of the elliptical closing kernel \[px\].
     pub close_px: i32,
-    /// Outer contours enclosing less than this are dropped before any other test [px²].
+    /// Outer contours enclosing less than this are dropped before any other test \[px²\].
     pub min_area_px: f64,
     /// Refine each blob's moments from gray levels (see [`refine_moments`]).
     pub subpixel: bool,
@@ -1048,7 +1048,7 @@ pub struct Scratch {
 pub struct CoarseSpec {
     /// Where the robot can be, at half resolution (255 inside; markers cut out).
     pub region_half: Mat,
-    /// Side of the square black-hat kernel at half resolution [px]: wider than the body.
+    /// Side of the square black-hat kernel at half resolution \[px\]: wider than the body.
     pub kernel_half_px: i32,
     /// Diameter of the dilation that turns the blobs into a background exclusion mask [px,
     /// half resolution].
@@ -1335,7 +1335,7 @@ pub fn outlines_of(
 }
 
 /// Sub-pixel centre of a dark reference marker near a clicked pixel, and the radius of its
-/// dark core [px]: within a window of
+/// dark core \[px\]: within a window of
 /// `radius` px, Otsu's threshold splits dark from light, the dark component nearest the click
 /// is the marker, and its darkness-weighted centroid (coverage between the marker's core level
 /// and its surroundings') is the centre. `None` when nothing marker-like is there.

@@ -35,7 +35,7 @@ use nalgebra::{Matrix3, Vector2};
 /// What the fine stage knows of the robot and the video.
 #[derive(Debug, Clone)]
 pub struct FineSpec {
-    /// The body's width in the image [px] (the widest link, at the pool's centre).
+    /// The body's width in the image \[px\] (the widest link, at the pool's centre).
     pub body_width_px: f64,
     /// Smallest robot contrast [gray levels].
     pub min_contrast: f64,

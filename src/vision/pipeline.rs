@@ -71,13 +71,13 @@ pub enum VisionError {
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct DetectConfig {
     pub edges: EdgeParams,
-    /// Frame rate to use when the source has none (image folders) or to override it [Hz].
+    /// Frame rate to use when the source has none (image folders) or to override it \[Hz\].
     pub fps: Option<f64>,
     /// Keep every candidate's image outline (the QA overlay needs them).
     pub keep_contours: bool,
     /// Detector threads (default: one per core).
     pub workers: Option<usize>,
-    /// The tracker's absolute gates (area [m²], elongation): only blobs near them are refined.
+    /// The tracker's absolute gates (area \[m²\], elongation): only blobs near them are refined.
     pub min_area_m2: f64,
     pub max_area_m2: f64,
     pub min_elongation: f64,
@@ -88,13 +88,13 @@ pub struct DetectConfig {
 /// The robot's size as the camera sees it from above, from the model's links.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct BodyPrior {
-    /// Widest link [m].
+    /// Widest link \[m\].
     pub width_m: f64,
-    /// Sum of the links' lengths [m].
+    /// Sum of the links' lengths \[m\].
     pub length_m: f64,
-    /// Σ length × width of the links [m²]: the straight body's silhouette.
+    /// Σ length × width of the links \[m²\]: the straight body's silhouette.
     pub area_m2: f64,
-    /// Each link's length, head to tail [m]: the chain the posture stage fits.
+    /// Each link's length, head to tail \[m\]: the chain the posture stage fits.
     pub link_lengths_m: Vec<f64>,
 }
 
@@ -117,7 +117,7 @@ impl BodyPrior {
 #[derive(Debug, Clone)]
 pub struct Detections {
     pub info: SourceInfo,
-    /// Frame rate used for time stamps [Hz].
+    /// Frame rate used for time stamps \[Hz\].
     pub fps: f64,
     pub frames: Vec<FrameObs>,
     /// Frame numbers found dropped, with why.
@@ -653,7 +653,7 @@ fn second_stage(
     Ok(obs)
 }
 
-/// Area of one image pixel in the pool at image point `p` [m²]: |det J| of the homography.
+/// Area of one image pixel in the pool at image point `p` \[m²\]: |det J| of the homography.
 pub fn pixel_area_m2(pool_from_image: &nalgebra::Matrix3<f64>, p: Vector2<f64>) -> f64 {
     let q = pool_from_image * nalgebra::Vector3::new(p.x, p.y, 1.0);
     pool_from_image.determinant().abs() / q.z.abs().powi(3)

@@ -18,13 +18,13 @@
 //! it; the damping and the start keep it centred.
 //!
 //! The chain is fitted from the principal axis' + end; which end is the head is the tracker's
-//! decision ([`ChainFit::oriented`]). Joint angles are then φ_j = θ_{j+1} − θ_j with θ_k the
+//! decision ([`BlobPosture::head_first`]). Joint angles are then φ_j = θ_{j+1} − θ_j with θ_k the
 //! direction of link k from its tail end to its head end (`../shared/PHYSICS.md` §1).
 
 use nalgebra::{DMatrix, DVector, Vector2};
 
-/// One blob pixel in the pool: its centre [m], its coverage [0–1] and its covered area
-/// coverage·|det J| [m²].
+/// One blob pixel in the pool: its centre \[m\], its coverage [0–1] and its covered area
+/// coverage·|det J| \[m²\].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoolPixel {
     pub p: Vector2<f64>,
@@ -35,15 +35,15 @@ pub struct PoolPixel {
 /// A fitted chain, from one end of the silhouette to the other.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ChainFit {
-    /// The N + 1 end and joint points [m], from the start end.
+    /// The N + 1 end and joint points \[m\], from the start end.
     pub points: Vec<Vector2<f64>>,
-    /// Coverage-weighted RMS distance of the pixels to the chain [m] (a body of width b,
+    /// Coverage-weighted RMS distance of the pixels to the chain \[m\] (a body of width b,
     /// evenly covered, gives about b/√12).
     pub rms_m: f64,
     /// Share of the covered area farther than one body width from the chain [-]: what the
     /// chain does not explain (a fold the fit missed, a shadow or a second object merged).
     pub outside_share: f64,
-    /// The silhouette's length along the chain [m]: the chain's length plus how far the
+    /// The silhouette's length along the chain \[m\]: the chain's length plus how far the
     /// half-covered pixels reach beyond its two ends.
     pub length_m: f64,
     /// Gauss–Newton iterations used.
@@ -55,14 +55,14 @@ pub struct ChainFit {
 /// from the − end.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BlobPosture {
-    /// The principal axis angle the + end refers to [rad].
+    /// The principal axis angle the + end refers to \[rad\].
     pub axis: f64,
     pub plus: ChainFit,
     pub minus: Option<ChainFit>,
 }
 
 impl BlobPosture {
-    /// The chain from the head, given the tracker's heading θ (towards the head) [rad].
+    /// The chain from the head, given the tracker's heading θ (towards the head) \[rad\].
     pub fn head_first(&self, heading: f64) -> ChainFit {
         let head_at_plus = (heading - self.axis).cos() >= 0.0;
         match (&self.minus, head_at_plus) {
@@ -78,7 +78,7 @@ impl BlobPosture {
 }
 
 impl ChainFit {
-    /// Link directions θ_k [rad], each from the link's tail end towards its head end, for a
+    /// Link directions θ_k \[rad\], each from the link's tail end towards its head end, for a
     /// chain whose points run from the head.
     pub fn link_angles(&self) -> Vec<f64> {
         self.points
@@ -89,7 +89,7 @@ impl ChainFit {
             })
             .collect()
     }
-    /// Joint angles φ_j = θ_{j+1} − θ_j in (−π, π] [rad], for a chain from the head.
+    /// Joint angles φ_j = θ_{j+1} − θ_j in (−π, π] \[rad\], for a chain from the head.
     pub fn joint_angles(&self) -> Vec<f64> {
         let th = self.link_angles();
         th.windows(2).map(|w| wrap(w[1] - w[0])).collect()
@@ -110,9 +110,9 @@ pub fn wrap(a: f64) -> f64 {
 /// Settings of the fit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PostureSpec {
-    /// The links' lengths, head to tail [m].
+    /// The links' lengths, head to tail \[m\].
     pub lengths_m: Vec<f64>,
-    /// The widest link [m] (what "far from the chain" means).
+    /// The widest link \[m\] (what "far from the chain" means).
     pub width_m: f64,
 }
 
@@ -123,7 +123,7 @@ impl PostureSpec {
     }
 }
 
-/// Fit the posture of a blob with centroid `c` and principal axis `axis` [rad].
+/// Fit the posture of a blob with centroid `c` and principal axis `axis` \[rad\].
 /// `None` when there are too few pixels or the fit does not converge to finite values.
 pub fn fit(
     pixels: &[PoolPixel],

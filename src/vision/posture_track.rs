@@ -14,18 +14,18 @@ pub use super::track::Status;
 #[derive(Debug, Clone, PartialEq)]
 pub struct PostureRow {
     pub frame: usize,
-    /// [s]
+    /// \[s\]
     pub t: f64,
-    /// Joint angles φ₁…φ_{N−1}, head to tail [rad].
+    /// Joint angles φ₁…φ_{N−1}, head to tail \[rad\].
     pub phi: Option<Vec<f64>>,
-    /// Silhouette length along the chain [m].
+    /// Silhouette length along the chain \[m\].
     pub length: Option<f64>,
-    /// Silhouette area [m²].
+    /// Silhouette area \[m²\].
     pub area: Option<f64>,
-    /// RMS distance of the silhouette to the chain [m].
+    /// RMS distance of the silhouette to the chain \[m\].
     pub residual: Option<f64>,
     pub status: Status,
-    /// The chain from the head, in the pool [m] (for the overlay).
+    /// The chain from the head, in the pool \[m\] (for the overlay).
     pub chain: Option<Vec<Vector2<f64>>>,
 }
 

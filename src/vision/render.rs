@@ -37,18 +37,18 @@ pub enum RenderError {
 /// The camera and the pool.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
-    /// Pool size along x and y [m].
+    /// Pool size along x and y \[m\].
     pub pool_m: [f64; 2],
-    /// Image size [px].
+    /// Image size \[px\].
     pub image_px: [i32; 2],
-    /// Image positions of the pool corners (0,0), (L,0), (L,W), (0,W) [px]; a trapezoid means
+    /// Image positions of the pool corners (0,0), (L,0), (L,W), (0,W) \[px\]; a trapezoid means
     /// a tilted camera.
     pub corners_px: [[f64; 2]; 4],
-    /// Reference markers (name, pool position [m]); they also make the calibration file.
+    /// Reference markers (name, pool position \[m\]); they also make the calibration file.
     pub markers: Vec<(String, [f64; 2])>,
-    /// Marker radius [m].
+    /// Marker radius \[m\].
     pub marker_radius_m: f64,
-    /// Frames per second [Hz].
+    /// Frames per second \[Hz\].
     pub fps: f64,
     /// Sensor noise σ [gray levels].
     pub noise_sigma: f64,
@@ -69,25 +69,25 @@ pub struct Scene {
 /// on with values like the independent practice footage's).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Realism {
-    /// Tiles of this side [m] with dark grout lines between them (0: none).
+    /// Tiles of this side \[m\] with dark grout lines between them (0: none).
     pub tile_m: f64,
-    /// Grout line width [m] and darkness [gray levels].
+    /// Grout line width \[m\] and darkness [gray levels].
     pub grout_m: f64,
     pub grout_darkness: f64,
     /// Caustics as sharp bright lines of this contrast [gray levels] (0: the plain render's
     /// soft ripples of `Scene::caustics`).
     pub caustic_lines: f64,
-    /// The robot's shadow on the floor: offset [m] and opacity (0: none).
+    /// The robot's shadow on the floor: offset \[m\] and opacity (0: none).
     pub shadow_offset_m: [f64; 2],
     pub shadow_opacity: f64,
-    /// Exposure time centred on the frame's time [s]: motion blur (0: none).
+    /// Exposure time centred on the frame's time \[s\]: motion blur (0: none).
     pub exposure_s: f64,
-    /// Round joint housings of this radius [m] (0: none); they are part of the silhouette
+    /// Round joint housings of this radius \[m\] (0: none); they are part of the silhouette
     /// and of the ground truth.
     pub housing_radius_m: f64,
     /// Body opacity (0: the plain render's opaque body); below 1 the floor shows through.
     pub body_opacity: f64,
-    /// σ of the noise added to the calibration file's pixels, like a user's clicks [px].
+    /// σ of the noise added to the calibration file's pixels, like a user's clicks \[px\].
     pub click_noise_px: f64,
     /// A dropped frame repeats the previous one re-encoded (not bit-exact), as capture
     /// pipelines that re-compress do.
@@ -198,9 +198,9 @@ impl Scene {
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct TruthRow {
     pub frame: usize,
-    /// [s]
+    /// \[s\]
     pub t: f64,
-    /// Silhouette centroid [m] and axis towards the head [rad]: what the tracker should report.
+    /// Silhouette centroid \[m\] and axis towards the head \[rad\]: what the tracker should report.
     pub x: f64,
     pub y: f64,
     pub theta: f64,
@@ -208,13 +208,13 @@ pub struct TruthRow {
     pub x_mid: f64,
     pub y_mid: f64,
     pub theta_mid: f64,
-    /// Silhouette area [m²].
+    /// Silhouette area \[m²\].
     pub area: f64,
     /// 1 when the frame shows glare.
     pub glare: u8,
     /// 1 when the camera dropped this frame (the video repeats the previous one).
     pub dropped: u8,
-    /// Joint angles φ₁…φ_{N−1}, head to tail [rad] (columns `phi1`… of the truth CSV).
+    /// Joint angles φ₁…φ_{N−1}, head to tail \[rad\] (columns `phi1`… of the truth CSV).
     #[serde(skip)]
     pub phi: Vec<f64>,
 }
@@ -401,8 +401,8 @@ pub fn render(
     let result = (|| -> Result<(), RenderError> {
         for (i, (t, links)) in frames.iter().enumerate() {
             let polys = silhouette(links);
-            let (mut obs, mut m) = observe(body, links, prev_theta)
-                .ok_or_else(|| RenderError::NoOutline { frame: i })?;
+            let (mut obs, mut m) =
+                observe(body, links, prev_theta).ok_or(RenderError::NoOutline { frame: i })?;
             if polys.len() > 1 {
                 // Housings make the silhouette a union: its moments by fine rasterisation.
                 if let Some(u) = cv::union_moments(&polys, 0.0005).map_err(RenderError::Cv)? {

@@ -22,7 +22,7 @@ use std::f64::consts::PI;
 /// One blob of a frame, measured in pool coordinates.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidate {
-    /// World moments of the blob's outline (centroid [m], area [m²], second moments [m⁴]).
+    /// World moments of the blob's outline (centroid \[m\], area \[m²\], second moments \[m⁴\]).
     pub moments: Moments,
     /// Outline in image pixels (kept for the QA overlay only when asked).
     pub contour_px: Vec<Vector2<f64>>,
@@ -47,7 +47,7 @@ impl Candidate {
 pub struct FrameObs {
     /// Frame number in the sequence.
     pub frame: usize,
-    /// Time [s].
+    /// Time \[s\].
     pub t: f64,
     /// Why there is nothing to look at (a dropped or undecodable frame), if so.
     pub lost: Option<String>,
@@ -70,10 +70,10 @@ pub enum Travel {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackParams {
-    /// Smallest and largest plausible robot silhouette [m²] (absolute bounds).
+    /// Smallest and largest plausible robot silhouette \[m²\] (absolute bounds).
     pub min_area_m2: f64,
     pub max_area_m2: f64,
-    /// The model's silhouette area [m²] (Σ link length × width; `process` fills it from the
+    /// The model's silhouette area \[m²\] (Σ link length × width; `process` fills it from the
     /// run's model): blobs outside 0.5–1.8 × this are not the robot.
     pub body_area_m2: Option<f64>,
     /// Allowed relative deviation from the running median area of accepted fixes [-].
@@ -82,15 +82,15 @@ pub struct TrackParams {
     pub min_elongation: f64,
     /// Fastest plausible robot speed, for the gate [m/s].
     pub max_speed: f64,
-    /// Gate radius added to max_speed·Δt [m].
+    /// Gate radius added to max_speed·Δt \[m\].
     pub gate_margin: f64,
-    /// Longest run of bad frames that is interpolated [frames].
+    /// Longest run of bad frames that is interpolated \[frames\].
     pub max_gap: usize,
     /// Fastest plausible turn, for the heading smoother [rad/s].
     pub max_turn_rate: f64,
     /// Expected direction of travel.
     pub travel: Travel,
-    /// Heading of the first fix, overriding the smoother's choice there [rad].
+    /// Heading of the first fix, overriding the smoother's choice there \[rad\].
     pub initial_heading: Option<f64>,
 }
 
@@ -137,11 +137,11 @@ impl Status {
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackRow {
     pub frame: usize,
-    /// Time [s].
+    /// Time \[s\].
     pub t: f64,
-    /// Silhouette centroid [m] and heading towards the head, unwrapped [rad].
+    /// Silhouette centroid \[m\] and heading towards the head, unwrapped \[rad\].
     pub pose: Option<[f64; 3]>,
-    /// Silhouette area [m²] (measured rows only).
+    /// Silhouette area \[m²\] (measured rows only).
     pub area: Option<f64>,
     pub status: Status,
     /// Why the row is not `ok`.

@@ -184,7 +184,7 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
     let def = eeltrack::dynamics::effects::catalog::find(effect).unwrap();
     for q in def.params.iter().filter(|q| !q.search) {
         let key = format!("{effect}.{}", q.name);
-        assert!(first.params.get(&key).is_none(), "{key} was estimated");
+        assert!(!first.params.contains_key(&key), "{key} was estimated");
     }
     for (name, t) in truth {
         let p = &first.params[*name];

@@ -1,5 +1,8 @@
 //! Command-line arguments (clap derive). Doc comments are the `--help` text. SI units: m, s,
 //! rad, kg; pixels where it says px.
+// The doc comments below are the terminal's `--help` text, not rustdoc: units stay in plain
+// brackets (`[s]`, `[m]`) as a user reads them, so rustdoc must not take them for links.
+#![allow(rustdoc::broken_intra_doc_links)]
 
 use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand, ValueEnum};

@@ -1,7 +1,7 @@
 //! The effect library: every effect a model file, `--effect` or a fit can name, with its
 //! parameters (unit, bounds, the *off* value that gives back the paper's model, a default),
 //! a physical description and its source. A closed list mapped once to trait objects; new
-//! effects are one file implementing [`Effect`] plus one entry in [`CATALOG`]
+//! effects are one file implementing [`Effect`](super::Effect) plus one entry in [`CATALOG`]
 //! (see ARCHITECTURE.md, "Add your own effect").
 
 use super::added_mass::AddedMass;

@@ -16,7 +16,7 @@ pub struct PerpendicularDrag {
     pub mode: DragMode,
     /// Quadratic coefficient per link [kg/m].
     pub mu_w: Vec<f64>,
-    /// Half-lengths [m] (for the quadrature).
+    /// Half-lengths \[m\] (for the quadrature).
     half_lengths: Vec<f64>,
     /// Linear coefficient per link [kg/s] (used by `DragMode::Linear`).
     pub mu_linear: Vec<f64>,

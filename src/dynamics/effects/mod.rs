@@ -22,7 +22,7 @@ use nalgebra::Vector2;
 /// A planar wrench on a link, world frame, about the link's centre.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Wrench {
-    /// Force [N].
+    /// Force \[N\].
     pub force: Vector2<f64>,
     /// Torque about the link centre, counter-clockwise [N m].
     pub torque: f64,
@@ -57,7 +57,7 @@ pub trait Effect: Send + Sync + std::fmt::Debug {
 }
 
 /// Joints that follow their commands at most at `rate` [rad/s], through a first-order lag of
-/// time constant 5 ms + `tau` [s] (`tau` = 0: a pure slew-rate limit; the 5 ms keep the joint
+/// time constant 5 ms + `tau` \[s\] (`tau` = 0: a pure slew-rate limit; the 5 ms keep the joint
 /// acceleration finite and make `tau` enter smoothly). The actual angles are integrator state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ServoLimit {
@@ -66,7 +66,7 @@ pub struct ServoLimit {
 }
 
 impl ServoLimit {
-    /// Time constant actually used [s].
+    /// Time constant actually used \[s\].
     pub fn time_constant(&self) -> f64 {
         0.005 + self.tau.max(0.0)
     }

@@ -36,6 +36,17 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+mod crossval;
+mod refit;
+mod screen;
+mod verdict;
+
+use crossval::*;
+use refit::*;
+use screen::*;
+pub use verdict::residual_shape;
+use verdict::*;
+
 /// Evaluation budget of each fit in a diagnosis: a candidate whose optimum sits on a bound
 /// (its off value, usually) is approached ever more slowly by the bounded search transform;
 /// by then its ΔBIC is known to well under 1.
@@ -88,9 +99,9 @@ pub struct Scored {
     pub n_eff: f64,
     /// Number of fitted parameters (physical and nuisance).
     pub k: usize,
-    /// Per-run position RMSE of the joint fit [m].
+    /// Per-run position RMSE of the joint fit \[m\].
     pub run_rmse_m: Vec<f64>,
-    /// Leave-one-run-out position RMSE per held-out run [m], when computed.
+    /// Leave-one-run-out position RMSE per held-out run \[m\], when computed.
     pub cv_run_rmse_m: Option<Vec<f64>>,
     #[serde(skip)]
     pub fit: Option<FitResult>,
@@ -141,7 +152,7 @@ impl std::fmt::Display for CandidateMethod {
     }
 }
 
-/// One step of the error ladder [m].
+/// One step of the error ladder \[m\].
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Rung {
     /// The model version (`baseline`, `+ current`, …).
@@ -232,9 +243,9 @@ pub struct Diagnosis {
     pub verdict: Vec<String>,
     /// The error ladder, baseline first.
     pub ladder: Vec<Rung>,
-    /// Wall time of each stage [s]: baseline fit, screening, refits, cross-validation.
+    /// Wall time of each stage \[s\]: baseline fit, screening, refits, cross-validation.
     pub timing_s: std::collections::BTreeMap<&'static str, f64>,
-    /// The tracking noise floor over the runs [m].
+    /// The tracking noise floor over the runs \[m\].
     pub noise_floor_m: f64,
     /// What the library leaves unexplained, when the final model's error is still more than
     /// [`UNEXPLAINED_FLOOR_RATIO`] times the noise floor.
@@ -246,7 +257,7 @@ pub struct Diagnosis {
 pub struct Unexplained {
     /// Share of the baseline's mean-square position error that remains [-].
     pub share: f64,
-    /// The final model's position RMSE [m].
+    /// The final model's position RMSE \[m\].
     pub position_rmse_m: f64,
     /// That RMSE over the tracking noise floor [-].
     pub floor_ratio: f64,
@@ -255,577 +266,6 @@ pub struct Unexplained {
 /// Above this many times the tracking noise floor, a final error is "not explained by the
 /// library" (the floor is per-fix white noise; a model at 3× it leaves structure behind).
 pub const UNEXPLAINED_FLOOR_RATIO: f64 = 3.0;
-
-fn param_values(f: &FitResult) -> ParamValues {
-    f.estimates
-        .iter()
-        .map(|e| {
-            let v = ParamValue {
-                ci95: e.ci95,
-                stderr: e.stderr,
-                unit: e.unit.clone(),
-                value: e.value,
-            };
-            (e.name.clone(), v)
-        })
-        .collect()
-}
-
-/// Fit `params` over `runs` with `models` (warm-started at `start`); per-run RMSE of the fit.
-fn score(
-    runs: &[Run],
-    models: &[Model],
-    params: &[Param],
-    effects: Vec<String>,
-    start: Option<Vec<Nuisance>>,
-) -> Result<Scored, EstimateError> {
-    score_to(runs, models, params, effects, start, false)
-}
-
-/// [`score`]; `polish`: to `fit`'s own tolerance and budget (for the model a step adopts).
-fn score_to(
-    runs: &[Run],
-    models: &[Model],
-    params: &[Param],
-    effects: Vec<String>,
-    start: Option<Vec<Nuisance>>,
-    polish: bool,
-) -> Result<Scored, EstimateError> {
-    let initial: Vec<f64> = params.iter().map(|p| p.get(&models[0])).collect();
-    let setup = FitSetup {
-        params: params.to_vec(),
-        initial,
-        loss: Loss::Squared,
-        runs,
-        models: models.to_vec(),
-        start,
-        tol: if polish {
-            super::fit::FIT_TOL
-        } else {
-            super::fit::SELECT_TOL
-        },
-        max_evaluations: if polish {
-            super::fit::FIT_EVALUATIONS
-        } else {
-            SELECT_EVALUATIONS
-        },
-        uncertainties: true,
-    };
-    let f = fit(&setup)?;
-    let run_rmse_m = run_rmses(runs, &f);
-    Ok(Scored {
-        effects,
-        params: param_values(&f),
-        rss: f.rss,
-        n: f.n,
-        n_eff: f.n_eff,
-        k: params.len() + 4 * runs.len(),
-        run_rmse_m,
-        cv_run_rmse_m: None,
-        fit: Some(f),
-    })
-}
-
-/// First-order start of a leave-one-out fold from the full fit `f` (Jacobian J, residuals r
-/// at its optimum): the Gauss–Newton step of the fold's own least-squares problem (rows and
-/// nuisance columns of the held-out run `h` removed), then the held-out run's phase and pose
-/// adjusted to the fold's physical parameters. Returns (physical values, training
-/// nuisances, held-out nuisance).
-fn fold_start(
-    runs: &[Run],
-    f: &FitResult,
-    params: &[Param],
-    h: usize,
-) -> Option<(Vec<f64>, Vec<Nuisance>, Nuisance)> {
-    let j = f.jacobian.as_ref()?;
-    let k = params.len();
-    if j.ncols() != k + 4 * runs.len() || j.nrows() != f.residuals.len() {
-        return None;
-    }
-    let sizes: Vec<usize> = runs.iter().map(|r| r.residual_len()).collect();
-    let mut offset = vec![0; runs.len() + 1];
-    for (i, s) in sizes.iter().enumerate() {
-        offset[i + 1] = offset[i] + s;
-    }
-    if offset[runs.len()] != j.nrows() {
-        return None;
-    }
-    let rows: Vec<usize> = (0..runs.len())
-        .filter(|i| *i != h)
-        .flat_map(|i| offset[i]..offset[i + 1])
-        .collect();
-    let cols: Vec<usize> = (0..k)
-        .chain(
-            (0..runs.len())
-                .filter(|i| *i != h)
-                .flat_map(|i| k + 4 * i..k + 4 * i + 4),
-        )
-        .collect();
-    let jf = DMatrix::from_fn(rows.len(), cols.len(), |a, b| j[(rows[a], cols[b])]);
-    let rf = DVector::from_iterator(rows.len(), rows.iter().map(|&i| f.residuals[i]));
-    let (_, d, _) = ls_step(&jf, &rf);
-    let x: Vec<f64> = params
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let v = f
-                .estimates
-                .get(i)
-                .map(|e| e.value)
-                .unwrap_or(p.get(&f.models[0]))
-                + d[i];
-            let m = 1e-6 * (p.hi() - p.lo());
-            v.clamp(p.lo() + m, p.hi() - m)
-        })
-        .collect();
-    let mut train = Vec::new();
-    let mut c = k;
-    for (i, n) in f.nuisance.iter().enumerate() {
-        if i == h {
-            continue;
-        }
-        train.push(Nuisance {
-            time_offset_s: n.time_offset_s + d[c],
-            initial_pose: [
-                n.initial_pose[0] + d[c + 1],
-                n.initial_pose[1] + d[c + 2],
-                n.initial_pose[2] + d[c + 3],
-            ],
-        });
-        c += 4;
-    }
-    // Held-out run: its residuals moved by the physical step, then its own nuisance step.
-    let hr: Vec<usize> = (offset[h]..offset[h + 1]).collect();
-    let jh = DMatrix::from_fn(hr.len(), 4, |a, b| j[(hr[a], k + 4 * h + b)]);
-    let rh = DVector::from_iterator(
-        hr.len(),
-        hr.iter()
-            .map(|&r| f.residuals[r] + (0..k).map(|i| j[(r, i)] * d[i]).sum::<f64>()),
-    );
-    let (_, dh, _) = ls_step(&jh, &rh);
-    let n = f.nuisance[h];
-    let held = Nuisance {
-        time_offset_s: n.time_offset_s + dh[0],
-        initial_pose: [
-            n.initial_pose[0] + dh[1],
-            n.initial_pose[1] + dh[2],
-            n.initial_pose[2] + dh[3],
-        ],
-    };
-    (x.iter().all(|v| v.is_finite())
-        && train
-            .iter()
-            .chain([&held])
-            .all(|n| n.time_offset_s.is_finite() && n.initial_pose.iter().all(|v| v.is_finite())))
-    .then_some((x, train, held))
-}
-
-/// Leave-one-run-out: for each run, fit on the others and predict it (phase and pose
-/// fitted). Each fold starts from the full fit `full`, moved by its first-order step.
-fn cross_validate(
-    runs: &[Run],
-    full: &FitResult,
-    params: &[Param],
-) -> Result<Vec<f64>, EstimateError> {
-    let (models, start) = (&full.models, &full.nuisance);
-    (0..runs.len())
-        .into_par_iter()
-        .map(|h| {
-            let keep = |i: &usize| *i != h;
-            let train: Vec<Run> = (0..runs.len())
-                .filter(keep)
-                .map(|i| runs[i].clone())
-                .collect();
-            let tm: Vec<Model> = (0..runs.len())
-                .filter(keep)
-                .map(|i| models[i].clone())
-                .collect();
-            let first = fold_start(runs, full, params, h);
-            let ts: Vec<Nuisance> = match &first {
-                Some((_, t, _)) => t.clone(),
-                None => (0..runs.len()).filter(keep).map(|i| start[i]).collect(),
-            };
-            let initial: Vec<f64> = match &first {
-                Some((x, _, _)) => x.clone(),
-                None => params.iter().map(|p| p.get(&tm[0])).collect(),
-            };
-            let f = fit(&FitSetup {
-                params: params.to_vec(),
-                initial,
-                loss: Loss::Squared,
-                runs: &train,
-                models: tm,
-                start: Some(ts),
-                tol: super::fit::SELECT_TOL,
-                max_evaluations: SELECT_EVALUATIONS,
-                uncertainties: false,
-            })?;
-            let mut m = models[h].clone();
-            for (p, e) in params.iter().zip(&f.estimates) {
-                p.set(&mut m, e.value);
-            }
-            let held_start = first.map(|(_, _, n)| n).unwrap_or(start[h]);
-            let held = fit(&FitSetup {
-                params: vec![],
-                initial: vec![],
-                loss: Loss::Squared,
-                runs: std::slice::from_ref(&runs[h]),
-                models: vec![m.clone()],
-                start: Some(vec![held_start]),
-                tol: super::fit::SELECT_TOL,
-                max_evaluations: SELECT_EVALUATIONS,
-                uncertainties: false,
-            })?;
-            Ok(run_rmses(std::slice::from_ref(&runs[h]), &held)[0])
-        })
-        .collect()
-}
-
-/// For runs with measured joint angles: the fitted model's peak joint rates against the
-/// measured ones; a sentence when on most joints (over all runs) the model's are under
-/// [`metrics::RATE_LIMITED`] of the measured and below them by more than three times the
-/// measured rate's noise (the measured peak is a noisy 95th percentile; the model's is not).
-fn joints_contradict(runs: &[Run], f: &FitResult) -> Option<String> {
-    let mut ratios = Vec::new();
-    let mut slower = 0usize;
-    for (r, run) in runs.iter().enumerate() {
-        let (Some(m), Some(n)) = (f.models.get(r), f.nuisance.get(r)) else {
-            continue;
-        };
-        if let Ok(Some((joints, _))) = super::metrics::joint_following(run, m, n) {
-            for j in joints.iter().filter(|j| j.peak_rate_measured_rad_s > 1e-3) {
-                ratios.push(j.peak_rate_model_rad_s / j.peak_rate_measured_rad_s);
-                if j.peak_rate_model_rad_s
-                    < super::metrics::RATE_LIMITED * j.peak_rate_measured_rad_s
-                    && j.peak_rate_model_rad_s
-                        < j.peak_rate_measured_rad_s - 3.0 * j.rate_noise_rad_s
-                {
-                    slower += 1;
-                }
-            }
-        }
-    }
-    if ratios.is_empty() {
-        return None;
-    }
-    ratios.sort_by(f64::total_cmp);
-    let med = ratios[ratios.len() / 2];
-    (2 * slower > ratios.len()).then(|| {
-        format!(
-            "the model's joints reach {:.0} % of the measured joints' peak rate",
-            100.0 * med
-        )
-    })
-}
-
-/// Each run's position RMSE [m] from a fit's residuals (Δx, Δy, L_θΔθ per ok frame; the
-/// same as `compare_run`'s, without simulating again).
-fn run_rmses(runs: &[Run], f: &FitResult) -> Vec<f64> {
-    let mut out = Vec::with_capacity(runs.len());
-    let mut at = 0;
-    for r in runs {
-        let len = r.residual_len();
-        let pose = 3 * r.track.ok().count();
-        let block = &f.residuals[at.min(f.residuals.len())..(at + pose).min(f.residuals.len())];
-        let frames = (block.len() / 3).max(1) as f64;
-        let se: f64 = block.chunks(3).map(|c| c[0] * c[0] + c[1] * c[1]).sum();
-        out.push((se / frames).sqrt());
-        at += len;
-    }
-    out
-}
-
-/// ΔBIC of `b` against `a` with `n` residuals: n ln(RSS_b/RSS_a) + Δk ln n.
-fn delta_bic(a: &Scored, b: &Scored, n: f64) -> f64 {
-    n * (b.rss / a.rss).ln() + (b.k as f64 - a.k as f64) * n.ln()
-}
-
-/// The parameters of `def` that diagnose searches: all but the effect's options (the
-/// servo's first-order lag, which a fit trades against the slew rate and μ_w; linear drag's
-/// tangential part; the ellipse's own added inertia C_M, under 2 % of a REEL link's added
-/// inertia). The options stay at their defaults; `fit --param` takes them when wanted.
-fn searched(def: &'static EffectDef) -> Vec<usize> {
-    (0..def.params.len())
-        .filter(|&i| def.params[i].search)
-        .collect()
-}
-
-fn effect_params(def: &'static EffectDef) -> Vec<Param> {
-    searched(def)
-        .into_iter()
-        .map(|i| Param::Effect(def, i))
-        .collect()
-}
-
-/// The gait whose 20 s predictions differ most between two fitted models (final position).
-fn separating_gait(a: &Model, b: &Model, n_joints: usize) -> Option<(GaitKind, f64)> {
-    GaitKind::ALL
-        .iter()
-        .filter_map(|&k| {
-            let g = Gait::Wave(Wave::named(k, k.paper_params(), n_joints));
-            let cfg = SimConfig {
-                duration: 20.0,
-                rate: 5.0,
-                start: Start::Observed([0.0; 3]),
-                ..Default::default()
-            };
-            let end = |m: &Model| {
-                let (body, fx) = m.build();
-                simulate(&body, &fx, &g, &cfg)
-                    .ok()
-                    .and_then(|r| r.samples.last().map(|s| s.obs))
-            };
-            let (pa, pb) = (end(a)?, end(b)?);
-            Some((
-                k,
-                ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2)).sqrt(),
-            ))
-        })
-        .max_by(|x, y| x.1.total_cmp(&y.1))
-}
-
-fn describe(f: &FitResult, effect: &str) -> String {
-    f.estimates
-        .iter()
-        .filter(|e| e.name.starts_with(&format!("{effect}.")))
-        .map(|e| match e.stderr {
-            Some(s) => format!("{} = {:.4} ± {:.4} {}", e.name, e.value, s, e.unit),
-            None => format!("{} = {:.4} {}", e.name, e.value, e.unit),
-        })
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-/// Where the score test probes a parameter: its default, or 1 % into its range when the
-/// default is the off value.
-fn probe_value(spec: &crate::dynamics::effects::catalog::ParamSpec) -> f64 {
-    if spec.default != spec.off {
-        spec.default
-    } else if spec.off < spec.hi {
-        spec.off + 0.01 * (spec.hi - spec.lo)
-    } else {
-        spec.off - 0.01 * (spec.hi - spec.lo)
-    }
-}
-
-/// The score test of one candidate at the current fit.
-#[derive(Debug, Clone)]
-struct Screen {
-    /// Residual sum of squares the candidate's least-squares step removes beyond what the
-    /// current model's own parameters still could.
-    delta_rss: f64,
-    /// Linearised estimates of the candidate's parameters and their standard errors.
-    values: Vec<f64>,
-    stderr: Vec<Option<f64>>,
-    /// The smallest residual sum of squares of the probes (the effect at its default in one
-    /// parameter's direction, the current fit's other values).
-    probe_rss: f64,
-}
-
-/// min ‖r + A δ‖² over δ, by the pseudo-inverse of the column-scaled normal equations:
-/// (the reduction ‖r‖² − min, δ, diag of the pseudo-inverse in A's units).
-fn ls_step(a: &DMatrix<f64>, r: &DVector<f64>) -> (f64, DVector<f64>, DVector<f64>) {
-    let scale: Vec<f64> = a
-        .column_iter()
-        .map(|c| {
-            let n = c.norm();
-            if n > 0.0 && n.is_finite() {
-                n
-            } else {
-                1.0
-            }
-        })
-        .collect();
-    let mut b = a.clone();
-    for (j, s) in scale.iter().enumerate() {
-        b.column_mut(j).scale_mut(1.0 / s);
-    }
-    let g = b.transpose() * &b;
-    let rhs = b.transpose() * r;
-    let dim = g.nrows();
-    let eig = g.symmetric_eigen();
-    let lmax = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
-    let mut inv = DMatrix::zeros(dim, dim);
-    for (i, l) in eig.eigenvalues.iter().enumerate() {
-        if *l > 1e-10 * lmax {
-            let v = eig.eigenvectors.column(i);
-            inv += (v * v.transpose()) / *l;
-        }
-    }
-    let step = -(&inv * &rhs);
-    let reduction = rhs.dot(&(&inv * &rhs));
-    let mut d = step.clone();
-    let mut var = DVector::zeros(d.len());
-    for j in 0..d.len() {
-        d[j] /= scale[j];
-        var[j] = inv[(j, j)] / (scale[j] * scale[j]);
-    }
-    (reduction, d, var)
-}
-
-/// Score test of `def` at the current fit `cur`: its Jacobian columns by a secant from the
-/// off value to the probe value (one simulation per run and parameter), then the
-/// least-squares step over them and the current model's columns.
-fn screen(runs: &[Run], cur: &FitResult, def: &'static EffectDef) -> Option<Screen> {
-    let jb = cur.jacobian.as_ref()?;
-    let n = cur.residuals.len();
-    let r0 = DVector::from_column_slice(&cur.residuals);
-    let idx = searched(def);
-    let ke = idx.len();
-    let cols: Vec<Option<Vec<f64>>> = idx
-        .par_iter()
-        .map(|&i| {
-            let spec = &def.params[i];
-            let v = probe_value(spec);
-            let blocks: Vec<Option<Vec<f64>>> = runs
-                .par_iter()
-                .enumerate()
-                .map(|(r, run)| {
-                    let mut m = cur.models[r].clone();
-                    // The effect at its default in this one parameter's direction: its
-                    // options at their defaults, the other searched parameters off.
-                    for (j, q) in def.params.iter().enumerate() {
-                        if !q.search {
-                            Param::Effect(def, j).set(&mut m, q.default);
-                        }
-                    }
-                    Param::Effect(def, i).set(&mut m, v);
-                    run_residuals(&m, run, &cur.nuisance[r])
-                })
-                .collect();
-            let col: Vec<f64> = blocks.into_iter().collect::<Option<Vec<_>>>()?.concat();
-            (col.len() == n).then(|| {
-                col.iter()
-                    .zip(&cur.residuals)
-                    .map(|(a, b)| (a - b) / (v - spec.off))
-                    .collect()
-            })
-        })
-        .collect();
-    let p = jb.ncols();
-    let mut a = DMatrix::zeros(n, p + ke);
-    a.view_mut((0, 0), (n, p)).copy_from(jb);
-    for (i, c) in cols.into_iter().enumerate() {
-        a.set_column(p + i, &DVector::from_vec(c?));
-    }
-    let probe_rss = (p..p + ke)
-        .map(|c| {
-            let spec = &def.params[idx[c - p]];
-            let dv = probe_value(spec) - spec.off;
-            (0..n)
-                .map(|i| (r0[i] + a[(i, c)] * dv).powi(2))
-                .sum::<f64>()
-        })
-        .fold(f64::INFINITY, f64::min);
-    let (with, step, var) = ls_step(&a, &r0);
-    let (without, _, _) = ls_step(jb, &r0);
-    let delta_rss = (with - without).max(0.0);
-    let rss = r0.norm_squared();
-    let dof = (n as f64 - (p + ke) as f64).max(1.0);
-    let s2 = (rss - with).max(0.0) / dof * n as f64 / cur.n_eff.max(1.0);
-    Some(Screen {
-        delta_rss,
-        values: (0..ke)
-            .map(|i| def.params[idx[i]].off + step[p + i])
-            .collect(),
-        stderr: (0..ke)
-            .map(|i| {
-                let v = var[p + i] * s2;
-                (v.is_finite() && v >= 0.0).then(|| v.sqrt())
-            })
-            .collect(),
-        probe_rss,
-    })
-}
-
-/// `models` with `def` at its defaults (a plausible amount of it): where a refit starts. The
-/// screen's linearised estimates are no safer guide: its columns were probed one at a time,
-/// and for a nonlinear effect (a slew limit against a lag) their combination can start the fit
-/// in the wrong valley.
-fn with_defaults(models: &[Model], def: &'static EffectDef) -> Vec<Model> {
-    models
-        .iter()
-        .map(|m| {
-            let mut m = m.clone();
-            for (j, spec) in def.params.iter().enumerate() {
-                Param::Effect(def, j).set(&mut m, spec.default);
-            }
-            m
-        })
-        .collect()
-}
-
-/// Correlations of the candidate's parameters with the baseline's, from a fit.
-fn baseline_correlations(
-    f: &FitResult,
-    n_base: usize,
-    effect: &str,
-) -> BTreeMap<String, BTreeMap<String, f64>> {
-    let mut m = BTreeMap::new();
-    let Some(c) = f.correlation.as_ref() else {
-        return m;
-    };
-    for (i, e) in f.estimates.iter().enumerate() {
-        if !e.name.starts_with(&format!("{effect}.")) {
-            continue;
-        }
-        let row = f.estimates.iter().enumerate().take(n_base);
-        let row = row.map(|(j, b)| (b.name.clone(), c[(i, j)])).collect();
-        m.insert(e.name.clone(), row);
-    }
-    m
-}
-
-/// Whether an interval of the candidate's parameters excludes its off value.
-fn excludes_off(def: &'static EffectDef, values: &[(f64, Option<f64>)]) -> bool {
-    values
-        .iter()
-        .zip(searched(def).into_iter().map(|i| &def.params[i]))
-        .any(|((v, se), spec)| se.is_some_and(|s| (v - spec.off).abs() > 1.96 * s))
-}
-
-/// A content hash of a run's measured fixes (frame, time, pose, status): equal for the same
-/// track read twice, under whatever names.
-fn track_hash(r: &Run) -> u64 {
-    use std::hash::{Hash, Hasher};
-    let mut h = std::collections::hash_map::DefaultHasher::new();
-    for f in &r.track.fixes {
-        f.frame.hash(&mut h);
-        f.t.to_bits().hash(&mut h);
-        for v in f.pose {
-            v.to_bits().hash(&mut h);
-        }
-        (f.status as u8).hash(&mut h);
-    }
-    h.finish()
-}
-
-/// The searched parameters of `def` whose estimate sits at a bound of its range that is not
-/// the effect's off value (a parameter at its off value is the effect absent, not an
-/// implausible amount). "At" a bound: within 2 % of the range (of its logarithm for a
-/// positive range over more than a decade, such as a slew rate's 0.05–1000 rad/s), 10 % of the
-/// bound, or one standard error — the data do not hold the estimate away from it.
-fn at_bound(def: &'static EffectDef, values: &[(f64, Option<f64>)]) -> Vec<String> {
-    values
-        .iter()
-        .zip(searched(def).into_iter().map(|i| &def.params[i]))
-        .filter(|((v, se), spec)| {
-            let logarithmic = spec.lo > 0.0 && spec.hi > 10.0 * spec.lo;
-            [spec.lo, spec.hi].iter().any(|&b| {
-                if b == spec.off {
-                    return false;
-                }
-                let near_in_range = if logarithmic {
-                    *v > 0.0 && (v.ln() - b.ln()).abs() < 0.02 * (spec.hi / spec.lo).ln()
-                } else {
-                    (v - b).abs() < 0.02 * (spec.hi - spec.lo)
-                };
-                near_in_range || (v - b).abs() < (0.1 * b.abs()).max(se.unwrap_or(0.0))
-            })
-        })
-        .map(|((v, _), spec)| format!("{}.{} = {v:.3}", def.name, spec.name))
-        .collect()
-}
 
 /// Diagnose `runs` with `baseline_params` (e.g. μ_w) always fitted, over the effects of the
 /// library not yet in the runs' models, for at most `max_steps` additions (default options
@@ -905,7 +345,7 @@ pub fn diagnose_with(
     let mut params = baseline_params.to_vec();
     let mut selected: Vec<String> = Vec::new();
     let t0 = Instant::now();
-    let mut current = score(runs, &models, &params, vec![], None)?;
+    let mut current = fit_candidate(runs, &models, &params, vec![], None)?;
     clock("baseline_fit", t0);
     let t0 = Instant::now();
     let base_fit = current.fit.clone().ok_or(EstimateError::BaselineFit)?;
@@ -1076,7 +516,7 @@ pub fn diagnose_with(
                     names.push(d.name.to_string());
                     (
                         i,
-                        score(runs, &ms, &ps, names, Some(cur_fit.nuisance.clone())),
+                        fit_candidate(runs, &ms, &ps, names, Some(cur_fit.nuisance.clone())),
                     )
                 })
                 .collect();
@@ -1244,7 +684,7 @@ pub fn diagnose_with(
             let tries: Vec<Result<Scored, EstimateError>> = starts
                 .into_par_iter()
                 .map(|(ms, start)| {
-                    score_to(runs, &ms, &ps, best.scored.effects.clone(), start, false)
+                    fit_candidate_to(runs, &ms, &ps, best.scored.effects.clone(), start, false)
                 })
                 .collect();
             // The best of them, then to `fit`'s tolerance from there.
@@ -1254,7 +694,7 @@ pub fn diagnose_with(
                 .min_by(|a, b| a.rss.total_cmp(&b.rss))
                 .and_then(|t| {
                     let f = t.fit.as_ref()?;
-                    let p = score_to(
+                    let p = fit_candidate_to(
                         runs,
                         &f.models,
                         &ps,
@@ -1375,41 +815,6 @@ pub fn diagnose_with(
         noise_floor_m: floor,
         unexplained,
     })
-}
-
-/// The residual's shape in numbers: mean and linear drift of the along- and cross-track
-/// residuals, and the share of their variance that a drift explains.
-pub fn residual_shape(res: &[super::metrics::Residual]) -> String {
-    let n = res.len().max(1) as f64;
-    let fit = |f: &dyn Fn(&super::metrics::Residual) -> f64| {
-        let tm = res.iter().map(|r| r.t).sum::<f64>() / n;
-        let ym = res.iter().map(f).sum::<f64>() / n;
-        let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-        for r in res {
-            let (dt, dy) = (r.t - tm, f(r) - ym);
-            sxy += dt * dy;
-            sxx += dt * dt;
-            syy += dy * dy;
-        }
-        let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
-        let r2 = if syy > 0.0 {
-            slope * slope * sxx / syy
-        } else {
-            0.0
-        };
-        (ym, slope, r2)
-    };
-    let (am, ad, ar) = fit(&|r| r.along_m);
-    let (cm, cd, cr) = fit(&|r| r.cross_m);
-    format!(
-        "along-track mean {:+.2} mm, drift {:+.3} mm/s ({:.0} % of its variance); cross-track mean {:+.2} mm, drift {:+.3} mm/s ({:.0} %)",
-        am * 1e3,
-        ad * 1e3,
-        ar * 100.0,
-        cm * 1e3,
-        cd * 1e3,
-        cr * 100.0
-    )
 }
 
 #[cfg(test)]
