@@ -4,3 +4,4 @@
 pub mod batch;
 pub mod compare;
 pub mod process;
+pub mod simulate;

@@ -14,7 +14,6 @@ use eeltrack::estimate::fit::Loss;
 use eeltrack::estimate::run::{locate_run, Run};
 use eeltrack::jobs::compare as cmpcmd;
 use eeltrack::jobs::process::{process, ProcessConfigFile, ProcessJob};
-use eeltrack::output::atomic_write;
 use eeltrack::vision::calib::Calibration;
 use eeltrack::vision::render::{frames_from_simulation, render, Scene};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -614,53 +613,15 @@ pub fn run_simulate(a: SimulateArgs) -> Result<()> {
     let (body, effects) = build_effects(&a.gait, &body)?;
     let res = simulate(&body, &effects, &gait, &cfg)?;
     let nj = body.n_joints();
-    atomic_write(&a.output, |w| -> Result<(), csv::Error> {
-        let mut wr = csv::Writer::from_writer(w);
-        let mut header: Vec<String> = ["t", "x", "y", "theta", "x_mid", "y_mid", "theta_mid"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-        header.extend((1..=nj).map(|i| format!("phi{i}")));
-        wr.write_record(&header)?;
-        for s in &res.samples {
-            let mut rec = vec![format!("{:.6}", s.t)];
-            rec.extend(s.obs.iter().chain(&s.mid).map(|v| format!("{v:.9}")));
-            rec.extend(s.phi.iter().map(|v| format!("{v:.9}")));
-            wr.write_record(&rec)?;
-        }
-        wr.flush()?;
-        Ok(())
-    })?;
+    eeltrack::jobs::simulate::write_samples(&a.output, &res, nj)?;
     if let Some(plot) = &a.plot {
-        let obs: Vec<(f64, f64)> = res.samples.iter().map(|s| (s.obs[0], s.obs[1])).collect();
-        let mid: Vec<(f64, f64)> = res.samples.iter().map(|s| (s.mid[0], s.mid[1])).collect();
         let title = format!(
             "{} gait, {} s ({})",
             a.gait.gait.as_deref().unwrap_or("replay"),
             cfg.duration,
             body.name
         );
-        let fig = eeltrack::report::figure::Figure {
-            title,
-            x_label: "x [m]".into(),
-            y_label: "y [m]".into(),
-            series: vec![
-                eeltrack::report::figure::Series {
-                    label: "silhouette centroid (observed)".into(),
-                    points: obs,
-                    color: plotters::style::RGBColor(20, 60, 200),
-                    dashed: false,
-                },
-                eeltrack::report::figure::Series {
-                    label: "middle link".into(),
-                    points: mid,
-                    color: plotters::style::RGBColor(200, 60, 20),
-                    dashed: true,
-                },
-            ],
-            equal_axes: true,
-        };
-        eeltrack::report::figure::save(&fig, plot, (900, 700))?;
+        eeltrack::jobs::simulate::write_path_figure(plot, &res, title)?;
     }
     let last = res.samples.last().context("no samples")?;
     let first = &res.samples[0];
