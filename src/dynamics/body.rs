@@ -145,11 +145,21 @@ impl Body {
 
     /// Parse a model file's text; `path` is only used in messages.
     pub fn from_toml(text: &str, path: &Path) -> Result<Body, DynError> {
-        let file: ModelFile = toml::from_str(text).map_err(|e| DynError::Parse {
+        Ok(Body::with_effect_tables(text, path)?.0)
+    }
+
+    /// Parse a model file's text once: the body and its `[[effect]]` tables (which
+    /// `dynamics::model` turns into effects).
+    pub(crate) fn with_effect_tables(
+        text: &str,
+        path: &Path,
+    ) -> Result<(Body, Vec<toml::Table>), DynError> {
+        let mut file: ModelFile = toml::from_str(text).map_err(|e| DynError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        file.into_body(path)
+        let tables = std::mem::take(&mut file.effect);
+        Ok((file.into_body(path)?, tables))
     }
 
     /// Check every value; the message names the field.
@@ -216,9 +226,8 @@ struct ModelFile {
     link: Vec<LinkOverride>,
     #[serde(default)]
     fluid: FluidSpec,
-    /// `[[effect]]` tables, read by `effects::catalog::effects_from_model_file`.
+    /// `[[effect]]` tables, turned into effects by `dynamics::model`.
     #[serde(default)]
-    #[allow(dead_code)]
     effect: Vec<toml::Table>,
 }
 

@@ -13,6 +13,7 @@ pub mod error;
 pub mod gait;
 pub mod integrate;
 pub mod kinematics;
+pub mod model;
 pub mod observe;
 pub mod simulate;
 

@@ -55,14 +55,15 @@ pub enum RunError {
 pub struct RunFile {
     pub gait: GaitSpec,
     #[serde(default)]
-    pub model: ModelSpec,
+    pub model: ModelRef,
 }
 
 pub use crate::dynamics::gait::GaitSpec;
 
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ModelSpec {
+/// A run file's `[model]`: the model file its simulation uses.
+pub struct ModelRef {
     pub file: Option<PathBuf>,
 }
 
@@ -641,11 +642,8 @@ impl Run {
         let model_path = model
             .map(Path::to_path_buf)
             .or_else(|| file.model.file.as_ref().map(|f| base.join(f)));
-        let body = Body::load(model_path.as_deref())?;
-        let effects = match &model_path {
-            Some(p) => crate::dynamics::effects::catalog::effects_from_model_file(p)?,
-            None => Vec::new(),
-        };
+        let crate::dynamics::model::ModelSpec { body, effects } =
+            crate::dynamics::model::ModelSpec::load(model_path.as_deref())?;
         let (gait_name, gait) = file.gait(&run_path, &body)?;
         let measured_joints = match file.gait.joints.as_deref() {
             None | Some("commanded") => false,

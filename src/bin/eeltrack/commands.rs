@@ -552,23 +552,26 @@ fn build_gait(a: &crate::cli::GaitArgs, body: &Body) -> Result<Gait> {
 }
 
 /// The model file's `[[effect]]`s and the `--effect`s, applied to the body.
-fn build_effects(a: &crate::cli::GaitArgs, body: &Body) -> Result<(Body, EffectSet)> {
-    let mut list = match &a.model {
-        Some(p) => eeltrack::dynamics::effects::catalog::effects_from_model_file(p)?,
-        None => Vec::new(),
-    };
+fn build_effects(
+    a: &crate::cli::GaitArgs,
+    body: &Body,
+    from_file: Vec<EffectInstance>,
+) -> Result<(Body, EffectSet)> {
+    let mut list = from_file;
     for spec in &a.effects.effect {
         list.push(EffectInstance::parse(spec)?);
     }
     Ok(eeltrack::dynamics::effects::catalog::build(body, &list))
 }
 
-fn load_body(a: &crate::cli::GaitArgs) -> Result<Body> {
-    let mut body = Body::load(a.model.as_deref())?;
+/// The model file (read once: body and effects) with `--drag` applied.
+fn load_model(a: &crate::cli::GaitArgs) -> Result<(Body, Vec<EffectInstance>)> {
+    let m = eeltrack::dynamics::model::ModelSpec::load(a.model.as_deref())?;
+    let mut body = m.body;
     if let Some(d) = a.drag {
         body.fluid.drag = d.into();
     }
-    Ok(body)
+    Ok((body, m.effects))
 }
 
 fn sim_config(a: &crate::cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
@@ -607,10 +610,10 @@ pub fn run_simulate(a: SimulateArgs) -> Result<()> {
         &[(Some(&a.output), "-o"), (a.plot.as_deref(), "--plot")],
         &gait_inputs(&a.gait),
     )?;
-    let body = load_body(&a.gait)?;
+    let (body, file_effects) = load_model(&a.gait)?;
     let gait = build_gait(&a.gait, &body)?;
     let cfg = sim_config(&a.gait, &gait, a.rate);
-    let (body, effects) = build_effects(&a.gait, &body)?;
+    let (body, effects) = build_effects(&a.gait, &body, file_effects)?;
     let res = simulate(&body, &effects, &gait, &cfg)?;
     let nj = body.n_joints();
     eeltrack::jobs::simulate::write_samples(&a.output, &res, nj)?;
@@ -674,7 +677,7 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         ],
         &gait_inputs(&a.gait),
     )?;
-    let body = load_body(&a.gait)?;
+    let (body, file_effects) = load_model(&a.gait)?;
     let gait = build_gait(&a.gait, &body)?;
     let mut scene = Scene {
         noise_sigma: a.noise,
@@ -688,7 +691,7 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         ..Scene::default()
     };
     let cfg = sim_config(&a.gait, &gait, scene.fps);
-    let (body, effects) = build_effects(&a.gait, &body)?;
+    let (body, effects) = build_effects(&a.gait, &body, file_effects)?;
     let res = simulate(&body, &effects, &gait, &cfg)?;
     let frames = frames_from_simulation(&body, &res);
     let n = frames.len();

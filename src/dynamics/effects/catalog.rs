@@ -247,30 +247,24 @@ pub fn build(base: &Body, extra: &[EffectInstance]) -> (Body, EffectSet) {
 }
 
 /// The `[[effect]]` tables of a model file: `name = "current"` and parameter values, e.g.
-/// `V_x = 0.01`.
+/// `V_x = 0.01` (the file read once, with its body: [`crate::dynamics::model::ModelSpec`]).
 pub fn effects_from_model_file(
+    path: &std::path::Path,
+) -> Result<Vec<EffectInstance>, crate::dynamics::DynError> {
+    Ok(crate::dynamics::model::ModelSpec::load(Some(path))?.effects)
+}
+
+/// Effects from a model file's `[[effect]]` tables; `path` is only used in messages.
+pub fn effects_from_tables(
+    list: &[toml::Table],
     path: &std::path::Path,
 ) -> Result<Vec<EffectInstance>, crate::dynamics::DynError> {
     let err = |m: String| crate::dynamics::DynError::Parse {
         path: path.to_path_buf(),
         message: m,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| crate::dynamics::DynError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let v: toml::Table = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
-    let Some(list) = v.get("effect") else {
-        return Ok(Vec::new());
-    };
-    let list = list
-        .as_array()
-        .ok_or_else(|| err("`effect` must be an array of tables ([[effect]])".into()))?;
     let mut out = Vec::new();
     for (i, t) in list.iter().enumerate() {
-        let t = t
-            .as_table()
-            .ok_or_else(|| err(format!("effect #{}: not a table", i + 1)))?;
         let name = t
             .get("name")
             .and_then(|n| n.as_str())
