@@ -24,8 +24,11 @@ pub enum DynError {
         line: u64,
         message: String,
     },
-    #[error("unknown gait `{0}`; expected one of {known}, replay", known = crate::dynamics::gait::GaitKind::ALL.map(|g| g.name()).join(", "))]
-    UnknownGait(String),
+    #[error("unknown gait `{name}`; expected one of {}, replay", known.join(", "))]
+    UnknownGait {
+        name: String,
+        known: Vec<&'static str>,
+    },
     #[error("gait: {0}")]
     Gait(String),
     /// A gait value outside its range.

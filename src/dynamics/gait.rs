@@ -42,7 +42,10 @@ impl GaitKind {
         GaitKind::ALL
             .into_iter()
             .find(|g| g.name() == s)
-            .ok_or_else(|| DynError::UnknownGait(s.to_string()))
+            .ok_or_else(|| DynError::UnknownGait {
+                name: s.to_string(),
+                known: GaitKind::ALL.map(|g| g.name()).to_vec(),
+            })
     }
     /// The paper's parameter values for this gait (§4): A = π/6, ω = π rad/s, φ_s = π/3 for the
     /// travelling waves and π/2 for the two-wave gaits, φ_offs = π/12; 20 s runs, circular 40 s.
@@ -565,7 +568,7 @@ pub enum GaitSpecError {
     NotForReplay { key: String },
     #[error("{}", match .from { SpecSource::RunFile => "gait `replay` needs `commands = \"FILE.csv\"`".to_string(), SpecSource::Flags => format!("gait `replay` needs --gait-csv FILE (t,phi1..phi{n_joints} in s, rad)") })]
     ReplayNeedsCommands { n_joints: usize, from: SpecSource },
-    #[error("{}", match .from { SpecSource::RunFile => format!("[gait] name: unknown gait `{name}`; expected {}, or replay", GaitKind::ALL.map(|g| g.name()).join(", ")), SpecSource::Flags => DynError::UnknownGait(name.clone()).to_string() })]
+    #[error("{}", match .from { SpecSource::RunFile => format!("[gait] name: unknown gait `{name}`; expected {}, or replay", GaitKind::ALL.map(|g| g.name()).join(", ")), SpecSource::Flags => DynError::UnknownGait { name: name.clone(), known: GaitKind::ALL.map(|g| g.name()).to_vec() }.to_string() })]
     Unknown { name: String, from: SpecSource },
     #[error("[gait]: every value must be a finite number")]
     NotFinite,

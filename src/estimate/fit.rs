@@ -123,6 +123,25 @@ pub struct FitSetup<'a> {
 /// Evaluation budget of `fit`.
 pub const FIT_EVALUATIONS: usize = 3000;
 
+impl<'a> FitSetup<'a> {
+    /// A fit of `runs` (each with its model) at `fit`'s own settings: no physical parameter
+    /// (phase and pose only), squared loss, a grid start, [`FIT_TOL`], [`FIT_EVALUATIONS`],
+    /// uncertainties. Fill the rest with struct-update syntax.
+    pub fn new(runs: &'a [Run], models: Vec<Model>) -> FitSetup<'a> {
+        FitSetup {
+            params: Vec::new(),
+            initial: Vec::new(),
+            loss: Loss::Squared,
+            runs,
+            models,
+            start: None,
+            tol: FIT_TOL,
+            max_evaluations: FIT_EVALUATIONS,
+            uncertainties: true,
+        }
+    }
+}
+
 struct Problem<'a> {
     setup: &'a FitSetup<'a>,
     z: DVector<f64>,

@@ -105,7 +105,17 @@ impl Param {
             Param::Effect(d, i) => Some(d.params[*i].off),
         }
     }
+    /// The parameter's value in `m`; an effect the model lacks is at its off value (the same
+    /// model as with the effect switched off, which is what [`Param::set`] inserts).
     pub fn get(&self, m: &Model) -> f64 {
+        self.value_or(m, |d, i| d.params[i].off)
+    }
+    /// Where a fit of the parameter starts in `m`: its value, or the effect's default when the
+    /// model lacks it (the off value may sit on a bound, where a bounded search cannot move).
+    pub fn start(&self, m: &Model) -> f64 {
+        self.value_or(m, |d, i| d.params[i].default)
+    }
+    fn value_or(&self, m: &Model, absent: impl Fn(&EffectDef, usize) -> f64) -> f64 {
         match self {
             Param::Body(b) => (b.get)(m),
             Param::Effect(d, i) => m
@@ -113,7 +123,7 @@ impl Param {
                 .iter()
                 .find(|e| e.def.name == d.name)
                 .map(|e| e.values[*i])
-                .unwrap_or(d.params[*i].default),
+                .unwrap_or_else(|| absent(d, *i)),
         }
     }
     pub fn set(&self, m: &mut Model, v: f64) {
@@ -187,6 +197,15 @@ pub const SERVO_FIT_METHOD: Method = Method::Dopri5 {
     max_step: 0.1,
 };
 
+/// The integrator settings of every fit and of every picture of a fitted model: [`FIT_METHOD`],
+/// or [`SERVO_FIT_METHOD`] for a model with a servo limit (stiff).
+pub fn method_for(effects: &crate::dynamics::EffectSet) -> Method {
+    match effects.servo {
+        Some(_) => SERVO_FIT_METHOD,
+        None => FIT_METHOD,
+    }
+}
+
 /// The observed pose (silhouette centroid, heading) the model predicts at `times` \[s\].
 pub fn predict(
     model: &Model,
@@ -235,9 +254,11 @@ pub fn predict_with_joints(
 ) -> Result<Vec<PosedJoints>, DynError> {
     let shifted = gait.shifted(nuisance.time_offset_s);
     let (body, effects) = model.build();
-    let (method, plan) = match effects.servo {
-        Some(_) => (SERVO_FIT_METHOD, Plan::Adaptive),
-        None => (FIT_METHOD, plan),
+    let method = method_for(&effects);
+    let plan = if effects.servo.is_some() {
+        Plan::Adaptive
+    } else {
+        plan
     };
     let res = simulate_planned(
         &body,

@@ -152,7 +152,10 @@ pub fn self_test(
     let models: Vec<Model> = runs.iter().map(Run::model).collect();
     let base = fit(&FitSetup {
         params: baseline_params.to_vec(),
-        initial: baseline_params.iter().map(|p| p.get(&models[0])).collect(),
+        initial: baseline_params
+            .iter()
+            .map(|p| p.start(&models[0]))
+            .collect(),
         loss: Loss::Squared,
         runs,
         models,

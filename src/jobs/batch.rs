@@ -21,12 +21,28 @@ use std::path::{Path, PathBuf};
 /// Video extensions a folder scan picks up.
 pub const VIDEO_EXTENSIONS: [&str; 5] = ["avi", "mp4", "mov", "mkv", "m4v"];
 
+/// Whether a video of a batch was processed. JSON and CSV: `ok`, `failed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EntryStatus {
+    Ok,
+    Failed,
+}
+
+impl std::fmt::Display for EntryStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            EntryStatus::Ok => "ok",
+            EntryStatus::Failed => "failed",
+        })
+    }
+}
+
 /// One video's entry in the summary. Column names are an interface.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Entry {
     pub video: PathBuf,
-    /// `ok` or `failed`.
-    pub status: String,
+    pub status: EntryStatus,
     /// Why it failed (empty when ok).
     pub reason: String,
     /// Whether this run of the batch computed it (false: the outputs were up to date).
@@ -308,7 +324,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     let track_csv = out.join(format!("{}.track.csv", stem(video)));
     let mut e = Entry {
         video: video.to_path_buf(),
-        status: "failed".into(),
+        status: EntryStatus::Failed,
         reason: String::new(),
         recomputed: false,
         frames: 0,
@@ -347,7 +363,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
             // A failure with unchanged inputs would fail again: it is reused too.
             .filter(|p| {
                 p.entry.key == key
-                    && (p.entry.status != "ok"
+                    && (p.entry.status != EntryStatus::Ok
                         || (p.entry.track_csv.is_file() && p.outputs_intact()))
             })
         {
@@ -433,7 +449,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         e.reason = done.sidecar.nothing_tracked();
         return e; // no stamp: nothing worth keeping; the next run tries again
     }
-    e.status = "ok".into();
+    e.status = EntryStatus::Ok;
     if let Err(err) = Stamp::of(&e, &outputs).and_then(|st| {
         atomic_write_str(
             &stamp,
@@ -441,7 +457,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         )
         .map_err(anyhow::Error::from)
     }) {
-        e.status = "failed".into();
+        e.status = EntryStatus::Failed;
         e.reason = err.to_string();
     }
     e
@@ -501,7 +517,7 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> anyhow::Result<Summa
 pub fn diagnose_batch(out: &Path, videos: &[Entry]) -> Option<BatchDiagnosis> {
     let compared: Vec<&Entry> = videos
         .iter()
-        .filter(|e| e.status == "ok" && !e.gait.is_empty())
+        .filter(|e| e.status == EntryStatus::Ok && !e.gait.is_empty())
         .collect();
     if compared.len() < 2 {
         return None;
@@ -563,8 +579,14 @@ fn remove_stale_temporaries(dir: &Path) {
 pub fn summarize(mut videos: Vec<Entry>, shard: Option<String>) -> Summary {
     videos.sort_by(|a, b| a.video.cmp(&b.video));
     Summary {
-        succeeded: videos.iter().filter(|e| e.status == "ok").count(),
-        failed: videos.iter().filter(|e| e.status != "ok").count(),
+        succeeded: videos
+            .iter()
+            .filter(|e| e.status == EntryStatus::Ok)
+            .count(),
+        failed: videos
+            .iter()
+            .filter(|e| e.status != EntryStatus::Ok)
+            .count(),
         recomputed: videos.iter().filter(|e| e.recomputed).count(),
         videos,
         shard,
@@ -601,7 +623,7 @@ pub fn write_summary(dir: &Path, s: &Summary) -> anyhow::Result<()> {
         for e in &s.videos {
             wr.write_record([
                 e.video.display().to_string(),
-                e.status.clone(),
+                e.status.to_string(),
                 e.reason.clone(),
                 e.recomputed.to_string(),
                 e.frames.to_string(),
@@ -670,7 +692,7 @@ pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<()> {
         .map(|e| {
             vec![
                 e.video.display().to_string(),
-                e.status.clone(),
+                e.status.to_string(),
                 format!("{}/{}", e.ok + e.interpolated, e.frames),
                 e.gait.clone(),
                 e.position_rmse_m
@@ -703,7 +725,12 @@ pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<()> {
         page.warning(&format!("{}: the model misses this run by more than {FAILURE_FACTOR}× its noise floor", e.video.display()));
     }
     let mut series = Vec::new();
-    for (i, e) in s.videos.iter().filter(|e| e.status == "ok").enumerate() {
+    for (i, e) in s
+        .videos
+        .iter()
+        .filter(|e| e.status == EntryStatus::Ok)
+        .enumerate()
+    {
         if let Ok(t) = crate::estimate::run::MeasuredTrack::read(&e.track_csv) {
             series.push(Series {
                 label: stem(&e.video),

@@ -219,17 +219,7 @@ pub fn compare(
 ) -> anyhow::Result<CompareOutcome> {
     run.check_comparable()?;
     let model = run.model();
-    let setup = FitSetup {
-        params: vec![],
-        initial: vec![],
-        loss: Loss::Squared,
-        runs: std::slice::from_ref(run),
-        models: vec![model.clone()],
-        start: None,
-        tol: crate::estimate::fit::FIT_TOL,
-        max_evaluations: crate::estimate::fit::FIT_EVALUATIONS,
-        uncertainties: true,
-    };
+    let setup = FitSetup::new(std::slice::from_ref(run), vec![model.clone()]);
     let f = fit(&setup)?;
     let c = compare_run(run, &f.models[0], &f.nuisance[0])?;
     write_residuals(residuals_csv, &c)?;
@@ -340,19 +330,14 @@ pub fn fit_runs(
             init.iter()
                 .find(|(n, _)| *n == d.name())
                 .map(|(_, v)| *v)
-                .unwrap_or_else(|| d.get(&models[0]))
+                .unwrap_or_else(|| d.start(&models[0]))
         })
         .collect();
     let setup = FitSetup {
         params: params.clone(),
         initial,
         loss,
-        runs: train,
-        models,
-        start: None,
-        tol: crate::estimate::fit::FIT_TOL,
-        max_evaluations: crate::estimate::fit::FIT_EVALUATIONS,
-        uncertainties: true,
+        ..FitSetup::new(train, models)
     };
     let result = fit(&setup)?;
     let train_c: Vec<Comparison> = train
@@ -370,15 +355,8 @@ pub fn fit_runs(
             }
         }
         let s = FitSetup {
-            params: vec![],
-            initial: vec![],
             loss,
-            runs: std::slice::from_ref(r),
-            models: vec![m.clone()],
-            start: None,
-            tol: crate::estimate::fit::FIT_TOL,
-            max_evaluations: crate::estimate::fit::FIT_EVALUATIONS,
-            uncertainties: true,
+            ..FitSetup::new(std::slice::from_ref(r), vec![m.clone()])
         };
         let f = fit(&s)?;
         test_c.push(compare_run(r, &m, &f.nuisance[0])?);
@@ -466,7 +444,7 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> anyh
     };
     let calib = Calibration::load(calib_path).map_err(anyhow::Error::from)?;
     let (mut src, info) = FrameSource::open(video)
-        .map_err(|_| anyhow::anyhow!("{}: cannot open", video.display()))?;
+        .map_err(|e| anyhow::anyhow!("{}: cannot open: {e}", video.display()))?;
     let fps = if info.fps > 0.0 { info.fps } else { 15.0 };
     let count = info.frame_count.max(1);
     let times: Vec<f64> = (0..count).map(|i| i as f64 / fps).collect();
@@ -476,7 +454,7 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> anyh
         &body,
         &effects,
         &shifted,
-        crate::estimate::model::FIT_METHOD,
+        crate::estimate::model::method_for(&effects),
         crate::dynamics::Start::Observed(n.initial_pose),
         &times,
     )
@@ -490,7 +468,7 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> anyh
     let result = (|| -> anyhow::Result<()> {
         while let Some(f) = src
             .next_frame()
-            .map_err(|_| anyhow::anyhow!("{}: decode failed", video.display()))?
+            .map_err(|e| anyhow::anyhow!("{}: decode failed: {e}", video.display()))?
         {
             let mut canvas = Canvas::from_frame(&f.image);
             if let Some(s) = sim.samples.get(k) {

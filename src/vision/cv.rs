@@ -133,11 +133,15 @@ pub enum FrameSource {
 }
 
 /// Why a source could not be opened or read.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum SourceError {
+    #[error("no such file or folder")]
     NotFound,
+    #[error("{0}")]
     CannotOpen(String),
+    #[error("no frames")]
     Empty,
+    #[error("frame {frame}: {message}")]
     Decode { frame: usize, message: String },
 }
 

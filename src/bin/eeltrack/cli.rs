@@ -383,7 +383,8 @@ pub struct FitArgs {
     /// Track CSVs of the runs to fit (training runs when --test is given).
     pub runs: Vec<PathBuf>,
     /// Parameter to estimate (repeatable): mu_w [kg/m], drag_factor [-], or EFFECT.PARAM such
-    /// as current.V_x (the effect is added at its off value when the model lacks it).
+    /// as current.V_x (an effect the model lacks is added; its fit starts from the effect's
+    /// default).
     #[arg(long = "param", required = true)]
     pub params: Vec<String>,
     /// Initial value NAME=VALUE (default: the model's value).

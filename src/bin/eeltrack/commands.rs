@@ -274,7 +274,7 @@ impl eeltrack::jobs::batch::BatchHooks for BatchProgress {
     }
     fn finish(&self, e: &eeltrack::jobs::batch::Entry) {
         self.overall.inc(1);
-        let what = if e.status == "ok" {
+        let what = if e.status == eeltrack::jobs::batch::EntryStatus::Ok {
             if e.recomputed {
                 "done"
             } else {

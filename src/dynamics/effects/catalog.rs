@@ -246,15 +246,8 @@ pub fn build(base: &Body, extra: &[EffectInstance]) -> (Body, EffectSet) {
     (body, set)
 }
 
-/// The `[[effect]]` tables of a model file: `name = "current"` and parameter values, e.g.
-/// `V_x = 0.01` (the file read once, with its body: [`crate::dynamics::model::ModelSpec`]).
-pub fn effects_from_model_file(
-    path: &std::path::Path,
-) -> Result<Vec<EffectInstance>, crate::dynamics::DynError> {
-    Ok(crate::dynamics::model::ModelSpec::load(Some(path))?.effects)
-}
-
-/// Effects from a model file's `[[effect]]` tables; `path` is only used in messages.
+/// Effects from a model file's `[[effect]]` tables (`name = "current"` and parameter values,
+/// e.g. `V_x = 0.01`; the file is read by `dynamics::model`); `path` is only used in messages.
 pub fn effects_from_tables(
     list: &[toml::Table],
     path: &std::path::Path,

@@ -47,7 +47,7 @@ impl std::fmt::Debug for EffectDef {
     }
 }
 
-/// A parameter's spec (for the entries of [`CATALOG`](super::catalog::CATALOG) and effects' own `DEF`s).
+/// A parameter's spec (for the entries of `catalog::CATALOG` and effects' own `DEF`s).
 pub const fn p(
     name: &'static str,
     unit: &'static str,

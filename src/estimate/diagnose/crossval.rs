@@ -50,7 +50,7 @@ pub(super) fn fold_start(
                 .estimates
                 .get(i)
                 .map(|e| e.value)
-                .unwrap_or(p.get(&f.models[0]))
+                .unwrap_or(p.start(&f.models[0]))
                 + d[i];
             let m = 1e-6 * (p.hi() - p.lo());
             v.clamp(p.lo() + m, p.hi() - m)
@@ -125,7 +125,7 @@ pub(super) fn cross_validate(
             };
             let initial: Vec<f64> = match &first {
                 Some((x, _, _)) => x.clone(),
-                None => params.iter().map(|p| p.get(&tm[0])).collect(),
+                None => params.iter().map(|p| p.start(&tm[0])).collect(),
             };
             let f = fit(&FitSetup {
                 params: params.to_vec(),

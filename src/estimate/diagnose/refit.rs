@@ -39,7 +39,7 @@ pub(super) fn fit_candidate_to(
     start: Option<Vec<Nuisance>>,
     polish: bool,
 ) -> Result<Scored, EstimateError> {
-    let initial: Vec<f64> = params.iter().map(|p| p.get(&models[0])).collect();
+    let initial: Vec<f64> = params.iter().map(|p| p.start(&models[0])).collect();
     let setup = FitSetup {
         params: params.to_vec(),
         initial,
