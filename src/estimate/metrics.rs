@@ -250,6 +250,9 @@ pub struct Comparison {
 
 pub use super::noise::second_difference_sigma;
 
+/// Runs whose error exceeds this many times their noise floor are flagged ("FAILS").
+pub const FAILURE_FACTOR: f64 = 10.0;
+
 /// Tracking noise floor of a run \[m\] (see [`super::noise::position_noise_floor`]).
 pub fn noise_floor(run: &Run) -> f64 {
     super::noise::position_noise_floor(run.track.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]])))

@@ -6,19 +6,20 @@ use crate::dynamics::kinematics::{link_states, LinkState};
 use crate::dynamics::observe::body_outline;
 use crate::dynamics::simulate_at;
 use crate::estimate::fit::{fit, FitResult, FitSetup, Loss};
-use crate::estimate::metrics::{compare_run, failures, human_length, Comparison, RunMetrics};
+use crate::estimate::metrics::{compare_run, failures, Comparison, RunMetrics};
 use crate::estimate::model::{Model, Nuisance, Param, PARAMS};
 use crate::estimate::run::Run;
 use crate::output::{atomic_write, commit, temp_sibling};
-use crate::report::html::{run_figures, write_figure, Page};
+use crate::report::html::Page;
 use crate::vision::calib::Calibration;
 use crate::vision::cv::{Canvas, FrameSource, VideoOut};
 use nalgebra::Vector2;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
-/// Runs whose error exceeds this many times their noise floor are flagged.
-pub const FAILURE_FACTOR: f64 = 10.0;
+pub use crate::estimate::metrics::FAILURE_FACTOR;
+use crate::report::tables::report_runs;
+pub use crate::report::tables::{joint_lines, metrics_text};
 
 /// Write the residual series: `t,along,cross,heading` (s, m, m, rad).
 pub fn write_residuals(path: &Path, c: &Comparison) -> anyhow::Result<()> {
@@ -37,173 +38,6 @@ pub fn write_residuals(path: &Path, c: &Comparison) -> anyhow::Result<()> {
         Ok(())
     })
     .map_err(anyhow::Error::from)
-}
-
-fn metrics_rows(ms: &[RunMetrics]) -> Vec<Vec<String>> {
-    ms.iter()
-        .map(|m| {
-            vec![
-                m.name.clone(),
-                m.gait.clone(),
-                human_length(m.position_rmse_m),
-                human_length(m.final_error_m),
-                format!("{:.3}", m.heading_rmse_rad),
-                m.speed_ratio
-                    .map(|r| format!("{r:.2}"))
-                    .unwrap_or_else(|| "—".into()),
-                m.turn_rate_ratio
-                    .map(|r| format!("{r:.2}"))
-                    .unwrap_or_else(|| "—".into()),
-                human_length(m.noise_floor_m),
-                format!("{:.1}", m.error_over_floor),
-            ]
-        })
-        .collect()
-}
-
-const METRIC_HEADER: [&str; 9] = [
-    "run",
-    "gait",
-    "position RMSE",
-    "final error",
-    "heading RMSE [rad]",
-    "speed ratio (meas/sim)",
-    "turn-rate ratio",
-    "noise floor",
-    "RMSE / floor",
-];
-
-/// A table of metrics for the terminal.
-pub fn metrics_text(ms: &[RunMetrics]) -> String {
-    let rows = metrics_rows(ms);
-    let mut widths: Vec<usize> = METRIC_HEADER.iter().map(|h| h.chars().count()).collect();
-    for r in &rows {
-        for (w, c) in widths.iter_mut().zip(r) {
-            *w = (*w).max(c.chars().count());
-        }
-    }
-    let line = |cells: Vec<String>| {
-        cells
-            .iter()
-            .zip(&widths)
-            .map(|(c, w)| format!("{c:>w$}"))
-            .collect::<Vec<_>>()
-            .join("  ")
-    };
-    let mut s = line(METRIC_HEADER.iter().map(|h| h.to_string()).collect());
-    s.push('\n');
-    for r in rows {
-        s.push_str(&line(r));
-        s.push('\n');
-    }
-    for l in joint_lines(ms) {
-        s.push_str(&l);
-        s.push('\n');
-    }
-    s
-}
-
-/// Per run with a measured posture: how its joints followed their commands, in numbers, then
-/// the joints that did not.
-pub fn joint_lines(ms: &[RunMetrics]) -> Vec<String> {
-    let mut out = Vec::new();
-    for m in ms {
-        let Some(js) = &m.joints else { continue };
-        let join = |f: &dyn Fn(&crate::estimate::metrics::JointFollow) -> String| {
-            js.iter().map(f).collect::<Vec<_>>().join("/")
-        };
-        out.push(format!(
-            "{} joints 1–{}: amplitude {} % of the command's, lag {} ms, peak rate {} °/s (commanded {} °/s, model {} °/s), RMS from the command {} °",
-            m.name,
-            js.len(),
-            join(&|j| format!("{:.0}", 100.0 * j.amplitude_ratio)),
-            join(&|j| format!("{:.0}", j.lag_ms)),
-            join(&|j| format!("{:.0}", j.peak_rate_measured_rad_s.to_degrees())),
-            join(&|j| format!("{:.0}", j.peak_rate_commanded_rad_s.to_degrees())),
-            join(&|j| format!("{:.0}", j.peak_rate_model_rad_s.to_degrees())),
-            join(&|j| format!("{:.1}", j.rmse_commanded_rad.to_degrees())),
-        ));
-        out.extend(crate::estimate::metrics::joint_findings(&m.name, js));
-    }
-    out
-}
-
-/// The per-gait table: worst error over floor and mean speed ratio per gait.
-fn per_gait(ms: &[RunMetrics]) -> Vec<Vec<String>> {
-    let mut gaits: Vec<String> = ms.iter().map(|m| m.gait.clone()).collect();
-    gaits.sort();
-    gaits.dedup();
-    gaits
-        .into_iter()
-        .map(|g| {
-            let sel: Vec<_> = ms.iter().filter(|m| m.gait == g).collect();
-            let n = sel.len() as f64;
-            let rmse = (sel.iter().map(|m| m.position_rmse_m.powi(2)).sum::<f64>() / n).sqrt();
-            let floor = sel.iter().map(|m| m.noise_floor_m).sum::<f64>() / n;
-            let ratios: Vec<f64> = sel.iter().filter_map(|m| m.speed_ratio).collect();
-            let sr = if ratios.is_empty() {
-                "—".into()
-            } else {
-                format!("{:.2}", ratios.iter().sum::<f64>() / ratios.len() as f64)
-            };
-            vec![
-                g,
-                format!("{}", sel.len()),
-                human_length(rmse),
-                human_length(floor),
-                sr,
-                if rmse > FAILURE_FACTOR * floor {
-                    "FAILS"
-                } else {
-                    "ok"
-                }
-                .into(),
-            ]
-        })
-        .collect()
-}
-
-/// The parts of a report shared by compare and fit.
-fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> anyhow::Result<()> {
-    let ms: Vec<RunMetrics> = comps.iter().map(|c| c.metrics.clone()).collect();
-    page.heading("Runs");
-    page.table(&METRIC_HEADER, &metrics_rows(&ms));
-    page.heading("Where it fails");
-    page.table(
-        &[
-            "gait",
-            "runs",
-            "position RMSE",
-            "noise floor",
-            "speed ratio",
-            "verdict",
-        ],
-        &per_gait(&ms),
-    );
-    let fails = failures(&ms, FAILURE_FACTOR);
-    if fails.is_empty() {
-        page.para(&format!(
-            "Every run is within {FAILURE_FACTOR}× its tracking noise floor."
-        ));
-    }
-    for f in fails {
-        page.warning(&f);
-    }
-    let joints = joint_lines(&ms);
-    if !joints.is_empty() {
-        page.heading("Joints: measured against commanded");
-        for l in joints {
-            page.para(&l);
-        }
-    }
-    for c in comps {
-        page.heading(&format!("{} ({})", c.metrics.name, c.metrics.gait));
-        for (stem, fig) in run_figures(c) {
-            let png = write_figure(dir, &stem, &fig)?;
-            page.image(&png, &fig.title)?;
-        }
-    }
-    Ok(())
 }
 
 /// `compare`: nuisance-only fit of one run, then its metrics.
@@ -522,129 +356,12 @@ pub fn default_residuals(track: &Path) -> PathBuf {
     crate::names::residuals_in(dir, track)
 }
 
-/// The diagnosis report: verdict, every step's candidates, the error ladder, and each run's
-/// figures before (baseline) and after (the selected model).
+/// The diagnosis report in `dir` (see [`crate::report::diagnosis::write_report`]).
 pub fn diagnosis_report(
     runs: &[Run],
     d: &crate::estimate::diagnose::Diagnosis,
     json: &serde_json::Value,
     dir: &Path,
 ) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    let mut page = Page::new("eeltrack diagnose");
-    page.heading("Verdict");
-    for v in &d.verdict {
-        page.para(v);
-    }
-    for (i, s) in d.steps.iter().enumerate() {
-        page.heading(&format!("Step {}: from [{}]", i + 1, s.from.join(", ")));
-        let rows: Vec<Vec<String>> = s
-            .candidates
-            .iter()
-            .map(|c| {
-                vec![
-                    c.effect.clone(),
-                    c.method.to_string(),
-                    format!("{:.1}", c.delta_bic),
-                    format!("{:.1}", c.delta_bic_naive),
-                    format!("{:.1} %", 100.0 * c.explained),
-                    c.cv_position_rmse_m
-                        .map(human_length)
-                        .unwrap_or_else(|| "—".into()),
-                    c.cv_improved
-                        .map(|n| format!("{n}/{}", runs.len()))
-                        .unwrap_or_else(|| "—".into()),
-                    c.excludes_off.to_string(),
-                    if c.decisive { "decisive" } else { "" }.into(),
-                ]
-            })
-            .collect();
-        page.table(
-            &[
-                "effect",
-                "fitted / score test",
-                "ΔBIC (adjusted)",
-                "ΔBIC (naive)",
-                "residual explained",
-                "CV position RMSE",
-                "held-out runs improved",
-                "interval excludes off",
-                "",
-            ],
-            &rows,
-        );
-        if !s.note.is_empty() {
-            page.warning(&s.note);
-        }
-        let tests: Vec<Vec<String>> = s
-            .residual_tests_before
-            .iter()
-            .map(|t| ("before", t))
-            .chain(
-                s.residual_tests_after
-                    .iter()
-                    .map(|t| ("with the best candidate", t)),
-            )
-            .map(|(when, t)| {
-                vec![
-                    t.run.clone(),
-                    when.to_string(),
-                    format!("{:.3}", t.whiteness_p),
-                    format!("{:.2}", t.lag1_autocorrelation),
-                    format!("{:.2} (band {:.2})", t.input_xcorr, t.input_band),
-                    if t.input_correlated {
-                        "follows the gait"
-                    } else {
-                        ""
-                    }
-                    .into(),
-                ]
-            })
-            .collect();
-        if !tests.is_empty() {
-            page.table(
-                &[
-                    "run",
-                    "model",
-                    "whiteness p (Ljung–Box)",
-                    "lag-1 autocorrelation",
-                    "input cross-correlation",
-                    "",
-                ],
-                &tests,
-            );
-        }
-    }
-    page.heading("Error ladder");
-    let names: Vec<String> = runs.iter().map(|r| r.name.clone()).collect();
-    let png = crate::report::diagnosis::ladder_figure(d, &names, dir)?;
-    page.image(&png, "position error against model version")?;
-    let last = d
-        .steps
-        .iter()
-        .rev()
-        .find_map(|s| s.effect.as_ref())
-        .and_then(|_| {
-            d.steps.iter().rev().find_map(|s| {
-                s.candidates
-                    .iter()
-                    .find(|c| Some(&c.effect) == s.effect.as_ref())
-            })
-        });
-    for (label, scored) in std::iter::once(("baseline", &d.baseline))
-        .chain(last.map(|c| ("selected model", &c.scored)))
-    {
-        let Some(f) = scored.fit.as_ref() else {
-            continue;
-        };
-        page.heading(&format!("Overlays: {label}"));
-        for (i, r) in runs.iter().enumerate() {
-            let c = compare_run(r, &f.models[i], &f.nuisance[i])?;
-            let figs = run_figures(&c);
-            let stem = format!("{}.{}", figs[0].0, label.replace(' ', "_"));
-            let png = write_figure(dir, &stem, &figs[0].1)?;
-            page.image(&png, &format!("{} ({label})", figs[0].1.title))?;
-        }
-    }
-    page.write(dir, json).map_err(anyhow::Error::from)
+    Ok(crate::report::diagnosis::write_report(runs, d, json, dir)?)
 }

@@ -1,9 +1,12 @@
 //! A diagnosis as figures and JSON: the error ladder and the `diagnose --json` document.
 
 use crate::estimate::diagnose::Diagnosis;
+use crate::estimate::metrics::human_length;
 use crate::report::figure::{colour, Figure, Series};
+use crate::report::html::{run_figures, write_figure, Page};
 use crate::report::ReportError;
 use plotters::style::RGBColor;
+use std::path::Path;
 
 /// The error ladder: each run's and the total position error against model version (PNG and
 /// SVG in `dir`); returns the PNG.
@@ -102,4 +105,134 @@ pub fn to_json(d: &Diagnosis) -> serde_json::Value {
         "noise_floor_m": d.noise_floor_m,
         "unexplained": d.unexplained,
     })
+}
+
+/// The diagnosis report: verdict, every step's candidates, the error ladder, and each run's
+/// figures before (baseline) and after (the selected model).
+pub fn write_report(
+    runs: &[crate::estimate::run::Run],
+    d: &crate::estimate::diagnose::Diagnosis,
+    json: &serde_json::Value,
+    dir: &Path,
+) -> Result<(), ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::CreateDir {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let mut page = Page::new("eeltrack diagnose");
+    page.heading("Verdict");
+    for v in &d.verdict {
+        page.para(v);
+    }
+    for (i, s) in d.steps.iter().enumerate() {
+        page.heading(&format!("Step {}: from [{}]", i + 1, s.from.join(", ")));
+        let rows: Vec<Vec<String>> = s
+            .candidates
+            .iter()
+            .map(|c| {
+                vec![
+                    c.effect.clone(),
+                    c.method.to_string(),
+                    format!("{:.1}", c.delta_bic),
+                    format!("{:.1}", c.delta_bic_naive),
+                    format!("{:.1} %", 100.0 * c.explained),
+                    c.cv_position_rmse_m
+                        .map(human_length)
+                        .unwrap_or_else(|| "—".into()),
+                    c.cv_improved
+                        .map(|n| format!("{n}/{}", runs.len()))
+                        .unwrap_or_else(|| "—".into()),
+                    c.excludes_off.to_string(),
+                    if c.decisive { "decisive" } else { "" }.into(),
+                ]
+            })
+            .collect();
+        page.table(
+            &[
+                "effect",
+                "fitted / score test",
+                "ΔBIC (adjusted)",
+                "ΔBIC (naive)",
+                "residual explained",
+                "CV position RMSE",
+                "held-out runs improved",
+                "interval excludes off",
+                "",
+            ],
+            &rows,
+        );
+        if !s.note.is_empty() {
+            page.warning(&s.note);
+        }
+        let tests: Vec<Vec<String>> = s
+            .residual_tests_before
+            .iter()
+            .map(|t| ("before", t))
+            .chain(
+                s.residual_tests_after
+                    .iter()
+                    .map(|t| ("with the best candidate", t)),
+            )
+            .map(|(when, t)| {
+                vec![
+                    t.run.clone(),
+                    when.to_string(),
+                    format!("{:.3}", t.whiteness_p),
+                    format!("{:.2}", t.lag1_autocorrelation),
+                    format!("{:.2} (band {:.2})", t.input_xcorr, t.input_band),
+                    if t.input_correlated {
+                        "follows the gait"
+                    } else {
+                        ""
+                    }
+                    .into(),
+                ]
+            })
+            .collect();
+        if !tests.is_empty() {
+            page.table(
+                &[
+                    "run",
+                    "model",
+                    "whiteness p (Ljung–Box)",
+                    "lag-1 autocorrelation",
+                    "input cross-correlation",
+                    "",
+                ],
+                &tests,
+            );
+        }
+    }
+    page.heading("Error ladder");
+    let names: Vec<String> = runs.iter().map(|r| r.name.clone()).collect();
+    let png = ladder_figure(d, &names, dir)?;
+    page.image(&png, "position error against model version")?;
+    let last = d
+        .steps
+        .iter()
+        .rev()
+        .find_map(|s| s.effect.as_ref())
+        .and_then(|_| {
+            d.steps.iter().rev().find_map(|s| {
+                s.candidates
+                    .iter()
+                    .find(|c| Some(&c.effect) == s.effect.as_ref())
+            })
+        });
+    for (label, scored) in std::iter::once(("baseline", &d.baseline))
+        .chain(last.map(|c| ("selected model", &c.scored)))
+    {
+        let Some(f) = scored.fit.as_ref() else {
+            continue;
+        };
+        page.heading(&format!("Overlays: {label}"));
+        for (i, r) in runs.iter().enumerate() {
+            let c = crate::estimate::metrics::compare_run(r, &f.models[i], &f.nuisance[i])?;
+            let figs = run_figures(&c);
+            let stem = format!("{}.{}", figs[0].0, label.replace(' ', "_"));
+            let png = write_figure(dir, &stem, &figs[0].1)?;
+            page.image(&png, &format!("{} ({label})", figs[0].1.title))?;
+        }
+    }
+    Ok(page.write(dir, json)?)
 }

@@ -4,6 +4,7 @@
 pub mod diagnosis;
 pub mod figure;
 pub mod html;
+pub mod tables;
 
 use std::path::PathBuf;
 
@@ -19,6 +20,14 @@ pub enum ReportError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("{}: {source}", path.display())]
+    CreateDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// A figure of a run needs its comparison, which failed.
+    #[error(transparent)]
+    Estimate(#[from] crate::estimate::EstimateError),
     #[error(transparent)]
     Write(#[from] crate::output::WriteError),
 }

@@ -1,0 +1,175 @@
+//! Run metrics as tables: the terminal's (`compare`, `fit`), and the report page's runs,
+//! "where it fails" per gait, the joints, and each run's figures.
+
+use crate::estimate::metrics::{
+    failures, human_length, joint_findings, Comparison, JointFollow, RunMetrics, FAILURE_FACTOR,
+};
+use crate::report::html::{run_figures, write_figure, Page};
+use crate::report::ReportError;
+use std::path::Path;
+
+fn metrics_rows(ms: &[RunMetrics]) -> Vec<Vec<String>> {
+    ms.iter()
+        .map(|m| {
+            vec![
+                m.name.clone(),
+                m.gait.clone(),
+                human_length(m.position_rmse_m),
+                human_length(m.final_error_m),
+                format!("{:.3}", m.heading_rmse_rad),
+                m.speed_ratio
+                    .map(|r| format!("{r:.2}"))
+                    .unwrap_or_else(|| "—".into()),
+                m.turn_rate_ratio
+                    .map(|r| format!("{r:.2}"))
+                    .unwrap_or_else(|| "—".into()),
+                human_length(m.noise_floor_m),
+                format!("{:.1}", m.error_over_floor),
+            ]
+        })
+        .collect()
+}
+
+const METRIC_HEADER: [&str; 9] = [
+    "run",
+    "gait",
+    "position RMSE",
+    "final error",
+    "heading RMSE [rad]",
+    "speed ratio (meas/sim)",
+    "turn-rate ratio",
+    "noise floor",
+    "RMSE / floor",
+];
+
+/// A table of metrics for the terminal.
+pub fn metrics_text(ms: &[RunMetrics]) -> String {
+    let rows = metrics_rows(ms);
+    let mut widths: Vec<usize> = METRIC_HEADER.iter().map(|h| h.chars().count()).collect();
+    for r in &rows {
+        for (w, c) in widths.iter_mut().zip(r) {
+            *w = (*w).max(c.chars().count());
+        }
+    }
+    let line = |cells: Vec<String>| {
+        cells
+            .iter()
+            .zip(&widths)
+            .map(|(c, w)| format!("{c:>w$}"))
+            .collect::<Vec<_>>()
+            .join("  ")
+    };
+    let mut s = line(METRIC_HEADER.iter().map(|h| h.to_string()).collect());
+    s.push('\n');
+    for r in rows {
+        s.push_str(&line(r));
+        s.push('\n');
+    }
+    for l in joint_lines(ms) {
+        s.push_str(&l);
+        s.push('\n');
+    }
+    s
+}
+
+/// Per run with a measured posture: how its joints followed their commands, in numbers, then
+/// the joints that did not.
+pub fn joint_lines(ms: &[RunMetrics]) -> Vec<String> {
+    let mut out = Vec::new();
+    for m in ms {
+        let Some(js) = &m.joints else { continue };
+        let join =
+            |f: &dyn Fn(&JointFollow) -> String| js.iter().map(f).collect::<Vec<_>>().join("/");
+        out.push(format!(
+            "{} joints 1–{}: amplitude {} % of the command's, lag {} ms, peak rate {} °/s (commanded {} °/s, model {} °/s), RMS from the command {} °",
+            m.name,
+            js.len(),
+            join(&|j| format!("{:.0}", 100.0 * j.amplitude_ratio)),
+            join(&|j| format!("{:.0}", j.lag_ms)),
+            join(&|j| format!("{:.0}", j.peak_rate_measured_rad_s.to_degrees())),
+            join(&|j| format!("{:.0}", j.peak_rate_commanded_rad_s.to_degrees())),
+            join(&|j| format!("{:.0}", j.peak_rate_model_rad_s.to_degrees())),
+            join(&|j| format!("{:.1}", j.rmse_commanded_rad.to_degrees())),
+        ));
+        out.extend(joint_findings(&m.name, js));
+    }
+    out
+}
+
+/// The per-gait table: worst error over floor and mean speed ratio per gait.
+fn per_gait(ms: &[RunMetrics]) -> Vec<Vec<String>> {
+    let mut gaits: Vec<String> = ms.iter().map(|m| m.gait.clone()).collect();
+    gaits.sort();
+    gaits.dedup();
+    gaits
+        .into_iter()
+        .map(|g| {
+            let sel: Vec<_> = ms.iter().filter(|m| m.gait == g).collect();
+            let n = sel.len() as f64;
+            let rmse = (sel.iter().map(|m| m.position_rmse_m.powi(2)).sum::<f64>() / n).sqrt();
+            let floor = sel.iter().map(|m| m.noise_floor_m).sum::<f64>() / n;
+            let ratios: Vec<f64> = sel.iter().filter_map(|m| m.speed_ratio).collect();
+            let sr = if ratios.is_empty() {
+                "—".into()
+            } else {
+                format!("{:.2}", ratios.iter().sum::<f64>() / ratios.len() as f64)
+            };
+            vec![
+                g,
+                format!("{}", sel.len()),
+                human_length(rmse),
+                human_length(floor),
+                sr,
+                if rmse > FAILURE_FACTOR * floor {
+                    "FAILS"
+                } else {
+                    "ok"
+                }
+                .into(),
+            ]
+        })
+        .collect()
+}
+
+/// The parts of a report shared by compare and fit.
+pub fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> Result<(), ReportError> {
+    let ms: Vec<RunMetrics> = comps.iter().map(|c| c.metrics.clone()).collect();
+    page.heading("Runs");
+    page.table(&METRIC_HEADER, &metrics_rows(&ms));
+    page.heading("Where it fails");
+    page.table(
+        &[
+            "gait",
+            "runs",
+            "position RMSE",
+            "noise floor",
+            "speed ratio",
+            "verdict",
+        ],
+        &per_gait(&ms),
+    );
+    let fails = failures(&ms, FAILURE_FACTOR);
+    if fails.is_empty() {
+        page.para(&format!(
+            "Every run is within {FAILURE_FACTOR}× its tracking noise floor."
+        ));
+    }
+    for f in fails {
+        page.warning(&f);
+    }
+    let joints = joint_lines(&ms);
+    if !joints.is_empty() {
+        page.heading("Joints: measured against commanded");
+        for l in joints {
+            page.para(&l);
+        }
+    }
+    for c in comps {
+        page.heading(&format!("{} ({})", c.metrics.name, c.metrics.gait));
+        for (stem, fig) in run_figures(c) {
+            let png = write_figure(dir, &stem, &fig)?;
+            page.image(&png, &fig.title)?;
+        }
+    }
+    Ok(())
+}
