@@ -255,7 +255,7 @@ pub const FAILURE_FACTOR: f64 = 10.0;
 
 /// Tracking noise floor of a run \[m\] (see [`super::noise::position_noise_floor`]).
 pub fn noise_floor(run: &Run) -> f64 {
-    super::noise::position_noise_floor(run.track.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]])))
+    run.track.noise_floor()
 }
 
 /// Mean speed and mean |turn rate| over windows of one period.

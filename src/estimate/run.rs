@@ -93,6 +93,11 @@ impl MeasuredTrack {
         self.fixes.iter().filter(|f| f.status == Status::Ok)
     }
 
+    /// Tracking noise floor of the ok fixes \[m\] (see [`super::noise::position_noise_floor`]).
+    pub fn noise_floor(&self) -> f64 {
+        super::noise::position_noise_floor(self.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]])))
+    }
+
     /// Read a track CSV (`frame,t,x,y,theta,u,v,area,status`).
     pub fn read(path: &Path) -> Result<MeasuredTrack, RunError> {
         let (rdr, headers) = open_csv(path)?;
@@ -617,8 +622,7 @@ impl Run {
             }
             sigma.push(super::noise::second_difference_sigma(&mut d2).max(MIN_JOINT_SIGMA_RAD));
         }
-        let ok = self.track.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]]));
-        let floor = super::noise::position_noise_floor(ok).max(MIN_POSITION_SIGMA_M);
+        let floor = self.track.noise_floor().max(MIN_POSITION_SIGMA_M);
         self.posture = Some(RunPosture {
             path: path.to_path_buf(),
             fixes,
