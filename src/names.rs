@@ -39,3 +39,11 @@ pub fn posture_beside_track(track: &Path) -> PathBuf {
 pub fn residuals_in(dir: &Path, track: &Path) -> PathBuf {
     dir.join(format!("{}.residuals.csv", run_stem(track)))
 }
+
+/// The figures `simulate --plot P` writes beside P: `path.png` → `path.heading.png`,
+/// `path.joints.png` (the same extension).
+pub fn plot_companions(plot: &Path) -> [PathBuf; 2] {
+    let stem = plot.file_stem().unwrap_or_default().to_string_lossy();
+    let ext = plot.extension().unwrap_or_default().to_string_lossy();
+    ["heading", "joints"].map(|what| plot.with_file_name(format!("{stem}.{what}.{ext}")))
+}

@@ -57,6 +57,16 @@ pub fn body_outline(body: &Body, links: &[LinkState]) -> Vec<Vector2<f64>> {
     left
 }
 
+/// The outline polygon of a simulated sample (its middle link's pose and the joint angles)
+/// \[m\]: what the renderer draws and the figures outline.
+pub fn sample_outline(body: &Body, s: &super::simulate::Sample) -> Vec<Vector2<f64>> {
+    let mut shape = super::gait::JointState::zeros(body.n_links() - 1);
+    shape.phi.clone_from(&s.phi);
+    let mut links = vec![LinkState::default(); body.n_links()];
+    super::kinematics::link_states(body, s.mid, s.mid_rate, &shape, &mut links);
+    body_outline(body, &links)
+}
+
 /// Observed pose (x, y, θ) of the silhouette: centroid \[m\] and principal axis towards the
 /// head \[rad\], θ unwrapped to be closest to `previous` when given. `None` when the outline
 /// has no area (non-finite link poses).

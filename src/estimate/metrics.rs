@@ -244,6 +244,8 @@ pub struct Comparison {
     pub series: Vec<(f64, [f64; 3], [f64; 3])>,
     /// The simulated observed path at a fine rate, for the path plot.
     pub simulated_path: Vec<(f64, [f64; 3])>,
+    /// The simulated body's outline every second from t = 0 (t, polygon \[m\]).
+    pub simulated_outlines: Vec<(f64, Vec<[f64; 2]>)>,
     /// Joint angles measured, commanded and the model's (empty without a posture).
     pub joints: JointSeries,
 }
@@ -302,6 +304,8 @@ pub fn compare_run(
         .map(|i| i as f64 / 50.0)
         .collect();
     let fine_pred = predict(model, &run.gait, nuisance, &fine)?;
+    let seconds: Vec<f64> = (0..=(t_end.max(0.0) as usize)).map(|i| i as f64).collect();
+    let outlines = super::model::predict_outlines(model, &run.gait, nuisance, &seconds)?;
     let mut series = Vec::with_capacity(fixes.len());
     let mut residuals = Vec::with_capacity(fixes.len());
     let (mut se, mut sh) = (0.0, 0.0);
@@ -371,6 +375,7 @@ pub fn compare_run(
         residuals,
         series,
         simulated_path: fine.iter().copied().zip(fine_pred).collect(),
+        simulated_outlines: seconds.into_iter().zip(outlines).collect(),
         joints: joint_data.map(|j| j.1).unwrap_or_default(),
     })
 }

@@ -271,3 +271,34 @@ pub fn predict_with_joints(
     )?;
     Ok(res.samples.into_iter().map(|s| (s.obs, s.phi)).collect())
 }
+
+/// The simulated body's outline polygon \[m\] at each of `times` \[s\] (for figures: the
+/// paper draws the robot every second along its path).
+pub fn predict_outlines(
+    model: &Model,
+    gait: &Gait,
+    nuisance: &Nuisance,
+    times: &[f64],
+) -> Result<Vec<Vec<[f64; 2]>>, DynError> {
+    let shifted = gait.shifted(nuisance.time_offset_s);
+    let (body, effects) = model.build();
+    let res = simulate_planned(
+        &body,
+        &effects,
+        &shifted,
+        method_for(&effects),
+        Start::Observed(nuisance.initial_pose),
+        times,
+        Plan::Adaptive,
+    )?;
+    Ok(res
+        .samples
+        .iter()
+        .map(|s| {
+            crate::dynamics::observe::sample_outline(&body, s)
+                .iter()
+                .map(|p| [p.x, p.y])
+                .collect()
+        })
+        .collect())
+}

@@ -534,7 +534,9 @@ pub struct SimulateArgs {
     /// Output CSV.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Draw the path (PNG, or SVG by extension).
+    /// Draw the path in the pool [m] with the body outlined every second (PNG, or SVG by
+    /// extension), and beside it `<stem>.heading.<ext>` (heading [rad] against time [s]) and
+    /// `<stem>.joints.<ext>` (joint angles [rad] against time [s]).
     #[arg(long)]
     pub plot: Option<PathBuf>,
 }
@@ -543,7 +545,8 @@ pub struct SimulateArgs {
 pub struct RenderArgs {
     #[command(flatten)]
     pub gait: GaitArgs,
-    /// Output video (MJPG AVI, 640×480, 15 fps, 3.0 m × 2.0 m pool).
+    /// Output video (640×480, 15 fps, 3.0 m × 2.0 m pool): `.avi` Motion-JPEG (with
+    /// --quality), `.mp4` MPEG-4 Part 2 (FFmpeg's default bit rate; a third of the size).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Calibration file to write (default `<stem>.calib.toml` beside the video).
