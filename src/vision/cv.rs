@@ -950,6 +950,12 @@ impl Canvas {
         )
         .map_err(msg)
     }
+    /// The canvas encoded as PNG (for stills in reports).
+    pub fn png(&self) -> CvResult<Vec<u8>> {
+        let mut buf: Vector<u8> = Vector::new();
+        imgcodecs::imencode(".png", &self.mat, &mut buf, &Vector::new()).map_err(msg)?;
+        Ok(buf.to_vec())
+    }
     pub fn text(&mut self, at: Vector2<f64>, text: &str, color: [f64; 3]) -> CvResult<()> {
         imgproc::put_text(
             &mut self.mat,
@@ -988,9 +994,18 @@ impl Canvas {
     }
 }
 
-/// An MJPG AVI writer.
+/// A video writer: Motion-JPEG in an AVI (every frame a JPEG of the given quality), or, for a
+/// path ending in `.mp4`, MPEG-4 Part 2 in an MP4 through FFmpeg (inter-frame compression:
+/// about a third of the MJPG size at quality 12 on pool footage; FFmpeg's default bit rate, the
+/// quality is not used).
 pub struct VideoOut {
     writer: videoio::VideoWriter,
+}
+
+/// Whether `path` names an MP4 (by its extension, case-insensitive).
+pub fn is_mp4(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mp4"))
 }
 
 impl VideoOut {
@@ -1002,13 +1017,28 @@ impl VideoOut {
         quality: i32,
     ) -> CvResult<VideoOut> {
         init();
-        let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').map_err(msg)?;
+        let mp4 = is_mp4(path);
+        let (fourcc, backend) = if mp4 {
+            (
+                videoio::VideoWriter::fourcc('m', 'p', '4', 'v').map_err(msg)?,
+                videoio::CAP_FFMPEG,
+            )
+        } else {
+            (
+                videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').map_err(msg)?,
+                videoio::CAP_OPENCV_MJPEG,
+            )
+        };
         // OpenCV's own MJPEG encoder takes a quality setting (FFmpeg's writer does not, in
         // OpenCV 4.6); FFmpeg's decoder reads its files.
-        let params: Vector<i32> = Vector::from_slice(&[videoio::VIDEOWRITER_PROP_QUALITY, quality]);
+        let params: Vector<i32> = if mp4 {
+            Vector::new()
+        } else {
+            Vector::from_slice(&[videoio::VIDEOWRITER_PROP_QUALITY, quality])
+        };
         let writer = videoio::VideoWriter::new_with_backend_params(
             path.to_string_lossy().as_ref(),
-            videoio::CAP_OPENCV_MJPEG,
+            backend,
             fourcc,
             fps,
             Size::new(width, height),
@@ -1021,9 +1051,11 @@ impl VideoOut {
             });
         }
         let mut writer = writer;
-        writer
-            .set(videoio::VIDEOWRITER_PROP_QUALITY, quality as f64)
-            .map_err(msg)?;
+        if !mp4 {
+            writer
+                .set(videoio::VIDEOWRITER_PROP_QUALITY, quality as f64)
+                .map_err(msg)?;
+        }
         Ok(VideoOut { writer })
     }
     pub fn write(&mut self, frame: &Mat) -> CvResult<()> {
