@@ -581,6 +581,12 @@ impl Run {
     /// A posture of another number of joints than the run's body is an error.
     pub fn attach_posture(&mut self, path: &Path) -> Result<(), RunError> {
         let rows = read_posture_csv(path, self.body.n_joints())?;
+        self.attach_posture_rows(path, rows)
+    }
+
+    /// [`Run::attach_posture`] from rows in memory (`path` names where they are, or will be,
+    /// written).
+    pub fn attach_posture_rows(&mut self, path: &Path, rows: PostureRows) -> Result<(), RunError> {
         if rows.len() != self.track.rows {
             return Err(RunError::Parse {
                 path: path.to_path_buf(),

@@ -470,7 +470,9 @@ pub fn process_with_workers(
     let mut track = track(&detections.frames, &track_params);
     let head_tail = match (&job.run, track_params.travel, track_params.initial_heading) {
         (Some(run), Travel::Unknown, None) => {
-            let choice = head_tail_from_dynamics(&track, &job.output, run);
+            let choice = head_tail_from_dynamics(&track, &job.output, run, &|t: &Track| {
+                posture_rows(&detections.frames, t, prior.width_m)
+            });
             if let Ok(c) = &choice {
                 match c.travel {
                     Some(travel) => {
@@ -756,16 +758,24 @@ fn measured(track: &Track, path: &Path) -> crate::estimate::run::MeasuredTrack {
     }
 }
 
+/// Relative difference of the two assignments' residuals below which head and tail cannot be
+/// told apart by the motion.
+const HEAD_TAIL_TIE: f64 = 1e-3;
+
 /// Head or tail, decided by the dynamics. The simulated body is observed as the camera sees
 /// it; the share of its path travelled along its own heading, s = Σ Δp·ĥ / Σ |Δp|, says how
 /// it swims: |s| ≥ ½ is a direction of travel (forward and backward gaits, replays of them).
 /// Otherwise (turning in place, swimming sideways) both assignments are compared with the
 /// simulation (phase and initial pose fitted for each) and the one with the smaller residual
-/// is kept.
+/// is kept. The residuals include the joint angles when the blobs have a posture (`posture_of`
+/// orients it by a track's headings): a body that hardly travels fits its path equally well
+/// either way round (a current, or any drift the model lacks, can decide it wrongly), but the
+/// commanded wave runs from the head.
 fn head_tail_from_dynamics(
     track: &Track,
     output: &Path,
     run_file: &Path,
+    posture_of: &dyn Fn(&Track) -> Vec<crate::vision::posture_track::PostureRow>,
 ) -> anyhow::Result<HeadTail> {
     use crate::estimate::fit::{fit, FitSetup, Loss, FIT_EVALUATIONS, FIT_TOL};
     use crate::estimate::model::{predict, Nuisance};
@@ -827,14 +837,34 @@ fn head_tail_from_dynamics(
     };
     let mut turned = run.clone();
     turned.track = measured(&flipped, output);
+    let posture_path = ProcessJob::posture_output(output);
+    let mut run = run;
+    for (r, t) in [(&mut run, track), (&mut turned, &flipped)] {
+        let rows = posture_of(t)
+            .into_iter()
+            .map(|p| {
+                let phi = if p.status == Status::Ok { p.phi } else { None };
+                (p.frame, p.t, phi)
+            })
+            .collect();
+        r.attach_posture_rows(&posture_path, rows)?;
+    }
     let (a, b) = (cost(&run)?, cost(&turned)?);
+    // Within 0.1 %, the gait looks the same from either end (a two-wave gait's joint pattern
+    // reversed is itself shifted in time): the motion cannot tell the head, so keep the track.
+    let ambiguous = (a - b).abs() <= HEAD_TAIL_TIE * a.max(b);
     Ok(HeadTail {
         method: "comparison",
         travel: None,
-        flipped: b < a,
+        flipped: !ambiguous && b < a,
         detail: format!(
-            "the simulated body travels {:.0} % of its path along its heading; residual sum of squares {a:.4} as tracked, {b:.4} turned by π",
-            100.0 * share
+            "the simulated body travels {:.0} % of its path along its heading; residual sum of squares {a:.6} as tracked, {b:.6} turned by π (path and joint angles){}",
+            100.0 * share,
+            if ambiguous {
+                "; within 0.1 % of each other: the gait looks the same from either end, so the motion cannot tell the head; kept as tracked (--initial-heading or --travel decide)"
+            } else {
+                ""
+            }
         ),
     })
 }
