@@ -32,7 +32,7 @@ use crate::dynamics::gait::{Gait, GaitKind, Wave};
 use crate::dynamics::{simulate, SimConfig, Start};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -118,7 +118,7 @@ impl Scored {
 
 /// One parameter's estimate as a diagnosis reports it. JSON keys are an interface (fields in
 /// the keys' alphabetical order, as the JSON has always listed them).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParamValue {
     /// 95 % interval, when estimable.
     pub ci95: Option<[f64; 2]>,
@@ -131,7 +131,7 @@ pub struct ParamValue {
 pub type ParamValues = BTreeMap<String, ParamValue>;
 
 /// How a candidate's numbers were obtained. JSON: `fit`, `score`, `fit_failed`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CandidateMethod {
     /// Its parameters fitted with the baseline's.
@@ -153,7 +153,7 @@ impl std::fmt::Display for CandidateMethod {
 }
 
 /// One step of the error ladder \[m\].
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Rung {
     /// The model version (`baseline`, `+ current`, …).
     pub model: String,
@@ -248,12 +248,13 @@ pub struct Diagnosis {
     /// The tracking noise floor over the runs \[m\].
     pub noise_floor_m: f64,
     /// What the library leaves unexplained, when the final model's error is still more than
-    /// [`UNEXPLAINED_FLOOR_RATIO`] times the noise floor.
+    /// [`UNEXPLAINED_FLOOR_RATIO`] times the noise floor and at least
+    /// [`UNEXPLAINED_MIN_SHARE`] of the baseline's mean-square error.
     pub unexplained: Option<Unexplained>,
 }
 
 /// The final model's error far above the tracking noise floor: physics the library lacks.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Unexplained {
     /// Share of the baseline's mean-square position error that remains [-].
     pub share: f64,
@@ -266,6 +267,11 @@ pub struct Unexplained {
 /// Above this many times the tracking noise floor, a final error is "not explained by the
 /// library" (the floor is per-fix white noise; a model at 3× it leaves structure behind).
 pub const UNEXPLAINED_FLOOR_RATIO: f64 = 3.0;
+
+/// Below this share of the baseline's mean-square error, what is left above the floor is
+/// called a small remainder, not missing physics (the floor underestimates tracking errors
+/// that are correlated in time: 0.3 mm against 1.1 mm of true error on the practice runs).
+pub const UNEXPLAINED_MIN_SHARE: f64 = 0.02;
 
 /// Diagnose `runs` with `baseline_params` (e.g. μ_w) always fitted, over the effects of the
 /// library not yet in the runs' models, for at most `max_steps` additions (default options
@@ -783,17 +789,17 @@ pub fn diagnose_with(
         }
     }
     let final_rmse = current.total_rmse();
-    let unexplained = (floor > 0.0 && final_rmse > UNEXPLAINED_FLOOR_RATIO * floor).then(|| {
-        let base = baseline.total_rmse();
-        Unexplained {
-            share: if base > 0.0 {
-                (final_rmse / base).powi(2).min(1.0)
-            } else {
-                1.0
-            },
-            position_rmse_m: final_rmse,
-            floor_ratio: final_rmse / floor,
-        }
+    let base = baseline.total_rmse();
+    let share = if base > 0.0 {
+        (final_rmse / base).powi(2).min(1.0)
+    } else {
+        1.0
+    };
+    let above_floor = floor > 0.0 && final_rmse > UNEXPLAINED_FLOOR_RATIO * floor;
+    let unexplained = (above_floor && share >= UNEXPLAINED_MIN_SHARE).then(|| Unexplained {
+        share,
+        position_rmse_m: final_rmse,
+        floor_ratio: final_rmse / floor,
     });
     if let Some(u) = &unexplained {
         verdict.push(format!(
@@ -803,6 +809,14 @@ pub fn diagnose_with(
             u.floor_ratio,
             human_length(floor),
             if selected.is_empty() { "" } else { " added so far" },
+        ));
+    } else if above_floor {
+        verdict.push(format!(
+            "a small remainder: {} ({:.1} % of the baseline's mean-square position error) is {:.0}× the tracking noise floor of {}, which is estimated from second differences and does not see tracking errors that are correlated in time; tracking bias or an effect too small to matter here",
+            human_length(final_rmse),
+            100.0 * share,
+            final_rmse / floor,
+            human_length(floor),
         ));
     }
     Ok(Diagnosis {
