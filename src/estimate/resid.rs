@@ -22,7 +22,7 @@ use statrs::distribution::{ChiSquared, ContinuousCDF};
 pub const LAGS: usize = 20;
 
 /// The residual tests of one run. JSON keys are an interface.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct ResidualTests {
     pub run: String,
     pub lags: usize,

@@ -9,8 +9,9 @@
 //! the tool version — is not recomputed. Every file is written to a temporary file and renamed,
 //! so a batch killed mid-way loses nothing finished and leaves nothing half-written.
 
+use crate::estimate::metrics::Comparison;
 use crate::estimate::run::{locate_run, Run};
-use crate::jobs::compare::{compare, FAILURE_FACTOR};
+use crate::jobs::compare::compare;
 use crate::jobs::process::{ProcessConfigFile, ProcessJob};
 use crate::output::{atomic_write, atomic_write_str, sha256_file};
 use crate::vision::calib::Calibration;
@@ -674,83 +675,138 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
     Ok(s)
 }
 
-/// The batch's HTML/Markdown/JSON report: every video's status and errors, and the paths.
-pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<()> {
-    use crate::report::figure::{Figure, Series};
-    use crate::report::html::{write_figure, Page};
+/// The batch's report (see [`crate::report::experiment`]): every video's tracking quality
+/// and QA frame, its path against the baseline model's and the diagnosed model's, where the
+/// model fails, the diagnosis with its error ladder, and the models on the video as stills.
+/// Returns the path of `report.html`.
+pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<PathBuf> {
+    use crate::estimate::fit::{fit, FitSetup};
+    use crate::estimate::metrics::compare_run;
+    use crate::estimate::model::{Model, Nuisance, Param};
+    use crate::report::diagnosis::DiagnosisDoc;
+    use crate::report::experiment::{write_experiment_report, Experiment, RunSection};
     std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    let mut page = Page::new("eeltrack batch");
-    page.para(&format!(
-        "{} videos: {} succeeded, {} failed.",
-        s.videos.len(),
-        s.succeeded,
-        s.failed
-    ));
-    let rows: Vec<Vec<String>> = s
-        .videos
-        .iter()
-        .map(|e| {
-            vec![
-                e.video.display().to_string(),
-                e.status.to_string(),
-                format!("{}/{}", e.ok + e.interpolated, e.frames),
-                e.gait.clone(),
-                e.position_rmse_m
-                    .map(crate::estimate::metrics::human_length)
-                    .unwrap_or_default(),
-                e.speed_ratio.map(|r| format!("{r:.2}")).unwrap_or_default(),
-                e.noise_floor_m
-                    .map(crate::estimate::metrics::human_length)
-                    .unwrap_or_default(),
-                e.reason.clone(),
-            ]
-        })
-        .collect();
-    page.table(
-        &[
-            "video",
-            "status",
-            "tracked frames",
-            "gait",
-            "position RMSE",
-            "speed ratio",
-            "noise floor",
-            "reason",
-        ],
-        &rows,
-    );
-    for e in s.videos.iter().filter(|e| {
-        matches!((e.position_rmse_m, e.noise_floor_m), (Some(r), Some(f)) if r > FAILURE_FACTOR * f)
-    }) {
-        page.warning(&format!("{}: the model misses this run by more than {FAILURE_FACTOR}× its noise floor", e.video.display()));
-    }
-    let mut series = Vec::new();
-    for (i, e) in s
-        .videos
-        .iter()
-        .filter(|e| e.status == EntryStatus::Ok)
-        .enumerate()
-    {
-        if let Ok(t) = crate::estimate::run::MeasuredTrack::read(&e.track_csv) {
-            series.push(Series {
-                label: stem(&e.video),
-                points: t.fixes.iter().map(|f| (f.pose[0], f.pose[1])).collect(),
-                color: crate::report::figure::colour(i),
-                dashed: false,
-            });
+    let doc: Option<DiagnosisDoc> = s.diagnosis.as_ref().and_then(|d| {
+        let text = std::fs::read_to_string(&d.json).ok()?;
+        let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+        DiagnosisDoc::from_json(&v).ok()
+    });
+    let diagnosis_problem = match (&s.diagnosis, &doc) {
+        (None, _) => Some("fewer than two videos were compared with a simulation".to_string()),
+        (Some(d), None) => Some(d.verdict.join(" ")),
+        _ => None,
+    };
+    let after_label = doc
+        .as_ref()
+        .filter(|d| !d.selected.is_empty())
+        .map(|d| format!("+ {}", d.selected.join(" + ")));
+    let with_params = |mut m: Model, params: &crate::estimate::diagnose::ParamValues| {
+        for (name, v) in params {
+            if let Some(p) = Param::parse(name) {
+                p.set(&mut m, v.value);
+            }
         }
-    }
-    if !series.is_empty() {
-        let fig = Figure {
-            title: "Tracked paths".into(),
-            x_label: "x [m]".into(),
-            y_label: "y [m]".into(),
-            series,
-            equal_axes: true,
+        m
+    };
+    // The model fixed, its nuisance parameters (gait phase, initial pose) fitted to the run.
+    let compare_with = |run: &Run, m: Model| -> anyhow::Result<(Comparison, Model, Nuisance)> {
+        let f = fit(&FitSetup::new(std::slice::from_ref(run), vec![m]))?;
+        let c = compare_run(run, &f.models[0], &f.nuisance[0])?;
+        Ok((c, f.models[0].clone(), f.nuisance[0].clone()))
+    };
+    let mut sections = Vec::new();
+    for e in &s.videos {
+        let name = stem(&e.video);
+        let mut r = RunSection {
+            name: name.clone(),
+            video: e
+                .video
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            gait: e.gait.clone(),
+            frames: e.frames,
+            ok: e.ok,
+            interpolated: e.interpolated,
+            rejected: e.rejected,
+            missing: e.missing,
+            noise_floor_m: e.noise_floor_m,
+            problem: (!e.reason.is_empty()).then(|| e.reason.clone()),
+            qa_still: None,
+            before: None,
+            after: None,
+            models_still: None,
         };
-        let png = write_figure(dir, "batch.paths", &fig)?;
-        page.image(&png, "Tracked paths")?;
+        if e.status == EntryStatus::Ok {
+            let loaded = match locate_run(&e.video, None) {
+                Ok(rf) if !e.gait.is_empty() => Run::load(&e.track_csv, Some(&rf), None),
+                _ => Run::load(&e.track_csv, None, None),
+            };
+            match loaded {
+                Err(err) => r.problem = Some(format!("cannot read its track: {err}")),
+                Ok(run) => {
+                    let frames: Vec<usize> = run.track.fixes.iter().map(|f| f.frame).collect();
+                    if let Some(&mid) = frames.get(frames.len() / 2) {
+                        let png = dir.join(format!("{name}.qa.png"));
+                        match crate::jobs::overlay::qa_still(&run, mid, &png) {
+                            Ok(()) => r.qa_still = Some(png),
+                            Err(err) => r.problem = Some(format!("no QA frame: {err:#}")),
+                        }
+                    }
+                    if !e.gait.is_empty() {
+                        let base = doc.as_ref().map_or_else(
+                            || run.model(),
+                            |d| with_params(run.model(), &d.baseline.params),
+                        );
+                        let mut models = Vec::new();
+                        match compare_with(&run, base) {
+                            Ok((c, m, n)) => {
+                                r.before = Some(c);
+                                models.push(("baseline model".to_string(), m, n));
+                            }
+                            Err(err) => r.problem = Some(format!("cannot compare: {err:#}")),
+                        }
+                        if let (Some(d), Some(label), true) =
+                            (&doc, &after_label, r.before.is_some())
+                        {
+                            match compare_with(&run, with_params(run.model(), d.final_params())) {
+                                Ok((c, m, n)) => {
+                                    r.after = Some(c);
+                                    models.push((format!("model {label}"), m, n));
+                                }
+                                Err(err) => {
+                                    r.problem =
+                                        Some(format!("cannot compare the diagnosed model: {err:#}"))
+                                }
+                            }
+                        }
+                        if let (Some(&last), false) = (frames.last(), models.is_empty()) {
+                            let png = dir.join(format!("{name}.models.png"));
+                            let refs: Vec<(&str, &Model, &Nuisance)> =
+                                models.iter().map(|(l, m, n)| (l.as_str(), m, n)).collect();
+                            match crate::jobs::overlay::models_still(&run, &refs, last, &png) {
+                                Ok(()) => r.models_still = Some(png),
+                                Err(err) => {
+                                    r.problem = Some(format!("no still of the models: {err:#}"))
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        sections.push(r);
     }
-    page.write(dir, &serde_json::to_value(s).unwrap_or_default())
-        .map_err(anyhow::Error::from)
+    let experiment = Experiment {
+        title: "eeltrack: experiment report".into(),
+        runs: &sections,
+        diagnosis: doc.as_ref(),
+        diagnosis_problem,
+        after_label,
+    };
+    Ok(write_experiment_report(
+        &experiment,
+        dir,
+        &serde_json::to_value(s).unwrap_or_default(),
+    )?)
 }

@@ -1,19 +1,12 @@
 //! The `compare` and `fit` jobs: load runs, fit, measure, write CSV/JSON/report/overlay.
 
 use crate::dynamics::effects::catalog::CATALOG;
-use crate::dynamics::gait::JointState;
-use crate::dynamics::kinematics::{link_states, LinkState};
-use crate::dynamics::observe::body_outline;
-use crate::dynamics::simulate_at;
 use crate::estimate::fit::{fit, FitResult, FitSetup, Loss};
 use crate::estimate::metrics::{compare_run, failures, Comparison, RunMetrics};
-use crate::estimate::model::{Model, Nuisance, Param, PARAMS};
+use crate::estimate::model::{Model, Param, PARAMS};
 use crate::estimate::run::Run;
-use crate::output::{atomic_write, commit, temp_sibling};
+use crate::output::atomic_write;
 use crate::report::html::Page;
-use crate::vision::calib::Calibration;
-use crate::vision::cv::{Canvas, FrameSource, VideoOut};
-use nalgebra::Vector2;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -267,88 +260,7 @@ pub fn fit_runs(
     })
 }
 
-/// The ghost overlay: every frame of the run's video with the simulated body (projected back
-/// into the image through the inverse homography) beside the tracked robot.
-pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> anyhow::Result<()> {
-    let Some((video, calib_path)) = &run.video else {
-        return Err(anyhow::anyhow!(
-            "{}: no video recorded in the track's .track.json sidecar; the ghost overlay needs it",
-            run.track.path.display()
-        ));
-    };
-    let calib = Calibration::load(calib_path).map_err(anyhow::Error::from)?;
-    let (mut src, info) = FrameSource::open(video)
-        .map_err(|e| anyhow::anyhow!("{}: cannot open: {e}", video.display()))?;
-    let fps = if info.fps > 0.0 { info.fps } else { 15.0 };
-    let count = info.frame_count.max(1);
-    let times: Vec<f64> = (0..count).map(|i| i as f64 / fps).collect();
-    let shifted = run.gait.shifted(n.time_offset_s);
-    let (body, effects) = model.build();
-    let sim = simulate_at(
-        &body,
-        &effects,
-        &shifted,
-        crate::estimate::model::method_for(&effects),
-        crate::dynamics::Start::Observed(n.initial_pose),
-        &times,
-    )
-    .map_err(anyhow::Error::from)?;
-    let nl = body.n_links();
-    let tmp = temp_sibling(out).map_err(anyhow::Error::from)?;
-    let mut w = VideoOut::create(&tmp, fps, info.width, info.height, 85)?;
-    let fixes: std::collections::HashMap<usize, [f64; 3]> =
-        run.track.fixes.iter().map(|f| (f.frame, f.pose)).collect();
-    let mut k = 0;
-    let result = (|| -> anyhow::Result<()> {
-        while let Some(f) = src
-            .next_frame()
-            .map_err(|e| anyhow::anyhow!("{}: decode failed: {e}", video.display()))?
-        {
-            let mut canvas = Canvas::from_frame(&f.image);
-            if let Some(s) = sim.samples.get(k) {
-                let mut shape = JointState::zeros(nl - 1);
-                shape.phi.clone_from(&s.phi);
-                let mut links = vec![LinkState::default(); nl];
-                link_states(&body, s.mid, s.mid_rate, &shape, &mut links);
-                let px: Vec<Vector2<f64>> = body_outline(&body, &links)
-                    .iter()
-                    .map(|p| calib.pixel_from_pool(*p))
-                    .collect();
-                canvas.polyline(&px, true, [40.0, 40.0, 255.0], 1)?;
-                let c = Vector2::new(s.obs[0], s.obs[1]);
-                canvas.disc(calib.pixel_from_pool(c), 2.5, [40.0, 40.0, 255.0])?;
-            }
-            if let Some(p) = fixes.get(&k) {
-                let c = Vector2::new(p[0], p[1]);
-                let tip = c + 0.15 * Vector2::new(p[2].cos(), p[2].sin());
-                canvas.arrow(
-                    calib.pixel_from_pool(c),
-                    calib.pixel_from_pool(tip),
-                    [0.0, 220.0, 0.0],
-                    2,
-                )?;
-            }
-            canvas.text(
-                Vector2::new(8.0, 18.0),
-                &format!(
-                    "{}  t={:.2}s  green: tracked  red: simulated",
-                    run.name,
-                    k as f64 / fps
-                ),
-                [255.0, 255.0, 255.0],
-            )?;
-            w.write(&canvas.mat)?;
-            k += 1;
-        }
-        Ok(())
-    })();
-    let fin = w.finish();
-    if let Err(e) = result.and(fin.map_err(anyhow::Error::from)) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
-    }
-    commit(tmp, out).map_err(anyhow::Error::from)
-}
+pub use crate::jobs::overlay::ghost_overlay;
 
 /// Default residual CSV of a track: `<stem>.residuals.csv` beside it.
 pub fn default_residuals(track: &Path) -> PathBuf {

@@ -3,5 +3,6 @@
 
 pub mod batch;
 pub mod compare;
+pub mod overlay;
 pub mod process;
 pub mod simulate;

@@ -1,17 +1,87 @@
-//! A diagnosis as figures and JSON: the error ladder and the `diagnose --json` document.
+//! A diagnosis as figures and JSON: the error ladder and the `diagnose --json` document, and
+//! that document read back ([`DiagnosisDoc`]) for pages drawn from a saved diagnosis (a
+//! batch's `diagnosis.json`).
 
-use crate::estimate::diagnose::Diagnosis;
+use crate::estimate::diagnose::{CandidateMethod, Diagnosis, ParamValues, Rung, Unexplained};
 use crate::estimate::metrics::human_length;
+use crate::estimate::resid::ResidualTests;
 use crate::report::figure::{colour, Figure, Series};
 use crate::report::html::{run_figures, write_figure, Page};
 use crate::report::ReportError;
 use plotters::style::RGBColor;
+use serde::Deserialize;
 use std::path::Path;
+
+/// The `diagnose --json` document (see [`to_json`]), the part pages show.
+#[derive(Debug, Clone, Deserialize)]
+pub struct DiagnosisDoc {
+    pub baseline: BaselineDoc,
+    pub steps: Vec<StepDoc>,
+    pub selected: Vec<String>,
+    pub verdict: Vec<String>,
+    pub ladder: Vec<Rung>,
+    pub noise_floor_m: f64,
+    pub unexplained: Option<Unexplained>,
+}
+
+/// The baseline fit: its parameters and each run's position RMSE \[m\].
+#[derive(Debug, Clone, Deserialize)]
+pub struct BaselineDoc {
+    pub params: ParamValues,
+    pub run_rmse_m: Vec<f64>,
+}
+
+/// One step of the search.
+#[derive(Debug, Clone, Deserialize)]
+pub struct StepDoc {
+    pub from: Vec<String>,
+    pub effect: Option<String>,
+    pub params: ParamValues,
+    pub candidates: Vec<CandidateDoc>,
+    pub note: String,
+    #[serde(default)]
+    pub residual_tests_before: Vec<ResidualTests>,
+    #[serde(default)]
+    pub residual_tests_after: Vec<ResidualTests>,
+}
+
+/// One candidate of a step.
+#[derive(Debug, Clone, Deserialize)]
+pub struct CandidateDoc {
+    pub effect: String,
+    pub method: CandidateMethod,
+    pub params: ParamValues,
+    pub delta_bic: f64,
+    pub delta_bic_naive: f64,
+    pub explained: f64,
+    pub cv_position_rmse_m: Option<f64>,
+    pub cv_improved: Option<usize>,
+    pub excludes_off: bool,
+    #[serde(default)]
+    pub at_bound: Vec<String>,
+    pub decisive: bool,
+}
+
+impl DiagnosisDoc {
+    /// Read back what [`to_json`] wrote.
+    pub fn from_json(v: &serde_json::Value) -> Result<DiagnosisDoc, serde_json::Error> {
+        DiagnosisDoc::deserialize(v)
+    }
+    /// The selected model's parameters: those of the last step that adopted an effect, else
+    /// the baseline's.
+    pub fn final_params(&self) -> &ParamValues {
+        self.steps
+            .iter()
+            .rev()
+            .find(|s| s.effect.is_some())
+            .map_or(&self.baseline.params, |s| &s.params)
+    }
+}
 
 /// The error ladder: each run's and the total position error against model version (PNG and
 /// SVG in `dir`); returns the PNG.
 pub fn ladder_figure(
-    d: &Diagnosis,
+    d: &DiagnosisDoc,
     run_names: &[String],
     dir: &std::path::Path,
 ) -> Result<std::path::PathBuf, ReportError> {
@@ -60,7 +130,7 @@ pub fn ladder_figure(
             (0.0, 1000.0 * d.noise_floor_m),
             (last, 1000.0 * d.noise_floor_m),
         ],
-        color: RGBColor(0, 150, 0),
+        color: RGBColor(130, 90, 30),
         dashed: true,
     });
     if let Some(u) = &d.unexplained {
@@ -84,6 +154,7 @@ pub fn ladder_figure(
         y_label: "position RMSE [mm]".into(),
         series,
         equal_axes: false,
+        outlines: Vec::new(),
     };
     crate::report::html::write_figure(dir, "error_ladder", &fig)
 }
@@ -107,32 +178,36 @@ pub fn to_json(d: &Diagnosis) -> serde_json::Value {
     })
 }
 
-/// The diagnosis report: verdict, every step's candidates, the error ladder, and each run's
-/// figures before (baseline) and after (the selected model).
-pub fn write_report(
-    runs: &[crate::estimate::run::Run],
-    d: &crate::estimate::diagnose::Diagnosis,
-    json: &serde_json::Value,
-    dir: &Path,
-) -> Result<(), ReportError> {
-    std::fs::create_dir_all(dir).map_err(|source| ReportError::CreateDir {
-        path: dir.to_path_buf(),
-        source,
-    })?;
-    let mut page = Page::new("eeltrack diagnose");
-    page.heading("Verdict");
-    for v in &d.verdict {
-        page.para(v);
-    }
+/// The diagnosis' sections of a page: every step's candidates (ΔBIC, cross-validation,
+/// intervals) and residual tests, then the verdict.
+pub fn diagnosis_sections(page: &mut Page, d: &DiagnosisDoc, n_runs: usize) {
     for (i, s) in d.steps.iter().enumerate() {
         page.heading(&format!("Step {}: from [{}]", i + 1, s.from.join(", ")));
         let rows: Vec<Vec<String>> = s
             .candidates
             .iter()
             .map(|c| {
+                let interval = c
+                    .params
+                    .iter()
+                    .filter(|(name, _)| name.starts_with(&format!("{}.", c.effect)))
+                    .map(|(name, p)| match p.ci95 {
+                        Some([lo, hi]) => format!(
+                            "{} {} [{}, {}] {}",
+                            name.trim_start_matches(&format!("{}.", c.effect)),
+                            sig(p.value),
+                            sig(lo),
+                            sig(hi),
+                            p.unit
+                        ),
+                        None => format!("{} {} {}", name, sig(p.value), p.unit),
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; ");
                 vec![
                     c.effect.clone(),
                     c.method.to_string(),
+                    interval,
                     format!("{:.1}", c.delta_bic),
                     format!("{:.1}", c.delta_bic_naive),
                     format!("{:.1} %", 100.0 * c.explained),
@@ -140,10 +215,16 @@ pub fn write_report(
                         .map(human_length)
                         .unwrap_or_else(|| "—".into()),
                     c.cv_improved
-                        .map(|n| format!("{n}/{}", runs.len()))
+                        .map(|n| format!("{n}/{n_runs}"))
                         .unwrap_or_else(|| "—".into()),
                     c.excludes_off.to_string(),
-                    if c.decisive { "decisive" } else { "" }.into(),
+                    if c.decisive {
+                        "decisive".into()
+                    } else if !c.at_bound.is_empty() {
+                        format!("at a bound: {}", c.at_bound.join(", "))
+                    } else {
+                        String::new()
+                    },
                 ]
             })
             .collect();
@@ -151,6 +232,7 @@ pub fn write_report(
             &[
                 "effect",
                 "fitted / score test",
+                "estimate [95 % interval]",
                 "ΔBIC (adjusted)",
                 "ΔBIC (naive)",
                 "residual explained",
@@ -203,9 +285,40 @@ pub fn write_report(
             );
         }
     }
+    page.heading("Verdict");
+    for v in &d.verdict {
+        page.para(v);
+    }
+}
+
+/// Four significant digits, without an exponent for ordinary magnitudes.
+fn sig(v: f64) -> String {
+    if v == 0.0 || (1e-3..1e4).contains(&v.abs()) {
+        let digits = (3 - v.abs().log10().floor() as i32).max(0) as usize;
+        format!("{v:.digits$}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
+/// The diagnosis report: every step's candidates, the verdict, the error ladder, and each
+/// run's figures before (baseline) and after (the selected model).
+pub fn write_report(
+    runs: &[crate::estimate::run::Run],
+    d: &crate::estimate::diagnose::Diagnosis,
+    json: &serde_json::Value,
+    dir: &Path,
+) -> Result<(), ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::CreateDir {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let doc = DiagnosisDoc::from_json(&to_json(d)).map_err(|e| ReportError::Doc(e.to_string()))?;
+    let mut page = Page::new("eeltrack diagnose");
+    diagnosis_sections(&mut page, &doc, runs.len());
     page.heading("Error ladder");
     let names: Vec<String> = runs.iter().map(|r| r.name.clone()).collect();
-    let png = ladder_figure(d, &names, dir)?;
+    let png = ladder_figure(&doc, &names, dir)?;
     page.image(&png, "position error against model version")?;
     let last = d
         .steps

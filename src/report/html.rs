@@ -14,13 +14,24 @@ const MEASURED: RGBColor = RGBColor(20, 60, 200);
 const SIMULATED: RGBColor = RGBColor(210, 60, 20);
 const THIRD: RGBColor = RGBColor(30, 150, 60);
 
+/// The simulated body every second, in `color` (thin, under the paths).
+pub fn outlines_of(c: &Comparison, color: RGBColor) -> Vec<crate::report::figure::Outline> {
+    c.simulated_outlines
+        .iter()
+        .map(|(_, poly)| crate::report::figure::Outline {
+            points: poly.iter().map(|p| (p[0], p[1])).collect(),
+            color,
+        })
+        .collect()
+}
+
 /// The four figures of one run: (file stem, title).
 pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
     let name = c.metrics.name.clone();
     let meas_path: Vec<(f64, f64)> = c.series.iter().map(|s| (s.1[0], s.1[1])).collect();
     let sim_path: Vec<(f64, f64)> = c.simulated_path.iter().map(|s| (s.1[0], s.1[1])).collect();
     let path = Figure {
-        title: format!("{name}: path in the pool plane"),
+        title: format!("{name}: path in the pool plane (body outline every 1 s)"),
         x_label: "x [m]".into(),
         y_label: "y [m]".into(),
         series: vec![
@@ -38,6 +49,7 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
             },
         ],
         equal_axes: true,
+        outlines: outlines_of(c, SIMULATED),
     };
     let heading = Figure {
         title: format!("{name}: heading"),
@@ -58,6 +70,7 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
             },
         ],
         equal_axes: false,
+        outlines: Vec::new(),
     };
     let position = Figure {
         title: format!("{name}: position"),
@@ -90,6 +103,7 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
             },
         ],
         equal_axes: false,
+        outlines: Vec::new(),
     };
     let residuals = Figure {
         title: format!("{name}: residuals (measured − simulated)"),
@@ -116,6 +130,7 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
             },
         ],
         equal_axes: false,
+        outlines: Vec::new(),
     };
     let mut figs = vec![
         (format!("{name}.path"), path),
@@ -160,6 +175,7 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
                 y_label: "φ [rad], joint j offset by −(j−1) rad".into(),
                 series,
                 equal_axes: false,
+                outlines: Vec::new(),
             },
         ));
     }
@@ -168,9 +184,24 @@ pub fn run_figures(c: &Comparison) -> Vec<(String, Figure)> {
 
 /// Write a figure as PNG and SVG in `dir`; returns the PNG's path.
 pub fn write_figure(dir: &Path, stem: &str, fig: &Figure) -> Result<PathBuf, ReportError> {
+    write_figure_sized(dir, stem, fig, (900, 650))
+}
+
+/// [`write_figure`] for a figure shown at half the page's width (two to a row): smaller, so
+/// that its text stays readable.
+pub fn write_half_figure(dir: &Path, stem: &str, fig: &Figure) -> Result<PathBuf, ReportError> {
+    write_figure_sized(dir, stem, fig, (640, 500))
+}
+
+fn write_figure_sized(
+    dir: &Path,
+    stem: &str,
+    fig: &Figure,
+    size: (u32, u32),
+) -> Result<PathBuf, ReportError> {
     let png = dir.join(format!("{stem}.png"));
-    save(fig, &png, (900, 650))?;
-    save(fig, &dir.join(format!("{stem}.svg")), (900, 650))?;
+    save(fig, &png, size)?;
+    save(fig, &dir.join(format!("{stem}.svg")), size)?;
     Ok(png)
 }
 
@@ -179,6 +210,27 @@ fn escape(s: &str) -> String {
         .replace('<', "&lt;")
         .replace('>', "&gt;")
         .replace('"', "&quot;")
+}
+
+fn figure_html(png: &Path, alt: &str) -> Result<String, ReportError> {
+    let bytes = std::fs::read(png).map_err(|source| ReportError::Read {
+        path: png.to_path_buf(),
+        source,
+    })?;
+    let b64 = base64::engine::general_purpose::STANDARD.encode(bytes);
+    Ok(format!(
+        "<figure><img alt=\"{}\" src=\"data:image/png;base64,{b64}\"><figcaption>{}</figcaption></figure>\n",
+        escape(alt),
+        escape(alt)
+    ))
+}
+
+fn markdown_image(png: &Path, alt: &str) -> String {
+    let name = png
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    format!("![{alt}]({name})\n\n")
 }
 
 /// A report page under construction.
@@ -234,27 +286,26 @@ impl Page {
     }
     /// Embed a PNG (as a data URI) and link it from the Markdown.
     pub fn image(&mut self, png: &Path, alt: &str) -> Result<(), ReportError> {
-        let bytes = std::fs::read(png).map_err(|source| ReportError::Read {
-            path: png.to_path_buf(),
-            source,
-        })?;
-        let b64 = base64::engine::general_purpose::STANDARD.encode(bytes);
-        self.html.push_str(&format!(
-            "<figure><img alt=\"{}\" src=\"data:image/png;base64,{b64}\"><figcaption>{}</figcaption></figure>\n",
-            escape(alt),
-            escape(alt)
-        ));
-        let name = png
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        self.md.push_str(&format!("![{alt}]({name})\n\n"));
+        let fig = figure_html(png, alt)?;
+        self.html.push_str(&fig);
+        self.md.push_str(&markdown_image(png, alt));
+        Ok(())
+    }
+    /// Embed PNGs side by side (two to a row on a wide page; they wrap on a narrow one).
+    pub fn images(&mut self, figures: &[(PathBuf, String)]) -> Result<(), ReportError> {
+        self.html.push_str("<div class=\"row\">\n");
+        for (png, alt) in figures {
+            let fig = figure_html(png, alt)?;
+            self.html.push_str(&fig);
+            self.md.push_str(&markdown_image(png, alt));
+        }
+        self.html.push_str("</div>\n");
         Ok(())
     }
     /// Write `report.html`, `report.md` and `report.json` into `dir`.
     pub fn write(&self, dir: &Path, json: &serde_json::Value) -> Result<(), WriteError> {
         let html = format!(
-            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}}\ntable{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}\nth{{background:#eee}}img{{max-width:100%}}.warn{{color:#a40;font-weight:bold}}figure{{margin:1em 0}}\n</style></head><body>\n<h1>{t}</h1>\n{body}\n<script>\n// Marks the page once every figure has decoded (used by the report test).\nwindow.addEventListener('load',function(){{var im=document.images,ok=0;for(var i=0;i<im.length;i++){{if(im[i].complete&&im[i].naturalWidth>0)ok++;}}document.body.setAttribute('data-images-decoded',ok+'/'+im.length);}});\n</script>\n</body></html>\n",
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1000px;margin:2em auto;padding:0 1em;color:#222}}\ntable{{border-collapse:collapse;margin:1em 0;max-width:100%}}td,th{{border:1px solid #bbb;padding:3px 6px;text-align:right;overflow-wrap:break-word;font-size:85%}}\nth{{background:#eee}}img{{max-width:100%;height:auto}}p{{overflow-wrap:anywhere}}.warn{{color:#a40;font-weight:bold}}figure{{margin:1em 0}}figcaption{{font-size:90%;color:#555}}\n.row{{display:flex;flex-wrap:wrap;gap:1em}}.row figure{{flex:1 1 45%;min-width:280px;margin:0}}\n</style></head><body>\n<h1>{t}</h1>\n{body}\n<script>\n// Marks the page once every figure has decoded (used by the report test).\nwindow.addEventListener('load',function(){{var im=document.images,ok=0;for(var i=0;i<im.length;i++){{if(im[i].complete&&im[i].naturalWidth>0)ok++;}}document.body.setAttribute('data-images-decoded',ok+'/'+im.length);\n// And counts what sticks out: the page wider than the window, or an element wider than its parent.\nvar out=0,w=document.documentElement.clientWidth,el=document.body.getElementsByTagName('*');if(document.documentElement.scrollWidth>w+1)out++;for(var j=0;j<el.length;j++){{var r=el[j].getBoundingClientRect(),p=el[j].parentElement.getBoundingClientRect();if(r.width>0&&(r.right>p.right+1||r.left<p.left-1))out++;}}document.body.setAttribute('data-overflowing',String(out));}});\n</script>\n</body></html>\n",
             t = escape(&self.title),
             body = self.html
         );

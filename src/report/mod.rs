@@ -2,6 +2,7 @@
 //! the typed results of `estimate` and `vision`.
 
 pub mod diagnosis;
+pub mod experiment;
 pub mod figure;
 pub mod html;
 pub mod tables;
@@ -30,4 +31,7 @@ pub enum ReportError {
     Estimate(#[from] crate::estimate::EstimateError),
     #[error(transparent)]
     Write(#[from] crate::output::WriteError),
+    /// A saved diagnosis document that is not what `diagnose --json` writes.
+    #[error("not a diagnosis document: {0}")]
+    Doc(String),
 }

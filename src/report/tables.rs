@@ -8,7 +8,7 @@ use crate::report::html::{run_figures, write_figure, Page};
 use crate::report::ReportError;
 use std::path::Path;
 
-fn metrics_rows(ms: &[RunMetrics]) -> Vec<Vec<String>> {
+pub(crate) fn metrics_rows(ms: &[RunMetrics]) -> Vec<Vec<String>> {
     ms.iter()
         .map(|m| {
             vec![
@@ -30,7 +30,7 @@ fn metrics_rows(ms: &[RunMetrics]) -> Vec<Vec<String>> {
         .collect()
 }
 
-const METRIC_HEADER: [&str; 9] = [
+pub(crate) const METRIC_HEADER: [&str; 9] = [
     "run",
     "gait",
     "position RMSE",
@@ -137,26 +137,7 @@ pub fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> Result<
     page.heading("Runs");
     page.table(&METRIC_HEADER, &metrics_rows(&ms));
     page.heading("Where it fails");
-    page.table(
-        &[
-            "gait",
-            "runs",
-            "position RMSE",
-            "noise floor",
-            "speed ratio",
-            "verdict",
-        ],
-        &per_gait(&ms),
-    );
-    let fails = failures(&ms, FAILURE_FACTOR);
-    if fails.is_empty() {
-        page.para(&format!(
-            "Every run is within {FAILURE_FACTOR}× its tracking noise floor."
-        ));
-    }
-    for f in fails {
-        page.warning(&f);
-    }
+    where_it_fails(page, &ms);
     let joints = joint_lines(&ms);
     if !joints.is_empty() {
         page.heading("Joints: measured against commanded");
@@ -172,4 +153,29 @@ pub fn report_runs(page: &mut Page, dir: &Path, comps: &[Comparison]) -> Result<
         }
     }
     Ok(())
+}
+
+/// "Where it fails": per gait, the runs, their error against the noise floor and the verdict;
+/// then every failing run in a sentence with its numbers.
+pub fn where_it_fails(page: &mut Page, ms: &[RunMetrics]) {
+    page.table(
+        &[
+            "gait",
+            "runs",
+            "position RMSE",
+            "noise floor",
+            "speed ratio",
+            "verdict",
+        ],
+        &per_gait(ms),
+    );
+    let fails = failures(ms, FAILURE_FACTOR);
+    if fails.is_empty() {
+        page.para(&format!(
+            "Every run is within {FAILURE_FACTOR}× its tracking noise floor."
+        ));
+    }
+    for f in fails {
+        page.warning(&f);
+    }
 }

@@ -310,10 +310,11 @@ pub fn run_batch(a: BatchArgs) -> Result<()> {
         std::fs::create_dir_all(&out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
         let s = eeltrack::jobs::batch::merge_into(&a.merge, &out)?;
-        if let Some(r) = &a.report {
-            eeltrack::jobs::batch::report(r, &s)?;
-        }
-        return finish_batch(&s, &out);
+        let html = match &a.report {
+            Some(r) => Some(eeltrack::jobs::batch::report(r, &s)?),
+            None => None,
+        };
+        return finish_batch(&s, &out, html.as_deref());
     }
     let input = a.input.clone().context("give a folder or a manifest")?;
     if !input.exists() {
@@ -364,9 +365,10 @@ pub fn run_batch(a: BatchArgs) -> Result<()> {
     };
     let s = eeltrack::jobs::batch::run_batch(&job, &hooks)?;
     hooks.overall.finish_and_clear();
-    if let Some(r) = &a.report {
-        eeltrack::jobs::batch::report(r, &s)?;
-    }
+    let html = match &a.report {
+        Some(r) => Some(eeltrack::jobs::batch::report(r, &s)?),
+        None => None,
+    };
     eprintln!(
         "batch: {} videos, {} ok, {} failed, {} recomputed; {}",
         s.videos.len(),
@@ -375,12 +377,39 @@ pub fn run_batch(a: BatchArgs) -> Result<()> {
         s.recomputed,
         out.join("summary.csv").display()
     );
-    finish_batch(&s, &out)
+    finish_batch(&s, &out, html.as_deref())
 }
 
-/// Print where the summary is; fail when any video failed.
-fn finish_batch(s: &eeltrack::jobs::batch::Summary, out: &Path) -> Result<()> {
+/// Print where the summary is, then the diagnosis' verdict in one line and the report's path
+/// (the last lines a user sees); fail when any video failed.
+fn finish_batch(
+    s: &eeltrack::jobs::batch::Summary,
+    out: &Path,
+    report: Option<&Path>,
+) -> Result<()> {
     println!("{}", out.join("summary.json").display());
+    if let Some(d) = &s.diagnosis {
+        // One line: the adopted effects' sentences (each starts with its name), else the first.
+        let adopted: Vec<&str> = d
+            .verdict
+            .iter()
+            .filter(|v| d.selected.iter().any(|e| v.starts_with(&format!("{e}: "))))
+            .map(String::as_str)
+            .collect();
+        let line = if adopted.is_empty() {
+            d.verdict
+                .first()
+                .map(String::as_str)
+                .unwrap_or("")
+                .to_string()
+        } else {
+            adopted.join("; then ")
+        };
+        println!("verdict: {line}");
+    }
+    if let Some(r) = report {
+        println!("report: {}", r.display());
+    }
     if s.failed > 0 {
         bail!(
             "{} of {} videos failed (see {})",
@@ -606,10 +635,17 @@ fn gait_inputs(a: &crate::cli::GaitArgs) -> Vec<&Path> {
 }
 
 pub fn run_simulate(a: SimulateArgs) -> Result<()> {
-    check_outputs(
-        &[(Some(&a.output), "-o"), (a.plot.as_deref(), "--plot")],
-        &gait_inputs(&a.gait),
-    )?;
+    let companions = a
+        .plot
+        .as_deref()
+        .map(eeltrack::names::plot_companions)
+        .unwrap_or_default();
+    let mut outputs = vec![
+        (Some(a.output.as_path()), "-o"),
+        (a.plot.as_deref(), "--plot"),
+    ];
+    outputs.extend(companions.iter().map(|p| (Some(p.as_path()), "--plot")));
+    check_outputs(&outputs, &gait_inputs(&a.gait))?;
     let (body, file_effects) = load_model(&a.gait)?;
     let gait = build_gait(&a.gait, &body)?;
     let cfg = sim_config(&a.gait, &gait, a.rate);
@@ -624,7 +660,7 @@ pub fn run_simulate(a: SimulateArgs) -> Result<()> {
             cfg.duration,
             body.name
         );
-        eeltrack::jobs::simulate::write_path_figure(plot, &res, title)?;
+        eeltrack::jobs::simulate::write_path_figure(plot, &res, &body, title)?;
     }
     let last = res.samples.last().context("no samples")?;
     let first = &res.samples[0];
@@ -649,9 +685,9 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         .extension()
         .map(|e| e.to_string_lossy().to_lowercase())
         .unwrap_or_default();
-    if ext != "avi" {
+    if ext != "avi" && ext != "mp4" {
         bail!(
-            "{}: render writes a Motion-JPEG AVI; give an output ending in .avi",
+            "{}: render writes a Motion-JPEG AVI or an MPEG-4 MP4; give an output ending in .avi or .mp4",
             a.output.display()
         );
     }
