@@ -675,6 +675,30 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
     Ok(s)
 }
 
+/// The frames of a track that are not `ok`, grouped by status and reason, from its sidecar's
+/// `issues` (empty when there is no sidecar).
+fn non_ok_frames(track_csv: &Path) -> Vec<(String, Vec<usize>)> {
+    let sidecar = ProcessJob::sidecar(track_csv);
+    let Some(v) = std::fs::read_to_string(sidecar)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return Vec::new();
+    };
+    let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
+    for i in v["issues"].as_array().into_iter().flatten() {
+        let (Some(frame), Some(status)) = (i["frame"].as_u64(), i["status"].as_str()) else {
+            continue;
+        };
+        let key = format!("{status} ({})", i["reason"].as_str().unwrap_or(""));
+        match groups.iter_mut().find(|g| g.0 == key) {
+            Some(g) => g.1.push(frame as usize),
+            None => groups.push((key, vec![frame as usize])),
+        }
+    }
+    groups
+}
+
 /// The batch's report (see [`crate::report::experiment`]): every video's tracking quality
 /// and QA frame, its path against the baseline model's and the diagnosed model's, where the
 /// model fails, the diagnosis with its error ladder, and the models on the video as stills.
@@ -732,6 +756,7 @@ pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<PathBuf> {
             missing: e.missing,
             noise_floor_m: e.noise_floor_m,
             problem: (!e.reason.is_empty()).then(|| e.reason.clone()),
+            non_ok: non_ok_frames(&e.track_csv),
             qa_still: None,
             before: None,
             after: None,

@@ -194,6 +194,13 @@ fn frame_of(video: &Path, k: usize) -> anyhow::Result<(Canvas, f64, usize)> {
     ))
 }
 
+/// A caption at the top left, white with a dark shadow (readable on a bright pool floor).
+fn caption(canvas: &mut Canvas, text: &str) -> anyhow::Result<()> {
+    canvas.text(Vector2::new(9.0, 19.0), text, [0.0, 0.0, 0.0])?;
+    canvas.text(Vector2::new(8.0, 18.0), text, [255.0, 255.0, 255.0])?;
+    Ok(())
+}
+
 fn write_png(canvas: &Canvas, out: &Path) -> anyhow::Result<()> {
     let bytes = canvas.png()?;
     atomic_write(out, |w| w.write_all(&bytes)).map_err(anyhow::Error::from)
@@ -204,14 +211,13 @@ pub fn qa_still(run: &Run, k: usize, out: &Path) -> anyhow::Result<()> {
     let (video, calib) = video_of(run)?;
     let (mut canvas, fps, _) = frame_of(&video, k)?;
     draw_tracked(&mut canvas, &calib, run, k, true)?;
-    canvas.text(
-        Vector2::new(8.0, 18.0),
+    caption(
+        &mut canvas,
         &format!(
             "{}  frame {k}  t={:.2}s  green: tracked",
             run.name,
             k as f64 / fps
         ),
-        [255.0, 255.0, 255.0],
     )?;
     write_png(&canvas, out)
 }
@@ -234,15 +240,14 @@ pub fn models_still(
         legend.push(format!("{}: {label}", ["red", "cyan", "magenta"][i % 3]));
     }
     draw_tracked(&mut canvas, &calib, run, k, true)?;
-    canvas.text(
-        Vector2::new(8.0, 18.0),
+    caption(
+        &mut canvas,
         &format!(
             "{}  t={:.2}s  {}",
             run.name,
             k as f64 / fps,
             legend.join("  ")
         ),
-        [255.0, 255.0, 255.0],
     )?;
     write_png(&canvas, out)
 }

@@ -208,16 +208,14 @@ pub fn diagnosis_sections(page: &mut Page, d: &DiagnosisDoc, n_runs: usize) {
                     c.effect.clone(),
                     c.method.to_string(),
                     interval,
-                    format!("{:.1}", c.delta_bic),
-                    format!("{:.1}", c.delta_bic_naive),
+                    format!("{:.1} ({:.1})", c.delta_bic, c.delta_bic_naive),
                     format!("{:.1} %", 100.0 * c.explained),
-                    c.cv_position_rmse_m
-                        .map(human_length)
-                        .unwrap_or_else(|| "—".into()),
-                    c.cv_improved
-                        .map(|n| format!("{n}/{n_runs}"))
-                        .unwrap_or_else(|| "—".into()),
-                    c.excludes_off.to_string(),
+                    match (c.cv_position_rmse_m, c.cv_improved) {
+                        (Some(r), Some(n)) => format!("{} ({n}/{n_runs})", human_length(r)),
+                        (Some(r), None) => human_length(r),
+                        _ => "—".into(),
+                    },
+                    if c.excludes_off { "yes" } else { "no" }.into(),
                     if c.decisive {
                         "decisive".into()
                     } else if !c.at_bound.is_empty() {
@@ -233,11 +231,9 @@ pub fn diagnosis_sections(page: &mut Page, d: &DiagnosisDoc, n_runs: usize) {
                 "effect",
                 "fitted / score test",
                 "estimate [95 % interval]",
-                "ΔBIC (adjusted)",
-                "ΔBIC (naive)",
+                "ΔBIC adjusted (naive)",
                 "residual explained",
-                "CV position RMSE",
-                "held-out runs improved",
+                "CV position RMSE (held-out runs improved)",
                 "interval excludes off",
                 "",
             ],

@@ -30,6 +30,8 @@ pub struct RunSection {
     pub noise_floor_m: Option<f64>,
     /// Why the video failed, or why it was not compared.
     pub problem: Option<String>,
+    /// The frames that are not `ok`, grouped by reason: (reason, frames).
+    pub non_ok: Vec<(String, Vec<usize>)>,
     /// The tracking QA still (a frame with the tracked path and pose).
     pub qa_still: Option<PathBuf>,
     /// The comparison with the baseline model, and with the diagnosed one.
@@ -37,6 +39,17 @@ pub struct RunSection {
     pub after: Option<Comparison>,
     /// The still of the last tracked frame with both models drawn.
     pub models_still: Option<PathBuf>,
+}
+
+impl RunSection {
+    /// The run's name, with its gait when the name does not say it.
+    fn label(&self) -> String {
+        if self.name == self.gait || self.gait.is_empty() {
+            self.name.clone()
+        } else {
+            format!("{} ({})", self.name, self.gait)
+        }
+    }
 }
 
 /// What the page is about.
@@ -48,6 +61,25 @@ pub struct Experiment<'a> {
     pub diagnosis_problem: Option<String>,
     /// The diagnosed model's label (`+ current`), when it differs from the baseline.
     pub after_label: Option<String>,
+}
+
+/// Frame numbers as ranges: [3, 4, 5, 9] → "3–5, 9".
+fn ranges(frames: &[usize]) -> String {
+    let mut out: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < frames.len() {
+        let mut j = i;
+        while j + 1 < frames.len() && frames[j + 1] == frames[j] + 1 {
+            j += 1;
+        }
+        out.push(if j > i {
+            format!("{}–{}", frames[i], frames[j])
+        } else {
+            frames[i].to_string()
+        });
+        i = j + 1;
+    }
+    out.join(", ")
 }
 
 const BLACK: RGBColor = RGBColor(0, 0, 0);
@@ -96,7 +128,7 @@ fn path_figure(r: &RunSection, i: usize, after_label: &str) -> Option<Figure> {
         })
         .collect();
     Some(Figure::path(
-        format!("{} ({}): path, baseline body every 1 s", r.name, r.gait),
+        format!("{}: path, baseline body every 1 s", r.label()),
         series,
         outlines,
     ))
@@ -129,7 +161,7 @@ fn heading_figure(r: &RunSection, i: usize, after_label: &str) -> Option<Figure>
         });
     }
     Some(Figure::lines(
-        format!("{} ({}): heading", r.name, r.gait),
+        format!("{}: heading", r.label()),
         "t [s]",
         "θ [rad]",
         series,
@@ -157,7 +189,15 @@ pub fn write_experiment_report(
         compared
     ));
     match (e.diagnosis, &e.diagnosis_problem) {
-        (Some(d), _) => page.para(&format!("Diagnosis: {}", d.verdict.join(" "))),
+        (Some(d), _) => {
+            for (i, v) in d.verdict.iter().enumerate() {
+                page.para(&if i == 0 {
+                    format!("Diagnosis: {v}")
+                } else {
+                    v.clone()
+                });
+            }
+        }
         (None, Some(p)) => page.warning(&format!("No diagnosis: {p}")),
         (None, None) => {}
     }
@@ -205,6 +245,20 @@ pub fn write_experiment_report(
     for r in e.runs {
         if let Some(p) = &r.problem {
             page.warning(&format!("{}: {p}", r.video));
+        }
+        if !r.non_ok.is_empty() {
+            let groups: Vec<String> = r
+                .non_ok
+                .iter()
+                .map(|(reason, frames)| {
+                    format!(
+                        "{reason}: frame{} {}",
+                        if frames.len() == 1 { "" } else { "s" },
+                        ranges(frames)
+                    )
+                })
+                .collect();
+            page.para(&format!("{} — {}.", r.video, groups.join("; ")));
         }
     }
     let qa: Vec<(PathBuf, String)> = e
@@ -323,4 +377,14 @@ pub fn write_experiment_report(
     }
     page.write(dir, json)?;
     Ok(dir.join("report.html"))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn frames_are_listed_as_ranges() {
+        assert_eq!(super::ranges(&[3, 4, 5, 9, 11, 12]), "3–5, 9, 11–12");
+        assert_eq!(super::ranges(&[7]), "7");
+        assert_eq!(super::ranges(&[]), "");
+    }
 }

@@ -263,7 +263,7 @@ impl Page {
         self.md.push_str(&format!("> **Warning:** {text}\n\n"));
     }
     pub fn table(&mut self, header: &[&str], rows: &[Vec<String>]) {
-        self.html.push_str("<table><tr>");
+        self.html.push_str("<div class=\"table\"><table><tr>");
         for h in header {
             self.html.push_str(&format!("<th>{}</th>", escape(h)));
         }
@@ -281,7 +281,7 @@ impl Page {
             self.html.push_str("</tr>\n");
             self.md.push_str(&format!("| {} |\n", r.join(" | ")));
         }
-        self.html.push_str("</table>\n");
+        self.html.push_str("</table></div>\n");
         self.md.push('\n');
     }
     /// Embed a PNG (as a data URI) and link it from the Markdown.
@@ -305,7 +305,7 @@ impl Page {
     /// Write `report.html`, `report.md` and `report.json` into `dir`.
     pub fn write(&self, dir: &Path, json: &serde_json::Value) -> Result<(), WriteError> {
         let html = format!(
-            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1000px;margin:2em auto;padding:0 1em;color:#222}}\ntable{{border-collapse:collapse;margin:1em 0;max-width:100%}}td,th{{border:1px solid #bbb;padding:3px 6px;text-align:right;overflow-wrap:break-word;font-size:85%}}\nth{{background:#eee}}img{{max-width:100%;height:auto}}p{{overflow-wrap:anywhere}}.warn{{color:#a40;font-weight:bold}}figure{{margin:1em 0}}figcaption{{font-size:90%;color:#555}}\n.row{{display:flex;flex-wrap:wrap;gap:1em}}.row figure{{flex:1 1 45%;min-width:280px;margin:0}}\n</style></head><body>\n<h1>{t}</h1>\n{body}\n<script>\n// Marks the page once every figure has decoded (used by the report test).\nwindow.addEventListener('load',function(){{var im=document.images,ok=0;for(var i=0;i<im.length;i++){{if(im[i].complete&&im[i].naturalWidth>0)ok++;}}document.body.setAttribute('data-images-decoded',ok+'/'+im.length);\n// And counts what sticks out: the page wider than the window, or an element wider than its parent.\nvar out=0,w=document.documentElement.clientWidth,el=document.body.getElementsByTagName('*');if(document.documentElement.scrollWidth>w+1)out++;for(var j=0;j<el.length;j++){{var r=el[j].getBoundingClientRect(),p=el[j].parentElement.getBoundingClientRect();if(r.width>0&&(r.right>p.right+1||r.left<p.left-1))out++;}}document.body.setAttribute('data-overflowing',String(out));}});\n</script>\n</body></html>\n",
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1000px;margin:2em auto;padding:0 1em;color:#222}}\ntable{{border-collapse:collapse;margin:1em 0;max-width:100%}}td,th{{border:1px solid #bbb;padding:3px 6px;text-align:right;overflow-wrap:break-word;font-size:85%}}\nth{{background:#eee}}img{{max-width:100%;height:auto}}p{{overflow-wrap:anywhere}}.warn{{color:#a40;font-weight:bold}}figure{{margin:1em 0}}figcaption{{font-size:90%;color:#555}}\n.row{{display:flex;flex-wrap:wrap;gap:1em}}.table{{overflow-x:auto;max-width:100%}}.row figure{{flex:1 1 45%;min-width:280px;margin:0}}\n</style></head><body>\n<h1>{t}</h1>\n{body}\n<script>\n// Marks the page once every figure has decoded (used by the report test).\nwindow.addEventListener('load',function(){{var im=document.images,ok=0;for(var i=0;i<im.length;i++){{if(im[i].complete&&im[i].naturalWidth>0)ok++;}}document.body.setAttribute('data-images-decoded',ok+'/'+im.length);\n// And counts what sticks out: the page wider than the window, or an element out of its parent\n// (a table wider than the page scrolls in its own box instead, and that is not counted).\nvar out=0,w=document.documentElement.clientWidth,el=document.body.getElementsByTagName('*');if(document.documentElement.scrollWidth>w+1)out++;for(var j=0;j<el.length;j++){{if(el[j].closest('div.table')&&!el[j].classList.contains('table'))continue;var r=el[j].getBoundingClientRect(),p=el[j].parentElement.getBoundingClientRect();if(r.width>0&&(r.right>p.right+1||r.left<p.left-1))out++;}}document.body.setAttribute('data-overflowing',String(out));}});\n</script>\n</body></html>\n",
             t = escape(&self.title),
             body = self.html
         );

@@ -2,6 +2,7 @@
 //! alignment, the indistinguishable-parameters warning, the HTML report in a browser, bad
 //! inputs.
 
+use crate::browser::chromium;
 use assert_cmd::Command;
 use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
@@ -257,15 +258,6 @@ fn parameters_that_cannot_be_told_apart_are_flagged() {
     );
 }
 
-fn chromium() -> Option<&'static str> {
-    ["chromium", "chromium-browser"].into_iter().find(|c| {
-        std::process::Command::new(c)
-            .arg("--version")
-            .output()
-            .is_ok()
-    })
-}
-
 #[test]
 fn the_html_report_opens_in_a_browser_with_its_figures() {
     let dir = tempfile::tempdir().unwrap();
@@ -305,16 +297,7 @@ fn the_html_report_opens_in_a_browser_with_its_figures() {
     assert!(report.join("rep.path.svg").exists());
     let browser = chromium()
         .expect("Debian's chromium is needed for this test: scripts/setup.sh installs it");
-    let flags = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-    ];
+    let flags = crate::browser::FLAGS;
     let profile = dir.path().join("profile");
     let url = format!("file://{}", html.display());
     let dom = std::process::Command::new(browser)

@@ -1,10 +1,12 @@
 //! Integration tests, one binary with topic modules.
 
 mod batch;
+mod browser;
 mod cli;
 mod compare;
 mod diagnose;
 mod effect_example;
+mod experiment;
 mod fuzz;
 mod physics;
 mod practice;

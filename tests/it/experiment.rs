@@ -1,0 +1,219 @@
+//! The shipped experiment (videos/experiment, truth in fixtures/experiment): the main job
+//! finds its hidden effect and writes a report that opens in a browser with every figure, and
+//! every command of docs/tutorial.md runs.
+
+use assert_cmd::Command;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The hidden effect's amounts, from fixtures/experiment/hidden.toml.
+fn hidden_current() -> (f64, f64) {
+    let text = std::fs::read_to_string(root().join("fixtures/experiment/hidden.toml")).unwrap();
+    let v: toml::Value = toml::from_str(&text).unwrap();
+    let e = &v["effect"][0];
+    assert_eq!(e["name"].as_str(), Some("current"));
+    (e["V_x"].as_float().unwrap(), e["V_y"].as_float().unwrap())
+}
+
+/// Copy the experiment's inputs (videos, calibrations, run descriptions) into `dir`.
+fn copy_inputs(dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    for e in std::fs::read_dir(root().join("videos/experiment")).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_file() {
+            std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
+        }
+    }
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(
+        &std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
+    )
+    .unwrap()
+}
+
+fn within(a: f64, truth: f64, rel: f64) -> bool {
+    (a - truth).abs() <= rel * truth.abs()
+}
+
+/// What `bash scripts/sample.sh` runs, into a temporary folder: the verdict names the current
+/// with both components within 10 % of the truth, the last line is the report's path, and
+/// the report opens in headless Chromium with every figure decoded and nothing sticking out.
+#[test]
+fn the_main_job_names_the_hidden_current_and_writes_a_report_that_opens() {
+    let tmp = tempfile::tempdir().unwrap();
+    let videos = tmp.path().join("experiment");
+    copy_inputs(&videos);
+    let out = tmp.path().join("batch");
+    let report = out.join("report");
+    let o = Command::cargo_bin("eeltrack")
+        .unwrap()
+        .arg("batch")
+        .arg(&videos)
+        .arg("--out")
+        .arg(&out)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let lines: Vec<&str> = stdout.lines().collect();
+    let n = lines.len();
+    assert!(n >= 2, "{stdout}");
+    assert!(
+        lines[n - 2].starts_with("verdict: current: "),
+        "the verdict line: {stdout}"
+    );
+    assert_eq!(
+        lines[n - 1],
+        format!("report: {}", report.join("report.html").display())
+    );
+    // Every video tracked on (nearly) every frame, and the truth recovered.
+    let summary = json(&out.join("summary.json"));
+    for v in summary["videos"].as_array().unwrap() {
+        let frames = v["frames"].as_f64().unwrap();
+        let tracked = v["ok"].as_f64().unwrap() + v["interpolated"].as_f64().unwrap();
+        assert!(tracked >= 0.97 * frames, "{v}");
+    }
+    let d = json(&out.join("diagnosis.json"));
+    assert_eq!(
+        d["selected"],
+        serde_json::json!(["current"]),
+        "{}",
+        d["verdict"]
+    );
+    let step = &d["steps"][0]["params"];
+    let (vx, vy) = hidden_current();
+    let fx = step["current.V_x"]["value"].as_f64().unwrap();
+    let fy = step["current.V_y"]["value"].as_f64().unwrap();
+    assert!(
+        within(fx, vx, 0.10) && within(fy, vy, 0.10),
+        "V = ({fx}, {fy}), truth ({vx}, {vy})"
+    );
+    // The error falls by more than ten times, to within a few noise floors.
+    let ladder = d["ladder"].as_array().unwrap();
+    let (before, after) = (
+        ladder[0]["position_rmse_m"].as_f64().unwrap(),
+        ladder[ladder.len() - 1]["position_rmse_m"]
+            .as_f64()
+            .unwrap(),
+    );
+    assert!(after < before / 10.0, "{before} → {after}");
+    assert!(d["unexplained"].is_null(), "{}", d["unexplained"]);
+
+    // The report: the sections in order, every figure and still there.
+    let html = std::fs::read_to_string(report.join("report.html")).unwrap();
+    let order = [
+        "1. Tracking quality",
+        "2. Measured against simulated",
+        "3. Where the model fails",
+        "4. Diagnosis",
+        "5. Error ladder",
+        "6. Before and after, on the video",
+    ];
+    let mut at = 0;
+    for h in order {
+        let i = html[at..]
+            .find(h)
+            .unwrap_or_else(|| panic!("section {h:?} missing or out of order"));
+        at += i;
+    }
+    for stem in ["forward", "backward", "circular", "turn_in_place"] {
+        for f in ["qa.png", "path.png", "heading.png", "models.png"] {
+            assert!(report.join(format!("{stem}.{f}")).exists(), "{stem}.{f}");
+        }
+    }
+    // 4 QA frames, 4 × (path, heading), the ladder, 4 stills; on a wide window and on half a
+    // laptop's screen (wide tables scroll in their own box there).
+    for width in [1100, 700] {
+        let (decoded, overflowing) =
+            crate::browser::open(&report.join("report.html"), tmp.path(), width);
+        assert_eq!(decoded, "17/17", "figures decoded at {width} px");
+        assert_eq!(
+            overflowing, 0,
+            "elements sticking out of the page at {width} px"
+        );
+    }
+}
+
+/// Every ```sh block of docs/tutorial.md, in order, from a copy of the repository's
+/// experiment, with `eeltrack` on the PATH; then what the page says happens does.
+#[test]
+fn every_command_of_the_tutorial_runs_and_the_error_falls() {
+    let text = std::fs::read_to_string(root().join("docs/tutorial.md")).unwrap();
+    let mut blocks = Vec::new();
+    let mut current: Option<String> = None;
+    for line in text.lines() {
+        match (&mut current, line.trim_end()) {
+            (None, "```sh") => current = Some(String::new()),
+            (Some(b), "```") => {
+                blocks.push(std::mem::take(b));
+                current = None;
+            }
+            (Some(b), l) => {
+                b.push_str(l);
+                b.push('\n');
+            }
+            _ => {}
+        }
+    }
+    assert!(blocks.len() >= 8, "{} command blocks", blocks.len());
+    let tmp = tempfile::tempdir().unwrap();
+    copy_inputs(&tmp.path().join("videos/experiment"));
+    let bin = assert_cmd::cargo::cargo_bin("eeltrack");
+    let path = format!(
+        "{}:{}",
+        bin.parent().unwrap().display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    for b in &blocks {
+        let o = std::process::Command::new("bash")
+            .args(["-euo", "pipefail", "-c", b])
+            .current_dir(tmp.path())
+            .env("PATH", &path)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "tutorial block failed:\n{b}\nstdout:\n{}\nstderr:\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    let x = tmp.path().join("my_experiment");
+    // Step 2: the paper's model misses the forward run far above the noise floor.
+    let first = json(&x.join("forward.compare.json"));
+    let rmse0 = first["runs"][0]["position_rmse_m"].as_f64().unwrap();
+    assert!(first["runs"][0]["error_over_floor"].as_f64().unwrap() > 10.0);
+    assert!(x.join("forward_report/report.html").exists());
+    // Step 4: the current named; step 5: measured within 10 % of the truth.
+    let d = json(&x.join("diagnosis.json"));
+    assert_eq!(d["selected"], serde_json::json!(["current"]));
+    let (vx, vy) = hidden_current();
+    let fit = json(&x.join("fit.json"));
+    let fx = fit["params"]["current.V_x"]["value"].as_f64().unwrap();
+    let fy = fit["params"]["current.V_y"]["value"].as_f64().unwrap();
+    assert!(within(fx, vx, 0.10) && within(fy, vy, 0.10), "({fx}, {fy})");
+    // Step 6: with the current in the model the error falls more than five times, and the
+    // batch on the edited run descriptions finds nothing more.
+    let second = json(&x.join("forward.with_current.json"));
+    let rmse1 = second["runs"][0]["position_rmse_m"].as_f64().unwrap();
+    assert!(rmse1 < rmse0 / 5.0, "{rmse0} → {rmse1}");
+    let s = json(&x.join("eeltrack-batch/summary.json"));
+    assert_eq!(
+        s["diagnosis"]["selected"],
+        serde_json::json!([]),
+        "{}",
+        s["diagnosis"]
+    );
+    assert!(x.join("report/report.html").exists());
+}
