@@ -417,7 +417,12 @@ fn simulate_writes_the_documented_columns_and_a_plot() {
     );
     assert_eq!(csv.lines().count(), 42);
     let img = image::open(&png).unwrap();
-    assert_eq!((img.width(), img.height()), (900, 700));
+    assert_eq!((img.width(), img.height()), (1000, 700));
+    // Beside the path: heading and joint angles against time.
+    for companion in ["path.heading.png", "path.joints.png"] {
+        let img = image::open(dir.path().join(companion)).unwrap();
+        assert_eq!((img.width(), img.height()), (1000, 450), "{companion}");
+    }
     // A commanded-angle CSV replays.
     let g = dir.path().join("cmd.csv");
     let mut text = String::from("t,phi1,phi2,phi3,phi4\n");

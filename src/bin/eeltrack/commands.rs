@@ -635,10 +635,10 @@ fn gait_inputs(a: &crate::cli::GaitArgs) -> Vec<&Path> {
 }
 
 pub fn run_simulate(a: SimulateArgs) -> Result<()> {
-    let companions = a
+    let companions: Vec<PathBuf> = a
         .plot
         .as_deref()
-        .map(eeltrack::names::plot_companions)
+        .map(|p| eeltrack::names::plot_companions(p).to_vec())
         .unwrap_or_default();
     let mut outputs = vec![
         (Some(a.output.as_path()), "-o"),
