@@ -414,3 +414,83 @@ fn a_calibration_scale_error_is_no_effect_of_the_library() {
     let all: Vec<_> = dg.steps.iter().flat_map(|s| &s.candidates).collect();
     assert!(all.iter().all(|c| !c.decisive), "{:#?}", dg.verdict);
 }
+
+/// A truth outside the library (issue 11): the robot's controller plays its command log with a
+/// smooth timing error (RMS 40 ms, four sinusoids of 0.2–1.4 Hz), while the run descriptions
+/// replay the log on time. No effect of the library is this: nothing is adopted, no candidate
+/// is decisive, and the verdict says what is left unexplained.
+#[test]
+fn command_timing_jitter_is_no_effect_of_the_library() {
+    use assert_cmd::Command;
+    use eeltrack::dynamics::gait::{Gait, JointState, Wave};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let specs = [
+        ("f", GaitKind::Forward, [0.8, 0.8, 0.3], 0.3),
+        ("c", GaitKind::Circular, [1.4, 1.3, 0.0], 1.7),
+        ("t", GaitKind::TurnInPlace, [1.6, 0.9, 1.0], 2.9),
+    ];
+    let secs = 10.0;
+    let mut runs = Vec::new();
+    for (name, kind, start, phase) in specs {
+        let gait = Gait::Wave(Wave::named(kind, kind.paper_params(), 4));
+        let freqs = [0.2, 0.55, 0.9, 1.4];
+        // Four unit-amplitude sinusoids have an RMS of √2: scale to 40 ms.
+        let delay = |t: f64| -> f64 {
+            0.04 / 2f64.sqrt()
+                * freqs
+                    .iter()
+                    .enumerate()
+                    .map(|(k, f)| {
+                        (2.0 * std::f64::consts::PI * f * t + phase * (k + 1) as f64).sin()
+                    })
+                    .sum::<f64>()
+        };
+        let mut js = JointState::zeros(4);
+        let (mut nominal, mut actual) = (
+            String::from("t,phi1,phi2,phi3,phi4\n"),
+            String::from("t,phi1,phi2,phi3,phi4\n"),
+        );
+        for i in 0..=(secs * 100.0) as usize {
+            let t = i as f64 * 0.01;
+            for (tt, out) in [(t, &mut nominal), ((t + delay(t)).max(0.0), &mut actual)] {
+                gait.eval(tt, &mut js);
+                let row: Vec<String> = js.phi.iter().map(|p| format!("{p:.6}")).collect();
+                out.push_str(&format!("{t:.2},{}\n", row.join(",")));
+            }
+        }
+        std::fs::write(d.join(format!("{name}.commands.csv")), nominal).unwrap();
+        std::fs::write(d.join(format!("{name}.actual.csv")), actual).unwrap();
+        std::fs::write(
+            d.join(format!("{name}.run.toml")),
+            format!("[gait]\nname = \"replay\"\ncommands = \"{name}.commands.csv\"\nduration = {secs}\n"),
+        )
+        .unwrap();
+        let video = d.join(format!("{name}.avi"));
+        Command::cargo_bin("eeltrack")
+            .unwrap()
+            .args(["render", "--duration", &secs.to_string(), "--gait-csv"])
+            .arg(d.join(format!("{name}.actual.csv")))
+            .args(["--x0", &start[0].to_string(), "--y0", &start[1].to_string()])
+            .args(["--theta0", &start[2].to_string(), "-o"])
+            .arg(&video)
+            .assert()
+            .success();
+        Command::cargo_bin("eeltrack")
+            .unwrap()
+            .arg("process")
+            .arg(&video)
+            .assert()
+            .success();
+        runs.push(Run::load(&d.join(format!("{name}.track.csv")), None, None).unwrap());
+    }
+    let dg = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
+    assert!(
+        dg.selected.is_empty(),
+        "a wrong effect declared: {:#?}",
+        dg.verdict
+    );
+    let all: Vec<_> = dg.steps.iter().flat_map(|s| &s.candidates).collect();
+    assert!(all.iter().all(|c| !c.decisive), "{:#?}", dg.verdict);
+    assert!(dg.unexplained.is_some(), "{:#?}", dg.verdict);
+}
