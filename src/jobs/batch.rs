@@ -736,7 +736,7 @@ pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<PathBuf> {
     let compare_with = |run: &Run, m: Model| -> anyhow::Result<(Comparison, Model, Nuisance)> {
         let f = fit(&FitSetup::new(std::slice::from_ref(run), vec![m]))?;
         let c = compare_run(run, &f.models[0], &f.nuisance[0])?;
-        Ok((c, f.models[0].clone(), f.nuisance[0].clone()))
+        Ok((c, f.models[0].clone(), f.nuisance[0]))
     };
     let mut sections = Vec::new();
     for e in &s.videos {
