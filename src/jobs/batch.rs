@@ -675,14 +675,26 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
     Ok(s)
 }
 
+/// The track's sidecar as JSON, when it has one.
+fn sidecar_json(track_csv: &Path) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(ProcessJob::sidecar(track_csv)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// The warning of a track whose head could not be told from its tail (its sidecar's
+/// `head_tail.ambiguous`), for the report (which names the video).
+fn head_tail_warning(track_csv: &Path) -> Option<String> {
+    let v = sidecar_json(track_csv)?;
+    v["head_tail"]["ambiguous"]
+        .as_bool()
+        .filter(|&a| a)
+        .map(|_| crate::jobs::process::AMBIGUOUS_HEAD.to_string())
+}
+
 /// The frames of a track that are not `ok`, grouped by status and reason, from its sidecar's
 /// `issues` (empty when there is no sidecar).
 fn non_ok_frames(track_csv: &Path) -> Vec<(String, Vec<usize>)> {
-    let sidecar = ProcessJob::sidecar(track_csv);
-    let Some(v) = std::fs::read_to_string(sidecar)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
+    let Some(v) = sidecar_json(track_csv) else {
         return Vec::new();
     };
     let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
@@ -755,7 +767,9 @@ pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<PathBuf> {
             rejected: e.rejected,
             missing: e.missing,
             noise_floor_m: e.noise_floor_m,
-            problem: (!e.reason.is_empty()).then(|| e.reason.clone()),
+            problem: (!e.reason.is_empty())
+                .then(|| e.reason.clone())
+                .or_else(|| head_tail_warning(&e.track_csv)),
             non_ok: non_ok_frames(&e.track_csv),
             qa_still: None,
             before: None,

@@ -487,6 +487,7 @@ pub fn process_with_workers(
                 method: "none",
                 travel: None,
                 flipped: false,
+                ambiguous: false,
                 detail: format!("could not simulate the run ({e}); continuity only"),
             }))
         }
@@ -724,8 +725,26 @@ pub struct HeadTail {
     pub travel: Option<Travel>,
     /// With `"comparison"`: the track's headings were turned by π.
     pub flipped: bool,
+    /// With `"comparison"`: both assignments fit within [`HEAD_TAIL_TIE`]; the motion cannot
+    /// tell the head, and the headings may be off by π.
+    pub ambiguous: bool,
     /// The numbers behind the choice, in words.
     pub detail: String,
+}
+
+impl HeadTail {
+    /// The warning a user must see when the head could not be told from the tail.
+    pub fn warning(&self, video: &Path) -> Option<String> {
+        self.ambiguous.then(|| ambiguous_head_warning(video))
+    }
+}
+
+/// What to say of a video whose head could not be told from its tail by the motion.
+pub const AMBIGUOUS_HEAD: &str = "the gait looks the same from either end, so the motion cannot tell the robot's head from its tail; the headings may be off by π (give --initial-heading or --travel, or mark the head)";
+
+/// [`AMBIGUOUS_HEAD`], of `video`.
+pub fn ambiguous_head_warning(video: &Path) -> String {
+    format!("{}: {AMBIGUOUS_HEAD}", video.display())
 }
 
 /// Turn every heading of a track by π (head ↔ tail).
@@ -760,7 +779,7 @@ fn measured(track: &Track, path: &Path) -> crate::estimate::run::MeasuredTrack {
 
 /// Relative difference of the two assignments' residuals below which head and tail cannot be
 /// told apart by the motion.
-const HEAD_TAIL_TIE: f64 = 1e-3;
+pub const HEAD_TAIL_TIE: f64 = 1e-3;
 
 /// Head or tail, decided by the dynamics. The simulated body is observed as the camera sees
 /// it; the share of its path travelled along its own heading, s = Σ Δp·ĥ / Σ |Δp|, says how
@@ -813,6 +832,7 @@ fn head_tail_from_dynamics(
             method: "simulated travel",
             travel: Some(travel),
             flipped: false,
+            ambiguous: false,
             detail: format!(
                 "the simulated body travels {:.0} % of its path along its heading",
                 100.0 * share
@@ -857,6 +877,7 @@ fn head_tail_from_dynamics(
         method: "comparison",
         travel: None,
         flipped: !ambiguous && b < a,
+        ambiguous,
         detail: format!(
             "the simulated body travels {:.0} % of its path along its heading; residual sum of squares {a:.6} as tracked, {b:.6} turned by π (path and joint angles){}",
             100.0 * share,

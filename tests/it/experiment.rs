@@ -112,6 +112,24 @@ fn the_main_job_names_the_hidden_current_and_writes_a_report_that_opens() {
 
     // The report: the sections in order, every figure and still there.
     let html = std::fs::read_to_string(report.join("report.html")).unwrap();
+    // The turn in place's two-wave gait looks the same from either end: said, not guessed.
+    let sidecar = json(&out.join("turn_in_place.track.json"));
+    assert_eq!(
+        sidecar["head_tail"]["ambiguous"],
+        serde_json::json!(true),
+        "{}",
+        sidecar["head_tail"]
+    );
+    assert!(html.contains("turn_in_place.mp4: the gait looks the same from either end"));
+    for other in ["forward", "backward", "circular"] {
+        let s = json(&out.join(format!("{other}.track.json")));
+        // (their gaits name a direction of travel: no comparison, no `head_tail`)
+        assert_ne!(
+            s["head_tail"]["ambiguous"],
+            serde_json::json!(true),
+            "{other}"
+        );
+    }
     let order = [
         "1. Tracking quality",
         "2. Measured against simulated",

@@ -115,6 +115,9 @@ pub fn run_process(a: ProcessArgs) -> Result<()> {
             done.calibration.outliers.join(", ")
         );
     }
+    if let Some(w) = s.head_tail.as_ref().and_then(|h| h.warning(&input)) {
+        eprintln!("eeltrack: warning: {w}");
+    }
     if s.counts["ok"] == 0 {
         bail!(
             "{}: {} (the track {} is written, every row without a fix)",
