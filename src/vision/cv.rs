@@ -996,7 +996,7 @@ impl Canvas {
 
 /// A video writer: Motion-JPEG in an AVI (every frame a JPEG of the given quality), or, for a
 /// path ending in `.mp4`, MPEG-4 Part 2 in an MP4 through FFmpeg (inter-frame compression:
-/// about a third of the MJPG size at quality 12 on pool footage; FFmpeg's default bit rate, the
+/// about a quarter of the MJPG size at quality 12 on pool footage; FFmpeg's default bit rate, the
 /// quality is not used).
 pub struct VideoOut {
     writer: videoio::VideoWriter,

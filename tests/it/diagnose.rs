@@ -353,6 +353,17 @@ fn self_test_injects_every_effect_and_reports_the_rates() {
     assert!(j["noise"].as_array().unwrap().len() == 3);
 }
 
+/// Nothing adopted and no candidate decisive: what a truth outside the library must give.
+fn assert_no_effect_declared(dg: &eeltrack::estimate::diagnose::Diagnosis) {
+    assert!(
+        dg.selected.is_empty(),
+        "a wrong effect declared: {:#?}",
+        dg.verdict
+    );
+    let all: Vec<_> = dg.steps.iter().flat_map(|s| &s.candidates).collect();
+    assert!(all.iter().all(|c| !c.decisive), "{:#?}", dg.verdict);
+}
+
 /// A truth outside the library (issue 11): the camera calibrated with a tape measure 3 % long
 /// (every reference point's world coordinates × 1.03), so every track is 3 % too large. No
 /// effect of the library is this; diagnose must not declare one with confidence (μ_w, always
@@ -406,13 +417,7 @@ fn a_calibration_scale_error_is_no_effect_of_the_library() {
         })
         .collect();
     let dg = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
-    assert!(
-        dg.selected.is_empty(),
-        "a wrong effect declared: {:#?}",
-        dg.verdict
-    );
-    let all: Vec<_> = dg.steps.iter().flat_map(|s| &s.candidates).collect();
-    assert!(all.iter().all(|c| !c.decisive), "{:#?}", dg.verdict);
+    assert_no_effect_declared(&dg);
 }
 
 /// A truth outside the library (issue 11): the robot's controller plays its command log with a
@@ -485,12 +490,6 @@ fn command_timing_jitter_is_no_effect_of_the_library() {
         runs.push(Run::load(&d.join(format!("{name}.track.csv")), None, None).unwrap());
     }
     let dg = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
-    assert!(
-        dg.selected.is_empty(),
-        "a wrong effect declared: {:#?}",
-        dg.verdict
-    );
-    let all: Vec<_> = dg.steps.iter().flat_map(|s| &s.candidates).collect();
-    assert!(all.iter().all(|c| !c.decisive), "{:#?}", dg.verdict);
+    assert_no_effect_declared(&dg);
     assert!(dg.unexplained.is_some(), "{:#?}", dg.verdict);
 }

@@ -546,7 +546,7 @@ pub struct RenderArgs {
     #[command(flatten)]
     pub gait: GaitArgs,
     /// Output video (640×480, 15 fps, 3.0 m × 2.0 m pool): `.avi` Motion-JPEG (with
-    /// --quality), `.mp4` MPEG-4 Part 2 (FFmpeg's default bit rate; a third of the size).
+    /// --quality), `.mp4` MPEG-4 Part 2 (FFmpeg's default bit rate; a quarter of the size at quality 12).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Calibration file to write (default `<stem>.calib.toml` beside the video).
