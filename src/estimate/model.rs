@@ -252,9 +252,23 @@ pub fn predict_with_joints(
     times: &[f64],
     plan: Plan,
 ) -> Result<Vec<PosedJoints>, DynError> {
+    let (_, res) = simulate_fitted(model, gait, nuisance, times, plan)?;
+    Ok(res.samples.into_iter().map(|s| (s.obs, s.phi)).collect())
+}
+
+/// The fitted model's simulation at `times` \[s\]: the gait shifted by the nuisance's time
+/// offset, started at its observed initial pose, with [`method_for`]'s integrator (a servo
+/// model always adaptive: its steps cannot be replayed); with the body it simulated. Every
+/// prediction and picture of a fitted model goes through here.
+pub fn simulate_fitted(
+    model: &Model,
+    gait: &Gait,
+    nuisance: &Nuisance,
+    times: &[f64],
+    plan: Plan,
+) -> Result<(Body, crate::dynamics::SimResult), DynError> {
     let shifted = gait.shifted(nuisance.time_offset_s);
     let (body, effects) = model.build();
-    let method = method_for(&effects);
     let plan = if effects.servo.is_some() {
         Plan::Adaptive
     } else {
@@ -264,12 +278,12 @@ pub fn predict_with_joints(
         &body,
         &effects,
         &shifted,
-        method,
+        method_for(&effects),
         Start::Observed(nuisance.initial_pose),
         times,
         plan,
     )?;
-    Ok(res.samples.into_iter().map(|s| (s.obs, s.phi)).collect())
+    Ok((body, res))
 }
 
 /// The simulated body's outline polygon \[m\] at each of `times` \[s\] (for figures: the
@@ -280,17 +294,7 @@ pub fn predict_outlines(
     nuisance: &Nuisance,
     times: &[f64],
 ) -> Result<Vec<Vec<[f64; 2]>>, DynError> {
-    let shifted = gait.shifted(nuisance.time_offset_s);
-    let (body, effects) = model.build();
-    let res = simulate_planned(
-        &body,
-        &effects,
-        &shifted,
-        method_for(&effects),
-        Start::Observed(nuisance.initial_pose),
-        times,
-        Plan::Adaptive,
-    )?;
+    let (body, res) = simulate_fitted(model, gait, nuisance, times, Plan::Adaptive)?;
     Ok(res
         .samples
         .iter()

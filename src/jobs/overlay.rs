@@ -3,7 +3,7 @@
 //! of one or more models.
 
 use crate::dynamics::observe::sample_outline;
-use crate::dynamics::{simulate_at, SimResult};
+use crate::dynamics::SimResult;
 use crate::estimate::model::{Model, Nuisance};
 use crate::estimate::run::Run;
 use crate::output::{atomic_write, commit, temp_sibling};
@@ -41,18 +41,13 @@ fn simulate_frames(
     count: usize,
 ) -> anyhow::Result<(crate::dynamics::Body, SimResult)> {
     let times: Vec<f64> = (0..count).map(|i| i as f64 / fps).collect();
-    let shifted = run.gait.shifted(n.time_offset_s);
-    let (body, effects) = model.build();
-    let sim = simulate_at(
-        &body,
-        &effects,
-        &shifted,
-        crate::estimate::model::method_for(&effects),
-        crate::dynamics::Start::Observed(n.initial_pose),
+    Ok(crate::estimate::model::simulate_fitted(
+        model,
+        &run.gait,
+        n,
         &times,
-    )
-    .map_err(anyhow::Error::from)?;
-    Ok((body, sim))
+        crate::dynamics::Plan::Adaptive,
+    )?)
 }
 
 /// Draw a simulated body (outline and centroid) at sample `k`, with its path up to `k` when
