@@ -20,6 +20,19 @@ impl Moments {
     pub fn axis_angle(&self) -> f64 {
         0.5 * (2.0 * self.mu11).atan2(self.mu20 - self.mu02)
     }
+    /// The silhouette's equivalent length along its major principal axis, √(12 λ₁/A) with λ₁
+    /// the major principal second moment \[m or px\]: a straight rod (or rectangle) of length L
+    /// gives L, a bent body less. Dominated by how the area is spread along the body, not by
+    /// the ends' shape (five rectangles and five ellipses of the same links differ by 0.5 %).
+    /// 0 for an empty silhouette.
+    pub fn axis_length(&self) -> f64 {
+        if self.area <= 0.0 {
+            return 0.0;
+        }
+        let tr = self.mu20 + self.mu02;
+        let disc = ((self.mu20 - self.mu02).powi(2) + 4.0 * self.mu11 * self.mu11).sqrt();
+        (12.0 * 0.5 * (tr + disc) / self.area).max(0.0).sqrt()
+    }
     /// Ratio of the principal second moments' square roots (≥ 1): length/width-like.
     pub fn elongation(&self) -> f64 {
         let tr = self.mu20 + self.mu02;
@@ -145,9 +158,38 @@ mod tests {
         assert!((m.centroid - Vector2::new(2.0, -1.0)).norm() < 1e-12);
         assert!((m.axis_angle() - 0.3).abs() < 1e-12);
         assert!((m.elongation() - 4.0).abs() < 1e-9);
+        // A rectangle's equivalent length is its length, whatever its width and angle.
+        assert!((m.axis_length() - l).abs() < 1e-12);
         // Reversed winding gives the same moments.
         let rev: Vec<_> = poly.iter().rev().copied().collect();
         let r = polygon_moments(&rev).unwrap();
         assert!((r.mu20 - m.mu20).abs() < 1e-12 && (r.area - m.area).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_ellipse_and_a_bent_body_have_the_expected_axis_length() {
+        // An ellipse of semi-axes a, b: variance a²/4 along its major axis → √3 a.
+        let (a, b) = (0.05, 0.02);
+        let ellipse: Vec<_> = (0..4000)
+            .map(|k| {
+                let t = k as f64 * std::f64::consts::TAU / 4000.0;
+                Vector2::new(a * t.cos(), b * t.sin())
+            })
+            .collect();
+        let m = polygon_moments(&ellipse).unwrap();
+        assert!((m.axis_length() - 3f64.sqrt() * a).abs() < 1e-6);
+        // Two rods of length 1 at a right angle (an L, thin): shorter than 2.
+        let w = 1e-3;
+        let bent = vec![
+            Vector2::new(0.0, 0.0),
+            Vector2::new(1.0, 0.0),
+            Vector2::new(1.0, 1.0),
+            Vector2::new(1.0 - w, 1.0),
+            Vector2::new(1.0 - w, w),
+            Vector2::new(0.0, w),
+        ];
+        let l = polygon_moments(&bent).unwrap().axis_length();
+        assert!(l > 1.0 && l < 2.0 - 0.3, "{l}");
+        assert_eq!(Moments { area: 0.0, centroid: Vector2::zeros(), mu20: 0.0, mu02: 0.0, mu11: 0.0 }.axis_length(), 0.0);
     }
 }

@@ -40,6 +40,11 @@ pub struct RunMetrics {
     pub initial_pose: [f64; 3],
     /// How each joint followed its command, when the run has a measured posture.
     pub joints: Option<Vec<JointFollow>>,
+    /// Measured over the model's silhouette area, the median over the compared fixes [-]
+    /// (None when the track has no `axis_length` column; see [`super::silhouette`]).
+    pub silhouette_area_ratio: Option<f64>,
+    /// The same for the silhouette's equivalent length along its principal axis [-].
+    pub silhouette_length_ratio: Option<f64>,
 }
 
 /// How one joint followed its command (measured joint angles against the commanded ones at
@@ -347,6 +352,7 @@ pub fn compare_run(
     let rmse = (se / n).sqrt();
     let joint_data = joint_following(run, model, nuisance)?;
     let ratio = |a: f64, b: f64| (b > 1e-6).then(|| a / b);
+    let silhouette = super::silhouette::run_ratios(model, run, nuisance);
     Ok(Comparison {
         metrics: RunMetrics {
             name: run.name.clone(),
@@ -371,6 +377,8 @@ pub fn compare_run(
             time_offset_s: nuisance.time_offset_s,
             initial_pose: nuisance.initial_pose,
             joints: joint_data.as_ref().map(|j| j.0.clone()),
+            silhouette_area_ratio: silhouette.map(|s| s.0),
+            silhouette_length_ratio: silhouette.map(|s| s.1),
         },
         residuals,
         series,

@@ -11,5 +11,6 @@ pub mod noise;
 pub mod resid;
 pub mod run;
 pub mod selftest;
+pub mod silhouette;
 
 pub use error::EstimateError;

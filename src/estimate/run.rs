@@ -76,6 +76,26 @@ pub struct Fix {
     /// Centroid \[m\] and heading \[rad\].
     pub pose: [f64; 3],
     pub status: Status,
+    /// The measured silhouette (area and equivalent length), when the track has both columns
+    /// and the row measured them (ok rows).
+    pub silhouette: Option<Silhouette>,
+}
+
+/// What a silhouette measures besides its pose: its area \[m²\] and its equivalent length
+/// along the principal axis, √(12 λ₁/A) \[m\] ([`crate::geometry::Moments::axis_length`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Silhouette {
+    pub area_m2: f64,
+    pub axis_length_m: f64,
+}
+
+impl Silhouette {
+    pub fn of(m: &crate::geometry::Moments) -> Silhouette {
+        Silhouette {
+            area_m2: m.area,
+            axis_length_m: m.axis_length(),
+        }
+    }
 }
 
 /// A measured track as read from its CSV.
@@ -98,7 +118,8 @@ impl MeasuredTrack {
         super::noise::position_noise_floor(self.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]])))
     }
 
-    /// Read a track CSV (`frame,t,x,y,theta,u,v,area,status`).
+    /// Read a track CSV (`frame,t,x,y,theta,u,v,area,status[,axis_length]`; the silhouette
+    /// columns `area` and `axis_length` are read into [`Fix::silhouette`] when both are there).
     pub fn read(path: &Path) -> Result<MeasuredTrack, RunError> {
         let (rdr, headers) = open_csv(path)?;
         Self::from_csv(rdr, headers, path)
@@ -130,6 +151,7 @@ impl MeasuredTrack {
                 ),
             ));
         }
+        let axis_col = headers.iter().position(|h| h == "axis_length");
         use crate::limits::{MAX_CSV_ROWS, MAX_DURATION_S, MAX_POSITION_M, MAX_TRACK_SPEED_M_S};
         let mut fixes = Vec::new();
         let mut lines = Vec::new(); // the line of each fix, for messages
@@ -214,11 +236,35 @@ impl MeasuredTrack {
                     return Err(err(line, format!("`theta` = {th} rad is not a heading")));
                 }
                 if matches!(status, Status::Ok | Status::Interpolated) {
+                    let silhouette = match (status, num(7)?, axis_col) {
+                        (Status::Ok, Some(area), Some(k)) => {
+                            let f = rec.get(k).unwrap_or("");
+                            let length = f.parse::<f64>().ok().filter(|v| v.is_finite());
+                            if !f.is_empty() && length.is_none_or(|l| l <= 0.0) {
+                                return Err(err(
+                                    line,
+                                    format!("`axis_length` = `{f}` is not a positive length in m"),
+                                ));
+                            }
+                            if area <= 0.0 {
+                                return Err(err(
+                                    line,
+                                    format!("`area` = {area} m² is not a positive area"),
+                                ));
+                            }
+                            length.map(|l| Silhouette {
+                                area_m2: area,
+                                axis_length_m: l,
+                            })
+                        }
+                        _ => None,
+                    };
                     fixes.push(Fix {
                         frame,
                         t,
                         pose: [x, y, th],
                         status,
+                        silhouette,
                     });
                     lines.push(line);
                 }

@@ -4,7 +4,10 @@
 //! Track CSV columns (one row per frame, none dropped):
 //! `frame` (number), `t` \[s\], `x`, `y` [m, pool frame], `theta` [rad, towards the head,
 //! unwrapped], `u`, `v` [px, the centroid in the image], `area` \[m²\], `status`
-//! (`ok|missing|rejected|interpolated`). Fields without a trustworthy value are empty.
+//! (`ok|missing|rejected|interpolated`), `axis_length` [m, the silhouette's equivalent length
+//! along its principal axis, √(12 λ₁/A): a straight body's length, less when bent; measured
+//! without the model, unlike the posture's `length`]. Fields without a trustworthy value are
+//! empty.
 //!
 //! Posture CSV (`<stem>.posture.csv`, one row per frame, the same frames):
 //! `frame`, `t` \[s\], `phi1`…`phi{N−1}` [rad, joint angles head to tail, φ_j = θ_{j+1} − θ_j
@@ -346,11 +349,26 @@ pub struct Processed {
     pub sidecar: Sidecar,
 }
 
+/// The track CSV's columns (`axis_length` last, added after the others: readers of the first
+/// nine go on working).
+pub const TRACK_HEADER: [&str; 10] = [
+    "frame",
+    "t",
+    "x",
+    "y",
+    "theta",
+    "u",
+    "v",
+    "area",
+    "status",
+    "axis_length",
+];
+
 /// Write the track CSV.
 pub fn write_track_csv(path: &Path, track: &Track, calib: &Calibration) -> Result<(), VisionError> {
     atomic_write(path, |w| -> Result<(), csv::Error> {
         let mut wr = csv::Writer::from_writer(w);
-        wr.write_record(["frame", "t", "x", "y", "theta", "u", "v", "area", "status"])?;
+        wr.write_record(TRACK_HEADER)?;
         for r in &track.rows {
             let f =
                 |v: Option<f64>, prec: usize| v.map(|x| format!("{x:.prec$}")).unwrap_or_default();
@@ -367,6 +385,7 @@ pub fn write_track_csv(path: &Path, track: &Track, calib: &Calibration) -> Resul
                 f(uv.map(|p| p.y), 3),
                 f(r.area, 7),
                 r.status.as_str().to_string(),
+                f(r.axis_length, 5),
             ])?;
         }
         wr.flush()?;
@@ -770,6 +789,15 @@ fn measured(track: &Track, path: &Path) -> crate::estimate::run::MeasuredTrack {
                     t: r.t,
                     pose,
                     status: r.status,
+                    silhouette: match (r.status, r.area, r.axis_length) {
+                        (Status::Ok, Some(area_m2), Some(axis_length_m)) => {
+                            Some(crate::estimate::run::Silhouette {
+                                area_m2,
+                                axis_length_m,
+                            })
+                        }
+                        _ => None,
+                    },
                 })
             })
             .collect(),

@@ -210,6 +210,10 @@ pub struct TruthRow {
     pub theta_mid: f64,
     /// Silhouette area \[m²\].
     pub area: f64,
+    /// The silhouette's equivalent length along its principal axis, √(12 λ₁/A) \[m\] (the last
+    /// column of the truth CSV; 0 in files written before it).
+    #[serde(default)]
+    pub axis_length: f64,
     /// 1 when the frame shows glare.
     pub glare: u8,
     /// 1 when the camera dropped this frame (the video repeats the previous one).
@@ -428,6 +432,7 @@ pub fn render(
                 y_mid: m_mid.pos.y,
                 theta_mid: m_mid.theta,
                 area: m.area,
+                axis_length: m.axis_length(),
                 glare: glare as u8,
                 dropped: dropped as u8,
                 phi: links
@@ -560,6 +565,7 @@ pub fn render(
         .map(String::from)
         .to_vec();
         header.extend((1..=n_joints).map(|j| format!("phi{j}")));
+        header.push("axis_length".into());
         wr.write_record(&header)?;
         for r in &truth {
             let mut rec = vec![
@@ -576,6 +582,7 @@ pub fn render(
                 r.dropped.to_string(),
             ];
             rec.extend(r.phi.iter().map(|p| p.to_string()));
+            rec.push(r.axis_length.to_string());
             wr.write_record(&rec)?;
         }
         wr.flush()?;

@@ -143,6 +143,9 @@ pub struct TrackRow {
     pub pose: Option<[f64; 3]>,
     /// Silhouette area \[m²\] (measured rows only).
     pub area: Option<f64>,
+    /// The silhouette's equivalent length along its principal axis, √(12 λ₁/A)
+    /// ([`Moments::axis_length`]) \[m\] (measured rows only).
+    pub axis_length: Option<f64>,
     pub status: Status,
     /// Why the row is not `ok`.
     pub reason: Option<String>,
@@ -176,6 +179,7 @@ fn select(frames: &[FrameObs], p: &TrackParams) -> Vec<TrackRow> {
             t: f.t,
             pose: None,
             area: None,
+            axis_length: None,
             status: Status::Missing,
             reason: None,
             chosen: None,
@@ -264,6 +268,7 @@ fn select(frames: &[FrameObs], p: &TrackParams) -> Vec<TrackRow> {
                 row.status = Status::Ok;
                 row.pose = Some([m.centroid.x, m.centroid.y, m.axis_angle()]);
                 row.area = Some(m.area);
+                row.axis_length = Some(m.axis_length());
                 row.chosen = Some(i);
                 fixes.push((f.t, m.centroid));
                 areas.push(m.area);

@@ -331,7 +331,7 @@ fn process_writes_track_sidecar_and_overlay() {
         .assert()
         .success();
     let csv = std::fs::read_to_string(dir.path().join("run.track.csv")).unwrap();
-    assert!(csv.starts_with("frame,t,x,y,theta,u,v,area,status\n"));
+    assert!(csv.starts_with("frame,t,x,y,theta,u,v,area,status,axis_length\n"));
     assert_eq!(csv.lines().count(), 32);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("run.track.json")).unwrap())

@@ -149,7 +149,11 @@ fn diagnose_command_writes_json_and_report() {
         .contains("Error ladder"));
 }
 
-fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
+fn found(
+    hidden: &str,
+    truth: &[(&str, f64)],
+    must: &[&str],
+) -> eeltrack::estimate::diagnose::Diagnosis {
     let dir = tempfile::tempdir().unwrap();
     let runs = dataset(dir.path(), &[hidden], 12.0);
     let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 1).unwrap();
@@ -218,11 +222,14 @@ fn found(hidden: &str, truth: &[(&str, f64)], must: &[&str]) {
         d.ladder,
         first.params
     );
+    d
 }
 
+/// …and the silhouette says so too: the nominal body's is shorter than the measured one (the
+/// verdict names the mismatch), the adopted body's matches it.
 #[test]
 fn a_hidden_asymmetric_body_is_found() {
-    found(
+    let d = found(
         "asymmetric:length_factor=1.5,head_mass_factor=1.5,head_drag_factor=1.5",
         &[
             ("asymmetric.length_factor", 1.5),
@@ -235,6 +242,18 @@ fn a_hidden_asymmetric_body_is_found() {
             "asymmetric.head_drag_factor",
         ],
     );
+    let base = d.silhouette.as_ref().unwrap();
+    assert!(base.length_ratio > 1.1, "{base:?}");
+    assert!(
+        d.verdict
+            .iter()
+            .any(|v| v.contains("measured silhouette differs")),
+        "{:#?}",
+        d.verdict
+    );
+    let adopted = d.steps[0].candidates[0].silhouette.as_ref().unwrap();
+    assert!((adopted.length_ratio - 1.0).abs() < 0.01, "{adopted:?}");
+    assert!(d.steps[0].candidates[0].silhouette_contradicts.is_none());
 }
 
 /// C_A is recovered within 15 %. C_M (the ellipse's own added inertia) is an option of the
@@ -607,4 +626,53 @@ fn a_spatially_varying_current_names_no_other_effect() {
             "V = ({vx}, {vy}) m/s against a local current of {lo}..{hi} m/s"
         );
     }
+}
+
+/// The silhouette as a witness (issue 11): runs of the nominal body, rendered and tracked. The
+/// nominal model's silhouette matches the measured one (equivalent length within 1 %, area
+/// within 5 %: our renderer draws the model's outline); a model whose end links are 40 %
+/// shorter, or 1.6× longer, predicts a silhouette the measured one contradicts; a current (no
+/// change of the body) predicts the same silhouette and is not contradicted.
+#[test]
+fn the_measured_silhouette_contradicts_a_body_it_does_not_show() {
+    use eeltrack::estimate::fit::{fit, FitSetup};
+    use eeltrack::estimate::silhouette::{contradicts, mismatch, silhouette_fit};
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dataset(dir.path(), &[], 6.0);
+    let models: Vec<_> = runs.iter().map(Run::model).collect();
+    let f = fit(&FitSetup::new(&runs, models)).unwrap();
+    let nominal = silhouette_fit(&runs, &f.models, &f.nuisance).unwrap();
+    assert_eq!(nominal.run_length_ratio.len(), 3);
+    assert!(nominal.fixes > 200, "{nominal:?}");
+    assert!(
+        (nominal.length_ratio - 1.0).abs() <= 0.01 && (nominal.area_ratio - 1.0).abs() <= 0.05,
+        "{nominal:?}"
+    );
+    assert!(mismatch(&nominal).is_none());
+    let with = |param: &str, v: f64| {
+        let p = Param::parse(param).unwrap();
+        let ms: Vec<_> = f
+            .models
+            .iter()
+            .map(|m| {
+                let mut m = m.clone();
+                p.set(&mut m, v);
+                m
+            })
+            .collect();
+        silhouette_fit(&runs, &ms, &f.nuisance).unwrap()
+    };
+    for lf in [0.6, 1.6] {
+        let wrong = with("asymmetric.length_factor", lf);
+        let why = contradicts(&wrong, &nominal);
+        assert!(
+            why.as_deref()
+                .is_some_and(|w| w.contains("equivalent length")),
+            "length factor {lf}: {wrong:?}"
+        );
+        assert!(mismatch(&wrong).is_some());
+    }
+    let current = with("current.V_x", 0.01);
+    assert!(contradicts(&current, &nominal).is_none(), "{current:?}");
+    assert!((current.length_ratio / nominal.length_ratio - 1.0).abs() < 1e-3);
 }

@@ -157,6 +157,29 @@ fn check(o: &Outcome, what: &str) {
         good * 100.0
     );
     assert_eq!(flips, 0, "{what}: head–tail flips");
+    // The silhouette's area and equivalent length (what `diagnose` compares a model's body
+    // with): median relative errors over the ok rows, where the truth has them.
+    let (mut da, mut dl) = (Vec::new(), Vec::new());
+    for (r, t) in o.rows.iter().zip(&o.truth) {
+        if let (Status::Ok, Some(a), Some(l), true) =
+            (r.status, r.area, r.axis_length, t.axis_length > 0.0)
+        {
+            da.push((a / t.area - 1.0).abs());
+            dl.push((l / t.axis_length - 1.0).abs());
+        }
+    }
+    if !dl.is_empty() {
+        da.sort_by(f64::total_cmp);
+        dl.sort_by(f64::total_cmp);
+        let (ma, ml) = (da[da.len() / 2], dl[dl.len() / 2]);
+        eprintln!(
+            "{what}: silhouette area off by {:.2} %, equivalent length by {:.3} % (medians)",
+            100.0 * ma,
+            100.0 * ml
+        );
+        assert!(ma <= 0.05, "{what}: area off by {ma}");
+        assert!(ml <= 0.01, "{what}: equivalent length off by {ml}");
+    }
     // A glare frame is rejected, or the robot (not the glare) is tracked, within 5 mm.
     assert!(glare <= 5e-3, "{what}: a glare frame tracked {glare} m off");
     let dropped: Vec<_> = o

@@ -69,9 +69,10 @@ pub enum Command {
     /// Track the robot in a video and write its world trajectory (m, rad) and posture.
     ///
     /// Tracks a video (or a folder of numbered images) and writes `<stem>.track.csv` with
-    /// columns frame,t,x,y,theta,u,v,area,status (t in s; x, y in m in the pool frame; theta in
-    /// rad, towards the head, unwrapped; u, v in px; area in m²; status
-    /// ok|missing|rejected|interpolated), a JSON sidecar `<stem>.track.json` with provenance,
+    /// columns frame,t,x,y,theta,u,v,area,status,axis_length (t in s; x, y in m in the pool
+    /// frame; theta in rad, towards the head, unwrapped; u, v in px; area in m²; status
+    /// ok|missing|rejected|interpolated; axis_length in m, the silhouette's equivalent length
+    /// along its principal axis, √(12 λ₁/A)), a JSON sidecar `<stem>.track.json` with provenance,
     /// and the posture `<stem>.posture.csv` with columns
     /// frame,t,phi1..phi{N-1},length,area,status,residual (joint angles head to tail in rad;
     /// silhouette length in m along the fitted chain; area in m²; residual in m, the RMS

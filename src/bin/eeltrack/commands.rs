@@ -492,6 +492,9 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
             if let Some(j) = &c.joints_contradict {
                 println!("      contradicted by the measured joint angles: {j}");
             }
+            if let Some(j) = &c.silhouette_contradicts {
+                println!("      contradicted by the measured silhouette: {j}");
+            }
         }
         for (when, tests) in [
             ("before", &s.residual_tests_before),

@@ -26,6 +26,7 @@ use super::fit::{fit, run_residuals, FitResult, FitSetup, Loss};
 use super::metrics::{compare_run, human_length};
 use super::model::{Model, Nuisance, Param};
 use super::run::Run;
+use super::silhouette::{contradicts as silhouette_contradicts, silhouette_fit, SilhouetteFit};
 use super::EstimateError;
 use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
 use crate::dynamics::gait::{Gait, GaitKind, Wave};
@@ -204,6 +205,14 @@ pub struct CandidateScore {
     /// slower than the measured ones: a slew limit the joints do not show); such a candidate
     /// is never decisive.
     pub joints_contradict: Option<String>,
+    /// The fitted model's silhouette (area, equivalent length) against the measured one
+    /// (fitted candidates on tracks with those columns).
+    pub silhouette: Option<SilhouetteFit>,
+    /// Why the measured silhouette contradicts the fitted model (its area or equivalent length
+    /// moves away from the measured by more than the tracker's accuracy, relative to the model
+    /// it extends: a body-geometry effect that fits the path with a body the video does not
+    /// show); such a candidate is never decisive.
+    pub silhouette_contradicts: Option<String>,
     #[serde(skip)]
     pub scored: Scored,
 }
@@ -257,6 +266,8 @@ pub struct Diagnosis {
     /// [`UNEXPLAINED_FLOOR_RATIO`] times the noise floor and at least
     /// [`UNEXPLAINED_MIN_SHARE`] of the baseline's mean-square error.
     pub unexplained: Option<Unexplained>,
+    /// The baseline's silhouette against the measured one, when the tracks carry it.
+    pub silhouette: Option<SilhouetteFit>,
 }
 
 /// The final model's error far above the tracking noise floor: physics the library lacks.
@@ -405,6 +416,16 @@ pub fn diagnose_with(
     current.cv_run_rmse_m = Some(cross_validate(runs, &base_fit, &params)?);
     clock("cross_validation", t0);
     let baseline = current.clone();
+    // The silhouette the video measures against the model's: every fitted candidate must
+    // agree with it at least as well as the model it extends (`silhouette` module).
+    let mut current_silhouette = silhouette_fit(runs, &base_fit.models, &base_fit.nuisance);
+    let baseline_silhouette = current_silhouette.clone();
+    if let Some(m) = current_silhouette
+        .as_ref()
+        .and_then(super::silhouette::mismatch)
+    {
+        notes.push(m);
+    }
     let mut ladder = vec![Rung {
         model: "baseline".to_string(),
         run_position_rmse_m: current.run_rmse_m.clone(),
@@ -490,6 +511,8 @@ pub fn diagnose_with(
                     decisive: false,
                     probe_explained,
                     joints_contradict: None,
+                    silhouette: None,
+                    silhouette_contradicts: None,
                     scored: current.clone(),
                 }
             })
@@ -620,6 +643,12 @@ pub fn diagnose_with(
         {
             if let Some(f) = c.scored.fit.as_ref() {
                 c.joints_contradict = joints_contradict(runs, f);
+                c.silhouette = silhouette_fit(runs, &f.models, &f.nuisance);
+                c.silhouette_contradicts = c
+                    .silhouette
+                    .as_ref()
+                    .zip(current_silhouette.as_ref())
+                    .and_then(|(a, b)| silhouette_contradicts(a, b));
             }
         }
         clock("refits", t0);
@@ -653,6 +682,7 @@ pub fn diagnose_with(
                 && c.excludes_off
                 && c.at_bound.is_empty()
                 && c.joints_contradict.is_none()
+                && c.silhouette_contradicts.is_none()
                 && c.cv_position_rmse_m
                     .is_some_and(|v| v < (1.0 - CV_GAIN) * rms(&cv_now));
         }
@@ -671,6 +701,7 @@ pub fn diagnose_with(
                     current: &current,
                     cur_fit: &cur_fit,
                     cv_now: &cv_now,
+                    silhouette: current_silhouette.as_ref(),
                 },
                 &cands,
             )
@@ -709,6 +740,8 @@ pub fn diagnose_with(
             let cv_before = current.cv_rmse();
             let residual_tests_after = tests_of(runs, Some(&fitted));
             models = fitted.models.clone();
+            current_silhouette =
+                silhouette_fit(runs, &fitted.models, &fitted.nuisance).or(current_silhouette);
             params = ps;
             selected.extend([a.name.to_string(), b.name.to_string()]);
             current = s.scored.clone();
@@ -859,6 +892,8 @@ pub fn diagnose_with(
         let before = current.total_rmse();
         let cv_before = current.cv_rmse();
         models = fitted.models.clone();
+        current_silhouette =
+            silhouette_fit(runs, &fitted.models, &fitted.nuisance).or(current_silhouette);
         if let Some(d) = CATALOG.iter().find(|d| d.name == best.effect) {
             params.extend(effect_params(d));
         }
@@ -948,6 +983,7 @@ pub fn diagnose_with(
         timing_s: timing,
         noise_floor_m: floor,
         unexplained,
+        silhouette: baseline_silhouette,
     })
 }
 

@@ -45,13 +45,14 @@ pub(super) fn clearly_better(cands: &[CandidateScore], n_runs: usize) -> bool {
 }
 
 /// A candidate that could be half of a pair: it lowers the BIC, its fit (if any) did not fail,
-/// sits at no bound and is not contradicted by the joints.
+/// sits at no bound and is not contradicted by the joints or the silhouette.
 fn plausible(c: &CandidateScore) -> bool {
     c.delta_bic.is_finite()
         && c.delta_bic < 0.0
         && c.method != CandidateMethod::FitFailed
         && c.at_bound.is_empty()
         && c.joints_contradict.is_none()
+        && c.silhouette_contradicts.is_none()
 }
 
 /// Everything a pair search needs from the step.
@@ -66,6 +67,8 @@ pub(super) struct PairContext<'a> {
     pub cur_fit: &'a FitResult,
     /// The current model's held-out errors.
     pub cv_now: &'a [f64],
+    /// The current model's silhouette against the measured one.
+    pub silhouette: Option<&'a SilhouetteFit>,
 }
 
 /// Fit the pairs of the step's best plausible candidates and return the one to adopt, if any
@@ -115,6 +118,11 @@ pub(super) fn search_pairs(
             let (va, vb) = (vals(a), vals(b));
             let mut bounds = at_bound(a, &va);
             bounds.extend(at_bound(b, &vb));
+            let silhouette = silhouette_fit(ctx.runs, &f.models, &f.nuisance);
+            let silhouette_contradicts = silhouette
+                .as_ref()
+                .zip(ctx.silhouette)
+                .and_then(|(x, y)| silhouette_contradicts(x, y));
             let score = CandidateScore {
                 effect: pair_name(a, b),
                 method: CandidateMethod::Fit,
@@ -132,6 +140,8 @@ pub(super) fn search_pairs(
                 decisive: false,
                 probe_explained: None,
                 joints_contradict: joints_contradict(ctx.runs, f),
+                silhouette,
+                silhouette_contradicts,
                 scored: s,
             };
             Some(([a, b], score))
@@ -159,7 +169,8 @@ fn referee(
         && best.delta_bic < DECISIVE_BIC
         && best.excludes_off
         && best.at_bound.is_empty()
-        && best.joints_contradict.is_none())
+        && best.joints_contradict.is_none()
+        && best.silhouette_contradicts.is_none())
     {
         return None;
     }
