@@ -190,6 +190,16 @@ mod tests {
         ];
         let l = polygon_moments(&bent).unwrap().axis_length();
         assert!(l > 1.0 && l < 2.0 - 0.3, "{l}");
-        assert_eq!(Moments { area: 0.0, centroid: Vector2::zeros(), mu20: 0.0, mu02: 0.0, mu11: 0.0 }.axis_length(), 0.0);
+        assert_eq!(
+            Moments {
+                area: 0.0,
+                centroid: Vector2::zeros(),
+                mu20: 0.0,
+                mu02: 0.0,
+                mu11: 0.0
+            }
+            .axis_length(),
+            0.0
+        );
     }
 }

@@ -65,10 +65,11 @@ pub struct Dynamics<'a> {
     pub links: Vec<LinkState>,
     pub wrenches: Vec<Wrench>,
     pub shape: JointState,
-    /// The servos' speed limit, when the joints do not follow their commands exactly; the
-    /// actual joint angles are then integrator state after g and ġ.
+    /// The servos' speed limit, when the joints do not follow their commands exactly.
     pub servo: Option<crate::dynamics::effects::ServoLimit>,
-    commanded: JointState,
+    /// The actual joint angles under that limit, solved apart from the body
+    /// ([`super::servo`]).
+    servo_track: Option<super::servo::ServoTrack>,
 }
 
 impl<'a> Dynamics<'a> {
@@ -93,7 +94,9 @@ impl<'a> Dynamics<'a> {
             wrenches: vec![Wrench::default(); n],
             shape: JointState::zeros(n - 1),
             servo: effects.servo,
-            commanded: JointState::zeros(n - 1),
+            servo_track: effects
+                .servo
+                .map(|sv| super::servo::ServoTrack::new(sv, gait, n - 1)),
         })
     }
 
@@ -105,53 +108,30 @@ impl<'a> Dynamics<'a> {
             .wrenches(self.body, &self.env, &self.links, &mut self.wrenches);
     }
 
-    /// Length of the integrator state: g, ġ, and the actual joint angles under a servo limit.
+    /// Length of the integrator state: g and ġ (a servo's joint angles are not state: they do
+    /// not depend on the body's motion, [`super::servo`]).
     pub fn state_len(&self) -> usize {
-        6 + if self.servo.is_some() {
-            self.body.n_joints()
-        } else {
-            0
-        }
+        6
     }
 
     /// Initial state: pose g0, at rest (zero total momentum), joints at their commands.
     pub fn initial_state(&mut self, g0: [f64; 3]) -> Option<Vec<f64>> {
         let mut y = vec![0.0; self.state_len()];
         y[..3].copy_from_slice(&g0);
-        if self.servo.is_some() {
-            self.gait.eval(0.0, &mut self.commanded);
-            y[6..].copy_from_slice(&self.commanded.phi);
-        }
         self.evaluate_state(0.0, &y);
         let dg = self.zero_momentum_rate_here()?;
         y[3..6].copy_from_slice(&dg);
         Some(y)
     }
 
-    /// Update link states and wrenches for time t and the full integrator state `y`. Under a
-    /// servo limit the shape is the actual one: φ̇ = clamp((φ_cmd − φ)/τ, ±rate), and φ̈ its
-    /// derivative (0 while saturated).
+    /// Update link states and wrenches for time t and the integrator state `y`. Under a servo
+    /// limit the shape is the actual one, from [`super::servo::ServoTrack`].
     pub fn evaluate_state(&mut self, t: f64, y: &[f64]) {
         let g = [y[0], y[1], y[2]];
         let dg = [y[3], y[4], y[5]];
-        match self.servo {
+        match self.servo_track.as_mut() {
             None => self.gait.eval(t, &mut self.shape),
-            Some(sv) => {
-                self.gait.eval(t, &mut self.commanded);
-                let tau = sv.time_constant();
-                for i in 0..self.shape.phi.len() {
-                    let phi = y[6 + i];
-                    let want = (self.commanded.phi[i] - phi) / tau;
-                    self.shape.phi[i] = phi;
-                    if want.abs() <= sv.rate {
-                        self.shape.dphi[i] = want;
-                        self.shape.ddphi[i] = (self.commanded.dphi[i] - want) / tau;
-                    } else {
-                        self.shape.dphi[i] = sv.rate * want.signum();
-                        self.shape.ddphi[i] = 0.0;
-                    }
-                }
-            }
+            Some(track) => track.eval(self.gait, t, &mut self.shape),
         }
         link_states(self.body, g, dg, &self.shape, &mut self.links);
         self.effects

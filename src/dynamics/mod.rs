@@ -15,6 +15,7 @@ pub mod integrate;
 pub mod kinematics;
 pub mod model;
 pub mod observe;
+pub mod servo;
 pub mod simulate;
 
 pub use body::{Body, DragMode};

@@ -16,9 +16,6 @@ impl System for Dynamics<'_> {
     }
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DynError> {
         self.evaluate_state(t, y);
-        if self.servo.is_some() {
-            dy[6..].copy_from_slice(&self.shape.dphi);
-        }
         let acc = self
             .reduced_accel()
             .filter(|a| a.iter().all(|v| v.is_finite()));

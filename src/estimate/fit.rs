@@ -227,9 +227,9 @@ impl<'a> Problem<'a> {
             })
             .collect()
     }
-    /// ∂(robust residual)/∂(initial pose component `c`: 1 = x₀, 2 = y₀, 3 = θ₀) of run `r`
-    /// for a frame-invariant model: shifting the initial pose shifts the prediction, turning
-    /// its heading turns the prediction about (x₀, y₀).
+    /// ∂(robust residual)/∂(initial pose component `c`: 1 = x₀, 2 = y₀, 3 = θ₀) of run `r`:
+    /// for a translation-invariant model shifting the initial pose shifts the prediction (x₀,
+    /// y₀); for a frame-invariant one turning its heading turns the prediction about (x₀, y₀).
     fn rigid_column(&self, r: usize, c: usize, base: &[f64]) -> Vec<f64> {
         let n = self.nuisance(&self.z, r);
         let [x0, y0, _] = n.initial_pose;
@@ -294,16 +294,28 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         let k = self.k();
         let base: Vec<Vec<f64>> = self.blocks.iter().cloned().collect::<Option<_>>()?;
         // Runs whose model is the same in any rotated and shifted frame: their initial-pose
-        // columns are those of a rigid motion of the prediction (exact, no simulation).
+        // columns are those of a rigid motion of the prediction (exact, no simulation); in
+        // any shifted frame (a uniform current): their translation columns.
         let x = self.phys(&self.z);
-        let rigid: Vec<bool> = (0..self.setup.runs.len())
-            .map(|r| self.model(&x, r).frame_invariant())
+        let rigid: Vec<[bool; 2]> = (0..self.setup.runs.len())
+            .map(|r| {
+                let m = self.model(&x, r);
+                [m.translation_invariant(), m.frame_invariant()]
+            })
             .collect();
         // One column per parameter; a nuisance column touches only its own run.
         let cols: Vec<Option<Vec<(usize, f64)>>> = (0..self.z.len())
             .into_par_iter()
             .map(|j| {
-                if j >= k && !(j - k).is_multiple_of(4) && rigid[(j - k) / 4] {
+                let exact = j >= k && {
+                    let (r, c) = ((j - k) / 4, (j - k) % 4);
+                    match c {
+                        1 | 2 => rigid[r][0],
+                        3 => rigid[r][1],
+                        _ => false,
+                    }
+                };
+                if exact {
                     let r = (j - k) / 4;
                     return Some(
                         self.rigid_column(r, (j - k) % 4, &base[r])

@@ -34,6 +34,16 @@ impl Model {
         effects.fluid_env().current == nalgebra::Vector2::zeros()
             && effects.effects.iter().all(|e| e.frame_invariant())
     }
+    /// Whether the model behaves the same in any shifted frame: every effect's law is
+    /// [`Effect::frame_invariant`] (a uniform current moves with the frame's origin, so it
+    /// does not matter here, only for turns): shifting the initial pose then shifts the whole
+    /// prediction.
+    ///
+    /// [`Effect::frame_invariant`]: crate::dynamics::effects::Effect::frame_invariant
+    pub fn translation_invariant(&self) -> bool {
+        let (_, effects) = self.build();
+        effects.effects.iter().all(|e| e.frame_invariant())
+    }
     /// Names of the effects beyond the paper's model.
     pub fn label(&self) -> String {
         if self.effects.is_empty() {
@@ -187,9 +197,10 @@ pub const FIT_METHOD: Method = Method::Dopri5 {
     max_step: 0.1,
 };
 
-/// Integrator settings for a model with a servo limit: its 5 ms lag makes the system stiff,
-/// and steps taken at the edge of DOPRI5's stability region amplify a perturbation when they
-/// are replayed, so these runs are adaptive at a tolerance tight enough for finite
+/// Integrator settings for a model whose servos have a finite rate limit: where a joint
+/// saturates its acceleration jumps, and the instant moves with the parameters, so a replayed
+/// step plan would straddle the jump differently in a perturbed run (a finite difference
+/// with noise in it); these runs are adaptive, at a tolerance tight enough for finite
 /// differences instead.
 pub const SERVO_FIT_METHOD: Method = Method::Dopri5 {
     rtol: 1e-9,
@@ -197,12 +208,13 @@ pub const SERVO_FIT_METHOD: Method = Method::Dopri5 {
     max_step: 0.1,
 };
 
-/// The integrator settings of every fit and of every picture of a fitted model: [`FIT_METHOD`],
-/// or [`SERVO_FIT_METHOD`] for a model with a servo limit (stiff).
-pub fn method_for(effects: &crate::dynamics::EffectSet) -> Method {
+/// The integrator of a fitted model and whether its steps may be replayed: [`FIT_METHOD`] and
+/// yes, or [`SERVO_FIT_METHOD`] and no for a servo with a finite rate limit (a lag alone is
+/// smooth: `dynamics::servo` keeps it out of the integrator's state).
+pub fn method_for(effects: &crate::dynamics::EffectSet) -> (Method, bool) {
     match effects.servo {
-        Some(_) => SERVO_FIT_METHOD,
-        None => FIT_METHOD,
+        Some(s) if s.rate.is_finite() => (SERVO_FIT_METHOD, false),
+        _ => (FIT_METHOD, true),
     }
 }
 
@@ -257,9 +269,9 @@ pub fn predict_with_joints(
 }
 
 /// The fitted model's simulation at `times` \[s\]: the gait shifted by the nuisance's time
-/// offset, started at its observed initial pose, with [`method_for`]'s integrator (a servo
-/// model always adaptive: its steps cannot be replayed); with the body it simulated. Every
-/// prediction and picture of a fitted model goes through here.
+/// offset, started at its observed initial pose, with [`method_for`]'s integrator (a model
+/// with a rate-limited servo always adaptive); with the body it simulated. Every prediction
+/// and picture of a fitted model goes through here.
 pub fn simulate_fitted(
     model: &Model,
     gait: &Gait,
@@ -269,16 +281,13 @@ pub fn simulate_fitted(
 ) -> Result<(Body, crate::dynamics::SimResult), DynError> {
     let shifted = gait.shifted(nuisance.time_offset_s);
     let (body, effects) = model.build();
-    let plan = if effects.servo.is_some() {
-        Plan::Adaptive
-    } else {
-        plan
-    };
+    let (method, replay) = method_for(&effects);
+    let plan = if replay { plan } else { Plan::Adaptive };
     let res = simulate_planned(
         &body,
         &effects,
         &shifted,
-        method_for(&effects),
+        method,
         Start::Observed(nuisance.initial_pose),
         times,
         plan,

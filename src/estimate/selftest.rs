@@ -83,7 +83,8 @@ fn heading_noise(run: &Run) -> f64 {
     super::metrics::second_difference_sigma(&mut d)
 }
 
-/// `run` with its ok poses replaced by `model`'s prediction plus noise.
+/// `run` with its ok poses replaced by `model`'s prediction plus noise, and its measured
+/// silhouettes by the model's (the injected body's outline at its simulated posture).
 fn synthetic(
     run: &Run,
     model: &Model,
@@ -92,13 +93,19 @@ fn synthetic(
     seed: u64,
 ) -> Result<Run, EstimateError> {
     let times: Vec<f64> = run.track.ok().map(|f| f.t).collect();
-    let pred =
-        super::model::predict_joints(model, &run.gait, nuisance, &times).map_err(|source| {
-            EstimateError::Injected {
-                run: run.name.clone(),
-                source,
-            }
-        })?;
+    let (body, sim) = super::model::simulate_fitted(
+        model,
+        &run.gait,
+        nuisance,
+        &times,
+        crate::dynamics::Plan::Adaptive,
+    )
+    .map_err(|source| EstimateError::Injected {
+        run: run.name.clone(),
+        source,
+    })?;
+    let pred: Vec<super::model::PosedJoints> =
+        sim.samples.iter().map(|s| (s.obs, s.phi.clone())).collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let pos = Normal::new(0.0, sigma.0.max(1e-9))?;
     let head = Normal::new(0.0, sigma.1.max(1e-9))?;
@@ -109,6 +116,11 @@ fn synthetic(
             continue;
         }
         let p = pred[k].0;
+        if f.silhouette.is_some() {
+            let outline = crate::dynamics::observe::sample_outline(&body, &sim.samples[k]);
+            f.silhouette =
+                crate::geometry::polygon_moments(&outline).map(|m| super::run::Silhouette::of(&m));
+        }
         f.pose = [
             p[0] + pos.sample(&mut rng),
             p[1] + pos.sample(&mut rng),

@@ -22,15 +22,17 @@ use super::run::Run;
 use crate::dynamics::Plan;
 use serde::Serialize;
 
-/// How far [relative] the tracker's equivalent length may be off a silhouette's on real-looking
-/// footage: 1 % on our renders (blur, edges, closing), 0.5 % between a rectangle and an
-/// ellipse outline, about 2 % with joint housings and shadows on the practice runs; 5 % leaves
-/// room for footage we have not seen. An end link a fifth shorter moves it by about 8 %.
+/// How far (relative) the tracker's equivalent length may be off a silhouette's: measured
+/// 0.1 % (median per frame) against the truth of our renders, 98.4–100.5 % of the nominal
+/// model's on the practice runs (their body is the nominal one, with joint housings and
+/// shadows); 5 % leaves room for footage we have not seen. End links 1.5× as long make a
+/// straight body of equal widths 20 % longer.
 pub const LENGTH_TOLERANCE: f64 = 0.05;
 
-/// The same for the area [relative]: the edge threshold and the closing move the outline by a
-/// fraction of a pixel all round (a few % of a 4 cm wide body), and the outline's shape
-/// (ellipses, housings) is not the model's rectangles (13 % on the practice runs).
+/// The same for the area (relative): 1.9 % against our renders' truth (the edge threshold
+/// and the closing move the outline by a fraction of a pixel all round), 88 % of the model's
+/// on the practice runs — their links are ellipses with joint housings, the model's outline
+/// rectangles (an ellipse has π/4 of its rectangle's area).
 pub const AREA_TOLERANCE: f64 = 0.15;
 
 /// A model's silhouette against the measured one. JSON keys are an interface.
@@ -79,7 +81,11 @@ pub fn run_ratios(model: &Model, run: &Run, nuisance: &Nuisance) -> Option<(f64,
 }
 
 /// [`run_ratios`] over every run, with each run's model and nuisance (a fit's).
-pub fn silhouette_fit(runs: &[Run], models: &[Model], nuisance: &[Nuisance]) -> Option<SilhouetteFit> {
+pub fn silhouette_fit(
+    runs: &[Run],
+    models: &[Model],
+    nuisance: &[Nuisance],
+) -> Option<SilhouetteFit> {
     use rayon::prelude::*;
     let per: Vec<(f64, f64, usize)> = runs
         .par_iter()
@@ -115,7 +121,12 @@ pub fn contradicts(candidate: &SilhouetteFit, current: &SilhouetteFit) -> Option
             current.length_ratio,
             LENGTH_TOLERANCE,
         ),
-        ("area", candidate.area_ratio, current.area_ratio, AREA_TOLERANCE),
+        (
+            "area",
+            candidate.area_ratio,
+            current.area_ratio,
+            AREA_TOLERANCE,
+        ),
     ] {
         if worse(c, b, tol) {
             why.push(format!(

@@ -550,9 +550,10 @@ fn a_hidden_current_is_fitted_through_its_effect_parameters() {
 }
 
 /// The fit's initial-pose Jacobian columns: for a model without a current they are a rigid
-/// motion of the prediction (no simulation); with a current they are simulated. Both must
-/// equal central differences of the residuals (integrator steps replayed, so that the
-/// differences are smooth).
+/// motion of the prediction (no simulation); with a current the translation columns still are
+/// (a uniform current moves with the origin), the heading column is simulated. All must equal
+/// central differences of the residuals (integrator steps replayed, so that the differences
+/// are smooth — a servo lag's too, its joints solved apart from the body).
 #[test]
 fn initial_pose_columns_equal_finite_differences() {
     use eeltrack::dynamics::{Plan, StepPlan};
@@ -573,6 +574,7 @@ fn initial_pose_columns_equal_finite_differences() {
         vec![],
         vec![EffectInstance::parse("current:V_x=0.01,V_y=0.005").unwrap()],
         vec![EffectInstance::parse("asymmetric").unwrap()],
+        vec![EffectInstance::parse("servo_lag:tau=0.05").unwrap()],
     ] {
         let has_current = effects.iter().any(|e| e.def.name == "current");
         let mut model = run.model();
@@ -617,6 +619,7 @@ fn initial_pose_columns_equal_finite_differences() {
             );
         }
         assert_eq!(rigid, !has_current);
+        assert!(f.models[0].translation_invariant());
     }
 }
 

@@ -64,7 +64,8 @@ pub static CATALOG: &[EffectDef] = &[
         name: "servo_limit",
         description: "joints follow their commands at most at a slew rate, optionally through a first-order lag",
         source: "paper §3 (servos reach 45°/s in water)",
-        // rate ≥ 1000 rad/s with tau = 0 is the off value: no limit at all.
+        // rate ≥ 1000 rad/s with tau = 0 is the off value: no limit at all (and below it, a
+        // limit the gait never reaches changes nothing: the limiter follows its commands).
         params: &[p("rate", "rad/s", 0.05, 1e3, 1e3, std::f64::consts::FRAC_PI_4), opt("tau", "s", 0.0, 2.0, 0.0, 0.0)],
         build: |v| {
             if v[0] >= 1e3 && v[1] == 0.0 {

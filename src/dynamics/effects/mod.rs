@@ -57,21 +57,21 @@ pub trait Effect: Send + Sync + std::fmt::Debug {
     fn add_wrenches(&self, body: &Body, env: &FluidEnv, links: &[LinkState], out: &mut [Wrench]);
 }
 
-/// Joints that follow their commands at most at `rate` [rad/s], through a first-order lag of
-/// time constant 5 ms + `tau` \[s\] (`tau` = 0: a pure slew-rate limit; the 5 ms keep the joint
-/// acceleration finite and make `tau` enter smoothly). The actual angles are integrator state.
+/// Joints that follow their commands at most at `rate` [rad/s] (`f64::INFINITY`: no limit),
+/// through a first-order lag of time constant `tau` \[s\] when `tau` > 0. With `tau` = 0 it is
+/// a pure slew-rate limiter: an unsaturated joint follows its command exactly, and after
+/// saturating it closes the gap at the limit, then within [`SLEW_PULL_BACK_S`]. Either way the
+/// servo with its limit removed (rate → ∞, tau → 0) is the model without it, continuously. The
+/// actual angles are solved apart from the body ([`crate::dynamics::servo`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ServoLimit {
     pub rate: f64,
     pub tau: f64,
 }
 
-impl ServoLimit {
-    /// Time constant actually used \[s\].
-    pub fn time_constant(&self) -> f64 {
-        0.005 + self.tau.max(0.0)
-    }
-}
+/// Time constant with which a pure slew-rate limiter closes what is left of the gap to its
+/// command after saturating \[s\] (it keeps the joint's acceleration finite).
+pub const SLEW_PULL_BACK_S: f64 = 0.005;
 
 /// The effects of a simulation, summed.
 #[derive(Debug, Default)]

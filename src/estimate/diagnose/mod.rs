@@ -569,31 +569,58 @@ pub fn diagnose_with(
                 extra -= 1;
             }
             first_round = false;
-            let jobs: Vec<(usize, &'static EffectDef)> = todo
+            let jobs: Vec<(usize, &'static EffectDef, Vec<f64>)> = todo
                 .iter()
                 .filter_map(|&i| {
-                    defs.iter()
-                        .find(|d| d.name == cands[i].effect)
-                        .map(|d| (i, *d))
+                    defs.iter().find(|d| d.name == cands[i].effect).map(|d| {
+                        let screen: Vec<f64> = searched(d)
+                            .iter()
+                            .filter_map(|&j| {
+                                let key = format!("{}.{}", d.name, d.params[j].name);
+                                cands[i].params.get(&key).map(|p| p.value)
+                            })
+                            .collect();
+                        (i, *d, screen)
+                    })
                 })
                 .collect();
             let fits: Vec<(usize, Result<Scored, EstimateError>)> = jobs
                 .par_iter()
-                .map(|&(i, d)| {
+                .map(|(i, d, screen)| {
+                    let (i, d) = (*i, *d);
                     // Physical values from the model as adopted so far (the user's at the
                     // first step), not the current fit's: that fit bent them to make up for
                     // the missing effect, and a candidate started there can settle in the
                     // valley where the two trade off (μ_w twice its value with a slew limit).
-                    // Phases and poses start warm; the polish tries a fresh grid too.
-                    let ms = with_defaults(&models, d);
+                    // The effect at its defaults, and at the best-fitting of a few other
+                    // amounts when that is not the defaults (`refit_start`): the better fit
+                    // is kept. Phases and poses start warm; the polish tries a fresh grid too.
+                    let alt = refit_start(
+                        runs,
+                        &models,
+                        &cur_fit.models,
+                        &cur_fit.nuisance,
+                        current.rss,
+                        d,
+                        screen,
+                    );
                     let mut ps = params.clone();
                     ps.extend(effect_params(d));
                     let mut names = selected.clone();
                     names.push(d.name.to_string());
-                    (
-                        i,
-                        fit_candidate(runs, &ms, &ps, names, Some(cur_fit.nuisance.clone())),
-                    )
+                    let from = |ms: &[Model]| {
+                        fit_candidate(runs, ms, &ps, names.clone(), Some(cur_fit.nuisance.clone()))
+                    };
+                    let (a, b) = rayon::join(
+                        || from(&with_defaults(&models, d)),
+                        || alt.as_deref().map(from),
+                    );
+                    let best = match (a, b) {
+                        (Ok(a), Some(Ok(b))) if b.rss < a.rss => Ok(b),
+                        (Err(_), Some(Ok(b))) => Ok(b),
+                        (a, _) => a,
+                    };
+                    (i, best)
                 })
                 .collect();
             for (i, res) in fits {

@@ -113,6 +113,88 @@ pub(super) fn with_defaults(models: &[Model], def: &'static EffectDef) -> Vec<Mo
         .collect()
 }
 
+/// A second start for a refit of `def`, besides the effect at its defaults on `models` (as
+/// adopted so far): the best-fitting, with the current fit's phases and poses `nuisance` (one
+/// simulation per run each), of the defaults, three amounts stepping from them towards the
+/// effect's off value (×1.5, ×2, ×3 for a parameter whose off value is its upper bound — a
+/// slew rate —, else ½, ¼, ⅛ of the way from off) and the screen's first-order estimates
+/// `screen` (on the current fit's models, around which they were linearised), among those
+/// that change the prediction at all (an amount that does nothing — a slew limit above every
+/// rate the gait asks — fits as well as the current model but gives a fit no slope to
+/// follow). None when the defaults fit best. The caller fits from both and keeps the better:
+/// on the bench (no limit in the data) a slew limit at its default binds so hard that the fit
+/// from there settles in a valley of its own, its time offsets bent to it, ΔBIC +40 000 where
+/// one just binding ends at no limit (+8, the penalty); on a hidden 45 °/s limit the fit from
+/// the defaults finds it and the other drifts off to no limit.
+pub(super) fn refit_start(
+    runs: &[Run],
+    models: &[Model],
+    current: &[Model],
+    nuisance: &[Nuisance],
+    current_rss: f64,
+    def: &'static EffectDef,
+    screen: &[f64],
+) -> Option<Vec<Model>> {
+    let idx = searched(def);
+    let toward_off = |j: usize, level: usize| {
+        let q = &def.params[j];
+        let v = if q.off >= q.hi {
+            q.default * [1.5, 2.0, 3.0][level]
+        } else {
+            q.off + (q.default - q.off) * [0.5, 0.25, 0.125][level]
+        };
+        v.clamp(q.lo, q.hi)
+    };
+    let mut starts: Vec<(&[Model], Vec<f64>)> =
+        vec![(models, idx.iter().map(|&j| def.params[j].default).collect())];
+    for level in 0..3 {
+        starts.push((models, idx.iter().map(|&j| toward_off(j, level)).collect()));
+    }
+    if screen.len() == idx.len() && screen.iter().all(|v| v.is_finite()) {
+        let v = idx
+            .iter()
+            .zip(screen)
+            .map(|(&j, v)| v.clamp(def.params[j].lo, def.params[j].hi))
+            .collect();
+        starts.push((current, v));
+    }
+    let build = |base: &[Model], vals: &[f64]| -> Vec<Model> {
+        with_defaults(base, def)
+            .into_iter()
+            .map(|mut m| {
+                for (&j, v) in idx.iter().zip(vals) {
+                    Param::Effect(def, j).set(&mut m, *v);
+                }
+                m
+            })
+            .collect()
+    };
+    let rss = |ms: &[Model]| -> f64 {
+        runs.par_iter()
+            .zip(ms)
+            .zip(nuisance)
+            .map(|((r, m), n)| {
+                run_residuals(m, r, n).map_or(f64::INFINITY, |v| v.iter().map(|x| x * x).sum())
+            })
+            .sum()
+    };
+    let tried: Vec<(Vec<Model>, f64)> = starts
+        .iter()
+        .map(|(base, vals)| {
+            let ms = build(base, vals);
+            let r = rss(&ms);
+            (ms, r)
+        })
+        .collect();
+    tried
+        .into_iter()
+        .enumerate()
+        .filter(|(_, t)| (t.1 - current_rss).abs() > 1e-9 * current_rss)
+        .min_by(|a, b| a.1 .1.total_cmp(&b.1 .1))
+        .filter(|(k, _)| *k > 0)
+        .map(|(_, t)| t.0)
+}
+
 /// Correlations of the candidate's parameters with the baseline's, from a fit.
 pub(super) fn baseline_correlations(
     f: &FitResult,
