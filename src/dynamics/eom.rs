@@ -65,8 +65,6 @@ pub struct Dynamics<'a> {
     pub links: Vec<LinkState>,
     pub wrenches: Vec<Wrench>,
     pub shape: JointState,
-    /// The servos' speed limit, when the joints do not follow their commands exactly.
-    pub servo: Option<crate::dynamics::effects::ServoLimit>,
     /// The actual joint angles under that limit, solved apart from the body
     /// ([`super::servo`]).
     servo_track: Option<super::servo::ServoTrack>,
@@ -93,7 +91,6 @@ impl<'a> Dynamics<'a> {
             links: vec![LinkState::default(); n],
             wrenches: vec![Wrench::default(); n],
             shape: JointState::zeros(n - 1),
-            servo: effects.servo,
             servo_track: effects
                 .servo
                 .map(|sv| super::servo::ServoTrack::new(sv, gait, n - 1)),

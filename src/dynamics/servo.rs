@@ -49,6 +49,9 @@ pub struct ServoTrack {
     cmd: JointState,
     mid: JointState,
     at: JointState,
+    /// Scratch for one step (no allocation per grid step): the start, the stage, the RK4
+    /// slopes k1…k4.
+    work: [Vec<f64>; 6],
 }
 
 /// The servo's law for one joint: the command `c` (angle, rate, acceleration) and the error
@@ -100,6 +103,7 @@ impl ServoTrack {
             cmd,
             mid: JointState::zeros(n_joints),
             at: JointState::zeros(n_joints),
+            work: std::array::from_fn(|_| vec![0.0; n_joints]),
         }
     }
 
@@ -118,13 +122,15 @@ impl ServoTrack {
         let n = self.n;
         let k = self.points() - 1;
         let (t, h) = (k as f64 * self.h, self.h);
-        let y0: Vec<f64> = self.e[k * n..].to_vec();
-        let mut y = vec![0.0; n];
+        let [mut y0, mut y, mut k1, mut k2, mut k3, mut k4] = std::mem::take(&mut self.work);
+        y0.copy_from_slice(&self.e[k * n..]);
         if self.short_lag() {
             // ė + e/τ = ċ with ċ linear over the step: exact; then the rate limit on φ's
             // increment.
             let tau = self.limit.tau;
-            let c0 = self.cmd.clone();
+            // The command at the step's start, kept in `mid` (unused by this branch).
+            std::mem::swap(&mut self.cmd, &mut self.mid);
+            let c0 = &self.mid;
             gait.eval(t + h, &mut self.cmd);
             let x = (-h / tau).exp();
             let max = self.limit.rate * h;
@@ -136,8 +142,7 @@ impl ServoTrack {
                 y[j] = self.cmd.phi[j] - (c0.phi[j] - y0[j]) - dphi.clamp(-max, max);
             }
         } else {
-            let k1: Vec<f64> = self.de[k * n..].to_vec();
-            let (mut k2, mut k3, mut k4) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            k1.copy_from_slice(&self.de[k * n..]);
             gait.eval(t + 0.5 * h, &mut self.mid);
             for j in 0..n {
                 y[j] = y0[j] + 0.5 * h * k1[j];
@@ -156,10 +161,11 @@ impl ServoTrack {
                 y[j] = y0[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
             }
         }
-        let mut d = vec![0.0; n];
-        rates(&self.limit, &self.cmd, &y, &mut d);
+        // The new point's ė (k1 is free again).
+        rates(&self.limit, &self.cmd, &y, &mut k1);
         self.e.extend_from_slice(&y);
-        self.de.extend_from_slice(&d);
+        self.de.extend_from_slice(&k1);
+        self.work = [y0, y, k1, k2, k3, k4];
     }
 
     /// The actual joint state at `t` ≥ 0 \[s\] into `shape`.
