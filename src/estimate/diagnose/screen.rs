@@ -71,6 +71,68 @@ pub(super) fn ls_step(a: &DMatrix<f64>, r: &DVector<f64>) -> (f64, DVector<f64>,
     (reduction, d, var)
 }
 
+/// The least-squares step over `a`'s columns (the first `p` the current model's, then one
+/// per candidate parameter `specs`, in units of the parameter from its off value) with every
+/// candidate parameter kept in its range: a parameter whose unconstrained estimate falls
+/// outside is held at the bound it crossed (at its off value: its column dropped) and the
+/// rest solved again, until all are inside (an active set, one parameter at a time, the one
+/// furthest out first). A one-sided parameter — a lag τ ≥ 0, a slew rate at most its off
+/// value — whose data ask for the other side is no evidence for the effect: without this,
+/// τ = −20 ms (a joint that leads its command), nearly a time offset, screened at ΔBIC −711
+/// on the bench, and its refit (25 s) found nothing. Returns (the residual sum of squares
+/// removed from ‖r‖², the candidate's values, their variance factors — None when held).
+pub(super) fn bounded_step(
+    a: &DMatrix<f64>,
+    r: &DVector<f64>,
+    p: usize,
+    specs: &[&crate::dynamics::effects::catalog::ParamSpec],
+) -> (f64, Vec<f64>, Vec<Option<f64>>) {
+    let ke = specs.len();
+    // Held parameters and the value each is held at.
+    let mut held: Vec<Option<f64>> = vec![None; ke];
+    loop {
+        let free: Vec<usize> = (0..ke).filter(|&i| held[i].is_none()).collect();
+        let mut rr = r.clone();
+        for (i, h) in held.iter().enumerate() {
+            if let Some(v) = h {
+                rr.axpy(v - specs[i].off, &a.column(p + i), 1.0);
+            }
+        }
+        let cols: Vec<usize> = (0..p).chain(free.iter().map(|&i| p + i)).collect();
+        let sub = a.select_columns(&cols);
+        let (red, step, var) = ls_step(&sub, &rr);
+        let with = r.norm_squared() - (rr.norm_squared() - red);
+        let mut values: Vec<f64> = held.iter().map(|h| h.unwrap_or(f64::NAN)).collect();
+        let mut vars: Vec<Option<f64>> = vec![None; ke];
+        for (c, &i) in free.iter().enumerate() {
+            values[i] = specs[i].off + step[p + c];
+            vars[i] = Some(var[p + c]);
+        }
+        let out = free
+            .iter()
+            .map(|&i| {
+                let q = specs[i];
+                let beyond = (q.lo - values[i]).max(values[i] - q.hi) / (q.hi - q.lo);
+                (i, beyond)
+            })
+            .filter(|&(_, b)| b > 0.0 || b.is_nan())
+            .max_by(|x, y| x.1.total_cmp(&y.1));
+        match out {
+            None => return (with, values, vars),
+            Some((i, _)) => {
+                let q = specs[i];
+                held[i] = Some(if values[i] > q.hi {
+                    q.hi
+                } else if values[i] < q.lo {
+                    q.lo
+                } else {
+                    q.off
+                });
+            }
+        }
+    }
+}
+
 /// Score test of `def` at the current fit `cur`: its Jacobian columns by a secant from the
 /// off value to the probe value (one simulation per run and parameter), then the
 /// least-squares step over them and the current model's columns.
@@ -125,7 +187,12 @@ pub(super) fn screen(runs: &[Run], cur: &FitResult, def: &'static EffectDef) -> 
                 .sum::<f64>()
         })
         .fold(f64::INFINITY, f64::min);
-    let (with, step, var) = ls_step(&a, &r0);
+    let (with, values, var) = bounded_step(
+        &a,
+        &r0,
+        p,
+        &idx.iter().map(|&i| &def.params[i]).collect::<Vec<_>>(),
+    );
     let (without, _, _) = ls_step(jb, &r0);
     let delta_rss = (with - without).max(0.0);
     let rss = r0.norm_squared();
@@ -133,13 +200,13 @@ pub(super) fn screen(runs: &[Run], cur: &FitResult, def: &'static EffectDef) -> 
     let s2 = (rss - with).max(0.0) / dof * n as f64 / cur.n_eff.max(1.0);
     Some(Screen {
         delta_rss,
-        values: (0..ke)
-            .map(|i| def.params[idx[i]].off + step[p + i])
-            .collect(),
-        stderr: (0..ke)
-            .map(|i| {
-                let v = var[p + i] * s2;
-                (v.is_finite() && v >= 0.0).then(|| v.sqrt())
+        values,
+        stderr: var
+            .iter()
+            .map(|v| {
+                v.map(|v| v * s2)
+                    .filter(|v| v.is_finite() && *v >= 0.0)
+                    .map(f64::sqrt)
             })
             .collect(),
         probe_rss,
@@ -178,6 +245,45 @@ mod tests {
             (step[0] - 0.5).abs() < 1e-9 && (step[1] - 0.5).abs() < 1e-9,
             "{step}"
         );
+    }
+
+    #[test]
+    fn a_one_sided_parameter_asked_for_the_other_side_explains_nothing() {
+        // One current-model column and one candidate column (a lag τ ≥ 0, off at 0).
+        let a = DMatrix::from_row_slice(4, 2, &[1.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, -1.0]);
+        let tau = opt("tau", "s", 0.0, 2.0, 0.0, 0.05);
+        // Residuals that τ = −0.3 (and the first column at 0.5) would remove exactly.
+        let r = -(&a * DVector::from_vec(vec![0.5, -0.3]));
+        let (unbounded, _, _) = ls_step(&a, &r);
+        assert!((unbounded - r.norm_squared()).abs() < 1e-12);
+        let (with, values, var) = bounded_step(&a, &r, 1, &[&tau]);
+        let (without, _, _) = ls_step(&a.columns(0, 1).into_owned(), &r);
+        assert!((with - without).abs() < 1e-12, "{with} vs {without}");
+        assert_eq!(values, vec![0.0]);
+        assert!(var[0].is_none());
+        // The same data with the sign of the column turned: τ = +0.3 is inside, found whole.
+        let mut b = a.clone();
+        b.column_mut(1).neg_mut();
+        let (with, values, var) = bounded_step(&b, &r, 1, &[&tau]);
+        assert!((with - r.norm_squared()).abs() < 1e-12);
+        assert!(
+            (values[0] - 0.3).abs() < 1e-12 && var[0].is_some(),
+            "{values:?}"
+        );
+    }
+
+    #[test]
+    fn a_parameter_past_its_far_bound_is_held_there_and_the_rest_solved_again() {
+        let a = DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+        let spec = p("V_x", "m/s", -0.2, 0.2, 0.0, 0.01);
+        let r = -(&a * DVector::from_vec(vec![0.1, 0.5]));
+        let (with, values, _) = bounded_step(&a, &r, 1, &[&spec]);
+        assert_eq!(values, vec![0.2]);
+        // Held at 0.2, the first column is fitted to what is left.
+        let left = &r + a.column(1) * 0.2;
+        let (red, _, _) = ls_step(&a.columns(0, 1).into_owned(), &left);
+        let expect = r.norm_squared() - (left.norm_squared() - red);
+        assert!((with - expect).abs() < 1e-12, "{with} vs {expect}");
     }
 
     #[test]
