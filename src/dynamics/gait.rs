@@ -490,6 +490,23 @@ impl Spline {
             m: self.m.iter().map(|v| v * k).collect(),
         }
     }
+    /// The largest i ≤ n − 2 with t\[i\] ≤ x, for t\[0\] < x < t\[n − 1\]: guessed as if the
+    /// samples were evenly spaced (a command log's are, nearly), then walked to — O(1) for
+    /// a regular log where a bisection costs log₂ n unpredictable branches per joint and
+    /// right-hand side (a fifth of a replay's simulation time).
+    fn interval(&self, x: f64) -> usize {
+        let n = self.t.len();
+        let (t0, t1) = (self.t[0], self.t[n - 1]);
+        let guess = ((x - t0) / (t1 - t0) * (n - 1) as f64).max(0.0) as usize;
+        let mut i = guess.min(n - 2);
+        while i > 0 && self.t[i] > x {
+            i -= 1;
+        }
+        while i + 2 < n && self.t[i + 1] <= x {
+            i += 1;
+        }
+        i
+    }
     fn eval(&self, x: f64) -> (f64, f64, f64) {
         let n = self.t.len();
         if x <= self.t[0] {
@@ -498,10 +515,7 @@ impl Spline {
         if x >= self.t[n - 1] {
             return (self.y[n - 1], 0.0, 0.0);
         }
-        let i = match self.t.binary_search_by(|v| v.total_cmp(&x)) {
-            Ok(i) => i.min(n - 2),
-            Err(i) => i - 1,
-        };
+        let i = self.interval(x);
         let h = self.t[i + 1] - self.t[i];
         let a = (self.t[i + 1] - x) / h;
         let b = (x - self.t[i]) / h;
@@ -651,6 +665,29 @@ impl GaitSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_spline_interval_is_the_one_bisection_finds_on_uneven_samples() {
+        // Uneven times (bunched at the start, a gap in the middle): the even-spacing guess is
+        // far off, the walk must still land on the bracketing interval.
+        let t: Vec<f64> = (0..40)
+            .map(|i| {
+                let x = i as f64;
+                x * x * 0.01 + if i > 20 { 5.0 } else { 0.0 }
+            })
+            .collect();
+        let s = Spline::natural(t.clone(), t.iter().map(|v| v.sin()).collect());
+        let (lo, hi) = (t[0], t[t.len() - 1]);
+        for k in 1..2000 {
+            let x = lo + (hi - lo) * k as f64 / 2000.0;
+            let bisect = t.partition_point(|v| *v <= x) - 1;
+            assert_eq!(s.interval(x), bisect.min(t.len() - 2), "x = {x}");
+        }
+        // On a sample exactly: that sample's interval.
+        for (i, &x) in t.iter().enumerate().skip(1).take(t.len() - 2) {
+            assert_eq!(s.interval(x), i);
+        }
+    }
 
     #[test]
     fn forward_wave_travels_head_to_tail() {
