@@ -1,6 +1,7 @@
 //! Diagnose benchmark (issue 5), a bench command (one run is minutes, too long for criterion's
 //! repeated sampling): RUNS synthetic runs (default 10) of DURATION s (default 20) over the
-//! three gaits, with a hidden current, and `diagnose` over every candidate of the library.
+//! three gaits, with a hidden current (`HIDDEN=NAME:P=V,...` hides another effect), and
+//! `diagnose` over every candidate of the library.
 //! Prints the wall time of the diagnosis alone. `cargo bench --bench diagnose`. A second case
 //! (issue 11): the six practice runs of `../shared/practice` (independent physics and footage),
 //! tracked at default settings, diagnosed together as `eeltrack diagnose p?.track.csv` does.
@@ -28,11 +29,19 @@ fn main() {
     let tmp = tempfile::tempdir().unwrap();
     let keep = std::env::var_os("BENCH_DIR").map(std::path::PathBuf::from);
     let root = keep.clone().unwrap_or_else(|| tmp.path().to_path_buf());
-    let dir = root.join(format!("runs{n}x{secs}"));
+    // HIDDEN: the effect hidden in the runs (default the issue's current).
+    let hidden =
+        std::env::var("HIDDEN").unwrap_or_else(|_| "current:V_x=0.008,V_y=-0.006".to_string());
+    let tag = if hidden.starts_with("current:V_x=0.008,V_y=-0.006") {
+        String::new()
+    } else {
+        format!("-{}", hidden.replace([':', ',', '='], "_"))
+    };
+    let dir = root.join(format!("runs{n}x{secs}{tag}"));
     std::fs::create_dir_all(&dir).unwrap();
     let (body, fx) = build(
         &Body::reel2(),
-        &[EffectInstance::parse("current:V_x=0.008,V_y=-0.006").unwrap()],
+        &[EffectInstance::parse(&hidden).expect("HIDDEN: an effect as NAME:P=V,...")],
     );
     let gaits = [
         (GaitKind::Forward, [0.5, 0.6, 0.2]),
@@ -103,7 +112,7 @@ fn main() {
     };
     let d = diagnose_with(&runs, &[Param::parse("mu_w").unwrap()], &opts).unwrap();
     let wall = t.elapsed().as_secs_f64();
-    println!("diagnose: {n} runs of {secs} s, every candidate: {wall:.1} s (target ≤ 10 s); selected {:?}; stages {:?}", d.selected, d.timing_s);
+    println!("diagnose: {n} runs of {secs} s, hidden {hidden}, every candidate: {wall:.1} s (target ≤ 10 s); selected {:?}; stages {:?}", d.selected, d.timing_s);
     for s in &d.steps {
         for c in &s.candidates {
             println!(

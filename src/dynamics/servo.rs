@@ -11,7 +11,8 @@
 //! gait at t = 0 (the body starts with the gait's shape rate too) — classical RK4, or for
 //! a lag shorter than four grid steps the lag's exact step for a command linear over the step
 //! with the increment clamped to ±rate·h (stable however short the lag: τ → 0 gives φ → c;
-//! read as the lag's steady error τċ − τ²c̈ itself while the rate limit does not bind) —
+//! read as the lag's steady error τċ − τ²c̈ itself while the rate limit does not bind and
+//! the grid is on that error: after a saturation the joint first closes its gap at the limit) —
 //! and the body's integrator reads the servo's error e = c − φ between grid points from the
 //! cubic Hermite interpolant of e and ė, and φ̇, φ̈ from the servo's law there (φ̈ = 0 while
 //! saturated, so the rate never exceeds the limit). The body's equations are then free of a
@@ -212,21 +213,26 @@ impl ServoTrack {
             ];
             let dot = |w: &[f64; 4]| w.iter().zip(&v).map(|(a, b)| a * b).sum::<f64>();
             let c = [self.at.phi[j], self.at.dphi[j], self.at.ddphi[j]];
+            let e = dot(&b);
             if let Some(jerk) = jerk.as_ref() {
                 // A lag under four grid steps, started at its steady error, stays on it to
                 // O(τ³ c⃛) (under 0.1 µrad): φ = c − τċ + τ²c̈, its rate and acceleration
                 // the exact derivatives but for τ²c⁗ — without the grid's ripple, while the
-                // rate is within the limit.
+                // rate is within the limit and the grid is on that steady error (to 10⁻³ of
+                // the error at the limit, τ·rate): after a saturation the joint closes its
+                // gap at the limit first, and is read from the grid until it has.
                 let tau = self.limit.tau;
                 let dphi = c[1] - tau * c[2] + tau * tau * jerk[j];
-                if dphi.abs() <= self.limit.rate {
+                let steady = tau * c[1] - tau * tau * c[2];
+                if dphi.abs() <= self.limit.rate
+                    && (e - steady).abs() <= 1e-3 * tau * self.limit.rate
+                {
                     shape.phi[j] = c[0] - tau * c[1] + tau * tau * c[2];
                     shape.dphi[j] = dphi;
                     shape.ddphi[j] = c[2] - tau * jerk[j];
                     continue;
                 }
             }
-            let e = dot(&b);
             shape.phi[j] = c[0] - e;
             // Rates from the servo's law at the interpolated error (never above the limit),
             // with ė from the interpolant.
@@ -425,6 +431,41 @@ mod tests {
         assert!(overshoot.get() <= 1e-12, "{}", overshoot.get());
         assert!(e2 < e1, "{e1} → {e2}");
         assert!(e2 < 1e-5, "{e2}");
+    }
+
+    /// A lag under a binding rate limit tends to the pure slew limiter as τ → 0, through the
+    /// long lag's grid and the short lag's exact step alike: after saturating, a short lag
+    /// closes its gap at the limit, as the limiter does, and does not snap back to its command.
+    #[test]
+    fn a_short_lag_under_a_binding_limit_tends_to_the_slew_limiter() {
+        let rate = 0.785;
+        let times: Vec<f64> = (0..4000).map(|k| k as f64 * 0.00493).collect();
+        let limiter = angles(ServoLimit { rate, tau: 0.0 }, times.iter().copied());
+        let gap = |tau: f64| {
+            angles(ServoLimit { rate, tau }, times.iter().copied())
+                .iter()
+                .zip(&limiter)
+                .flat_map(|(a, b)| a.phi.iter().zip(&b.phi).map(|(x, y)| (x - y).abs()))
+                .fold(0.0, f64::max)
+        };
+        // Both laws saturate: the gait asks more than the limit, by far.
+        let saturated = limiter
+            .iter()
+            .filter(|s| s.dphi.iter().any(|d| (d.abs() - rate).abs() < 1e-12))
+            .count();
+        assert!(saturated > 400, "{saturated}");
+        // The difference is the lag's steady error τċ and the limiter's pull-back (5 ms) after
+        // a saturation: O((τ + 5 ms)·|ċ|), a few mrad, never the saturation's gap (0.1 rad).
+        let gaps: Vec<(f64, f64)> = [0.02, 0.004, 0.002, 0.0005, 1e-5]
+            .iter()
+            .map(|&t| (t, gap(t)))
+            .collect();
+        for &(tau, g) in &gaps {
+            assert!(
+                g < 3.0 * (tau + SLEW_PULL_BACK_S) * rate,
+                "τ = {tau}: gap {g} rad ({gaps:?})"
+            );
+        }
     }
 
     /// Asked in any order, the same values (the grid only grows).
