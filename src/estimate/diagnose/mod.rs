@@ -624,6 +624,13 @@ pub fn diagnose_with(
                 })
                 .collect();
             for (i, res) in fits {
+                // A refit that ends above the model it extends is reported as failed too.
+                let res = res.map_err(|e| e.to_string()).and_then(|s| {
+                    match worse_than_nested(current.rss, &s, &cands[i].effect) {
+                        Some(why) => Err(why),
+                        None => Ok(s),
+                    }
+                });
                 let c = &mut cands[i];
                 c.method = CandidateMethod::Fit;
                 let Some(d) = defs.iter().find(|d| d.name == c.effect) else {
@@ -652,7 +659,7 @@ pub fn diagnose_with(
                     Err(e) => {
                         // Reported as failed: no first-order values passed off as a fit.
                         c.method = CandidateMethod::FitFailed;
-                        c.fit_error = Some(e.to_string());
+                        c.fit_error = Some(e);
                         c.params = Default::default();
                         c.delta_bic = f64::INFINITY;
                         c.delta_bic_naive = f64::INFINITY;
@@ -1018,6 +1025,45 @@ pub fn diagnose_with(
 mod tests {
     use super::*;
     use crate::dynamics::effects::catalog::find;
+
+    #[test]
+    fn a_refit_ending_above_the_model_it_extends_is_no_fit() {
+        let scored = |rss: f64| Scored {
+            effects: vec!["servo_lag".into()],
+            params: [(
+                "servo_lag.tau".to_string(),
+                ParamValue {
+                    ci95: None,
+                    stderr: None,
+                    unit: "s".into(),
+                    value: 0.63,
+                },
+            )]
+            .into_iter()
+            .collect(),
+            rss,
+            n: 100,
+            n_eff: 50.0,
+            k: 5,
+            run_rmse_m: vec![0.01],
+            cv_run_rmse_m: None,
+            fit: None,
+        };
+        let why = worse_than_nested(0.89, &scored(4.09), "servo_lag").unwrap();
+        assert!(
+            why.contains("4.60×") && why.contains("servo_lag.tau = 0.6300 s"),
+            "{why}"
+        );
+        // Equal to it (the effect fitted to off) or below: a fit.
+        assert!(worse_than_nested(0.89, &scored(0.89), "servo_lag").is_none());
+        assert!(worse_than_nested(
+            0.89,
+            &scored(0.89 * (1.0 + 0.5 * NESTED_SLACK)),
+            "servo_lag"
+        )
+        .is_none());
+        assert!(worse_than_nested(0.89, &scored(0.5), "servo_lag").is_none());
+    }
 
     #[test]
     fn estimates_at_a_bound_other_than_off_are_flagged() {

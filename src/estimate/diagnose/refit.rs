@@ -74,6 +74,31 @@ pub(super) fn fit_candidate_to(
     })
 }
 
+/// How far above the model it extends a refit may end and still count as a fit: the
+/// candidate's model holds that model (at its off value), so its best fit is never worse;
+/// ending above by more than integrator and tolerance noise means the search settled in a
+/// valley of its own.
+pub const NESTED_SLACK: f64 = 1e-3;
+
+/// Why a refit `s` of `effect` is no fit of it: its residual sum of squares ends above that
+/// of the model it extends (`current_rss`) by more than [`NESTED_SLACK`] — a local minimum
+/// (on a hidden slew limit, `servo_lag` ended at τ = 0.63 s with μ_w 6.2, 4.6× the
+/// baseline's residual: ΔBIC +3269 reported as if the lag had been fitted).
+pub(super) fn worse_than_nested(current_rss: f64, s: &Scored, effect: &str) -> Option<String> {
+    (s.rss > current_rss * (1.0 + NESTED_SLACK)).then(|| {
+        let at: Vec<String> = s
+            .params
+            .iter()
+            .map(|(k, v)| format!("{k} = {:.4} {}", v.value, v.unit))
+            .collect();
+        format!(
+            "the refit ended at {:.2}× the residual of the model without {effect} ({}): a local minimum, not the effect's best fit, which is at most that model's",
+            s.rss / current_rss,
+            at.join(", ")
+        )
+    })
+}
+
 /// ΔBIC of `b` against `a` with `n` residuals: n ln(RSS_b/RSS_a) + Δk ln n.
 pub(super) fn delta_bic(a: &Scored, b: &Scored, n: f64) -> f64 {
     n * (b.rss / a.rss).ln() + (b.k as f64 - a.k as f64) * n.ln()
