@@ -29,10 +29,11 @@ fn main() {
     let tmp = tempfile::tempdir().unwrap();
     let keep = std::env::var_os("BENCH_DIR").map(std::path::PathBuf::from);
     let root = keep.clone().unwrap_or_else(|| tmp.path().to_path_buf());
-    // HIDDEN: the effect hidden in the runs (default the current).
-    let hidden =
-        std::env::var("HIDDEN").unwrap_or_else(|_| "current:V_x=0.008,V_y=-0.006".to_string());
-    let tag = if hidden.starts_with("current:V_x=0.008,V_y=-0.006") {
+    // HIDDEN: the effect hidden in the runs (default the current, whose renders keep
+    // their untagged directory).
+    const CURRENT: &str = "current:V_x=0.008,V_y=-0.006";
+    let hidden = std::env::var("HIDDEN").unwrap_or_else(|_| CURRENT.to_string());
+    let tag = if hidden == CURRENT {
         String::new()
     } else {
         format!("-{}", hidden.replace([':', ',', '='], "_"))
