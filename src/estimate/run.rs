@@ -56,6 +56,28 @@ pub struct RunFile {
     pub gait: GaitSpec,
     #[serde(default)]
     pub model: ModelRef,
+    #[serde(default)]
+    pub sync: SyncSpec,
+}
+
+/// A run file's `[sync]`: how well the video's clock and the commands' clock agree.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SyncSpec {
+    /// The largest offset between the video's first frame and the gait's t = 0 \[s\]
+    /// (default [`crate::vision::phase::DEFAULT_MAX_OFFSET_S`], 0.25 s): the joint angles are
+    /// compared with the commands at lags within it (head or tail of a two-wave gait, the
+    /// phase of a repaired clock). A bound of half the gait's period or more says the clock
+    /// cannot decide.
+    pub max_offset_s: Option<f64>,
+}
+
+impl SyncSpec {
+    /// The bound in force \[s\].
+    pub fn max_offset_s(&self) -> f64 {
+        self.max_offset_s
+            .unwrap_or(crate::vision::phase::DEFAULT_MAX_OFFSET_S)
+    }
 }
 
 pub use crate::dynamics::gait::GaitSpec;
@@ -493,10 +515,23 @@ impl RunFile {
 
     /// Parse a run description's text; `path` is only used in messages.
     pub fn from_toml(text: &str, path: &Path) -> Result<RunFile, RunError> {
-        toml::from_str(text).map_err(|e| RunError::Parse {
+        let file: RunFile = toml::from_str(text).map_err(|e| RunError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
-        })
+        })?;
+        if let Some(v) = file.sync.max_offset_s {
+            crate::limits::in_range(
+                "[sync] max_offset_s [s]",
+                v,
+                0.0,
+                crate::limits::MAX_DURATION_S,
+            )
+            .map_err(|source| RunError::Value {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        }
+        Ok(file)
     }
 
     /// The gait on `body`'s joints.

@@ -18,7 +18,9 @@
 
 use crate::output::{atomic_write, atomic_write_str, commit, sha256_file, temp_sibling};
 use crate::vision::calib::Calibration;
+use crate::vision::clock::{find_missing_slots, repaired_time, ClockSettings, RepairedGap, Sample};
 use crate::vision::cv::{Canvas, EdgeParams, FrameSource, VideoOut};
+use crate::vision::phase::{ClockPhase, Commanded};
 use crate::vision::pipeline::{detect, BodyPrior, DetectConfig, Detections, VisionError};
 use crate::vision::posture_track::{posture_rows, PostureRow};
 use crate::vision::track::{track, Status, Track, TrackParams, Travel};
@@ -233,6 +235,10 @@ pub struct Sidecar {
     pub parameters: Parameters,
     pub counts: BTreeMap<&'static str, usize>,
     pub dropped_frames: Vec<usize>,
+    /// Capture slots missing from the container, found from the motion (the frame numbers
+    /// are the file's; every frame from `frame` on is `slots_missed` slots later than its
+    /// number says, and its `t` says so).
+    pub repaired_gaps: Vec<RepairedGap>,
     pub flips_resolved: usize,
     /// How head and tail were told apart when the run's gait gives no direction of travel.
     pub head_tail: Option<HeadTail>,
@@ -485,13 +491,23 @@ pub fn process_with_workers(
         let det = detect(&job.input, &calibration, &cfg, progress);
         (det, hasher.join())
     });
-    let detections = detections?;
+    let mut detections = detections?;
     let mut track = track(&detections.frames, &track_params);
+    // The clock first: every later stage reads t.
+    let commands = job.run.as_deref().and_then(|r| commands_of_run(r, &body));
+    let repaired_gaps = repair_clock(&mut detections, &track, prior.width_m, commands.as_ref());
+    if !repaired_gaps.is_empty() {
+        track = crate::vision::track::track(&detections.frames, &track_params);
+    }
     let head_tail = match (&job.run, track_params.travel, track_params.initial_heading) {
         (Some(run), Travel::Unknown, None) => {
-            let choice = head_tail_from_dynamics(&track, &job.output, run, &|t: &Track| {
-                posture_rows(&detections.frames, t, prior.width_m)
-            });
+            let choice = head_tail_from_dynamics(
+                &track,
+                &job.output,
+                run,
+                commands.as_ref(),
+                &|t: &Track| posture_rows(&detections.frames, t, prior.width_m),
+            );
             if let Ok(c) = &choice {
                 match c.travel {
                     Some(travel) => {
@@ -507,6 +523,8 @@ pub fn process_with_workers(
                 travel: None,
                 flipped: false,
                 ambiguous: false,
+                lag_s: None,
+                max_offset_s: None,
                 detail: format!("could not simulate the run ({e}); continuity only"),
             }))
         }
@@ -583,6 +601,7 @@ pub fn process_with_workers(
         },
         counts,
         dropped_frames: detections.dropped.iter().map(|d| d.0).collect(),
+        repaired_gaps,
         flips_resolved: track.flips_resolved,
         head_tail,
         issues,
@@ -737,16 +756,24 @@ pub fn write_overlay(
 #[derive(Debug, Clone, Serialize)]
 pub struct HeadTail {
     /// `"simulated travel"` (the simulated body swims mostly head or tail first),
-    /// `"comparison"` (both assignments compared with the simulation, the better kept), or
-    /// `"none"`.
+    /// `"commanded phase"` (both readings of the joint angles compared with the commands at
+    /// lags within the run's `[sync] max_offset_s`), `"comparison"` (without joint angles:
+    /// both assignments compared with the simulation, the better kept), or `"none"`.
     pub method: &'static str,
     /// The direction of travel the simulation showed, when it showed one.
     pub travel: Option<Travel>,
     /// With `"comparison"`: the track's headings were turned by π.
     pub flipped: bool,
-    /// With `"comparison"`: both assignments fit within [`HEAD_TAIL_TIE`]; the motion cannot
-    /// tell the head, and the headings may be off by π.
+    /// Both assignments fit alike (`"comparison"`: within [`HEAD_TAIL_TIE`]; `"commanded
+    /// phase"`: mean squares within [`HEAD_TAIL_PHASE_RATIO`]); the motion cannot tell the
+    /// head, and the headings may be off by π.
     pub ambiguous: bool,
+    /// With `"commanded phase"`: the lag of the measured joint angles behind the commands in
+    /// the reading kept \[s\].
+    pub lag_s: Option<f64>,
+    /// With `"commanded phase"`: the bound on the video–commands offset searched \[s\] (the
+    /// run description's `[sync] max_offset_s`).
+    pub max_offset_s: Option<f64>,
     /// The numbers behind the choice, in words.
     pub detail: String,
 }
@@ -822,6 +849,7 @@ fn head_tail_from_dynamics(
     track: &Track,
     output: &Path,
     run_file: &Path,
+    commands: Option<&Commands>,
     posture_of: &dyn Fn(&Track) -> Vec<crate::vision::posture_track::PostureRow>,
 ) -> anyhow::Result<HeadTail> {
     use crate::estimate::fit::{fit, FitSetup, Loss, FIT_EVALUATIONS, FIT_TOL};
@@ -861,6 +889,8 @@ fn head_tail_from_dynamics(
             travel: Some(travel),
             flipped: false,
             ambiguous: false,
+            lag_s: None,
+            max_offset_s: None,
             detail: format!(
                 "the simulated body travels {:.0} % of its path along its heading",
                 100.0 * share
@@ -869,6 +899,11 @@ fn head_tail_from_dynamics(
     }
     let mut flipped = track.clone();
     flip_track(&mut flipped);
+    if let Some(c) = commands {
+        if let Some(choice) = head_tail_from_phase(track, &flipped, c, share, posture_of) {
+            return Ok(choice);
+        }
+    }
     let cost = |r: &Run| -> anyhow::Result<f64> {
         let setup = FitSetup {
             params: vec![],
@@ -906,6 +941,8 @@ fn head_tail_from_dynamics(
         travel: None,
         flipped: !ambiguous && b < a,
         ambiguous,
+        lag_s: None,
+        max_offset_s: None,
         detail: format!(
             "the simulated body travels {:.0} % of its path along its heading; residual sum of squares {a:.6} as tracked, {b:.6} turned by π (path and joint angles){}",
             100.0 * share,
@@ -913,6 +950,153 @@ fn head_tail_from_dynamics(
                 "; within 0.1 % of each other: the gait looks the same from either end, so the motion cannot tell the head; kept as tracked (--initial-heading or --travel decide)"
             } else {
                 ""
+            }
+        ),
+    })
+}
+
+/// The run's commanded gait and how far its clock may be from the video's, for the clock's
+/// phase evidence and the head.
+pub struct Commands {
+    pub gait: crate::dynamics::gait::Gait,
+    /// The run description's `[sync] max_offset_s` \[s\].
+    pub max_offset_s: f64,
+}
+
+/// The commands of a run description on `body`'s joints (`None` when they cannot be read:
+/// the head/tail choice then says why).
+fn commands_of_run(run: &Path, body: &crate::dynamics::Body) -> Option<Commands> {
+    let file = crate::estimate::run::RunFile::load(run).ok()?;
+    let (_, gait) = file.gait(run, body).ok()?;
+    Some(Commands {
+        gait,
+        max_offset_s: file.sync.max_offset_s(),
+    })
+}
+
+/// The clock repaired: capture slots missing from the container found from the tracked
+/// motion (centroid, heading and, where the posture is ok, joint angles; the commands' phase
+/// as evidence), and every frame's `t` set to its true slot. Returns the repaired gaps.
+fn repair_clock(
+    det: &mut Detections,
+    track: &Track,
+    width_m: f64,
+    commands: Option<&Commands>,
+) -> Vec<RepairedGap> {
+    let postures = posture_rows(&det.frames, track, width_m);
+    let nj = postures
+        .iter()
+        .find_map(|p| p.phi.as_ref().map(Vec::len))
+        .unwrap_or(0);
+    let samples: Vec<Sample> = track
+        .rows
+        .iter()
+        .zip(&postures)
+        .filter(|(r, _)| r.status == Status::Ok)
+        .filter_map(|(r, p)| {
+            let pose = r.pose?;
+            let phi = p.phi.as_ref().filter(|_| p.status == Status::Ok);
+            let mut values = vec![Some(pose[0]), Some(pose[1]), Some(pose[2])];
+            values.extend((0..nj).map(|j| phi.and_then(|v| v.get(j).copied())));
+            Some(Sample {
+                frame: r.frame,
+                values,
+            })
+        })
+        .collect();
+    let mut names: Vec<String> = ["x", "y", "theta"].map(String::from).to_vec();
+    names.extend((1..=nj).map(|j| format!("phi{j}")));
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let settings = ClockSettings::default();
+    let phase = commands
+        .filter(|c| nj > 0 && c.gait.n_joints() == nj)
+        .map(|c| ClockPhase {
+            commanded: Commanded {
+                gait: &c.gait,
+                // The joints' lag (servo delay plus the clocks' offset) before and after a
+                // gap, which differ by the slots missed.
+                max_lag_s: c.max_offset_s + 0.25 + settings.max_run as f64 / det.fps,
+            },
+            joints: 3..3 + nj,
+        });
+    let gaps = find_missing_slots(
+        &samples,
+        &names,
+        det.fps,
+        &settings,
+        phase
+            .as_ref()
+            .map(|p| p as &dyn crate::vision::clock::PhaseLag),
+    );
+    if !gaps.is_empty() {
+        for f in &mut det.frames {
+            f.t = repaired_time(&gaps, f.frame, det.fps);
+        }
+    }
+    gaps
+}
+
+/// Mean squares of the two readings' joint angles against the commands within this factor
+/// of each other: the clock cannot tell the head from the tail.
+pub const HEAD_TAIL_PHASE_RATIO: f64 = 2.0;
+
+/// Head or tail from the commanded phase: the joint angles as tracked and turned by π
+/// (φ'_j = −φ_{N−j}) against the commands at lags within the run's `[sync] max_offset_s`.
+/// The turn-in-place wave read from the other end is the same wave shifted by a quarter
+/// period, so within a bound shorter than that only the right reading fits. `None` without
+/// enough joint angles (then the dynamics decide).
+fn head_tail_from_phase(
+    track: &Track,
+    flipped: &Track,
+    commands: &Commands,
+    share: f64,
+    posture_of: &dyn Fn(&Track) -> Vec<crate::vision::posture_track::PostureRow>,
+) -> Option<HeadTail> {
+    let read = |t: &Track| -> Vec<(f64, Vec<f64>)> {
+        posture_of(t)
+            .into_iter()
+            .filter(|p| p.status == Status::Ok)
+            .filter_map(|p| Some((p.t, p.phi?)))
+            .filter(|(_, phi)| phi.len() == commands.gait.n_joints())
+            .collect()
+    };
+    let (a, b) = (read(track), read(flipped));
+    if a.len() < 10 || b.len() < 10 {
+        return None;
+    }
+    let c = Commanded {
+        gait: &commands.gait,
+        max_lag_s: commands.max_offset_s,
+    };
+    let (fa, fb) = (c.best_lag(&a)?, c.best_lag(&b)?);
+    let (lo, hi) = (fa.mse_rad2.min(fb.mse_rad2), fa.mse_rad2.max(fb.mse_rad2));
+    let ambiguous = hi < HEAD_TAIL_PHASE_RATIO * lo;
+    let flipped = !ambiguous && fb.mse_rad2 < fa.mse_rad2;
+    let kept = if flipped { fb } else { fa };
+    let deg = |m: f64| m.sqrt().to_degrees();
+    Some(HeadTail {
+        method: "commanded phase",
+        travel: None,
+        flipped,
+        ambiguous,
+        lag_s: Some(kept.lag_s),
+        max_offset_s: Some(commands.max_offset_s),
+        detail: format!(
+            "the simulated body travels {:.0} % of its path along its heading; joint angles against the commands at the best lag within ±{:.3} s: {:.2}° RMS at {:+.0} ms as tracked, {:.2}° RMS at {:+.0} ms turned by π{}",
+            100.0 * share,
+            commands.max_offset_s,
+            deg(fa.mse_rad2),
+            1e3 * fa.lag_s,
+            deg(fb.mse_rad2),
+            1e3 * fb.lag_s,
+            if ambiguous {
+                format!(
+                    "; within a factor {HEAD_TAIL_PHASE_RATIO} in mean square: the commands' clock cannot tell the head within that bound, so kept as tracked (a tighter [sync] max_offset_s, --initial-heading or --travel decide)"
+                )
+            } else if flipped {
+                "; turned".to_string()
+            } else {
+                "; kept as tracked".to_string()
             }
         ),
     })

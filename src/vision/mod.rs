@@ -2,8 +2,10 @@
 //! camera calibration, and the synthetic renderer that makes frames with a known truth.
 
 pub mod calib;
+pub mod clock;
 pub mod cv;
 pub mod detect;
+pub mod phase;
 pub mod pipeline;
 pub mod posture;
 pub mod posture_track;

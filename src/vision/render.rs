@@ -58,6 +58,10 @@ pub struct Scene {
     pub glare_frames: Vec<usize>,
     /// Frames the camera drops (the previous frame is written again, as capture cards do).
     pub dropped_frames: Vec<usize>,
+    /// Capture slots the camera misses and the container does not record: nothing is written
+    /// for them, so every later frame's number in the file is that many slots early (the
+    /// truth's `frame` is the number in the file, its `t` the true capture time).
+    pub lost_slots: Vec<usize>,
     /// JPEG quality of the MJPG stream (0–100).
     pub quality: i32,
     pub seed: u64,
@@ -144,6 +148,7 @@ impl Default for Scene {
             caustics: 8.0,
             glare_frames: vec![],
             dropped_frames: vec![],
+            lost_slots: vec![],
             quality: 80,
             seed: 1,
             realism: Realism::default(),
@@ -402,8 +407,14 @@ pub fn render(
             .collect()
     };
     let mut prev_theta = None;
+    let mut in_file = 0usize;
     let result = (|| -> Result<(), RenderError> {
         for (i, (t, links)) in frames.iter().enumerate() {
+            if scene.lost_slots.contains(&i) {
+                continue;
+            }
+            let file_frame = in_file;
+            in_file += 1;
             let polys = silhouette(links);
             let (mut obs, mut m) =
                 observe(body, links, prev_theta).ok_or(RenderError::NoOutline { frame: i })?;
@@ -423,7 +434,7 @@ pub fn render(
             let dropped = scene.dropped_frames.contains(&i) && last.is_some();
             let glare = scene.glare_frames.contains(&i);
             truth.push(TruthRow {
-                frame: i,
+                frame: file_frame,
                 t: *t,
                 x: obs[0],
                 y: obs[1],

@@ -1,0 +1,204 @@
+//! Measured joint angles against the commanded wave: the lag that fits best within a bound.
+//!
+//! The video's clock and the commands' clock agree to within a bound the run description
+//! gives (`[sync] max_offset_s`, [`DEFAULT_MAX_OFFSET_S`] when absent): the joints then follow
+//! their commands at a small lag (the servos' delay plus the offset of the two clocks). That
+//! fixes two things the motion alone cannot: which end of a two-wave gait is the head (the
+//! turn-in-place wave read from the other end is the same wave half a period later, far
+//! outside the bound) and how many capture slots a gap in the video swallowed (the phase jumps
+//! by that many slots).
+//!
+//! Invariant: pure logic on joint angles; the commands come from the [`Gait`], whose time 0
+//! is the video's first frame.
+
+use crate::dynamics::gait::{Gait, JointState};
+use crate::vision::posture::wrap;
+
+/// The bound on the offset between the video's clock and the commands' when the run
+/// description gives none \[s\]: a log started by hand with the recording.
+pub const DEFAULT_MAX_OFFSET_S: f64 = 0.25;
+
+/// Lag search step \[s\].
+const STEP_S: f64 = 0.005;
+
+/// The commanded joint angles of a run.
+pub struct Commanded<'a> {
+    pub gait: &'a Gait,
+    /// The bound on |lag| searched \[s\].
+    pub max_lag_s: f64,
+}
+
+/// The best lag of a set of joint angles behind the commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LagFit {
+    /// Measured φ(t) ≈ commanded φ(t − lag) \[s\] (positive: the joints lag).
+    pub lag_s: f64,
+    /// Mean square of measured − commanded at that lag, over every joint and sample \[rad²\].
+    pub mse_rad2: f64,
+    /// Whether the best lag lies on the bound (the true one may lie beyond it).
+    pub at_bound: bool,
+}
+
+impl Commanded<'_> {
+    /// The lag within ±`max_lag_s` at which `samples` (time \[s\], joint angles head to tail
+    /// \[rad\]) fit the commands best: a scan at 5 ms steps, refined by the parabola through
+    /// the best step and its neighbours. `None` without samples or joints.
+    pub fn best_lag(&self, samples: &[(f64, Vec<f64>)]) -> Option<LagFit> {
+        let nj = self.gait.n_joints();
+        if samples.is_empty() || nj == 0 {
+            return None;
+        }
+        let steps = (self.max_lag_s / STEP_S).ceil().max(0.0) as i64;
+        let mut js = JointState::zeros(nj);
+        let count = (samples.len() * nj) as f64;
+        let mut mse = |lag: f64| -> f64 {
+            let mut se = 0.0;
+            for (t, phi) in samples {
+                self.gait.eval(t - lag, &mut js);
+                for (m, c) in phi.iter().zip(&js.phi) {
+                    se += wrap(m - c).powi(2);
+                }
+            }
+            se / count
+        };
+        let lag_of = |k: i64| (k as f64 * STEP_S).clamp(-self.max_lag_s, self.max_lag_s);
+        let scan: Vec<f64> = (-steps..=steps).map(|k| mse(lag_of(k))).collect();
+        let (i, &best) = scan.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+        let k = i as i64 - steps;
+        let mut lag = lag_of(k);
+        let at_bound = k.abs() == steps && steps > 0;
+        if i > 0 && i + 1 < scan.len() {
+            let (a, b, c) = (scan[i - 1], best, scan[i + 1]);
+            let den = a - 2.0 * b + c;
+            if den > 0.0 {
+                let d = (0.5 * (a - c) / den).clamp(-0.5, 0.5);
+                lag = (lag + d * STEP_S).clamp(-self.max_lag_s, self.max_lag_s);
+            }
+        }
+        let mse_rad2 = mse(lag).min(best);
+        Some(LagFit {
+            lag_s: lag,
+            mse_rad2,
+            at_bound,
+        })
+    }
+}
+
+/// The joint-angle coordinates of clock samples against the commands: the phase evidence of
+/// [`super::clock`].
+pub struct ClockPhase<'a> {
+    pub commanded: Commanded<'a>,
+    /// Where the joint angles sit among a sample's coordinates.
+    pub joints: std::ops::Range<usize>,
+}
+
+/// Share of the measured joint angles' variance the commands at their best lag must explain
+/// for that lag to be evidence (a servo that saturates follows a distorted wave whose "lag"
+/// varies along the stroke).
+pub const MIN_EXPLAINED: f64 = 0.9;
+
+impl super::clock::PhaseLag for ClockPhase<'_> {
+    /// The better of the two readings' lags: the clock is repaired before head and tail are
+    /// told apart, so the chain may still be read from the tail (φ'_j = −φ_{N−j}).
+    fn lag(&self, samples: &[(f64, Vec<f64>)]) -> Option<f64> {
+        let reversed: Vec<(f64, Vec<f64>)> = samples
+            .iter()
+            .map(|(t, phi)| (*t, phi.iter().rev().map(|p| -p).collect()))
+            .collect();
+        let fit = [
+            self.commanded.best_lag(samples),
+            self.commanded.best_lag(&reversed),
+        ]
+        .into_iter()
+        .flatten()
+        .min_by(|a, b| a.mse_rad2.total_cmp(&b.mse_rad2))?;
+        let nj = samples.first()?.1.len();
+        let n = samples.len() as f64;
+        let var: f64 = (0..nj)
+            .map(|j| {
+                let m = samples.iter().map(|s| s.1[j]).sum::<f64>() / n;
+                samples.iter().map(|s| (s.1[j] - m).powi(2)).sum::<f64>() / n
+            })
+            .sum::<f64>()
+            / nj.max(1) as f64;
+        (!fit.at_bound && fit.mse_rad2 <= (1.0 - MIN_EXPLAINED) * var).then_some(fit.lag_s)
+    }
+    fn joints(&self) -> std::ops::Range<usize> {
+        self.joints.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::gait::{GaitKind, Wave};
+
+    fn turn_in_place() -> Gait {
+        Gait::Wave(Wave::named(
+            GaitKind::TurnInPlace,
+            GaitKind::TurnInPlace.paper_params(),
+            4,
+        ))
+    }
+
+    #[test]
+    fn finds_the_lag_it_was_given() {
+        let gait = turn_in_place();
+        let mut js = JointState::zeros(4);
+        let samples: Vec<(f64, Vec<f64>)> = (0..150)
+            .map(|k| {
+                let t = k as f64 / 15.0;
+                gait.eval(t - 0.083, &mut js);
+                (t, js.phi.clone())
+            })
+            .collect();
+        let c = Commanded {
+            gait: &gait,
+            max_lag_s: 0.25,
+        };
+        let f = c.best_lag(&samples).unwrap();
+        assert!((f.lag_s - 0.083).abs() < 1e-3, "{f:?}");
+        assert!(f.mse_rad2 < 1e-6 && !f.at_bound, "{f:?}");
+        // Outside the bound: the best lies on it.
+        let c = Commanded {
+            gait: &gait,
+            max_lag_s: 0.05,
+        };
+        let f = c.best_lag(&samples).unwrap();
+        assert!(f.at_bound && (f.lag_s - 0.05).abs() < 1e-9, "{f:?}");
+    }
+
+    /// The turn-in-place wave read from the tail (φ'_j = −φ_{N−j}) is the wave half a period
+    /// later: within a quarter-second bound only the head-first reading fits; with a bound
+    /// past half a period both do.
+    #[test]
+    fn the_reversed_turn_in_place_is_half_a_period_away() {
+        let gait = turn_in_place();
+        let mut js = JointState::zeros(4);
+        let (mut ahead, mut reversed) = (Vec::new(), Vec::new());
+        for k in 0..150 {
+            let t = k as f64 / 15.0;
+            gait.eval(t - 0.05, &mut js);
+            let phi = js.phi.clone();
+            let rev: Vec<f64> = (0..4).map(|j| -phi[3 - j]).collect();
+            ahead.push((t, phi));
+            reversed.push((t, rev));
+        }
+        let tight = Commanded {
+            gait: &gait,
+            max_lag_s: 0.25,
+        };
+        let (a, b) = (
+            tight.best_lag(&ahead).unwrap(),
+            tight.best_lag(&reversed).unwrap(),
+        );
+        assert!(a.mse_rad2 < 1e-6 && b.mse_rad2 > 0.01, "{a:?} {b:?}");
+        let loose = Commanded {
+            gait: &gait,
+            max_lag_s: 1.2,
+        };
+        let b = loose.best_lag(&reversed).unwrap();
+        assert!(b.mse_rad2 < 1e-6, "{b:?}");
+        assert!(((b.lag_s - 0.05).abs() - 1.0).abs() < 1e-3, "{b:?}");
+    }
+}
