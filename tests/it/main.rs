@@ -3,6 +3,7 @@
 mod batch;
 mod browser;
 mod cli;
+mod clock;
 mod compare;
 mod diagnose;
 mod effect_example;

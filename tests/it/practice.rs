@@ -23,8 +23,15 @@ struct Figures {
     flips: usize,
     /// Share of frames with joint angles (posture ok or interpolated).
     posture_coverage: f64,
-    /// Joint-angle RMSE per joint, head to tail [rad].
+    /// Joint-angle RMSE per joint, head to tail [rad], at the track's own times.
     joint_rmse_rad: Vec<f64>,
+    /// Largest |t − the truth's t| over the frames [s].
+    max_time_error_s: f64,
+    /// The gaps the sidecar says it repaired, and those the truth has (first frame after,
+    /// capture slots missed: where `nominal_frame − frame` grows).
+    repaired: Vec<(usize, usize)>,
+    true_gaps: Vec<(usize, usize)>,
+    head_tail: Option<eeltrack::jobs::process::HeadTail>,
 }
 
 /// The job `eeltrack process pN.avi -o OUT/pN.track.csv` runs: every threshold the default,
@@ -66,14 +73,21 @@ fn track_practice(name: &str) -> Figures {
     let truth = std::fs::read_to_string(dir.join(format!("{name}.truth.csv"))).unwrap();
     let mut rdr = csv::Reader::from_reader(truth.as_bytes());
     let (mut se, mut sh, mut n, mut good, mut rows, mut flips) = (0.0, 0.0, 0, 0, 0, 0);
+    let (mut max_time_error_s, mut true_gaps, mut behind) = (0.0f64, Vec::new(), 0usize);
     for rec in rdr.records() {
         let rec = rec.unwrap();
         let f = |i: usize| rec[i].parse::<f64>().unwrap();
         let frame = f(0) as usize;
+        let slot = f(1) as usize;
+        if slot - frame > behind {
+            true_gaps.push((frame, slot - frame - behind));
+            behind = slot - frame;
+        }
         rows += 1;
         let Some(r) = done.track.rows.iter().find(|r| r.frame == frame) else {
             continue;
         };
+        max_time_error_s = max_time_error_s.max((r.t - f(2)).abs());
         if !matches!(r.status, Status::Ok | Status::Interpolated) {
             continue;
         }
@@ -88,17 +102,9 @@ fn track_practice(name: &str) -> Figures {
         }
         n += 1;
     }
-    // Joint angles against the actual ones of the 100 Hz truth, at each frame's capture time;
-    // its joints are numbered from the tail: φ_j = −q_{5−j}.
-    let times: std::collections::HashMap<usize, f64> = {
-        let mut rdr = csv::Reader::from_reader(truth.as_bytes());
-        rdr.records()
-            .map(|r| {
-                let r = r.unwrap();
-                (r[0].parse().unwrap(), r[2].parse().unwrap())
-            })
-            .collect()
-    };
+    // Joint angles against the actual ones of the 100 Hz truth, at each frame's time as the
+    // track gives it (a time base off by a lost slot shows here); its joints are numbered
+    // from the tail: φ_j = −q_{5−j}.
     let hz = std::fs::read_to_string(dir.join(format!("{name}.truth_100hz.csv"))).unwrap();
     let mut rdr = csv::Reader::from_reader(hz.as_bytes());
     let q: Vec<[f64; 5]> = rdr
@@ -121,7 +127,7 @@ fn track_practice(name: &str) -> Figures {
     for r in &done.postures {
         let Some(phi) = &r.phi else { continue };
         with_angles += 1;
-        let t = times[&r.frame];
+        let t = r.t;
         for j in 0..4 {
             sq[j] += (phi[j] - actual(t, j)).powi(2);
         }
@@ -136,6 +142,15 @@ fn track_practice(name: &str) -> Figures {
             .iter()
             .map(|s| (s / with_angles.max(1) as f64).sqrt())
             .collect(),
+        max_time_error_s,
+        repaired: done
+            .sidecar
+            .repaired_gaps
+            .iter()
+            .map(|g| (g.frame, g.slots_missed))
+            .collect(),
+        true_gaps,
+        head_tail: done.sidecar.head_tail.clone(),
     };
     eprintln!("{name}: {fig:?}");
     fig
@@ -143,27 +158,41 @@ fn track_practice(name: &str) -> Figures {
 
 /// The issues' figures: ≥ 98 % of frames ok or interpolated, position RMSE ≤ 2 mm, heading
 /// RMSE ≤ 0.5°, no head–tail flip, over all tracked frames (glare frames included) (issue
-/// 10); joint angles on ≥ 95 % of frames with an RMSE ≤ 3° per joint (issue 15).
-fn assert_issue_figures(name: &str) {
+/// 10); joint angles on ≥ 95 % of frames (issue 15); every frame's `t` within 1 ms of the
+/// truth's, the lost capture slots repaired where the truth has them and nowhere else, and
+/// the joint angles at the track's own times within 1.5° RMS per joint (issue 26).
+fn assert_issue_figures(name: &str) -> Figures {
     let f = track_practice(name);
     assert!(f.coverage >= 0.98, "{name}: {f:?}");
     assert!(f.posture_coverage >= 0.95, "{name}: {f:?}");
+    assert_eq!(f.repaired, f.true_gaps, "{name}: {f:?}");
+    assert!(f.max_time_error_s <= 1e-3, "{name}: {f:?}");
     for (j, e) in f.joint_rmse_rad.iter().enumerate() {
-        assert!(*e <= 3f64.to_radians(), "{name}: joint {}: {f:?}", j + 1);
+        assert!(*e <= 1.5f64.to_radians(), "{name}: joint {}: {f:?}", j + 1);
     }
     assert_eq!(f.flips, 0, "{name}: {f:?}");
     assert!(f.heading_rmse_rad <= 0.5f64.to_radians(), "{name}: {f:?}");
     assert!(f.position_rmse_m <= 0.002, "{name}: {f:?}");
+    f
 }
 
 #[test]
 fn practice_p1_forward_replay() {
-    assert_issue_figures("p1");
+    let f = assert_issue_figures("p1");
+    assert!(
+        !f.true_gaps.is_empty(),
+        "p1 has a lost slot (practice README)"
+    );
 }
 
+/// The turn in place's head is told by the commanded phase, with the lag it found.
 #[test]
 fn practice_p2_turn_in_place_with_glare() {
-    assert_issue_figures("p2");
+    let f = assert_issue_figures("p2");
+    let ht = f.head_tail.expect("a head/tail choice");
+    assert_eq!(ht.method, "commanded phase", "{ht:?}");
+    assert!(!ht.ambiguous, "{ht:?}");
+    assert!(ht.lag_s.is_some_and(|l| l.abs() <= 0.25), "{ht:?}");
 }
 
 #[test]
@@ -178,7 +207,11 @@ fn practice_p4_sideways() {
 
 #[test]
 fn practice_p5_forward_slew_limited() {
-    assert_issue_figures("p5");
+    let f = assert_issue_figures("p5");
+    assert!(
+        !f.true_gaps.is_empty(),
+        "p5 has a lost slot (practice README)"
+    );
 }
 
 #[test]
