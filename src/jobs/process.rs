@@ -18,7 +18,10 @@
 
 use crate::output::{atomic_write, atomic_write_str, commit, sha256_file, temp_sibling};
 use crate::vision::calib::Calibration;
-use crate::vision::clock::{find_missing_slots, repaired_time, ClockSettings, RepairedGap, Sample};
+use crate::vision::clock::{
+    find_missing_slots, repaired_time, ClockRepair, ClockSettings, RepairedGap, RepeatedFrame,
+    Sample,
+};
 use crate::vision::cv::{Canvas, EdgeParams, FrameSource, VideoOut};
 use crate::vision::phase::{ClockPhase, Commanded};
 use crate::vision::pipeline::{detect, BodyPrior, DetectConfig, Detections, VisionError};
@@ -239,6 +242,9 @@ pub struct Sidecar {
     /// are the file's; every frame from `frame` on is `slots_missed` slots later than its
     /// number says, and its `t` says so).
     pub repaired_gaps: Vec<RepairedGap>,
+    /// Frames the motion shows to repeat their predecessor's picture (also in
+    /// `dropped_frames`, status `missing`), with the evidence.
+    pub repeated_frames: Vec<RepeatedFrame>,
     pub flips_resolved: usize,
     /// How head and tail were told apart when the run's gait gives no direction of travel.
     pub head_tail: Option<HeadTail>,
@@ -495,8 +501,8 @@ pub fn process_with_workers(
     let mut track = track(&detections.frames, &track_params);
     // The clock first: every later stage reads t.
     let commands = job.run.as_deref().and_then(|r| commands_of_run(r, &body));
-    let repaired_gaps = repair_clock(&mut detections, &track, prior.width_m, commands.as_ref());
-    if !repaired_gaps.is_empty() {
+    let clock = repair_clock(&mut detections, &track, prior.width_m, commands.as_ref());
+    if clock != ClockRepair::default() {
         track = crate::vision::track::track(&detections.frames, &track_params);
     }
     let head_tail = match (&job.run, track_params.travel, track_params.initial_heading) {
@@ -601,7 +607,8 @@ pub fn process_with_workers(
         },
         counts,
         dropped_frames: detections.dropped.iter().map(|d| d.0).collect(),
-        repaired_gaps,
+        repaired_gaps: clock.gaps,
+        repeated_frames: clock.repeats,
         flips_resolved: track.flips_resolved,
         head_tail,
         issues,
@@ -976,13 +983,14 @@ fn commands_of_run(run: &Path, body: &crate::dynamics::Body) -> Option<Commands>
 
 /// The clock repaired: capture slots missing from the container found from the tracked
 /// motion (centroid, heading and, where the posture is ok, joint angles; the commands' phase
-/// as evidence), and every frame's `t` set to its true slot. Returns the repaired gaps.
+/// as evidence), and every frame's `t` set to its true slot; frames the motion shows to
+/// repeat their predecessor made lost (dropped). Returns what it found.
 fn repair_clock(
     det: &mut Detections,
     track: &Track,
     width_m: f64,
     commands: Option<&Commands>,
-) -> Vec<RepairedGap> {
+) -> ClockRepair {
     let postures = posture_rows(&det.frames, track, width_m);
     let nj = postures
         .iter()
@@ -1019,7 +1027,7 @@ fn repair_clock(
             },
             joints: 3..3 + nj,
         });
-    let gaps = find_missing_slots(
+    let repair = find_missing_slots(
         &samples,
         &names,
         det.fps,
@@ -1028,13 +1036,25 @@ fn repair_clock(
             .as_ref()
             .map(|p| p as &dyn crate::vision::clock::PhaseLag),
     );
-    if !gaps.is_empty() {
+    if !repair.gaps.is_empty() {
         for f in &mut det.frames {
-            f.t = repaired_time(&gaps, f.frame, det.fps);
+            f.t = repaired_time(&repair.gaps, f.frame, det.fps);
         }
     }
-    gaps
+    for r in &repair.repeats {
+        if let Some(f) = det.frames.iter_mut().find(|f| f.frame == r.frame) {
+            f.lost = Some(MOTION_REPEAT.to_string());
+            f.candidates.clear();
+            det.dropped.push((r.frame, MOTION_REPEAT.to_string()));
+        }
+    }
+    det.dropped.sort();
+    repair
 }
+
+/// Why a frame the motion shows to be a repeat is not used.
+const MOTION_REPEAT: &str =
+    "dropped (repeats the previous frame: every moving coordinate stands still for one frame)";
 
 /// Mean squares of the two readings' joint angles against the commands within this factor
 /// of each other: the clock cannot tell the head from the tail.

@@ -118,6 +118,28 @@ pub struct GapEvidence {
     pub phase_slots: Option<f64>,
 }
 
+/// A frame the motion shows to repeat its predecessor's picture (every moving coordinate
+/// stands still for one frame while its neighbours move): a dropped capture slot filled
+/// with the previous picture, which the decoder's repeat check missed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RepeatedFrame {
+    /// The repeating frame, as numbered in the file.
+    pub frame: usize,
+    /// Ok frames on either side in the local fits that decided.
+    pub half_window: usize,
+    /// χ² of the local fits with the frame at its own time and at its predecessor's [-].
+    pub chi2_recorded: f64,
+    pub chi2_repeated: f64,
+    pub dof: usize,
+}
+
+/// What the clock's repair found.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ClockRepair {
+    pub gaps: Vec<RepairedGap>,
+    pub repeats: Vec<RepeatedFrame>,
+}
+
 /// Slots missing before frame `frame` by the repaired gaps.
 pub fn slots_before(gaps: &[RepairedGap], frame: usize) -> usize {
     gaps.iter()
@@ -134,7 +156,8 @@ pub fn repaired_time(gaps: &[RepairedGap], frame: usize, fps: f64) -> f64 {
 /// One hypothesis tested at one boundary.
 #[derive(Debug, Clone)]
 struct Test {
-    /// χ² per slot count m = 0..=max_run, and per coordinate for each.
+    /// χ² per slot count m = 0..=max_run and, last, of "the frame before the boundary repeats
+    /// its predecessor"; and per coordinate for each.
     chi2: Vec<f64>,
     per_coord: Vec<Vec<f64>>,
     dof: usize,
@@ -151,12 +174,16 @@ pub fn find_missing_slots(
     fps: f64,
     settings: &ClockSettings,
     phase: Option<&dyn PhaseLag>,
-) -> Vec<RepairedGap> {
+) -> ClockRepair {
     let n_coords = samples.first().map_or(0, |s| s.values.len());
     if samples.len() < settings.degree + 3 || n_coords == 0 || !(fps > 0.0) {
-        return vec![];
+        return ClockRepair::default();
     }
+    let repeat = settings.max_run + 1;
     let mut gaps: Vec<RepairedGap> = Vec::new();
+    let mut repeats: Vec<RepeatedFrame> = Vec::new();
+    // Samples found to repeat their predecessor: out of every later window.
+    let mut skip = vec![false; samples.len()];
     // The boundaries: before every sample but the first (a gap before a lost frame shows at
     // the next ok frame, the one whose time is early).
     let boundaries: Vec<usize> = (1..samples.len()).collect();
@@ -167,18 +194,23 @@ pub fn find_missing_slots(
         .map(|&hw| {
             (
                 hw,
-                coordinate_noise(samples, &gaps, settings, hw, &boundaries),
+                coordinate_noise(samples, &gaps, &skip, settings, hw, &boundaries),
             )
         })
         .collect();
-    let test_all = |gaps: &[RepairedGap], b: usize| -> Vec<Option<Test>> {
+    let test_all = |gaps: &[RepairedGap], skip: &[bool], b: usize| -> Vec<Option<Test>> {
+        if skip[b] {
+            return vec![None; scales.len()];
+        }
         scales
             .iter()
-            .map(|(hw, noise)| test_boundary(samples, gaps, b, settings, *hw, noise))
+            .map(|(hw, noise)| test_boundary(samples, gaps, skip, b, settings, *hw, noise))
             .collect()
     };
-    let mut tests: Vec<Vec<Option<Test>>> =
-        boundaries.iter().map(|&b| test_all(&gaps, b)).collect();
+    let mut tests: Vec<Vec<Option<Test>>> = boundaries
+        .iter()
+        .map(|&b| test_all(&gaps, &skip, b))
+        .collect();
     // Each repair can only lower χ² elsewhere; a boundary is repaired once.
     let mut repaired = vec![false; boundaries.len()];
     loop {
@@ -200,90 +232,106 @@ pub fn find_missing_slots(
         let t = tests[i][k].clone().expect("decided on a test");
         let hw = scales[k].0;
         let b = boundaries[i];
-        let mut m = m;
-        let mut method = "motion";
-        // The local polynomials tell a gap from none far better than m from m ± 1 (inserted
-        // time lets a cubic bend); the rates on either side, integrated over the gap, tell
-        // the slots apart, together with the polynomials' χ².
-        // The slot count: every window size's polynomials and rates together.
-        let mut score = vec![0.0; settings.max_run + 1];
-        for (kk, (hw, noise)) in scales.iter().enumerate() {
-            let Some(tk) = &tests[i][kk] else { continue };
-            let rates = rate_chi2(samples, &gaps, b, settings, *hw, noise);
-            for (mm, sc) in score.iter_mut().enumerate() {
-                *sc += tk.chi2[mm] + rates.as_ref().map_or(0.0, |r| r[mm]);
-            }
-        }
-        if let Some(best) = (1..=settings.max_run).min_by(|&a, &b| score[a].total_cmp(&score[b])) {
-            m = best;
-        }
-        let phase_slots = phase.and_then(|p| phase_slots_at(samples, &gaps, b, fps, p));
-        if let Some(ps) = phase_slots {
-            let k = ps.round();
-            // The phase, with its slot count within a quarter slot of an integer and the
-            // motion's χ² there within a factor 2 of its best, decides.
-            if k >= 1.0
-                && (ps - k).abs() <= 0.25
-                && (k as usize) <= settings.max_run
-                && (k as usize) != m
-                && t.chi2[k as usize] <= 2.0 * t.chi2[m]
-            {
-                m = k as usize;
-                method = "motion and commanded phase";
-            }
-        }
-        // The runner-up slot count.
-        let next = (1..t.chi2.len())
-            .filter(|&k| k != m)
-            .min_by(|&a, &b| t.chi2[a].total_cmp(&t.chi2[b]))
-            .unwrap_or(0);
-        let gain = t.chi2[0] - t.chi2[m];
-        let mut coordinates: Vec<(String, f64)> = (0..n_coords)
-            .filter_map(|c| {
-                let g = t.per_coord[0][c] - t.per_coord[m][c];
-                (gain > 0.0 && g > 0.01 * gain).then(|| {
-                    (
-                        names.get(c).map_or(format!("#{c}"), |s| s.to_string()),
-                        g / gain,
-                    )
-                })
-            })
-            .collect();
-        coordinates.sort_by(|a, b| b.1.total_cmp(&a.1));
-        gaps.push(RepairedGap {
-            frame: samples[b].frame,
-            slots_missed: m,
-            evidence: GapEvidence {
-                method,
+        if m == repeat {
+            // The frame before the boundary shows its predecessor's slot again (a repeat the
+            // decoder did not see: re-encoded, or of another codec): out of every window.
+            repeats.push(RepeatedFrame {
+                frame: samples[b - 1].frame,
                 half_window: hw,
                 chi2_recorded: t.chi2[0],
-                chi2_repaired: t.chi2[m],
+                chi2_repeated: t.chi2[repeat],
                 dof: t.dof,
-                chi2_next_best: t.chi2[next],
-                coordinates,
-                phase_slots,
-            },
-        });
-        gaps.sort_by_key(|g| g.frame);
-        repaired[i] = true;
+            });
+            skip[b - 1] = true;
+        } else {
+            let mut m = m;
+            let mut method = "motion";
+            // The local polynomials tell a gap from none far better than m from m ± 1 (inserted
+            // time lets a cubic bend); the rates on either side, integrated over the gap, tell
+            // the slots apart, together with the polynomials' χ².
+            // The slot count: every window size's polynomials and rates together.
+            let mut score = vec![0.0; settings.max_run + 1];
+            for (kk, (hw, noise)) in scales.iter().enumerate() {
+                let Some(tk) = &tests[i][kk] else { continue };
+                let rates = rate_chi2(samples, &gaps, &skip, b, settings, *hw, noise);
+                for (mm, sc) in score.iter_mut().enumerate() {
+                    *sc += tk.chi2[mm] + rates.as_ref().map_or(0.0, |r| r[mm]);
+                }
+            }
+            if let Some(best) =
+                (1..=settings.max_run).min_by(|&a, &b| score[a].total_cmp(&score[b]))
+            {
+                m = best;
+            }
+            let phase_slots = phase.and_then(|p| phase_slots_at(samples, &gaps, &skip, b, fps, p));
+            if let Some(ps) = phase_slots {
+                let k = ps.round();
+                // The phase, with its slot count within a quarter slot of an integer and the
+                // motion's χ² there within a factor 2 of its best, decides.
+                if k >= 1.0
+                    && (ps - k).abs() <= 0.25
+                    && (k as usize) <= settings.max_run
+                    && (k as usize) != m
+                    && t.chi2[k as usize] <= 2.0 * t.chi2[m]
+                {
+                    m = k as usize;
+                    method = "motion and commanded phase";
+                }
+            }
+            // The runner-up slot count.
+            let next = (1..=settings.max_run)
+                .filter(|&k| k != m)
+                .min_by(|&a, &b| t.chi2[a].total_cmp(&t.chi2[b]))
+                .unwrap_or(0);
+            let gain = t.chi2[0] - t.chi2[m];
+            let mut coordinates: Vec<(String, f64)> = (0..n_coords)
+                .filter_map(|c| {
+                    let g = t.per_coord[0][c] - t.per_coord[m][c];
+                    (gain > 0.0 && g > 0.01 * gain).then(|| {
+                        (
+                            names.get(c).map_or(format!("#{c}"), |s| s.to_string()),
+                            g / gain,
+                        )
+                    })
+                })
+                .collect();
+            coordinates.sort_by(|a, b| b.1.total_cmp(&a.1));
+            gaps.push(RepairedGap {
+                frame: samples[b].frame,
+                slots_missed: m,
+                evidence: GapEvidence {
+                    method,
+                    half_window: hw,
+                    chi2_recorded: t.chi2[0],
+                    chi2_repaired: t.chi2[m],
+                    dof: t.dof,
+                    chi2_next_best: t.chi2[next],
+                    coordinates,
+                    phase_slots,
+                },
+            });
+            gaps.sort_by_key(|g| g.frame);
+            repaired[i] = true;
+        }
         // Boundaries whose windows reach this one, tested again with it repaired.
         let reach = 2 * settings.half_windows.iter().max().copied().unwrap_or(1) + 1;
         let lo = i.saturating_sub(reach);
         let hi = (i + reach + 1).min(boundaries.len());
         for j in lo..hi {
             if !repaired[j] {
-                tests[j] = test_all(&gaps, boundaries[j]);
+                tests[j] = test_all(&gaps, &skip, boundaries[j]);
             }
         }
-        if gaps.len() > samples.len() / 2 {
+        if gaps.len() + repeats.len() > samples.len() / 2 {
             break; // never reached on real motion; bounds the loop
         }
     }
-    gaps
+    ClockRepair { gaps, repeats }
 }
 
 /// Whether a boundary's test says "gap": the slot count and the fall of χ².
 fn decide(t: &Test, s: &ClockSettings) -> Option<(usize, f64)> {
+    // Slot counts 1..=max_run, then (max_run + 1) "the frame before repeats its predecessor".
     let (m, best) = t
         .chi2
         .iter()
@@ -314,6 +362,7 @@ fn decide(t: &Test, s: &ClockSettings) -> Option<(usize, f64)> {
 fn coordinate_noise(
     samples: &[Sample],
     gaps: &[RepairedGap],
+    skip: &[bool],
     s: &ClockSettings,
     hw: usize,
     boundaries: &[usize],
@@ -324,7 +373,7 @@ fn coordinate_noise(
             let mut v: Vec<f64> = boundaries
                 .iter()
                 .filter_map(|&b| {
-                    let (pts, _) = window(samples, gaps, b, s, hw, c, 0)?;
+                    let (pts, _) = window(samples, gaps, skip, b, s, hw, c, 0)?;
                     let dof = pts.len().checked_sub(s.degree + 1).filter(|d| *d > 0)?;
                     Some(poly_rss(&pts, s.degree)? / dof as f64)
                 })
@@ -349,6 +398,7 @@ fn coordinate_noise(
 fn window(
     samples: &[Sample],
     gaps: &[RepairedGap],
+    skip: &[bool],
     b: usize,
     s: &ClockSettings,
     hw: usize,
@@ -362,7 +412,7 @@ fn window(
         if pts.len() == hw {
             break;
         }
-        if let Some(v) = samples[k].values[c] {
+        if let (false, Some(v)) = (skip[k], samples[k].values[c]) {
             pts.push((slot(k) - origin, v));
         }
     }
@@ -371,7 +421,7 @@ fn window(
         if pts.len() == before + hw {
             break;
         }
-        if let Some(v) = samples[k].values[c] {
+        if let (false, Some(v)) = (skip[k], samples[k].values[c]) {
             pts.push((slot(k) + m as f64 - origin, v));
         }
     }
@@ -383,34 +433,50 @@ fn window(
 fn test_boundary(
     samples: &[Sample],
     gaps: &[RepairedGap],
+    skip: &[bool],
     b: usize,
     s: &ClockSettings,
     hw: usize,
     noise: &[f64],
 ) -> Option<Test> {
     let n_coords = noise.len();
-    let mut per_coord = vec![vec![0.0; n_coords]; s.max_run + 1];
+    let mut per_coord = vec![vec![0.0; n_coords]; s.max_run + 2];
     let mut dof = 0;
     let mut included = 0;
     for c in 0..n_coords {
         if !noise[c].is_finite() {
             continue;
         }
-        let Some((pts0, before)) = window(samples, gaps, b, s, hw, c, 0) else {
+        let Some((pts0, before)) = window(samples, gaps, skip, b, s, hw, c, 0) else {
             continue;
         };
         if !steady(&pts0, before, noise[c]) {
             continue;
         }
-        let mut row = Vec::with_capacity(s.max_run + 1);
+        let mut row = Vec::with_capacity(s.max_run + 2);
         for m in 0..=s.max_run {
             let pts = if m == 0 {
                 pts0.clone()
             } else {
-                window(samples, gaps, b, s, hw, c, m)?.0
+                window(samples, gaps, skip, b, s, hw, c, m)?.0
             };
             row.push(poly_rss(&pts, s.degree)? / noise[c]);
         }
+        // The frame before the boundary repeating its predecessor: its value at the
+        // predecessor's time (when both are measured and next to each other in the window).
+        let neighbours = b >= 2 && !skip[b - 1] && !skip[b - 2];
+        let repeated = if neighbours
+            && before >= 2
+            && samples[b - 1].values[c].is_some()
+            && samples[b - 2].values[c].is_some()
+        {
+            let mut p = pts0.clone();
+            p[0].0 = p[1].0;
+            poly_rss(&p, s.degree)? / noise[c]
+        } else {
+            row[0]
+        };
+        row.push(repeated);
         for (m, r) in row.into_iter().enumerate() {
             per_coord[m][c] = r;
         }
@@ -434,6 +500,7 @@ fn test_boundary(
 fn rate_chi2(
     samples: &[Sample],
     gaps: &[RepairedGap],
+    skip: &[bool],
     b: usize,
     s: &ClockSettings,
     hw: usize,
@@ -445,7 +512,7 @@ fn rate_chi2(
         if !var.is_finite() {
             continue;
         }
-        let Some((pts, before)) = window(samples, gaps, b, s, hw, c, 0) else {
+        let Some((pts, before)) = window(samples, gaps, skip, b, s, hw, c, 0) else {
             continue;
         };
         if !steady(&pts, before, var) {
@@ -585,6 +652,7 @@ pub trait PhaseLag {
 fn phase_slots_at(
     samples: &[Sample],
     gaps: &[RepairedGap],
+    skip: &[bool],
     b: usize,
     fps: f64,
     phase: &dyn PhaseLag,
@@ -592,8 +660,11 @@ fn phase_slots_at(
     let joints = phase.joints();
     let span = (2.0 * fps).round() as usize;
     let take = |range: std::ops::Range<usize>| -> Vec<(f64, Vec<f64>)> {
-        samples[range]
+        samples[range.clone()]
             .iter()
+            .zip(&skip[range])
+            .filter(|(_, sk)| !**sk)
+            .map(|(s, _)| s)
             .filter_map(|s| {
                 let phi: Option<Vec<f64>> = s.values[joints.clone()].iter().copied().collect();
                 Some((repaired_time(gaps, s.frame, fps), phi?))
@@ -677,8 +748,8 @@ mod tests {
     fn no_gap_no_repair() {
         for seed in 0..20 {
             let s = samples(180, &[], 1.0, seed);
-            let g = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None);
-            assert!(g.is_empty(), "seed {seed}: {g:?}");
+            let r = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None);
+            assert_eq!(r, ClockRepair::default(), "seed {seed}");
         }
     }
 
@@ -692,7 +763,7 @@ mod tests {
             (vec![176], 176, 1),
         ] {
             let s = samples(181, &lost, 1.0, 7);
-            let g = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None);
+            let g = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None).gaps;
             assert_eq!(g.len(), 1, "{lost:?}: {g:?}");
             assert_eq!((g[0].frame, g[0].slots_missed), (frame, m), "{g:?}");
             assert!(g[0].evidence.chi2_repaired < g[0].evidence.chi2_recorded);
@@ -702,7 +773,7 @@ mod tests {
     #[test]
     fn two_gaps_close_together() {
         let s = samples(181, &[50, 56], 1.0, 3);
-        let g = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None);
+        let g = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None).gaps;
         let found: Vec<(usize, usize)> = g.iter().map(|g| (g.frame, g.slots_missed)).collect();
         // slot 50 missing: frame 50 is slot 51; slot 56 missing: frame 55 is slot 57.
         assert_eq!(found, vec![(50, 1), (55, 1)], "{g:?}");
@@ -717,7 +788,7 @@ mod tests {
                 *v += 0.3; // one joint jumps and stays: not a shift of time
             }
         }
-        let g = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None);
+        let g = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None).gaps;
         assert!(g.is_empty(), "{g:?}");
     }
 
@@ -730,12 +801,15 @@ mod tests {
         let (mut ok, mut wrong_count, mut missed, mut false_repairs) = (0, 0, 0, 0);
         for seed in 0..30u64 {
             let s = samples(181, &[], 1.0, seed);
-            false_repairs += find_missing_slots(&s, &NAMES, 15.0, &st, None).len();
+            let r = find_missing_slots(&s, &NAMES, 15.0, &st, None);
+            false_repairs += r.gaps.len() + r.repeats.len();
             for m in 1..=3usize {
                 let at = 3 + ((seed as usize * 37 + m * 11) % 172);
                 let lost: Vec<usize> = (at..at + m).collect();
                 let s = samples(181, &lost, 1.0, seed + 100);
-                match find_missing_slots(&s, &NAMES, 15.0, &st, None).as_slice() {
+                let r = find_missing_slots(&s, &NAMES, 15.0, &st, None);
+                false_repairs += r.repeats.len();
+                match r.gaps.as_slice() {
                     [g] if g.frame == at && g.slots_missed == m => ok += 1,
                     [g] if g.frame == at => wrong_count += 1,
                     _ => missed += 1,
@@ -745,5 +819,29 @@ mod tests {
         eprintln!("ok {ok}, wrong count {wrong_count}, missed {missed}, false {false_repairs}");
         assert_eq!((missed, false_repairs), (0, 0));
         assert!(ok >= 86, "{ok} of 90 with the right slot count");
+    }
+
+    /// A frame that shows its predecessor's picture again (a repeat the decoder missed): the
+    /// motion stands still for one frame, then catches up. Found as a repeat, never as a gap
+    /// (which would move every later time by slots that were not lost).
+    #[test]
+    fn a_repeated_frame_is_a_repeat_not_a_gap() {
+        for (seed, at) in [(1u64, 60usize), (2, 121), (3, 30), (4, 150)] {
+            let mut s = samples(181, &[], 1.0, seed);
+            let prev = s[at - 1].values.clone();
+            // Re-encoded: the same picture, measured again with a little noise.
+            s[at].values = prev
+                .iter()
+                .enumerate()
+                .map(|(c, v)| v.map(|v| v + [1e-4, 1e-4, 1e-3, 5e-3, 5e-3, 5e-3, 5e-3][c]))
+                .collect();
+            let r = find_missing_slots(&s, &NAMES, 15.0, &ClockSettings::default(), None);
+            assert!(r.gaps.is_empty(), "seed {seed}: {r:?}");
+            assert_eq!(
+                r.repeats.iter().map(|x| x.frame).collect::<Vec<_>>(),
+                vec![at],
+                "seed {seed}: {r:?}"
+            );
+        }
     }
 }
