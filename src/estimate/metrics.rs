@@ -56,8 +56,9 @@ pub struct JointFollow {
     pub joint: usize,
     /// RMS of the measured angle about its mean over that of the commanded one [-].
     pub amplitude_ratio: f64,
-    /// The delay of the measured angle behind the commanded one that fits best, at 5 ms
-    /// steps within ±0.5 s \[ms\] (positive: the joint lags).
+    /// The delay of the measured angle behind the commanded one on the video's clock that
+    /// fits best, at 5 ms steps within ±0.5 s \[ms\] (positive: the joint lags; the servo's
+    /// delay plus any offset of the command log against the video).
     pub lag_ms: f64,
     /// Fastest rate reached (95th percentile of |Δφ/Δt|, central differences over two
     /// frames) [rad/s]:
@@ -85,8 +86,8 @@ pub const RATE_LIMITED: f64 = 0.85;
 /// commanded, model) [s, rad].
 pub type JointSeries = Vec<(f64, Vec<f64>, Vec<f64>, Vec<f64>)>;
 
-/// The joint-following figures of a run: commanded (at the model's time offset) and the
-/// model's angles at each measured frame.
+/// The joint-following figures of a run: commanded (on the video's clock) and the model's
+/// angles (at its fitted time offset) at each measured frame.
 pub fn joint_following(
     run: &Run,
     model: &Model,
@@ -98,7 +99,11 @@ pub fn joint_following(
     let fixes: Vec<_> = run.track.ok().copied().collect();
     let times: Vec<f64> = post.fixes.iter().map(|(i, _)| fixes[*i].t).collect();
     let pred = super::model::predict_joints(model, &run.gait, nuisance, &times)?;
-    let gait = run.gait.shifted(nuisance.time_offset_s);
+    // The commands on the video's own clock (the log starts with the video, to within the
+    // run description's `[sync] max_offset_s`): a lag measured against the commands shifted
+    // by the path fit's time offset would carry whatever that offset absorbs of the model's
+    // error (on the shipped experiment −75 … −95 ms for joints that follow exactly).
+    let gait = run.gait.clone();
     let nj = run.body.n_joints();
     let mut js = crate::dynamics::gait::JointState::zeros(nj);
     let commanded_at = |t: f64, js: &mut crate::dynamics::gait::JointState| -> Vec<f64> {

@@ -286,3 +286,41 @@ fn a_tie_of_the_two_readings_stays_ambiguous() {
     assert!(!ht.flipped);
     assert!(ht.warning(Path::new("tie.avi")).is_some());
 }
+
+/// The shipped experiment's joints follow their commands exactly (rendered so), in a water
+/// current the baseline model lacks, which pulls the path fit's time offset away (by about
+/// −0.1 s): the joints' lag is measured on the video's clock, so it is within a frame of 0,
+/// not the −75 … −95 ms it was against the commands shifted by that offset.
+#[test]
+fn joint_lags_are_measured_on_the_video_clock() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = Path::new(env!("CARGO_MANIFEST_DIR")).join("videos/experiment");
+    let job = ProcessJob {
+        input: exp.join("forward.mp4"),
+        calib: exp.join("forward.calib.toml"),
+        output: dir.path().join("forward.track.csv"),
+        overlay: None,
+        edges: EdgeParams::default(),
+        track: TrackParams::default(),
+        fps: None,
+        run: Some(exp.join("forward.run.toml")),
+    };
+    process(&job, &|_| {}).unwrap();
+    let run = eeltrack::estimate::run::Run::load(&job.output, job.run.as_deref(), None).unwrap();
+    let out = eeltrack::jobs::compare::compare(&run, &dir.path().join("r.csv"), None).unwrap();
+    let m = &out.comparison.metrics;
+    assert!(
+        m.time_offset_s.abs() > 0.03,
+        "the path fit's offset moved: {}",
+        m.time_offset_s
+    );
+    let joints = m.joints.as_ref().expect("joint figures");
+    for j in joints {
+        assert!(
+            j.lag_ms.abs() <= 1e3 / 15.0,
+            "joint {}: {} ms",
+            j.joint,
+            j.lag_ms
+        );
+    }
+}
