@@ -112,15 +112,41 @@ fn the_main_job_names_the_hidden_current_and_writes_a_report_that_opens() {
 
     // The report: the sections in order, every figure and still there.
     let html = std::fs::read_to_string(report.join("report.html")).unwrap();
-    // The turn in place's two-wave gait looks the same from either end: said, not guessed.
+    // The turn in place's two-wave gait looks the same from either end in its path; its
+    // joint angles against the commands tell the head (issue 26): decided, right, and no
+    // ambiguity warning in the report.
     let sidecar = json(&out.join("turn_in_place.track.json"));
     assert_eq!(
-        sidecar["head_tail"]["ambiguous"],
-        serde_json::json!(true),
+        sidecar["head_tail"]["method"], "commanded phase",
         "{}",
         sidecar["head_tail"]
     );
-    assert!(html.contains("turn_in_place.mp4: the gait looks the same from either end"));
+    assert_eq!(sidecar["head_tail"]["ambiguous"], serde_json::json!(false));
+    let truth = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/experiment/turn_in_place.truth.csv"),
+    )
+    .unwrap();
+    let track = std::fs::read_to_string(out.join("turn_in_place.track.csv")).unwrap();
+    let theta_of = |text: &str, col: &str| -> std::collections::HashMap<String, f64> {
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let i = r.headers().unwrap().iter().position(|h| h == col).unwrap();
+        r.records()
+            .map(|x| x.unwrap())
+            .filter(|x| !x[i].is_empty())
+            .map(|x| (x[0].to_string(), x[i].parse().unwrap()))
+            .collect()
+    };
+    let (want, got) = (theta_of(&truth, "theta"), theta_of(&track, "theta"));
+    let flips = got
+        .iter()
+        .filter(|(f, th)| {
+            let d = (*th - want[*f] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            d.abs() > std::f64::consts::FRAC_PI_2
+        })
+        .count();
+    assert_eq!(flips, 0, "turn in place read head for tail");
+    assert!(!html.contains("turn_in_place.mp4: the gait looks the same from either end"));
     for other in ["forward", "backward", "circular"] {
         let s = json(&out.join(format!("{other}.track.json")));
         // (their gaits name a direction of travel: no comparison, no `head_tail`)
