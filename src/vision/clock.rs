@@ -18,7 +18,8 @@
 //! the other, or both within the noise): one that turns round at the boundary would let the
 //! inserted time bend the polynomial, so more slots would always fit better. A boundary is a
 //! gap when some m fits best, its χ² falls below the recorded times' by at least
-//! [`ClockSettings::min_gain`] and by a factor of at least [`ClockSettings::min_ratio`], and
+//! [`ClockSettings::min_gain`] (a likelihood ratio of e^12: no ratio of χ², which the
+//! coordinates that hardly move, a turning-in-place robot's centroid, would dilute), and
 //! the coordinates but the one that gains most do not, together, lose more than
 //! [`ClockSettings::max_contradiction`] of its gain (a time shift moves every coordinate that
 //! moves; a step in one is a glitch, not a lost slot). The slot count is then the m that
@@ -33,7 +34,17 @@
 //! frame rate is the slots missed. It counts only where the commands at that lag explain
 //! the joints (a saturating servo's distorted wave does not give a lag). Where its slot count
 //! lies within a quarter slot of an integer and the motion's χ² there is within a factor 2 of
-//! its best, the phase decides the count.
+//! its best, the phase decides the count. Across a stretch of untracked frames, where no
+//! coordinate moves steadily over so long an interval and the motion cannot tell, the phase
+//! alone finds the gap (attributed to the first tracked frame after the stretch: which of the
+//! untracked frames came after the lost slot nothing shows).
+//!
+//! **Repeats.** A frame that shows its predecessor's picture again (a dropped slot filled by
+//! the capture pipeline, re-encoded so that the decoder's check misses it) makes the motion
+//! stand still for one frame and then catch up, which a gap of one slot after it would also
+//! explain badly. Every boundary also tests "the frame before repeats its predecessor"; when
+//! that fits best, the frame is a repeat ([`RepeatedFrame`]), left out of every later window,
+//! and never read as a gap.
 //!
 //! Invariant: pure logic on measured coordinates; the frame numbers are the file's, only
 //! times change, and a frame's repaired time is its number plus the slots missed before it,
@@ -65,8 +76,6 @@ pub struct ClockSettings {
     pub max_run: usize,
     /// Smallest fall of χ² (in noise variances) for a gap.
     pub min_gain: f64,
-    /// Smallest χ²(recorded) / χ²(repaired) for a gap.
-    pub min_ratio: f64,
     /// How much the other coordinates together may lose, as a share of what the coordinate
     /// that gains most gains, for a gap (they agree with a shift of time, or hardly move).
     pub max_contradiction: f64,
@@ -79,7 +88,6 @@ impl Default for ClockSettings {
             degree: 3,
             max_run: 5,
             min_gain: 25.0,
-            min_ratio: 2.0,
             max_contradiction: 0.1,
         }
     }
@@ -98,8 +106,11 @@ pub struct RepairedGap {
 /// Why a gap was repaired.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GapEvidence {
-    /// `"motion"` (the local fits and rates) or `"motion and commanded phase"` (the phase
-    /// decided the slot count).
+    /// `"motion"` (the local fits and rates), `"motion and commanded phase"` (the phase
+    /// decided the slot count) or `"commanded phase"` (across untracked frames, where no
+    /// coordinate moves steadily enough for the motion to tell: the joints' lag behind the
+    /// commands stepped by the slots missed; the χ² fields are then those of the motion's
+    /// test where it had one, else null).
     pub method: &'static str,
     /// Ok frames on either side in the local fits that decided.
     pub half_window: usize,
@@ -153,6 +164,15 @@ pub fn repaired_time(gaps: &[RepairedGap], frame: usize, fps: f64) -> f64 {
     (frame + slots_before(gaps, frame)) as f64 / fps
 }
 
+/// The samples with what the repair knows so far: the gaps repaired and the frames left out
+/// (repeats).
+#[derive(Clone, Copy)]
+struct Timeline<'a> {
+    samples: &'a [Sample],
+    gaps: &'a [RepairedGap],
+    skip: &'a [bool],
+}
+
 /// One hypothesis tested at one boundary.
 #[derive(Debug, Clone)]
 struct Test {
@@ -176,7 +196,7 @@ pub fn find_missing_slots(
     phase: Option<&dyn PhaseLag>,
 ) -> ClockRepair {
     let n_coords = samples.first().map_or(0, |s| s.values.len());
-    if samples.len() < settings.degree + 3 || n_coords == 0 || !(fps > 0.0) {
+    if samples.len() < settings.degree + 3 || n_coords == 0 || fps.is_nan() || fps <= 0.0 {
         return ClockRepair::default();
     }
     let repeat = settings.max_run + 1;
@@ -194,7 +214,16 @@ pub fn find_missing_slots(
         .map(|&hw| {
             (
                 hw,
-                coordinate_noise(samples, &gaps, &skip, settings, hw, &boundaries),
+                coordinate_noise(
+                    Timeline {
+                        samples,
+                        gaps: &gaps,
+                        skip: &skip,
+                    },
+                    settings,
+                    hw,
+                    &boundaries,
+                ),
             )
         })
         .collect();
@@ -204,7 +233,19 @@ pub fn find_missing_slots(
         }
         scales
             .iter()
-            .map(|(hw, noise)| test_boundary(samples, gaps, skip, b, settings, *hw, noise))
+            .map(|(hw, noise)| {
+                test_boundary(
+                    Timeline {
+                        samples,
+                        gaps,
+                        skip,
+                    },
+                    b,
+                    settings,
+                    *hw,
+                    noise,
+                )
+            })
             .collect()
     };
     let mut tests: Vec<Vec<Option<Test>>> = boundaries
@@ -253,7 +294,17 @@ pub fn find_missing_slots(
             let mut score = vec![0.0; settings.max_run + 1];
             for (kk, (hw, noise)) in scales.iter().enumerate() {
                 let Some(tk) = &tests[i][kk] else { continue };
-                let rates = rate_chi2(samples, &gaps, &skip, b, settings, *hw, noise);
+                let rates = rate_chi2(
+                    Timeline {
+                        samples,
+                        gaps: &gaps,
+                        skip: &skip,
+                    },
+                    b,
+                    settings,
+                    *hw,
+                    noise,
+                );
                 for (mm, sc) in score.iter_mut().enumerate() {
                     *sc += tk.chi2[mm] + rates.as_ref().map_or(0.0, |r| r[mm]);
                 }
@@ -263,7 +314,18 @@ pub fn find_missing_slots(
             {
                 m = best;
             }
-            let phase_slots = phase.and_then(|p| phase_slots_at(samples, &gaps, &skip, b, fps, p));
+            let phase_slots = phase.and_then(|p| {
+                phase_slots_at(
+                    Timeline {
+                        samples,
+                        gaps: &gaps,
+                        skip: &skip,
+                    },
+                    b,
+                    fps,
+                    p,
+                )
+            });
             if let Some(ps) = phase_slots {
                 let k = ps.round();
                 // The phase, with its slot count within a quarter slot of an integer and the
@@ -326,6 +388,56 @@ pub fn find_missing_slots(
             break; // never reached on real motion; bounds the loop
         }
     }
+    // Where the ok frames on either side of a boundary are several slots apart (untracked
+    // frames between them), the motion often cannot tell: no coordinate moves steadily over
+    // so long an interval. The commands' phase still can: the joints' lag behind them steps
+    // by the slots missed.
+    if let Some(p) = phase {
+        let slot = |gaps: &[RepairedGap], k: usize| {
+            samples[k].frame + slots_before(gaps, samples[k].frame)
+        };
+        for (i, &b) in boundaries.iter().enumerate() {
+            if skip[b] || skip[b - 1] || slot(&gaps, b) - slot(&gaps, b - 1) < 2 {
+                continue;
+            }
+            if gaps.iter().any(|g| g.frame == samples[b].frame) {
+                continue;
+            }
+            let Some(ps) = phase_slots_at(
+                Timeline {
+                    samples,
+                    gaps: &gaps,
+                    skip: &skip,
+                },
+                b,
+                fps,
+                p,
+            ) else {
+                continue;
+            };
+            let k = ps.round();
+            if k < 1.0 || (ps - k).abs() > 0.25 || k as usize > settings.max_run {
+                continue;
+            }
+            let m = k as usize;
+            let t = tests[i].iter().flatten().next();
+            gaps.push(RepairedGap {
+                frame: samples[b].frame,
+                slots_missed: m,
+                evidence: GapEvidence {
+                    method: "commanded phase",
+                    half_window: t.map_or(0, |_| settings.half_windows[0]),
+                    chi2_recorded: t.map_or(f64::NAN, |t| t.chi2[0]),
+                    chi2_repaired: t.map_or(f64::NAN, |t| t.chi2[m]),
+                    dof: t.map_or(0, |t| t.dof),
+                    chi2_next_best: f64::NAN,
+                    coordinates: vec![],
+                    phase_slots: Some(ps),
+                },
+            });
+            gaps.sort_by_key(|g| g.frame);
+        }
+    }
     ClockRepair { gaps, repeats }
 }
 
@@ -339,7 +451,7 @@ fn decide(t: &Test, s: &ClockSettings) -> Option<(usize, f64)> {
         .skip(1)
         .min_by(|a, b| a.1.total_cmp(b.1))?;
     let gain = t.chi2[0] - best;
-    if gain < s.min_gain || t.chi2[0] < s.min_ratio * best.max(1e-12) {
+    if gain < s.min_gain {
         return None;
     }
     // A shift of time moves every coordinate that moves: the coordinates but the one that
@@ -359,21 +471,15 @@ fn decide(t: &Test, s: &ClockSettings) -> Option<(usize, f64)> {
 /// Each coordinate's noise variance: the median, over the boundaries, of its recorded-time
 /// local fits' residual variance (with a floor far below any measurement's resolution, so a
 /// constant coordinate weighs nothing rather than everything).
-fn coordinate_noise(
-    samples: &[Sample],
-    gaps: &[RepairedGap],
-    skip: &[bool],
-    s: &ClockSettings,
-    hw: usize,
-    boundaries: &[usize],
-) -> Vec<f64> {
+fn coordinate_noise(tl: Timeline, s: &ClockSettings, hw: usize, boundaries: &[usize]) -> Vec<f64> {
+    let Timeline { samples, .. } = tl;
     let n_coords = samples[0].values.len();
     (0..n_coords)
         .map(|c| {
             let mut v: Vec<f64> = boundaries
                 .iter()
                 .filter_map(|&b| {
-                    let (pts, _) = window(samples, gaps, skip, b, s, hw, c, 0)?;
+                    let (pts, _) = window(tl, b, s, hw, c, 0)?;
                     let dof = pts.len().checked_sub(s.degree + 1).filter(|d| *d > 0)?;
                     Some(poly_rss(&pts, s.degree)? / dof as f64)
                 })
@@ -396,15 +502,18 @@ fn coordinate_noise(
 /// slots relative to the boundary, value), with `m` slots inserted at the boundary; and how
 /// many lie before it.
 fn window(
-    samples: &[Sample],
-    gaps: &[RepairedGap],
-    skip: &[bool],
+    tl: Timeline,
     b: usize,
     s: &ClockSettings,
     hw: usize,
     c: usize,
     m: usize,
 ) -> Option<(Vec<(f64, f64)>, usize)> {
+    let Timeline {
+        samples,
+        gaps,
+        skip,
+    } = tl;
     let slot = |k: usize| (samples[k].frame + slots_before(gaps, samples[k].frame)) as f64;
     let origin = 0.5 * (slot(b - 1) + slot(b) + m as f64);
     let mut pts = Vec::with_capacity(2 * hw);
@@ -431,14 +540,13 @@ fn window(
 
 /// Test the boundary before sample `b` for every slot count.
 fn test_boundary(
-    samples: &[Sample],
-    gaps: &[RepairedGap],
-    skip: &[bool],
+    tl: Timeline,
     b: usize,
     s: &ClockSettings,
     hw: usize,
     noise: &[f64],
 ) -> Option<Test> {
+    let Timeline { samples, skip, .. } = tl;
     let n_coords = noise.len();
     let mut per_coord = vec![vec![0.0; n_coords]; s.max_run + 2];
     let mut dof = 0;
@@ -447,7 +555,7 @@ fn test_boundary(
         if !noise[c].is_finite() {
             continue;
         }
-        let Some((pts0, before)) = window(samples, gaps, skip, b, s, hw, c, 0) else {
+        let Some((pts0, before)) = window(tl, b, s, hw, c, 0) else {
             continue;
         };
         if !steady(&pts0, before, noise[c]) {
@@ -458,7 +566,7 @@ fn test_boundary(
             let pts = if m == 0 {
                 pts0.clone()
             } else {
-                window(samples, gaps, skip, b, s, hw, c, m)?.0
+                window(tl, b, s, hw, c, m)?.0
             };
             row.push(poly_rss(&pts, s.degree)? / noise[c]);
         }
@@ -498,9 +606,7 @@ fn test_boundary(
 /// correction: Δ(v₁ + v₂)/2 + Δ²(a₁ − a₂)/12, Δ the interval in slots), with the fits'
 /// variances. `None` without such a coordinate.
 fn rate_chi2(
-    samples: &[Sample],
-    gaps: &[RepairedGap],
-    skip: &[bool],
+    tl: Timeline,
     b: usize,
     s: &ClockSettings,
     hw: usize,
@@ -512,7 +618,7 @@ fn rate_chi2(
         if !var.is_finite() {
             continue;
         }
-        let Some((pts, before)) = window(samples, gaps, skip, b, s, hw, c, 0) else {
+        let Some((pts, before)) = window(tl, b, s, hw, c, 0) else {
             continue;
         };
         if !steady(&pts, before, var) {
@@ -649,14 +755,12 @@ pub trait PhaseLag {
 /// Slots the commanded phase says went by at the boundary before sample `b`: the lag before
 /// minus the lag after (over a gait-independent two seconds each side, or what there is),
 /// times the frame rate, with the other gaps repaired and this one not.
-fn phase_slots_at(
-    samples: &[Sample],
-    gaps: &[RepairedGap],
-    skip: &[bool],
-    b: usize,
-    fps: f64,
-    phase: &dyn PhaseLag,
-) -> Option<f64> {
+fn phase_slots_at(tl: Timeline, b: usize, fps: f64, phase: &dyn PhaseLag) -> Option<f64> {
+    let Timeline {
+        samples,
+        gaps,
+        skip,
+    } = tl;
     let joints = phase.joints();
     let span = (2.0 * fps).round() as usize;
     let take = |range: std::ops::Range<usize>| -> Vec<(f64, Vec<f64>)> {
@@ -702,9 +806,6 @@ mod tests {
 
     /// A robot-like motion: a drifting centroid, a slowly turning heading and four joints of
     /// a travelling wave, sampled at 15 Hz with noise; `lost` slots removed.
-    pub fn samples_pub(n: usize, lost: &[usize], noise: f64, seed: u64) -> Vec<Sample> {
-        samples(n, lost, noise, seed)
-    }
     fn samples(n_slots: usize, lost: &[usize], noise: f64, seed: u64) -> Vec<Sample> {
         let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
         let mut rnd = move || {
@@ -728,10 +829,13 @@ mod tests {
             let mut v = vec![
                 0.5 + 0.02 * t + 0.004 * (6.3 * t).sin() + 3e-4 * noise * rnd(),
                 0.4 + 0.01 * t + 3e-4 * noise * rnd(),
-                0.3 + 0.05 * t + 0.05 * (3.14 * t).sin() + 2e-3 * noise * rnd(),
+                0.3 + 0.05 * t + 0.05 * (std::f64::consts::PI * t).sin() + 2e-3 * noise * rnd(),
             ];
             for j in 1..=4 {
-                v.push(0.52 * (3.14 * t - j as f64 * 1.05).sin() + 0.01 * noise * rnd());
+                v.push(
+                    0.52 * (std::f64::consts::PI * t - j as f64 * 1.05).sin()
+                        + 0.01 * noise * rnd(),
+                );
             }
             out.push(Sample {
                 frame,
@@ -783,8 +887,8 @@ mod tests {
     #[test]
     fn a_glitch_in_one_coordinate_is_not_a_gap() {
         let mut s = samples(180, &[], 1.0, 11);
-        for k in 90..180 {
-            if let Some(v) = s[k].values[4].as_mut() {
+        for x in s.iter_mut().skip(90) {
+            if let Some(v) = x.values[4].as_mut() {
                 *v += 0.3; // one joint jumps and stays: not a shift of time
             }
         }

@@ -9,7 +9,7 @@ use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
 use eeltrack::jobs::process::{process, ProcessJob, Processed};
 use eeltrack::vision::cv::EdgeParams;
-use eeltrack::vision::render::{frames_from_simulation, render, Scene, TruthRow};
+use eeltrack::vision::render::{frames_from_simulation, render, Realism, Scene, TruthRow};
 use eeltrack::vision::track::{Status, TrackParams};
 use std::f64::consts::PI;
 use std::path::Path;
@@ -31,6 +31,31 @@ fn render_run(
     lost: &[usize],
     max_offset_s: Option<f64>,
 ) -> Rendered {
+    render_run_in(
+        dir,
+        name,
+        kind,
+        start,
+        duration,
+        lost,
+        max_offset_s,
+        Realism::default(),
+    )
+}
+
+/// As [`render_run`], with the footage's realism (`Realism::pool()`: tiles, caustics, shadow,
+/// blur, housings, a semi-transparent body, re-encoded repeats).
+#[allow(clippy::too_many_arguments)]
+fn render_run_in(
+    dir: &Path,
+    name: &str,
+    kind: GaitKind,
+    start: [f64; 3],
+    duration: f64,
+    lost: &[usize],
+    max_offset_s: Option<f64>,
+    realism: Realism,
+) -> Rendered {
     let body = Body::reel2();
     let gait = Gait::Wave(Wave::named(kind, kind.paper_params(), body.n_joints()));
     let n = (duration * 15.0) as usize;
@@ -45,6 +70,7 @@ fn render_run(
         glare_frames: vec![free(n / 3)],
         dropped_frames: vec![free(2 * n / 3)],
         seed: name.len() as u64 + 17 * lost.len() as u64,
+        realism,
         ..Scene::default()
     };
     let cfg = SimConfig {
@@ -198,6 +224,50 @@ fn lost_slots_in_a_turn_in_place_are_repaired() {
     eprintln!("{lost:?}: {:?}", r.done.sidecar.repaired_gaps);
     assert_eq!(repaired(&r), expected_gaps(&lost));
     assert!(worst < 1e-3, "worst time error {worst} s");
+    assert_eq!(flips, 0);
+}
+
+/// The footage's realism (blur, caustics, a semi-transparent body) during a turn in place:
+/// some frames around a lost slot are not tracked, and across them no coordinate moves
+/// steadily enough for the motion to tell; the joints' lag behind the commands does. Every
+/// gap found; every tracked frame's time within 1 ms (an untracked frame between the last
+/// tracked one and the lost slot cannot be told from one after it).
+#[test]
+fn lost_slots_in_realistic_footage_are_repaired() {
+    let dir = tempfile::tempdir().unwrap();
+    let lost = [41, 101, 161];
+    let r = render_run_in(
+        dir.path(),
+        "real",
+        GaitKind::TurnInPlace,
+        [1.5, 1.0, 0.7],
+        12.0,
+        &lost,
+        None,
+        Realism::pool(),
+    );
+    eprintln!("{:?}", r.done.sidecar.repaired_gaps);
+    let found = repaired(&r);
+    assert_eq!(found.len(), expected_gaps(&lost).len(), "{found:?}");
+    for ((f, m), (ef, em)) in found.iter().zip(expected_gaps(&lost)) {
+        assert_eq!(*m, em);
+        // Where the slot was lost among untracked frames, the repair starts at the first
+        // tracked frame after them.
+        let untracked_between = (ef..*f).all(|k| r.done.track.rows[k].status != Status::Ok);
+        assert!(*f == ef || (*f > ef && untracked_between), "{found:?}");
+    }
+    for (row, t) in r.done.track.rows.iter().zip(&r.truth) {
+        if row.status == Status::Ok {
+            assert!(
+                (row.t - t.t).abs() < 1e-3,
+                "frame {}: {} vs {}",
+                row.frame,
+                row.t,
+                t.t
+            );
+        }
+    }
+    let (_, flips) = clock_and_flips(&r);
     assert_eq!(flips, 0);
 }
 

@@ -562,6 +562,11 @@ pub struct RenderArgs {
     /// Number of frames the camera drops (repeated frames).
     #[arg(long, default_value_t = 0)]
     pub drop: usize,
+    /// Number of capture slots the camera misses and the container does not record: nothing
+    /// is written for them, so every later frame's number is early (the truth's `t` is the
+    /// true capture time; `process` repairs the clock from the motion).
+    #[arg(long, default_value_t = 0)]
+    pub lose: usize,
     /// Sensor noise σ [gray levels].
     #[arg(long, allow_hyphen_values = true, default_value_t = 3.0, value_parser = f64_in(0.0, 255.0))]
     pub noise: f64,

@@ -115,6 +115,42 @@ pub fn run_process(a: ProcessArgs) -> Result<()> {
             done.calibration.outliers.join(", ")
         );
     }
+    for g in &s.repaired_gaps {
+        eprintln!(
+            "clock: {} capture slot{} missing before frame {} (the container does not show it; {}): every later frame's t moved by {:.3} s",
+            g.slots_missed,
+            if g.slots_missed == 1 { "" } else { "s" },
+            g.frame,
+            match (g.evidence.method, g.evidence.phase_slots) {
+                ("commanded phase", Some(p)) => format!(
+                    "across untracked frames the joints' lag behind the commands steps by {p:.2} slots"
+                ),
+                (_, Some(p)) => format!("the motion does, and the commands' phase says {p:.2} slots"),
+                (_, None) => "the motion does".to_string(),
+            },
+            g.slots_missed as f64 / s.input.fps,
+        );
+    }
+    for r in &s.repeated_frames {
+        eprintln!(
+            "clock: frame {} repeats the previous frame (the motion stands still for one frame): left out",
+            r.frame
+        );
+    }
+    if let Some(h) = s
+        .head_tail
+        .as_ref()
+        .filter(|h| h.method == "commanded phase")
+    {
+        if !h.ambiguous {
+            eprintln!(
+                "head/tail: {} by the joint angles against the commands (lag {:+.0} ms, within ±{:.2} s)",
+                if h.flipped { "turned" } else { "kept as tracked" },
+                1e3 * h.lag_s.unwrap_or(0.0),
+                h.max_offset_s.unwrap_or(0.0)
+            );
+        }
+    }
     if let Some(w) = s.head_tail.as_ref().and_then(|h| h.warning(&input)) {
         eprintln!("eeltrack: warning: {w}");
     }
@@ -738,15 +774,29 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
     let frames = frames_from_simulation(&body, &res);
     let n = frames.len();
     let spread = |k: usize, salt: usize| -> Vec<usize> {
-        (0..k)
+        (0..k.min(n))
             .map(|i| ((i * 2 + 1) * n / (2 * k.max(1)) + salt) % n.max(1))
             .collect()
     };
     scene.glare_frames = spread(a.glare, 3);
     scene.dropped_frames = spread(a.drop, 7).into_iter().filter(|&f| f > 0).collect();
+    scene.lost_slots = spread(a.lose, 11)
+        .into_iter()
+        .filter(|&f| f > 0 && !scene.dropped_frames.contains(&f))
+        .collect();
     render(&scene, &body, &frames, &a.output, &truth, &calib)?;
     eprintln!(
-        "{n} frames; ground truth {}, calibration {}",
+        "{} frames{}; ground truth {}, calibration {}",
+        n - scene.lost_slots.len(),
+        if scene.lost_slots.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " ({n} capture slots, {} missing from the file: slots {:?})",
+                scene.lost_slots.len(),
+                scene.lost_slots
+            )
+        },
         truth.display(),
         calib.display()
     );
