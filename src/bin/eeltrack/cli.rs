@@ -205,7 +205,12 @@ pub struct ProcessArgs {
     #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_HEADING_RAD, limits::MAX_HEADING_RAD))]
     pub initial_heading: Option<f64>,
     /// Run description for the comparison with the simulation (default `<stem>.run.toml` or
-    /// `run.toml` beside the video; without one, no comparison is made).
+    /// `run.toml` beside the video; without one, no comparison is made). Its gait also tells
+    /// the head of a gait without a direction of travel (turn in place, sideways, replays):
+    /// the joint angles against the commands at lags within `[sync] max_offset_s` (default
+    /// 0.25 s: how far apart the video's first frame and the commands' t = 0 may be [s]), and
+    /// its commands' phase is evidence for capture slots missing from the video (repaired
+    /// from the motion, with or without it: `repaired_gaps` in the sidecar).
     #[arg(long)]
     pub run: Option<PathBuf>,
 }
