@@ -160,6 +160,16 @@ fn repaired(r: &Rendered) -> Vec<(usize, usize)> {
         .collect()
 }
 
+/// The gaps `lost` makes repaired where they are with their counts and nowhere else, every
+/// frame's time within 1 ms of the truth, no head–tail flip.
+fn assert_clock_repaired(r: &Rendered, lost: &[usize]) {
+    let (worst, flips) = clock_and_flips(r);
+    eprintln!("{lost:?}: {:?}", r.done.sidecar.repaired_gaps);
+    assert_eq!(repaired(r), expected_gaps(lost));
+    assert!(worst < 1e-3, "worst time error {worst} s");
+    assert_eq!(flips, 0);
+}
+
 /// One, two and three slots in a row, near the start and near the end of a forward swim:
 /// every gap found where it is with its count, every frame's time within 1 ms of the truth.
 #[test]
@@ -175,15 +185,15 @@ fn lost_slots_in_a_forward_swim_are_repaired() {
         &lost,
         None,
     );
-    let (worst, flips) = clock_and_flips(&r);
-    eprintln!("{:?}", r.done.sidecar.repaired_gaps);
-    assert_eq!(repaired(&r), expected_gaps(&lost));
-    assert!(worst < 1e-3, "worst time error {worst} s");
-    assert_eq!(flips, 0);
+    assert_clock_repaired(&r, &lost);
     // Each repair says why: the motion's χ² falls; the phase, where a second of joint angles
     // lies on either side (not beside the first and last gaps), agrees.
     let mut with_phase = 0;
     for g in &r.done.sidecar.repaired_gaps {
+        assert_ne!(
+            g.evidence.method, "commanded phase",
+            "every frame here is tracked"
+        );
         assert!(
             g.evidence.chi2_repaired < 0.5 * g.evidence.chi2_recorded,
             "{g:?}"
@@ -220,11 +230,7 @@ fn lost_slots_in_a_turn_in_place_are_repaired() {
         &lost,
         None,
     );
-    let (worst, flips) = clock_and_flips(&r);
-    eprintln!("{lost:?}: {:?}", r.done.sidecar.repaired_gaps);
-    assert_eq!(repaired(&r), expected_gaps(&lost));
-    assert!(worst < 1e-3, "worst time error {worst} s");
-    assert_eq!(flips, 0);
+    assert_clock_repaired(&r, &lost);
 }
 
 /// The footage's realism (blur, caustics, a semi-transparent body) during a turn in place:
