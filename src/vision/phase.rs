@@ -42,9 +42,24 @@ pub struct LagFit {
 impl Commanded<'_> {
     /// The lag within ±`max_lag_s` at which `samples` (time \[s\], joint angles head to tail
     /// \[rad\]) fit the commands best: a scan at 5 ms steps, refined by the parabola through
-    /// the best step and its neighbours. `None` without samples or joints.
+    /// the best step and its neighbours (a replay's samples within the bound of its log's
+    /// ends left out). `None` without samples or joints.
     pub fn best_lag(&self, samples: &[(f64, Vec<f64>)]) -> Option<LagFit> {
         let nj = self.gait.n_joints();
+        // A replay says nothing before its log's start or past its end (evaluated there it
+        // would wrap): only samples whose every lag in the bound lies within the log.
+        let (start, end) = match self.gait {
+            Gait::Replay(_) => (self.max_lag_s, self.gait.duration() - self.max_lag_s),
+            Gait::Wave(_) => (f64::NEG_INFINITY, f64::INFINITY),
+        };
+        let inside = |s: &(f64, Vec<f64>)| s.0 >= start && s.0 <= end;
+        let kept: Vec<(f64, Vec<f64>)>;
+        let samples = if !samples.iter().all(inside) {
+            kept = samples.iter().filter(|s| inside(s)).cloned().collect();
+            &kept[..]
+        } else {
+            samples
+        };
         if samples.is_empty() || nj == 0 {
             return None;
         }
@@ -200,5 +215,41 @@ mod tests {
         let b = loose.best_lag(&reversed).unwrap();
         assert!(b.mse_rad2 < 1e-6, "{b:?}");
         assert!(((b.lag_s - 0.05).abs() - 1.0).abs() < 1e-3, "{b:?}");
+    }
+
+    /// A replayed log says nothing past its ends: samples there (here: the joints held still
+    /// after the log stopped, and at the start commands from before the log) are left out, so
+    /// the lag is the one the log shows, exactly.
+    #[test]
+    fn a_replay_is_compared_only_where_its_log_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("c.csv");
+        let mut text = String::from("t,phi1,phi2,phi3,phi4\n");
+        let wave = |t: f64, j: usize| 0.5 * (3.0 * t - j as f64).sin();
+        for k in 0..=400 {
+            let t = k as f64 * 0.01;
+            text.push_str(&format!(
+                "{t},{},{},{},{}\n",
+                wave(t, 1),
+                wave(t, 2),
+                wave(t, 3),
+                wave(t, 4)
+            ));
+        }
+        std::fs::write(&log, text).unwrap();
+        let gait = Gait::Replay(crate::dynamics::gait::Replay::from_csv(&log, 4).unwrap());
+        let samples: Vec<(f64, Vec<f64>)> = (0..120)
+            .map(|k| {
+                let t = k as f64 / 15.0; // 8 s: the log ends at 4 s
+                let held = t.min(4.0) - 0.1;
+                (t, (1..=4).map(|j| wave(held, j)).collect())
+            })
+            .collect();
+        let c = Commanded {
+            gait: &gait,
+            max_lag_s: 0.25,
+        };
+        let f = c.best_lag(&samples).unwrap();
+        assert!((f.lag_s - 0.1).abs() < 2e-3 && f.mse_rad2 < 1e-5, "{f:?}");
     }
 }
