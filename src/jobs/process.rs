@@ -769,7 +769,7 @@ pub struct HeadTail {
     pub method: &'static str,
     /// The direction of travel the simulation showed, when it showed one.
     pub travel: Option<Travel>,
-    /// With `"comparison"`: the track's headings were turned by π.
+    /// With `"comparison"` or `"commanded phase"`: the track's headings were turned by π.
     pub flipped: bool,
     /// Both assignments fit alike (`"comparison"`: within [`HEAD_TAIL_TIE`]; `"commanded
     /// phase"`: mean squares within [`HEAD_TAIL_PHASE_RATIO`]); the motion cannot tell the
