@@ -287,24 +287,19 @@ pub fn find_missing_slots(
         } else {
             let mut m = m;
             let mut method = "motion";
+            let tl = Timeline {
+                samples,
+                gaps: &gaps,
+                skip: &skip,
+            };
             // The local polynomials tell a gap from none far better than m from m ± 1 (inserted
             // time lets a cubic bend); the rates on either side, integrated over the gap, tell
-            // the slots apart, together with the polynomials' χ².
-            // The slot count: every window size's polynomials and rates together.
+            // the slots apart: the count minimises every window size's polynomials' and rates'
+            // χ² together.
             let mut score = vec![0.0; settings.max_run + 1];
             for (kk, (hw, noise)) in scales.iter().enumerate() {
                 let Some(tk) = &tests[i][kk] else { continue };
-                let rates = rate_chi2(
-                    Timeline {
-                        samples,
-                        gaps: &gaps,
-                        skip: &skip,
-                    },
-                    b,
-                    settings,
-                    *hw,
-                    noise,
-                );
+                let rates = rate_chi2(tl, b, settings, *hw, noise);
                 for (mm, sc) in score.iter_mut().enumerate() {
                     *sc += tk.chi2[mm] + rates.as_ref().map_or(0.0, |r| r[mm]);
                 }
@@ -314,18 +309,7 @@ pub fn find_missing_slots(
             {
                 m = best;
             }
-            let phase_slots = phase.and_then(|p| {
-                phase_slots_at(
-                    Timeline {
-                        samples,
-                        gaps: &gaps,
-                        skip: &skip,
-                    },
-                    b,
-                    fps,
-                    p,
-                )
-            });
+            let phase_slots = phase.and_then(|p| phase_slots_at(tl, b, fps, p));
             if let Some(ps) = phase_slots {
                 let k = ps.round();
                 // The phase, with its slot count within a quarter slot of an integer and the
@@ -420,13 +404,18 @@ pub fn find_missing_slots(
                 continue;
             }
             let m = k as usize;
-            let t = tests[i].iter().flatten().next();
+            // The motion's test at the first window size that had one, for the record.
+            let tested = tests[i]
+                .iter()
+                .zip(&scales)
+                .find_map(|(t, (hw, _))| t.as_ref().map(|t| (t, *hw)));
+            let t = tested.map(|(t, _)| t);
             gaps.push(RepairedGap {
                 frame: samples[b].frame,
                 slots_missed: m,
                 evidence: GapEvidence {
                     method: "commanded phase",
-                    half_window: t.map_or(0, |_| settings.half_windows[0]),
+                    half_window: tested.map_or(0, |(_, hw)| hw),
                     chi2_recorded: t.map_or(f64::NAN, |t| t.chi2[0]),
                     chi2_repaired: t.map_or(f64::NAN, |t| t.chi2[m]),
                     dof: t.map_or(0, |t| t.dof),
