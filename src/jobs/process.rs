@@ -252,6 +252,10 @@ pub struct Sidecar {
     pub output: PathBuf,
     /// The posture CSV and how it was made.
     pub posture: PostureInfo,
+    /// The body as the video measured it ([`crate::vision::link_lengths`]): each link's
+    /// length head to tail with its 95 % interval, against the model file's; `null` when too
+    /// few frames had a posture.
+    pub body: Option<crate::vision::link_lengths::BodyMeasurement>,
 }
 
 impl Sidecar {
@@ -283,7 +287,8 @@ pub struct PostureInfo {
     /// `"chain fit to the coverage"` (background detector) or `"none"` (edge detector: no
     /// coverage, every row `missing`).
     pub method: &'static str,
-    /// The chain's links' lengths, head to tail \[m\] (from the run's model).
+    /// The chain's links' lengths, head to tail \[m\] (the run's model's, or the measured ones when
+    /// the posture was re-fitted with them: `body.posture_refit`).
     pub link_lengths_m: Vec<f64>,
     /// Quality gates: largest share of the silhouette farther than a body width from the
     /// chain, largest RMS distance in body widths.
@@ -555,6 +560,20 @@ pub fn process_with_workers(
         Ok(Ok(h)) => h,
         _ => "unavailable (a folder, or unreadable)".into(),
     };
+    // The body as the video measures it (head and tail decided); the posture re-fitted
+    // with the measured lengths where the model file's lie outside their intervals.
+    let body_measured = if job.edges.posture {
+        crate::vision::link_lengths::measure(&detections.frames, &track, &prior.link_lengths_m)
+    } else {
+        None
+    };
+    if let Some(m) = body_measured.as_ref().filter(|m| m.posture_refit) {
+        crate::vision::link_lengths::refit_postures(
+            &mut detections.frames,
+            &track,
+            &m.link_lengths_m,
+        );
+    }
     let postures = posture_rows(&detections.frames, &track, prior.width_m);
     let n_joints = prior.link_lengths_m.len().saturating_sub(1);
     let mut posture_counts = BTreeMap::new();
@@ -579,7 +598,10 @@ pub fn process_with_workers(
         } else {
             "chain fit to the coverage"
         },
-        link_lengths_m: prior.link_lengths_m.clone(),
+        link_lengths_m: match body_measured.as_ref().filter(|m| m.posture_refit) {
+            Some(m) => m.link_lengths_m.clone(),
+            None => prior.link_lengths_m.clone(),
+        },
         max_outside_share: crate::vision::posture_track::MAX_OUTSIDE_SHARE,
         max_rms_widths: crate::vision::posture_track::MAX_RMS_WIDTHS,
         counts: posture_counts,
@@ -614,6 +636,7 @@ pub fn process_with_workers(
         issues,
         output: job.output.clone(),
         posture: posture_info,
+        body: body_measured,
     };
     if let Some(ov) = &job.overlay {
         write_overlay(&job.input, ov, &detections, &track, &postures, &calibration)?;

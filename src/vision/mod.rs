@@ -5,6 +5,7 @@ pub mod calib;
 pub mod clock;
 pub mod cv;
 pub mod detect;
+pub mod link_lengths;
 pub mod phase;
 pub mod pipeline;
 pub mod posture;

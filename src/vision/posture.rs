@@ -59,12 +59,20 @@ pub struct BlobPosture {
     pub axis: f64,
     pub plus: ChainFit,
     pub minus: Option<ChainFit>,
+    /// The chain from the + end with free lengths ([`super::link_lengths`]): what the frame
+    /// says of the body's links.
+    pub free: Option<super::link_lengths::LinkFit>,
 }
 
 impl BlobPosture {
+    /// Whether the head is at the principal axis' + end, given the tracker's heading θ
+    /// (towards the head) \[rad\].
+    pub fn head_at_plus(&self, heading: f64) -> bool {
+        (heading - self.axis).cos() >= 0.0
+    }
     /// The chain from the head, given the tracker's heading θ (towards the head) \[rad\].
     pub fn head_first(&self, heading: f64) -> ChainFit {
-        let head_at_plus = (heading - self.axis).cos() >= 0.0;
+        let head_at_plus = self.head_at_plus(heading);
         match (&self.minus, head_at_plus) {
             (_, true) => self.plus.clone(),
             (Some(m), false) => m.clone(),
@@ -141,7 +149,13 @@ pub fn fit(
     } else {
         Some(fit_from(pixels, c, -u, &spec.lengths_m, spec.width_m)?)
     };
-    Some(BlobPosture { axis, plus, minus })
+    let free = super::link_lengths::fit_free(pixels, &plus, &spec.lengths_m);
+    Some(BlobPosture {
+        axis,
+        plus,
+        minus,
+        free,
+    })
 }
 
 /// The midline of slices across the axis `u` through `c`, from the + end: one point per
@@ -444,12 +458,14 @@ fn fit_from(
     })
 }
 
+/// Rasterised chains for the tests of the posture and of the measured body.
 #[cfg(test)]
-mod tests {
-    use super::*;
+pub(crate) mod testing {
+    use super::PoolPixel;
+    use nalgebra::Vector2;
 
     /// Pixels of a chain of rectangles (half-covered edge pixels included) on a fine grid.
-    fn raster(pts: &[Vector2<f64>], width: f64, h: f64) -> Vec<PoolPixel> {
+    pub fn raster(pts: &[Vector2<f64>], width: f64, h: f64) -> Vec<PoolPixel> {
         let (mut lo, mut hi) = (
             Vector2::new(f64::MAX, f64::MAX),
             Vector2::new(f64::MIN, f64::MIN),
@@ -501,7 +517,88 @@ mod tests {
         out
     }
 
-    fn chain(head: Vector2<f64>, theta_head: f64, phi: &[f64], l: f64) -> Vec<Vector2<f64>> {
+    /// Pixels of a chain's mitred outline (each link a rectangle, neighbours' side edges
+    /// joined at their intersections, as the renderer draws a body), on a grid of pixel `h`.
+    pub fn raster_mitred(pts: &[Vector2<f64>], width: f64, h: f64) -> Vec<PoolPixel> {
+        let hw = 0.5 * width;
+        let n = pts.len() - 1;
+        let dir = |k: usize| (pts[k + 1] - pts[k]).normalize();
+        let nrm = |k: usize| Vector2::new(-dir(k).y, dir(k).x);
+        let side = |s: f64| -> Vec<Vector2<f64>> {
+            let mut out = vec![pts[0] + nrm(0) * s * hw];
+            for k in 0..n - 1 {
+                let (p, u) = (pts[k + 1] + nrm(k) * s * hw, dir(k));
+                let (q, v) = (pts[k + 1] + nrm(k + 1) * s * hw, dir(k + 1));
+                let den = u.perp(&v);
+                out.push(if den.abs() < 1e-12 {
+                    p
+                } else {
+                    p + u * ((q - p).perp(&v) / den)
+                });
+            }
+            out.push(pts[n] + nrm(n - 1) * s * hw);
+            out
+        };
+        let mut poly = side(1.0);
+        poly.extend(side(-1.0).into_iter().rev());
+        let inside = |q: Vector2<f64>| {
+            let mut c = false;
+            for i in 0..poly.len() {
+                let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+                if (a.y > q.y) != (b.y > q.y) && q.x < a.x + (q.y - a.y) / (b.y - a.y) * (b.x - a.x)
+                {
+                    c = !c;
+                }
+            }
+            c
+        };
+        let (mut lo, mut hi) = (poly[0], poly[0]);
+        for p in &poly {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        let sub = 6;
+        let mut out = Vec::new();
+        let mut y = (lo.y / h).floor() * h;
+        while y < hi.y + h {
+            let mut x = (lo.x / h).floor() * h;
+            while x < hi.x + h {
+                let mut cov = 0;
+                for i in 0..sub {
+                    for j in 0..sub {
+                        let q = Vector2::new(
+                            x + (i as f64 + 0.5 - sub as f64 / 2.0) * h / sub as f64,
+                            y + (j as f64 + 0.5 - sub as f64 / 2.0) * h / sub as f64,
+                        );
+                        cov += inside(q) as usize;
+                    }
+                }
+                if cov > 0 {
+                    let c = cov as f64 / (sub * sub) as f64;
+                    out.push(PoolPixel {
+                        p: Vector2::new(x, y),
+                        cover: c,
+                        w: c * h * h,
+                    });
+                }
+                x += h;
+            }
+            y += h;
+        }
+        out
+    }
+
+    pub fn chain(head: Vector2<f64>, theta_head: f64, phi: &[f64], l: f64) -> Vec<Vector2<f64>> {
+        chain_of(head, theta_head, phi, &vec![l; phi.len() + 1])
+    }
+
+    /// The chain's points from the head with the links' lengths head to tail.
+    pub fn chain_of(
+        head: Vector2<f64>,
+        theta_head: f64,
+        phi: &[f64],
+        lengths: &[f64],
+    ) -> Vec<Vector2<f64>> {
         // Links from the head: θ_1 = theta_head, θ_{j+1} = θ_j + φ_j; walking tailwards is −θ.
         let mut th = theta_head;
         let mut pts = vec![head];
@@ -510,12 +607,12 @@ mod tests {
                 th += phi[k - 1];
             }
             let last = pts[pts.len() - 1];
-            pts.push(last - Vector2::new(th.cos(), th.sin()) * l);
+            pts.push(last - Vector2::new(th.cos(), th.sin()) * lengths[k]);
         }
         pts
     }
 
-    fn moments_of(px: &[PoolPixel]) -> (Vector2<f64>, f64) {
+    pub fn moments_of(px: &[PoolPixel]) -> (Vector2<f64>, f64) {
         let a: f64 = px.iter().map(|p| p.w).sum();
         let c = px.iter().fold(Vector2::zeros(), |s, p| s + p.p * p.w) / a;
         let (mut xx, mut yy, mut xy) = (0.0, 0.0, 0.0);
@@ -527,6 +624,12 @@ mod tests {
         }
         (c, 0.5 * (2.0 * xy).atan2(xx - yy))
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testing::*;
+    use super::*;
 
     /// A bent chain of rectangles rasterised at 4.7 mm pixels (the practice footage's scale):
     /// the fitted joint angles are the drawn ones within 1.5°, from either end.
