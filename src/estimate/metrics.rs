@@ -45,6 +45,9 @@ pub struct RunMetrics {
     pub silhouette_area_ratio: Option<f64>,
     /// The same for the silhouette's equivalent length along its principal axis [-].
     pub silhouette_length_ratio: Option<f64>,
+    /// The body as the video measured it (each link's length with its interval against the
+    /// model file's), when `process` measured it.
+    pub body: Option<crate::vision::link_lengths::BodyMeasurement>,
 }
 
 /// How one joint followed its command (measured joint angles against the commanded ones at
@@ -60,6 +63,9 @@ pub struct JointFollow {
     /// fits best, at 5 ms steps within ±0.5 s \[ms\] (positive: the joint lags; the servo's
     /// delay plus any offset of the command log against the video).
     pub lag_ms: f64,
+    /// Mean of measured − commanded on the video's clock \[rad\] (a servo's zero error, or a
+    /// posture bias).
+    pub offset_rad: f64,
     /// Fastest rate reached (95th percentile of |Δφ/Δt|, central differences over two
     /// frames) [rad/s]:
     /// measured, commanded, the model's.
@@ -197,6 +203,8 @@ pub fn joint_following(
             joint: j + 1,
             amplitude_ratio,
             lag_ms: best.0 * 1e3,
+            offset_rad: meas.iter().zip(&cmd).map(|(m, c)| wrap(m - c)).sum::<f64>()
+                / meas.len().max(1) as f64,
             peak_rate_measured_rad_s: pm,
             peak_rate_commanded_rad_s: pc,
             peak_rate_model_rad_s: pmod,
@@ -382,6 +390,7 @@ pub fn compare_run(
             time_offset_s: nuisance.time_offset_s,
             initial_pose: nuisance.initial_pose,
             joints: joint_data.as_ref().map(|j| j.0.clone()),
+            body: run.body_measured.clone(),
             silhouette_area_ratio: silhouette.map(|s| s.0),
             silhouette_length_ratio: silhouette.map(|s| s.1),
         },

@@ -4,7 +4,9 @@
 
 pub mod diagnose;
 pub mod error;
+pub mod figures;
 pub mod fit;
+pub mod joints;
 pub mod metrics;
 pub mod model;
 pub mod noise;

@@ -453,6 +453,9 @@ pub struct Run {
     /// The run description asks for the measured joint angles to be replayed
     /// (`[gait] joints = "measured"`; `Run::load` does it).
     pub measured_joints: bool,
+    /// The body as the video measured it, from the track's sidecar (`body`), when `process`
+    /// measured it.
+    pub body_measured: Option<crate::vision::link_lengths::BodyMeasurement>,
     /// Every file this run was read from (track, run description, model, command log,
     /// posture): no output of a job may name one of them.
     pub inputs: Vec<PathBuf>,
@@ -764,14 +767,20 @@ impl Run {
         }
         // The video and calibration, from the track's sidecar (for the ghost overlay).
         let sidecar = track.with_extension("json");
-        let video = std::fs::read_to_string(&sidecar)
+        let sidecar_json = std::fs::read_to_string(&sidecar)
             .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .and_then(|j| {
-                let v = j["input"]["path"].as_str()?.to_string();
-                let c = j["calibration"]["path"].as_str()?.to_string();
-                Some((PathBuf::from(v), PathBuf::from(c)))
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+        let body_measured = sidecar_json
+            .as_ref()
+            .and_then(|j| serde_json::from_value(j.get("body")?.clone()).ok())
+            .filter(|m: &crate::vision::link_lengths::BodyMeasurement| {
+                m.link_lengths_m.len() == body.links.len()
             });
+        let video = sidecar_json.as_ref().and_then(|j| {
+            let v = j["input"]["path"].as_str()?.to_string();
+            let c = j["calibration"]["path"].as_str()?.to_string();
+            Some((PathBuf::from(v), PathBuf::from(c)))
+        });
         let mut inputs = vec![track.to_path_buf(), run_path.clone()];
         inputs.extend(model_path.clone());
         if let Gait::Replay(r) = &gait {
@@ -791,6 +800,7 @@ impl Run {
             clipped_s,
             posture: None,
             measured_joints,
+            body_measured,
         })
     }
 }

@@ -2,6 +2,7 @@
 //! that document read back ([`DiagnosisDoc`]) for pages drawn from a saved diagnosis (a
 //! batch's `diagnosis.json`).
 
+use crate::estimate::diagnose::stages::Stage;
 use crate::estimate::diagnose::{CandidateMethod, Diagnosis, ParamValues, Rung, Unexplained};
 use crate::estimate::metrics::human_length;
 use crate::estimate::resid::ResidualTests;
@@ -22,6 +23,10 @@ pub struct DiagnosisDoc {
     pub ladder: Vec<Rung>,
     pub noise_floor_m: f64,
     pub unexplained: Option<Unexplained>,
+    /// The stages (body, joints measured; physics fitted); absent from documents written
+    /// before the diagnosis had stages.
+    #[serde(default)]
+    pub stages: Vec<Stage>,
 }
 
 /// The baseline fit: its parameters and each run's position RMSE \[m\].
@@ -163,7 +168,9 @@ pub fn ladder_figure(
 }
 
 /// JSON of a diagnosis (keys: `steps[]` with `effect`, `params{NAME: {value, ci95}}`,
-/// `delta_bic`, `cv_position_rmse_m`; `selected[]`; `verdict[]`; `ladder[]`; `baseline`).
+/// `delta_bic`, `cv_position_rmse_m`; `selected[]`; `verdict[]`; `ladder[]`; `baseline`;
+/// `stages[]`: `{"stage": "body", link_lengths_m, link_lengths_ci95, …}`, `{"stage":
+/// "joints", candidates, adopted, …}`, `{"stage": "physics", selected, params, …}`).
 pub fn to_json(d: &Diagnosis) -> serde_json::Value {
     let ladder: Vec<serde_json::Value> = d
         .ladder
@@ -178,14 +185,24 @@ pub fn to_json(d: &Diagnosis) -> serde_json::Value {
         "ladder": ladder,
         "noise_floor_m": d.noise_floor_m,
         "unexplained": d.unexplained,
+        "stages": d.stages,
     })
 }
 
 /// The diagnosis' sections of a page: every step's candidates (ΔBIC, cross-validation,
 /// intervals) and residual tests, then the verdict.
 pub fn diagnosis_sections(page: &mut Page, d: &DiagnosisDoc, n_runs: usize) {
+    stage_sections(page, &d.stages);
     for (i, s) in d.steps.iter().enumerate() {
-        page.heading(&format!("Step {}: from [{}]", i + 1, s.from.join(", ")));
+        page.heading(&format!(
+            "Step {}: {}",
+            i + 1,
+            if s.from.is_empty() {
+                "starting from the model file".to_string()
+            } else {
+                format!("starting from the model file + {}", s.from.join(" + "))
+            }
+        ));
         let rows: Vec<Vec<String>> = s
             .candidates
             .iter()
@@ -237,7 +254,7 @@ pub fn diagnosis_sections(page: &mut Page, d: &DiagnosisDoc, n_runs: usize) {
                 "ΔBIC adjusted (naive)",
                 "residual explained",
                 "CV position RMSE (held-out runs improved)",
-                "interval excludes off",
+                "the interval excludes the effect's absence",
                 "",
             ],
             &rows,
@@ -287,6 +304,120 @@ pub fn diagnosis_sections(page: &mut Page, d: &DiagnosisDoc, n_runs: usize) {
     page.heading("Verdict");
     for v in &d.verdict {
         page.para(v);
+    }
+}
+
+/// The stages: the body's links and the joints' servo models as measured, the physics'
+/// finding.
+fn stage_sections(page: &mut Page, stages: &[Stage]) {
+    use crate::estimate::figures::with_interval;
+    for st in stages {
+        match st {
+            Stage::Body(b) => {
+                page.heading("The body, measured from the video");
+                let rows: Vec<Vec<String>> = (0..b.link_lengths_m.len())
+                    .map(|k| {
+                        vec![
+                            (k + 1).to_string(),
+                            with_interval(
+                                1e3 * b.link_lengths_m[k],
+                                Some([
+                                    1e3 * b.link_lengths_ci95[k][0],
+                                    1e3 * b.link_lengths_ci95[k][1],
+                                ]),
+                                "mm",
+                            ),
+                            format!("{:.1} mm", 1e3 * b.model_link_lengths_m[k]),
+                            format!("{:.1} mm", 1e3 * b.link_widths_m[k]),
+                            if b.differing_links.contains(&(k + 1)) {
+                                "differs"
+                            } else {
+                                ""
+                            }
+                            .into(),
+                        ]
+                    })
+                    .collect();
+                page.table(
+                    &[
+                        "link (1 = head)",
+                        "measured [95 % interval]",
+                        "model file",
+                        "equivalent width",
+                        "",
+                    ],
+                    &rows,
+                );
+                page.para(&b.finding);
+            }
+            Stage::Joints(j) => {
+                page.heading("The joints, measured against their commands (no fluid model)");
+                let rows: Vec<Vec<String>> = j
+                    .candidates
+                    .iter()
+                    .map(|c| {
+                        vec![
+                            c.model.clone(),
+                            c.params
+                                .iter()
+                                .map(|(k, p)| {
+                                    format!("{k} = {}", with_interval(p.value, p.ci95, &p.unit))
+                                })
+                                .collect::<Vec<_>>()
+                                .join("; "),
+                            format!("{:.2}°", c.rms_rad.to_degrees()),
+                            format!("{:.1}", c.delta_bic),
+                            match c.limit_reached {
+                                Some(false) => "limit not reached".into(),
+                                _ => String::new(),
+                            },
+                        ]
+                    })
+                    .collect();
+                page.table(
+                    &[
+                        "servo model",
+                        "estimate [95 % interval]",
+                        "joint RMS",
+                        "ΔBIC adjusted",
+                        "",
+                    ],
+                    &rows,
+                );
+                let rows: Vec<Vec<String>> = j
+                    .description
+                    .iter()
+                    .map(|d| {
+                        vec![
+                            d.joint.to_string(),
+                            format!("{:.1} %", 100.0 * d.gain),
+                            format!("{:.0} ms", d.delay_ms),
+                            format!("{:+.2}°", d.offset_rad.to_degrees()),
+                        ]
+                    })
+                    .collect();
+                page.table(
+                    &[
+                        "joint (1 = head)",
+                        "gain on the command",
+                        "delay",
+                        "mean offset",
+                    ],
+                    &rows,
+                );
+                page.para(&j.finding);
+            }
+            Stage::Physics(p) => {
+                page.heading("Environment and fluid, fitted on the path");
+                if !p.not_searched.is_empty() {
+                    page.para(&format!(
+                        "Not searched on the path (measured by the stages above): {}.",
+                        p.not_searched.join(", ")
+                    ));
+                }
+                page.para(&p.finding);
+            }
+        }
     }
 }
 

@@ -77,15 +77,19 @@ pub fn metrics_text(ms: &[RunMetrics]) -> String {
 pub fn joint_lines(ms: &[RunMetrics]) -> Vec<String> {
     let mut out = Vec::new();
     for m in ms {
+        if let Some(b) = &m.body {
+            out.push(body_line(&m.name, b));
+        }
         let Some(js) = &m.joints else { continue };
         let join =
             |f: &dyn Fn(&JointFollow) -> String| js.iter().map(f).collect::<Vec<_>>().join("/");
         out.push(format!(
-            "{} joints 1–{}: amplitude {} % of the command's, lag {} ms, peak rate {} °/s (commanded {} °/s, model {} °/s), RMS from the command {} °",
+            "{} joints 1–{}: amplitude {} % of the command's, lag {} ms, offset {} °, peak rate {} °/s (commanded {} °/s, model {} °/s), RMS from the command {} °",
             m.name,
             js.len(),
             join(&|j| format!("{:.0}", 100.0 * j.amplitude_ratio)),
             join(&|j| format!("{:.0}", j.lag_ms)),
+            join(&|j| format!("{:+.1}", j.offset_rad.to_degrees())),
             join(&|j| format!("{:.0}", j.peak_rate_measured_rad_s.to_degrees())),
             join(&|j| format!("{:.0}", j.peak_rate_commanded_rad_s.to_degrees())),
             join(&|j| format!("{:.0}", j.peak_rate_model_rad_s.to_degrees())),
@@ -94,6 +98,42 @@ pub fn joint_lines(ms: &[RunMetrics]) -> Vec<String> {
         out.extend(joint_findings(&m.name, js));
     }
     out
+}
+
+/// "p1 body: links 1–5 101 [96, 106]/… mm against the model file's 100/… mm: links 1, 5 differ".
+pub fn body_line(name: &str, b: &crate::vision::link_lengths::BodyMeasurement) -> String {
+    let links: Vec<String> = b
+        .link_lengths_m
+        .iter()
+        .zip(&b.link_lengths_ci95)
+        .map(|(l, c)| format!("{:.0} [{:.0}, {:.0}]", 1e3 * l, 1e3 * c[0], 1e3 * c[1]))
+        .collect();
+    let model: Vec<String> = b
+        .model_link_lengths_m
+        .iter()
+        .map(|l| format!("{:.0}", 1e3 * l))
+        .collect();
+    let differ = b.differing_links();
+    format!(
+        "{name} body: links 1–{} (head to tail) {} mm measured against the model file's {} mm: {}",
+        links.len(),
+        links.join(", "),
+        model.join("/"),
+        if differ.is_empty() {
+            "as the model file says".to_string()
+        } else {
+            format!(
+                "link{} {} differ{} (the posture was fitted with the measured lengths)",
+                if differ.len() > 1 { "s" } else { "" },
+                differ
+                    .iter()
+                    .map(|k| (k + 1).to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                if differ.len() > 1 { "" } else { "s" }
+            )
+        }
+    )
 }
 
 /// The per-gait table: worst error over floor and mean speed ratio per gait.

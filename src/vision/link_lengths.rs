@@ -12,8 +12,8 @@
 //! joint: the joints are located by the bends alone (a straight frame says nothing of
 //! where its interior joints are, and its information matrix says so). The two end links'
 //! lengths are measured apart, as the reach of the covered pixels past the end joint along
-//! the end link (each pixel's centre moved by (coverage − ½) of its size towards the edge it
-//! straddles: exact for an edge across the link), alternated with the Gauss–Newton solve
+//! the end link (each pixel's centre moved by (f − ½) of its size towards the edge it straddles, f its
+//! covered fraction: exact for an edge across the link and the pixel grid), alternated with the Gauss–Newton solve
 //! three times. At the optimum the frame keeps, for its interior lengths, the reduced
 //! information S = A_LL − A_Lp A_pp⁻¹ A_pL (the pose p = (J, β) eliminated, A = JᵀWJ: the
 //! Schur complement) and the pose's sensitivity G = −A_pp⁻¹ A_pL, so that the posture at
@@ -123,8 +123,34 @@ struct Normal {
     per_link: Vec<(f64, f64)>,
 }
 
-/// Normal equations of the perpendicular distances at (J, β, interior L).
-fn normal(pixels: &[PoolPixel], x: &[f64], lengths: &[f64]) -> Normal {
+/// Each pixel's link: the one whose inside is nearest it, `None` for a pixel nearest a joint
+/// or an end (left out).
+fn assignment(pixels: &[PoolPixel], x: &[f64], lengths: &[f64]) -> Vec<Option<usize>> {
+    let n = lengths.len();
+    let beta = &x[2..2 + n];
+    let pts = points_of(&x[..2], beta, lengths);
+    let dirs: Vec<Vector2<f64>> = beta.iter().map(|b| unit(*b)).collect();
+    pixels
+        .iter()
+        .map(|px| nearest(px.p, &pts, &dirs).0)
+        .collect()
+}
+
+/// Normal equations of the perpendicular distances at (J, β, interior L), each pixel to the
+/// line of the link `assign` gives it (fixed during a Gauss–Newton solve, redone between
+/// solves, as in ICP: the cost is then smooth in the parameters).
+///
+/// `prior` = (the model's lengths, the start's J, μ): a weak pull μ (L − L_model)² on each
+/// interior length and μ |J − J₀|² on the first joint, so that what the frame does not
+/// locate (a straight joint slides along the body, a straight chain along itself) stays
+/// where it was instead of wandering; the information the frame reports leaves it out.
+fn normal(
+    pixels: &[PoolPixel],
+    x: &[f64],
+    lengths: &[f64],
+    assign: &[Option<usize>],
+    prior: Option<(&[f64], Vector2<f64>, f64)>,
+) -> Normal {
     let n = lengths.len();
     let m = 2 + n + n.saturating_sub(2);
     let beta = &x[2..2 + n];
@@ -136,8 +162,8 @@ fn normal(pixels: &[PoolPixel], x: &[f64], lengths: &[f64]) -> Normal {
     let mut row = vec![0.0; m];
     let (mut cost, mut wsum) = (0.0, 0.0);
     let mut per_link = vec![(0.0, 0.0); n];
-    for px in pixels {
-        let (Some(k), _) = nearest(px.p, &pts, &dirs) else {
+    for (px, k) in pixels.iter().zip(assign) {
+        let Some(k) = *k else {
             continue;
         };
         row.iter_mut().for_each(|v| *v = 0.0);
@@ -173,6 +199,20 @@ fn normal(pixels: &[PoolPixel], x: &[f64], lengths: &[f64]) -> Normal {
             a[(i, j)] = a[(j, i)];
         }
     }
+    if let Some((model, j0, mu)) = prior {
+        let np = 2 + n;
+        for (i, d) in [x[0] - j0.x, x[1] - j0.y].into_iter().enumerate() {
+            a[(i, i)] += mu;
+            g[i] += mu * d;
+            cost += mu * d * d;
+        }
+        for k in 1..n.saturating_sub(1) {
+            let d = lengths[k] - model[k];
+            a[(np + k - 1, np + k - 1)] += mu;
+            g[np + k - 1] += mu * d;
+            cost += mu * d * d;
+        }
+    }
     Normal {
         a,
         g,
@@ -206,15 +246,29 @@ fn reach(
         if seg != Some(link) && !(seg.is_none() && v == end) {
             continue;
         }
+        // The fine stage's coverage is 2f − ½ of the pixel's covered fraction f (its darkness
+        // ramp, `detect`), clamped: an edge through the pixel's centre (f = ½) has coverage
+        // ½, and the edge lies (f − ½) of a pixel beyond the centre.
         let h = (px.w / px.cover).sqrt();
-        let s = (px.p - from).dot(&dir) + (px.cover - 0.5) * h;
+        let f = 0.5 * (px.cover + 0.5);
+        let s = (px.p - from).dot(&dir) + (f - 0.5) * h;
         best = Some(best.map_or(s, |b: f64| b.max(s)));
     }
     best
 }
 
-const OUTER: usize = 6;
-const INNER: usize = 40;
+/// The weak pull of each interior length towards the model's, per unit of covered area
+/// [m⁻²·m²/m²]: a bent joint's information is about 0.05 × the area (a link's share of it
+/// times sin² of the bend), so the pull moves a located joint by ~0.2 % of its difference
+/// from the model (and the first joint, which only a straight chain leaves free, by as
+/// little).
+const PRIOR_WEIGHT: f64 = 1e-4;
+
+/// Rounds of the end links' reach, of pixel assignment within each, of Gauss–Newton steps
+/// within each assignment.
+const OUTER: usize = 4;
+const ICP: usize = 8;
+const INNER: usize = 10;
 
 /// The chain with free lengths, started from the fixed-length chain `start` (from its start
 /// end) with the model's `lengths`. `None` when the fit fails or a length leaves
@@ -238,51 +292,62 @@ pub fn fit_free(pixels: &[PoolPixel], start: &ChainFit, model: &[f64]) -> Option
     x.extend(&model[1..n - 1]);
     let m = x.len();
     let np = 2 + n;
+    let area: f64 = pixels.iter().map(|p| p.w).sum();
+    let prior = Some((model, start.points[1], PRIOR_WEIGHT * area));
     let mut lambda = 1e-3;
     for _outer in 0..OUTER {
-        for k in 1..n - 1 {
-            lengths[k] = x[np + k - 1];
-        }
-        let mut cur = normal(pixels, &x, &lengths);
-        for _ in 0..INNER {
-            let mut accepted = false;
-            let mut step = 0.0;
-            for _ in 0..8 {
-                let mut a = cur.a.clone();
-                for i in 0..m {
-                    a[(i, i)] += lambda * cur.a[(i, i)].max(1e-18) + 1e-18;
-                }
-                let Some(ch) = a.cholesky() else {
+        for _icp in 0..ICP {
+            for k in 1..n - 1 {
+                lengths[k] = x[np + k - 1];
+            }
+            let assign = assignment(pixels, &x, &lengths);
+            let mut cur = normal(pixels, &x, &lengths, &assign, prior);
+            let mut moved = 0.0f64;
+            for _ in 0..INNER {
+                let mut accepted = false;
+                let mut step = 0.0;
+                for _ in 0..8 {
+                    let mut a = cur.a.clone();
+                    for i in 0..m {
+                        a[(i, i)] += lambda * cur.a[(i, i)].max(1e-18) + 1e-18;
+                    }
+                    let Some(ch) = a.cholesky() else {
+                        lambda *= 10.0;
+                        continue;
+                    };
+                    let dx = ch.solve(&(-&cur.g));
+                    let nx: Vec<f64> = x.iter().zip(dx.iter()).map(|(a, b)| a + b).collect();
+                    let mut nl = lengths.clone();
+                    for k in 1..n - 1 {
+                        nl[k] = nx[np + k - 1];
+                    }
+                    if nl
+                        .iter()
+                        .zip(model)
+                        .any(|(l, m0)| !(*l > 0.3 * m0 && *l < 3.0 * m0))
+                    {
+                        lambda *= 10.0;
+                        continue;
+                    }
+                    let next = normal(pixels, &nx, &nl, &assign, prior);
+                    if next.cost.is_finite() && next.cost <= cur.cost {
+                        step = dx.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+                        x = nx;
+                        lengths = nl;
+                        cur = next;
+                        lambda = (lambda * 0.3).max(1e-7);
+                        accepted = true;
+                        break;
+                    }
                     lambda *= 10.0;
-                    continue;
-                };
-                let dx = ch.solve(&(-&cur.g));
-                let nx: Vec<f64> = x.iter().zip(dx.iter()).map(|(a, b)| a + b).collect();
-                let mut nl = lengths.clone();
-                for k in 1..n - 1 {
-                    nl[k] = nx[np + k - 1];
                 }
-                if nl
-                    .iter()
-                    .zip(model)
-                    .any(|(l, m0)| !(*l > 0.3 * m0 && *l < 3.0 * m0))
-                {
-                    lambda *= 10.0;
-                    continue;
-                }
-                let next = normal(pixels, &nx, &nl);
-                if next.cost.is_finite() && next.cost <= cur.cost {
-                    step = dx.iter().fold(0.0f64, |s, v| s.max(v.abs()));
-                    x = nx;
-                    lengths = nl;
-                    cur = next;
-                    lambda = (lambda * 0.3).max(1e-7);
-                    accepted = true;
+                moved = moved.max(step);
+                if !accepted || step < 1e-7 {
                     break;
                 }
-                lambda *= 10.0;
             }
-            if !accepted || step < 1e-6 {
+            // The assignment is settled when a solve hardly moves the chain (1 µm, 1 µrad).
+            if moved < 1e-6 {
                 break;
             }
         }
@@ -301,7 +366,13 @@ pub fn fit_free(pixels: &[PoolPixel], start: &ChainFit, model: &[f64]) -> Option
             return None;
         }
     }
-    let fin = normal(pixels, &x, &lengths);
+    let fin = normal(
+        pixels,
+        &x,
+        &lengths,
+        &assignment(pixels, &x, &lengths),
+        None,
+    );
     if fin.wsum <= 0.0 || !x.iter().all(|v| v.is_finite()) {
         return None;
     }
@@ -310,12 +381,11 @@ pub fn fit_free(pixels: &[PoolPixel], start: &ChainFit, model: &[f64]) -> Option
     let app = fin.a.view((0, 0), (np, np)).into_owned();
     let apl = fin.a.view((0, np), (np, ni)).into_owned();
     let all = fin.a.view((np, np), (ni, ni)).into_owned();
-    let mut reg = app.clone();
-    for i in 0..np {
-        reg[(i, i)] += 1e-12 * app[(i, i)].max(1e-18);
-    }
-    let ch = reg.cholesky()?;
-    let sens = -ch.solve(&apl);
+    // A pseudo-inverse: a straight chain can slide along itself (its pose has a direction
+    // no pixel sees, and which no length's column sees either).
+    let scale = app.diagonal().max().max(1e-300);
+    let pinv = app.pseudo_inverse(1e-10 * scale).ok()?;
+    let sens = -(&pinv * &apl);
     let info = &all + apl.transpose() * &sens;
     let widths = fin
         .per_link

@@ -518,7 +518,8 @@ pub(crate) mod testing {
     }
 
     /// Pixels of a chain's mitred outline (each link a rectangle, neighbours' side edges
-    /// joined at their intersections, as the renderer draws a body), on a grid of pixel `h`.
+    /// joined at their intersections, as the renderer draws a body), on a grid of pixel `h`,
+    /// with the coverage the fine stage reports for a covered fraction f: clamp(2f − ½).
     pub fn raster_mitred(pts: &[Vector2<f64>], width: f64, h: f64) -> Vec<PoolPixel> {
         let hw = 0.5 * width;
         let n = pts.len() - 1;
@@ -573,8 +574,8 @@ pub(crate) mod testing {
                         cov += inside(q) as usize;
                     }
                 }
-                if cov > 0 {
-                    let c = cov as f64 / (sub * sub) as f64;
+                let c = (2.0 * cov as f64 / (sub * sub) as f64 - 0.5).clamp(0.0, 1.0);
+                if c > 0.0 {
                     out.push(PoolPixel {
                         p: Vector2::new(x, y),
                         cover: c,

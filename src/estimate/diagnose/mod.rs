@@ -41,6 +41,7 @@ mod crossval;
 mod pairs;
 mod refit;
 mod screen;
+pub mod stages;
 mod verdict;
 
 use crossval::*;
@@ -268,6 +269,9 @@ pub struct Diagnosis {
     pub unexplained: Option<Unexplained>,
     /// The baseline's silhouette against the measured one, when the tracks carry it.
     pub silhouette: Option<SilhouetteFit>,
+    /// The diagnosis by stages: the body and the joints as measured from the video, then
+    /// the physics fitted on the path (whose steps are `steps`, its effects `selected`).
+    pub stages: Vec<stages::Stage>,
 }
 
 /// The final model's error far above the tracking noise floor: physics the library lacks.
@@ -349,11 +353,90 @@ pub fn diagnose(
     )
 }
 
-/// [`diagnose`] with every option.
+/// Effects an earlier stage measures, not searched on the path after it: the body's
+/// geometry (`asymmetric`'s length factor would re-fit what the silhouettes measured) and
+/// the servos.
+pub(crate) const BODY_EFFECTS: &[&str] = &["asymmetric"];
+const SERVO_EFFECTS: &[&str] = &["servo_lag", "servo_limit"];
+
+/// [`diagnose`] with every option: the body and the joints measured from the video first
+/// (when the runs have postures), then the physics searched with them held fixed.
 pub fn diagnose_with(
     runs: &[Run],
     baseline_params: &[Param],
     opts: &Options,
+) -> Result<Diagnosis, EstimateError> {
+    let body = stages::body_stage(runs);
+    let mut staged: Vec<Run> = runs.to_vec();
+    if let Some(b) = body.as_ref().filter(|b| b.adopted) {
+        for r in &mut staged {
+            b.apply(r);
+        }
+    }
+    let joints = super::joints::joint_stage(&staged);
+    if let Some(e) = joints.as_ref().and_then(|j| j.effect()) {
+        for r in &mut staged {
+            if !r.effects.iter().any(|x| x.def.name == e.def.name) {
+                r.effects.push(e.clone());
+            }
+        }
+    }
+    let mut not_searched: Vec<&'static str> = Vec::new();
+    if body.is_some() {
+        not_searched.extend(BODY_EFFECTS);
+    }
+    if joints.is_some() {
+        not_searched.extend(SERVO_EFFECTS);
+    }
+    let mut d = search(&staged, baseline_params, opts, &not_searched)?;
+    let last = d.steps.iter().rev().find(|s| s.effect.is_some());
+    let params = last.map(|s| s.params.clone()).unwrap_or_default();
+    let finding = match last {
+        None => d
+            .verdict
+            .iter()
+            .find(|v| !v.starts_with('`'))
+            .cloned()
+            .unwrap_or_else(|| "no effect of the library is decisive".into()),
+        Some(_) => format!(
+            "{} adopted; the final model: {}; position error {} → {}",
+            d.selected.join(", "),
+            params
+                .iter()
+                .map(|(k, p)| format!(
+                    "{k} = {}",
+                    super::figures::with_interval(p.value, p.ci95, &p.unit)
+                ))
+                .collect::<Vec<_>>()
+                .join(", "),
+            human_length(d.baseline.total_rmse()),
+            human_length(d.ladder.last().map_or(0.0, |r| r.position_rmse_m)),
+        ),
+    };
+    let physics = stages::PhysicsStage {
+        not_searched: not_searched.iter().map(|s| s.to_string()).collect(),
+        selected: d.selected.clone(),
+        params,
+        finding,
+    };
+    let mut all = Vec::new();
+    all.extend(body.map(stages::Stage::Body));
+    all.extend(joints.map(stages::Stage::Joints));
+    all.push(stages::Stage::Physics(physics));
+    let mut verdict: Vec<String> = all.iter().map(stages::Stage::line).collect();
+    verdict.append(&mut d.verdict);
+    d.verdict = verdict;
+    d.stages = all;
+    Ok(d)
+}
+
+/// The effect search on the path (forward selection over the library, every effect not in
+/// the runs' models and not in `not_searched`).
+fn search(
+    runs: &[Run],
+    baseline_params: &[Param],
+    opts: &Options,
+    not_searched: &[&'static str],
 ) -> Result<Diagnosis, EstimateError> {
     if runs.len() < 2 {
         return Err(EstimateError::TooFewRuns(
@@ -438,7 +521,7 @@ pub fn diagnose_with(
         let present: Vec<&str> = models[0].effects.iter().map(|e| e.def.name).collect();
         let defs: Vec<&'static EffectDef> = CATALOG
             .iter()
-            .filter(|d| !present.contains(&d.name))
+            .filter(|d| !present.contains(&d.name) && !not_searched.contains(&d.name))
             .collect();
         if defs.is_empty() {
             break;
@@ -1018,6 +1101,7 @@ pub fn diagnose_with(
         noise_floor_m: floor,
         unexplained,
         silhouette: baseline_silhouette,
+        stages: Vec::new(),
     })
 }
 
