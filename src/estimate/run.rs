@@ -617,7 +617,7 @@ impl Run {
     /// Replace the gait by a replay of the measured joint angles (the posture CSV's ok rows,
     /// each smoothed by the [1 2 1]/4 kernel over consecutive frames — the dynamics use φ̈ —
     /// held before the first), from the track's time 0.
-    fn replay_measured_joints(&mut self, posture: &Path) -> Result<(), RunError> {
+    pub fn replay_measured_joints(&mut self, posture: &Path) -> Result<(), RunError> {
         let err = |message: String| RunError::Parse {
             path: self.run_file.clone(),
             message,

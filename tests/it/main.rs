@@ -12,5 +12,6 @@ mod fuzz;
 mod physics;
 mod practice;
 mod realism;
+mod stages;
 mod reliability;
 mod vision;

@@ -15,6 +15,25 @@ fn practice_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/practice")
 }
 
+/// Whether the practice runs are there. A clone on its own has no `../shared` beside it:
+/// outside CI the test says so in one line and is skipped; with `CI=true` a missing folder
+/// is a failure (CI must test against the independent data).
+fn practice_available() -> bool {
+    let dir = practice_dir();
+    if dir.join("p1/p1.avi").is_file() {
+        return true;
+    }
+    let msg = format!(
+        "the practice runs are missing ({} has no p1/p1.avi): this test needs ../shared/practice",
+        dir.display()
+    );
+    if std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("{msg} (CI=true: a failure)");
+    }
+    eprintln!("skipped: {msg}");
+    false
+}
+
 #[derive(Debug)]
 struct Figures {
     coverage: f64,
@@ -32,6 +51,7 @@ struct Figures {
     repaired: Vec<(usize, usize)>,
     true_gaps: Vec<(usize, usize)>,
     head_tail: Option<eeltrack::jobs::process::HeadTail>,
+    body: Option<eeltrack::vision::link_lengths::BodyMeasurement>,
 }
 
 /// The job `eeltrack process pN.avi -o OUT/pN.track.csv` runs: every threshold the default,
@@ -151,6 +171,7 @@ fn track_practice(name: &str) -> Figures {
             .collect(),
         true_gaps,
         head_tail: done.sidecar.head_tail.clone(),
+        body: done.sidecar.body.clone(),
     };
     eprintln!("{name}: {fig:?}");
     fig
@@ -173,11 +194,27 @@ fn assert_issue_figures(name: &str) -> Figures {
     assert_eq!(f.flips, 0, "{name}: {f:?}");
     assert!(f.heading_rmse_rad <= 0.5f64.to_radians(), "{name}: {f:?}");
     assert!(f.position_rmse_m <= 0.002, "{name}: {f:?}");
+    // Issue 27: the body measured from the video is the model file's within 5 % per link
+    // (none of the practice robots differs from its model), and the model file's lengths lie
+    // inside the measured intervals, so the posture keeps them.
+    let body = f.body.as_ref().expect("a measured body");
+    for (k, (l, m)) in body
+        .link_lengths_m
+        .iter()
+        .zip(&body.model_link_lengths_m)
+        .enumerate()
+    {
+        assert!((l - m).abs() <= 0.05 * m, "{name}: link {}: {body:?}", k + 1);
+    }
+    assert!(body.differing_links().is_empty() && !body.posture_refit, "{name}: {body:?}");
     f
 }
 
 #[test]
 fn practice_p1_forward_replay() {
+    if !practice_available() {
+        return;
+    }
     let f = assert_issue_figures("p1");
     assert!(
         !f.true_gaps.is_empty(),
@@ -188,6 +225,9 @@ fn practice_p1_forward_replay() {
 /// The turn in place's head is told by the commanded phase, with the lag it found.
 #[test]
 fn practice_p2_turn_in_place_with_glare() {
+    if !practice_available() {
+        return;
+    }
     let f = assert_issue_figures("p2");
     let ht = f.head_tail.expect("a head/tail choice");
     assert_eq!(ht.method, "commanded phase", "{ht:?}");
@@ -197,16 +237,25 @@ fn practice_p2_turn_in_place_with_glare() {
 
 #[test]
 fn practice_p3_circular() {
+    if !practice_available() {
+        return;
+    }
     assert_issue_figures("p3");
 }
 
 #[test]
 fn practice_p4_sideways() {
+    if !practice_available() {
+        return;
+    }
     assert_issue_figures("p4");
 }
 
 #[test]
 fn practice_p5_forward_slew_limited() {
+    if !practice_available() {
+        return;
+    }
     let f = assert_issue_figures("p5");
     assert!(
         !f.true_gaps.is_empty(),
@@ -216,6 +265,9 @@ fn practice_p5_forward_slew_limited() {
 
 #[test]
 fn practice_p6_backward_replay_tail_first() {
+    if !practice_available() {
+        return;
+    }
     assert_issue_figures("p6");
 }
 
@@ -268,6 +320,9 @@ fn assert_no_bound_is_decisive(d: &eeltrack::estimate::diagnose::Diagnosis) {
 /// practice runs, nor an asymmetric body (none has one).
 #[test]
 fn practice_plain_runs_name_no_hidden_effect() {
+    if !practice_available() {
+        return;
+    }
     let d = practice_diagnosis(&["p1", "p2"]);
     for wrong in ["current", "asymmetric", "servo_limit"] {
         assert!(
@@ -280,11 +335,13 @@ fn practice_plain_runs_name_no_hidden_effect() {
 }
 
 /// Issue 11, the runs with a hidden current: no confident wrong effect (the first version
-/// declared an asymmetric body with its factors at their bounds). Whether the current itself
-/// is selected is not asserted: with the nominal body's drag-only model it is not (its
-/// cross-validation between a circular and a sideways run fails; see the closing note).
+/// declared an asymmetric body with its factors at their bounds), and issue 27's stages: the
+/// body measured as the model file's, the joints nothing the library lacks.
 #[test]
 fn practice_current_runs_name_no_wrong_body() {
+    if !practice_available() {
+        return;
+    }
     let d = practice_diagnosis(&["p3", "p4"]);
     for wrong in ["asymmetric", "servo_limit"] {
         assert!(
@@ -302,20 +359,30 @@ fn practice_current_runs_name_no_wrong_body() {
             assert!(!c.decisive, "{c:#?}");
         }
     }
-    // And what remains is said plainly.
-    let u = d
-        .unexplained
-        .as_ref()
-        .expect("p3+p4 end far above the noise floor");
+    // The stages first: the body as the model file says, the servos' lag small (the
+    // engine's position servos), so nothing of either is searched on the path.
+    use eeltrack::estimate::diagnose::stages::Stage;
+    let body = d
+        .stages
+        .iter()
+        .find_map(|s| match s {
+            Stage::Body(b) => Some(b),
+            _ => None,
+        })
+        .expect("a body stage");
+    assert!(!body.adopted && body.differing_links.is_empty(), "{body:?}");
+    let j = joint_stage(&d);
+    assert!(j.not_in_library.is_empty(), "{j:?}");
+    // What the final model leaves is said with its numbers: the ladder's last rung, against
+    // the floor, as "not explained" or as a small remainder.
+    let last = d.ladder.last().unwrap().position_rmse_m;
+    assert!(last < d.baseline.total_rmse(), "{:?}", d.ladder);
+    let said = eeltrack::estimate::metrics::human_length(last);
     assert!(
-        u.floor_ratio > 3.0 && u.share > 0.0 && u.share <= 1.0,
-        "{u:?}"
-    );
-    assert!(
-        d.verdict
-            .iter()
-            .any(|v| v.starts_with("not explained by the library")),
-        "{:#?}",
+        d.verdict.iter().any(|v| (v.starts_with("not explained by the library")
+            || v.starts_with("a small remainder"))
+            && v.contains(&said)),
+        "{said}: {:#?}",
         d.verdict
     );
 }
@@ -327,6 +394,9 @@ fn practice_current_runs_name_no_wrong_body() {
 /// with the ellipsoid fluid model's drag and lift, which the runs' engine has.
 #[test]
 fn practice_current_runs_find_the_current() {
+    if !practice_available() {
+        return;
+    }
     let d = practice_diagnosis(&["p3", "p4"]);
     assert!(
         d.selected.iter().any(|s| s == "current"),
@@ -338,45 +408,78 @@ fn practice_current_runs_find_the_current() {
         "{:#?}",
         d.verdict
     );
-    let step = d
-        .steps
-        .iter()
-        .find(|s| s.effect.as_deref() == Some("current"))
-        .unwrap();
-    let v = |k: &str| step.params[k].value;
+    // The final model's current (fitted together with every effect adopted after it).
+    let p = physics_params(&d);
+    let v = |k: &str| p[k].value;
     let (vx, vy) = (v("current.V_x"), v("current.V_y"));
     let err = ((vx + 0.00940).powi(2) + (vy + 0.00342).powi(2)).sqrt();
     assert!(err <= 0.25 * 0.01000, "V = ({vx}, {vy}) m/s");
 }
 
-/// Issues 11 and 15's acceptance test for the slew limit: `servo_limit` selected with its rate
-/// within 25 % of 60 °/s = 1.047 rad/s, and neither a current nor an asymmetric body. From the
-/// path alone a tangential drag explained the slower swimming (98 % of the residual) and the
-/// slew limit was never named; the measured joint angles (`<stem>.posture.csv`, read by
-/// `Run::load`) show the clipped commands.
+/// The physics stage's final parameters.
+fn physics_params(
+    d: &eeltrack::estimate::diagnose::Diagnosis,
+) -> eeltrack::estimate::diagnose::ParamValues {
+    use eeltrack::estimate::diagnose::stages::Stage;
+    d.stages
+        .iter()
+        .find_map(|s| match s {
+            Stage::Physics(p) => Some(p.params.clone()),
+            _ => None,
+        })
+        .expect("a physics stage")
+}
+
+/// The joints stage of a diagnosis.
+fn joint_stage(d: &eeltrack::estimate::diagnose::Diagnosis) -> eeltrack::estimate::joints::JointStage {
+    use eeltrack::estimate::diagnose::stages::Stage;
+    d.stages
+        .iter()
+        .find_map(|s| match s {
+            Stage::Joints(j) => Some(j.clone()),
+            _ => None,
+        })
+        .expect("a joints stage")
+}
+
+/// Issues 11, 15 and 27's acceptance test for the slew limit: found in the joints stage (on
+/// the joint angles alone, no fluid model) as `servo_limit` with its rate within 25 % of 60 °/s
+/// = 1.047 rad/s and its 95 % interval covering it (issue 28); neither a current nor an
+/// asymmetric body on the path. From the path alone a tangential drag explained the slower
+/// swimming (98 % of the residual); the first staged-free search named a servo lag first.
 #[test]
 fn practice_slew_limited_runs_find_the_servo_limit() {
+    if !practice_available() {
+        return;
+    }
     let d = practice_diagnosis(&["p5", "p6"]);
-    for wrong in ["current", "asymmetric"] {
+    for wrong in ["current", "asymmetric", "servo_lag"] {
         assert!(
             !d.selected.iter().any(|s| s == wrong),
             "{wrong}: {:#?}",
             d.verdict
         );
     }
-    let step = d
-        .steps
-        .iter()
-        .find(|s| s.effect.as_deref() == Some("servo_limit"))
-        .unwrap_or_else(|| panic!("servo_limit not selected: {:#?}", d.verdict));
-    let rate = step.params["servo_limit.rate"].value;
-    assert!((rate - 1.047).abs() <= 0.25 * 1.047, "rate {rate} rad/s");
+    let j = joint_stage(&d);
+    let a = j
+        .adopted
+        .as_ref()
+        .unwrap_or_else(|| panic!("no servo model adopted: {:#?}", d.verdict));
+    assert!(a.model.starts_with("servo_limit"), "{a:?}");
+    let rate = &a.params["servo_limit.rate"];
+    assert!((rate.value - 1.047).abs() <= 0.25 * 1.047, "{rate:?}");
+    let [lo, hi] = rate.ci95.expect("an interval");
+    assert!(lo <= 1.047 && 1.047 <= hi, "{rate:?}");
+    assert_eq!(a.limit_reached, Some(true));
 }
 
 /// The same track twice counts once; two copies of one track are not two runs; `--max-steps 0`
 /// is refused rather than reported as "no evidence".
 #[test]
 fn duplicate_runs_count_once_and_zero_steps_is_refused() {
+    if !practice_available() {
+        return;
+    }
     let out = tempfile::tempdir().unwrap();
     let mut runs = practice_runs(&["p1", "p2"], out.path());
     let mu = [eeltrack::estimate::model::Param::parse("mu_w").unwrap()];

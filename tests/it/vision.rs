@@ -289,6 +289,10 @@ fn luma_decoding_matches_the_colour_decode_in_gray() {
     let practice = root.join("../shared/practice/p1/p1.avi");
     if practice.is_file() {
         videos.push(practice);
+    } else if std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("{} is missing (CI=true: the practice runs must be there)", practice.display());
+    } else {
+        eprintln!("skipped the practice video: {} is missing", practice.display());
     }
     for video in videos {
         let (mut colour, info) = FrameSource::open(&video).unwrap();

@@ -374,6 +374,20 @@ pub fn diagnose_with(
         }
     }
     let joints = super::joints::joint_stage(&staged);
+    // Joints that do what no servo model of the library does: the physics stage replays the
+    // measured joint angles instead of the commands, so that the path's search is not asked
+    // to make up for them.
+    let mut replayed = Vec::new();
+    if joints.as_ref().is_some_and(|j| !j.not_in_library.is_empty()) {
+        for r in &mut staged {
+            let Some(path) = r.posture.as_ref().map(|p| p.path.clone()) else {
+                continue;
+            };
+            if !r.measured_joints && r.replay_measured_joints(&path).is_ok() {
+                replayed.push(r.name.clone());
+            }
+        }
+    }
     if let Some(e) = joints.as_ref().and_then(|j| j.effect()) {
         for r in &mut staged {
             if !r.effects.iter().any(|x| x.def.name == e.def.name) {
@@ -414,6 +428,7 @@ pub fn diagnose_with(
         ),
     };
     let physics = stages::PhysicsStage {
+        joints_replayed: replayed,
         not_searched: not_searched.iter().map(|s| s.to_string()).collect(),
         selected: d.selected.clone(),
         params,

@@ -165,6 +165,10 @@ pub fn body_stage(runs: &[Run]) -> Option<BodyStage> {
 /// The physics stage: the effect search on the path. JSON keys are an interface.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PhysicsStage {
+    /// Runs whose measured joint angles were replayed instead of their commands (the joints
+    /// stage found what no servo model of the library explains).
+    #[serde(default)]
+    pub joints_replayed: Vec<String>,
     /// Effects not searched because an earlier stage measured them.
     pub not_searched: Vec<String>,
     /// The effects adopted (as the diagnosis' `selected`).
