@@ -1,20 +1,17 @@
-//! Diagnose benchmark (issue 5), a bench command (one run is minutes, too long for criterion's
-//! repeated sampling): RUNS synthetic runs (default 10) of DURATION s (default 20) over the
-//! three gaits, with a hidden current (`HIDDEN=NAME:P=V,...` hides another effect), and
-//! `diagnose` over every candidate of the library.
-//! Prints the wall time of the diagnosis alone. `cargo bench --bench diagnose`. A second case
-//! (issue 11): the six practice runs of `../shared/practice` (independent physics and footage),
-//! tracked at default settings, diagnosed together as `eeltrack diagnose p?.track.csv` does.
+//! Diagnose benchmark (issues 5, 11, 27), a bench command (one run is seconds to minutes, too
+//! long for criterion's repeated sampling), measuring what a user runs: the `eeltrack
+//! diagnose` command, with its defaults, on tracks and postures that `eeltrack process`
+//! wrote at its defaults (with the run description beside each video, as a user has it).
+//! Case 1: RUNS synthetic runs (default 10) of DURATION s (default 20) over the three gaits,
+//! with a hidden current (`HIDDEN=NAME:P=V,...` hides another effect). Case 2: the six
+//! practice runs of `../shared/practice` (independent physics and footage) together.
+//! Prints the wall time of the `diagnose` command alone (processing is not timed; BENCH_DIR
+//! keeps the processed runs between invocations). `cargo bench --bench diagnose`.
 
 use eeltrack::dynamics::effects::catalog::{build, EffectInstance};
 use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
-use eeltrack::estimate::diagnose::{diagnose_with, Options};
-use eeltrack::estimate::model::Param;
-use eeltrack::estimate::run::Run;
-use eeltrack::jobs::process::{process, ProcessJob};
 use eeltrack::vision::render::{frames_from_simulation, render, Scene};
-use eeltrack::vision::track::TrackParams;
 
 fn main() {
     let n: usize = std::env::var("RUNS")
@@ -49,7 +46,7 @@ fn main() {
         (GaitKind::Circular, [1.5, 1.3, 0.0]),
         (GaitKind::Backward, [2.4, 1.2, 0.1]),
     ];
-    let mut runs = Vec::new();
+    let mut tracks = Vec::new();
     for i in 0..n {
         let (kind, start) = gaits[i % 3];
         let gait = Gait::Wave(Wave::named(kind, kind.paper_params(), 4));
@@ -65,8 +62,8 @@ fn main() {
         };
         let sim = simulate(&body, &fx, &gait, &cfg).unwrap();
         let p = |ext: &str| dir.join(format!("r{i}.{ext}"));
-        if p("run.toml").exists() {
-            runs.push(Run::load(&p("track.csv"), None, None).unwrap());
+        if p("track.csv").exists() {
+            tracks.push(p("track.csv"));
             continue;
         }
         render(
@@ -78,57 +75,19 @@ fn main() {
             &p("calib.toml"),
         )
         .unwrap();
-        let job = ProcessJob {
-            input: p("avi"),
-            calib: p("calib.toml"),
-            output: p("track.csv"),
-            overlay: None,
-            edges: Default::default(),
-            track: TrackParams {
-                travel: eeltrack::estimate::run::expected_travel(kind.name()),
-                ..Default::default()
-            },
-            fps: None,
-            run: None,
-        };
-        process(&job, &|_| {}).unwrap();
         std::fs::write(
             p("run.toml"),
             format!("[gait]\nname = \"{}\"\nduration = {secs}\n", kind.name()),
         )
         .unwrap();
-        runs.push(Run::load(&p("track.csv"), None, None).unwrap());
+        process_as_user(&p("avi"));
+        tracks.push(p("track.csv"));
     }
-    let t = std::time::Instant::now();
-    // REFIT=all fits every candidate in full (default: those the score test finds could be
-    // decisive).
-    let refit = match std::env::var("REFIT").as_deref() {
-        Ok("all") => usize::MAX,
-        Ok(v) => v.parse().unwrap_or(2),
-        Err(_) => 2,
-    };
-    let opts = Options {
-        max_steps: 2,
-        refit,
-    };
-    let d = diagnose_with(&runs, &[Param::parse("mu_w").unwrap()], &opts).unwrap();
-    let wall = t.elapsed().as_secs_f64();
-    println!("diagnose: {n} runs of {secs} s, hidden {hidden}, every candidate: {wall:.1} s (target ≤ 10 s); selected {:?}; stages {:?}", d.selected, d.timing_s);
-    for s in &d.steps {
-        for c in &s.candidates {
-            println!(
-                "  {:?} {} {}: ΔBIC {:.1} (screen {:.1}) cv {:?} decisive {} evaluations {:?}",
-                s.effect,
-                c.effect,
-                c.method,
-                c.delta_bic,
-                c.score_delta_bic,
-                c.cv_position_rmse_m,
-                c.decisive,
-                c.scored.fit.as_ref().map(|f| f.iterations)
-            );
-        }
-    }
+    let (wall, d) = diagnose_as_user(&tracks, &dir.join("diagnosis.json"));
+    println!(
+        "diagnose: {n} runs of {secs} s, hidden {hidden}: `eeltrack diagnose` {wall:.1} s (target ≤ 10 s); selected {}; timing {}",
+        d["selected"], d["timing_s"]
+    );
     practice(keep.as_deref());
 }
 
@@ -143,36 +102,64 @@ fn practice(keep: Option<&std::path::Path>) {
     let tmp = tempfile::tempdir().unwrap();
     let out = keep.map_or_else(|| tmp.path().to_path_buf(), |k| k.join("practice"));
     std::fs::create_dir_all(&out).unwrap();
-    let mut runs = Vec::new();
+    let mut tracks = Vec::new();
     for k in 1..=6 {
         let name = format!("p{k}");
         let dir = root.join(&name);
-        let track = out.join(format!("{name}.track.csv"));
-        let run = dir.join(format!("{name}.run.toml"));
-        if !track.is_file() {
-            let job = ProcessJob {
-                input: dir.join(format!("{name}.avi")),
-                calib: dir.join(format!("{name}.calib.toml")),
-                output: track.clone(),
-                overlay: None,
-                edges: Default::default(),
-                track: TrackParams::default(),
-                fps: None,
-                run: Some(run.clone()),
-            };
-            process(&job, &|_| {}).unwrap();
+        let local = out.join(&name);
+        std::fs::create_dir_all(&local).unwrap();
+        // The user's copy of the run: video, calibration, run description, model, commands.
+        for f in std::fs::read_dir(&dir).unwrap() {
+            let f = f.unwrap().path();
+            let target = local.join(f.file_name().unwrap());
+            if !target.exists() && !f.to_string_lossy().contains("truth") {
+                std::fs::copy(&f, &target).unwrap();
+            }
         }
-        runs.push(Run::load(&track, Some(&run), None).unwrap());
+        let track = local.join(format!("{name}.track.csv"));
+        if !track.is_file() {
+            process_as_user(&local.join(format!("{name}.avi")));
+        }
+        tracks.push(track);
     }
-    let t = std::time::Instant::now();
-    let d = diagnose_with(&runs, &[Param::parse("mu_w").unwrap()], &Options::default()).unwrap();
+    let (wall, d) = diagnose_as_user(&tracks, &out.join("diagnosis.json"));
     println!(
-        "diagnose: the six practice runs (12 s each): {:.1} s; selected {:?}; stages {:?}",
-        t.elapsed().as_secs_f64(),
-        d.selected,
-        d.timing_s
+        "diagnose: the six practice runs (12 s each): `eeltrack diagnose` {wall:.1} s (target ≤ 10 s); selected {}; timing {}",
+        d["selected"], d["timing_s"]
     );
-    for v in &d.verdict {
-        println!("  {v}");
+    for v in d["verdict"].as_array().into_iter().flatten() {
+        println!("  {}", v.as_str().unwrap_or_default());
     }
+}
+
+/// `eeltrack process VIDEO` with no flag (the run description beside it).
+fn process_as_user(video: &std::path::Path) {
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_eeltrack"))
+        .arg("process")
+        .arg(video)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "process {}", video.display());
+}
+
+/// `eeltrack diagnose TRACKS --json OUT` timed; its wall time [s] and the JSON.
+fn diagnose_as_user(
+    tracks: &[std::path::PathBuf],
+    json: &std::path::Path,
+) -> (f64, serde_json::Value) {
+    let _ = std::fs::remove_file(json);
+    let t = std::time::Instant::now();
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_eeltrack"))
+        .arg("diagnose")
+        .args(tracks)
+        .arg("--json")
+        .arg(json)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    let wall = t.elapsed().as_secs_f64();
+    assert!(st.success(), "diagnose");
+    let d = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    (wall, d)
 }

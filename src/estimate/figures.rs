@@ -53,7 +53,7 @@ mod tests {
         );
         assert_eq!(
             with_interval(140.0, Some([130.0, 150.0]), ""),
-            "140.0 [130.0, 150.0]"
+            "140 [130, 150]"
         );
         assert_eq!(with_interval(0.25, None, "s"), "0.2500 s (no interval)");
         // Never a zero-width display.

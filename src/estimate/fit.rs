@@ -196,6 +196,7 @@ impl<'a> Problem<'a> {
         for (d, v) in self.setup.params.iter().zip(x) {
             d.set(&mut m, *v);
         }
+        m.servo_fixed = !self.setup.params.iter().any(Param::is_servo);
         m
     }
     /// Residuals of run `r` at `z`, taking the steps of the current plan of that run.

@@ -12,7 +12,8 @@
 //! from the data, not from a default: the slew rate from the fastest measured joint rate, the
 //! lag from the measured delay. Intervals: a sandwich clustered over 1 s blocks of each run
 //! (the residuals of a model that is not exactly right are correlated over many frames),
-//! Student t for the number of blocks, in the search transform (log) and mapped back. A
+//! Student t for the number of blocks, in the search transform (log) and mapped back; a
+//! slew rate's with the posture's amplitude accuracy ([`AMPLITUDE_ACCURACY`]) in quadrature. A
 //! candidate is adopted when its adjusted ΔBIC against "the joints follow their commands" is
 //! decisive, a slew limit is reached (below the commanded peak rate), and no description
 //! outside the library — each joint its own gain, delay and offset — fits decisively better
@@ -383,9 +384,17 @@ fn intervals(series: &[Series], kind: Kind, z: &[f64], r: &[Vec<f64>]) -> ParamV
     let tq = t975(blocks.max(2) - 1);
     for (c, ((name, unit), v)) in names.iter().zip(&values).enumerate() {
         let se_z = cov.as_ref().map(|m| m[(c, c)].max(0.0).sqrt());
+        // A rate is read through the posture's amplitude, whose own accuracy no number of
+        // frames improves: in quadrature, in the log.
+        let sys = if name.ends_with(".rate") {
+            (1.0 + AMPLITUDE_ACCURACY).ln()
+        } else {
+            0.0
+        };
         let ci = se_z
             .filter(|s| s.is_finite())
-            .map(|s| [v * (-tq * s).exp(), v * (tq * s).exp()]);
+            .map(|s| (tq * s).hypot(sys))
+            .map(|h| [v * (-h).exp(), v * h.exp()]);
         out.insert(
             name.to_string(),
             ParamValue {
@@ -477,6 +486,11 @@ fn describe(series: &[Series], nj: usize) -> (Vec<JointDescription>, Vec<Vec<f64
         .collect();
     (out, resid)
 }
+
+/// The posture's amplitude is read to about this from the video (amplitude ratios 1.00–1.02
+/// on joints that follow their commands exactly: our renders, the practice runs), as a 95 %
+/// half-width: a slew rate's interval carries it.
+pub const AMPLITUDE_ACCURACY: f64 = 0.02;
 
 /// A joint's gain on its command is read to about this from the video (the posture's
 /// amplitude bias: 0–2 % on the practice runs and our renders): a description outside it is

@@ -20,8 +20,8 @@ pub struct RunMetrics {
     pub final_error_m: f64,
     /// RMS heading difference \[rad\].
     pub heading_rmse_rad: f64,
-    /// Measured / simulated mean speed over one gait period (None when the simulation does
-    /// not move).
+    /// Measured / simulated mean speed over one gait period (None when the simulation
+    /// travels less than [`MIN_TRAVEL`] body lengths per period: a turn in place).
     pub speed_ratio: Option<f64>,
     /// Measured / simulated mean turn rate over one gait period (signed: negative when the
     /// robot turns the other way than the model).
@@ -364,7 +364,11 @@ pub fn compare_run(
     let floor = noise_floor(run);
     let rmse = (se / n).sqrt();
     let joint_data = joint_following(run, model, nuisance)?;
-    let ratio = |a: f64, b: f64| (b > 1e-6).then(|| a / b);
+    // A speed ratio of a run that hardly travels (a turn in place) is the noise's: only a
+    // simulated travel of at least MIN_TRAVEL body lengths per gait period gives one.
+    let body_length: f64 = run.body.links.iter().map(|l| 2.0 * l.half_length).sum();
+    let travels = vs * period >= MIN_TRAVEL * body_length;
+    let ratio = |a: f64, b: f64| (travels && b > 1e-6).then(|| a / b);
     let silhouette = super::silhouette::run_ratios(model, run, nuisance);
     Ok(Comparison {
         metrics: RunMetrics {
@@ -402,6 +406,10 @@ pub fn compare_run(
     })
 }
 
+/// A simulated travel below this many body lengths per gait period gives no speed ratio
+/// (the ratio of two small speeds is noise: 35 for a turn in place).
+pub const MIN_TRAVEL: f64 = 0.05;
+
 /// Runs whose error is far above their noise floor, as sentences with numbers.
 /// A mean turn rate below this is no turn [rad/s] (a full circle in more than five minutes).
 pub const MIN_TURN_RATE_RAD_S: f64 = 0.02;
@@ -414,8 +422,8 @@ pub fn failures(metrics: &[RunMetrics], factor: f64) -> Vec<String> {
             let speed = match m.speed_ratio {
                 Some(r) => format!("measured speed {r:.2} × simulated"),
                 None => format!(
-                    "measured speed {:.4} m/s, the simulation does not move",
-                    m.measured_speed_m_s
+                    "measured speed {:.4} m/s, simulated {:.4} m/s (the simulated robot hardly travels: no speed ratio)",
+                    m.measured_speed_m_s, m.simulated_speed_m_s
                 ),
             };
             // A turning run that turns the other way: a mirrored calibration or a gait

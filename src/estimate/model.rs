@@ -13,6 +13,10 @@ use crate::dynamics::{simulate_planned, DynError, Method, Plan, Start};
 pub struct Model {
     pub body: Body,
     pub effects: Vec<EffectInstance>,
+    /// No servo parameter is being fitted (the servo, if any, held at measured values, as the
+    /// diagnosis' physics stage holds it): a rate-limited servo's simulation may then replay
+    /// its steps at [`FIT_METHOD`] ([`method_for`]).
+    pub servo_fixed: bool,
 }
 
 impl Model {
@@ -20,6 +24,7 @@ impl Model {
         Model {
             body,
             effects: Vec::new(),
+            servo_fixed: false,
         }
     }
     /// The body as the effects change it, and the effect set to simulate with.
@@ -74,6 +79,10 @@ pub enum Param {
 }
 
 impl Param {
+    /// A parameter of a servo effect (`servo_lag`, `servo_limit`).
+    pub fn is_servo(&self) -> bool {
+        matches!(self, Param::Effect(d, _) if d.name.starts_with("servo_"))
+    }
     /// `mu_w`, `drag_factor`, or `EFFECT.PARAM` such as `current.V_x`.
     pub fn parse(name: &str) -> Option<Param> {
         if let Some(b) = PARAMS.iter().find(|p| p.name == name) {
@@ -209,11 +218,14 @@ pub const SERVO_FIT_METHOD: Method = Method::Dopri5 {
 };
 
 /// The integrator of a fitted model and whether its steps may be replayed: [`FIT_METHOD`] and
-/// yes, or [`SERVO_FIT_METHOD`] and no for a servo with a finite rate limit (a lag alone is
-/// smooth: `dynamics::servo` keeps it out of the integrator's state).
-pub fn method_for(effects: &crate::dynamics::EffectSet) -> (Method, bool) {
+/// yes, or [`SERVO_FIT_METHOD`] and no for a servo with a finite rate limit whose parameters
+/// are fitted (a lag alone is smooth: `dynamics::servo` keeps it out of the integrator's
+/// state). With the servo held fixed (`servo_fixed`), its saturations' acceleration jumps
+/// move only with a run's time offset, by far less than the steps the adaptive controller
+/// shrank around them when the plan was recorded: the plan replays.
+pub fn method_for(effects: &crate::dynamics::EffectSet, servo_fixed: bool) -> (Method, bool) {
     match effects.servo {
-        Some(s) if s.rate.is_finite() => (SERVO_FIT_METHOD, false),
+        Some(s) if s.rate.is_finite() && !servo_fixed => (SERVO_FIT_METHOD, false),
         _ => (FIT_METHOD, true),
     }
 }
@@ -281,7 +293,7 @@ pub fn simulate_fitted(
 ) -> Result<(Body, crate::dynamics::SimResult), DynError> {
     let shifted = gait.shifted(nuisance.time_offset_s);
     let (body, effects) = model.build();
-    let (method, replay) = method_for(&effects);
+    let (method, replay) = method_for(&effects, model.servo_fixed);
     let plan = if replay { plan } else { Plan::Adaptive };
     let res = simulate_planned(
         &body,

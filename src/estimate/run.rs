@@ -586,6 +586,7 @@ impl Run {
         super::model::Model {
             body: self.body.clone(),
             effects: self.effects.clone(),
+            servo_fixed: false,
         }
     }
 

@@ -128,6 +128,21 @@ fn synthetic(
         ];
         k += 1;
     }
+    // The body as the video would measure the simulated one: its links' lengths, with the
+    // user's measurement's interval widths around them (the self-test takes the body stage
+    // at its word; `vision::link_lengths`' own tests check that reading).
+    if let Some(m) = run.body_measured.as_ref() {
+        let mut sim_m = m.clone();
+        for (k, l) in body.links.iter().enumerate().take(m.link_lengths_m.len()) {
+            let [lo, hi] = m.link_lengths_ci95[k];
+            let half = 0.5 * (hi - lo);
+            let v = 2.0 * l.half_length;
+            sim_m.link_lengths_m[k] = v;
+            sim_m.link_lengths_ci95[k] = [v - half, v + half];
+        }
+        sim_m.posture_refit = !sim_m.differing_links().is_empty();
+        out.body_measured = Some(sim_m);
+    }
     // Joint angles likewise: the model's (a servo model's actual ones) plus each joint's
     // measured noise.
     if let Some(post) = out.posture.as_mut() {
@@ -278,20 +293,20 @@ pub fn self_test(
                         })
                         .unwrap_or_default();
                     let name = def.map(|d| d.name);
-                    trial.recovered = name.is_some_and(|n| d.selected.iter().any(|s| s == n));
-                    trial.false_alarms = d
-                        .selected
+                    // Found by any stage: the body and the joints are measured, the rest
+                    // searched on the path.
+                    let found = d.effects_found();
+                    trial.recovered = name.is_some_and(|n| found.iter().any(|s| s == n));
+                    trial.false_alarms = found
                         .iter()
                         .filter(|s| Some(s.as_str()) != name)
                         .cloned()
                         .collect();
                     if let (Some(n), true) = (name, trial.recovered) {
-                        if let Some(step) = d.steps.iter().find(|s| {
-                            s.effect.as_deref() == Some(n) || s.with.iter().any(|w| w == n)
-                        }) {
+                        if let Some(params) = d.estimates_of(n) {
                             for (k, t) in &trial.truth {
                                 let (Some(v), Some(t)) = (
-                                    step.params.get(k).map(|p| p.value),
+                                    params.get(k).map(|p| p.value),
                                     t.as_f64(),
                                 ) else {
                                     continue;

@@ -186,6 +186,7 @@ pub fn to_json(d: &Diagnosis) -> serde_json::Value {
         "noise_floor_m": d.noise_floor_m,
         "unexplained": d.unexplained,
         "stages": d.stages,
+        "timing_s": d.timing_s,
     })
 }
 

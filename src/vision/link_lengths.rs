@@ -26,8 +26,8 @@
 //! pixel count: a clustered sandwich over blocks of consecutive frames (a tracker's error is
 //! correlated over a few frames, so blocks of about a second are the independent units),
 //! with a Student-t quantile for the number of blocks; and, in quadrature, the reading's own
-//! resolution, which no averaging removes (half a pixel for an end's reach, a quarter for a joint
-//! located by two axes).
+//! resolution, which no averaging removes (half a pixel, for an end's reach as for a joint located
+//! by two axes).
 
 use super::posture::{BlobPosture, ChainFit, PoolPixel};
 use super::track::{FrameObs, Status, Track};
@@ -435,7 +435,7 @@ pub struct BodyMeasurement {
     pub blocks: usize,
     /// How: "free-length chain fits, interior lengths by information, ends by reach;
     /// intervals by a clustered sandwich over blocks of frames (Student t) and the reading's
-    /// resolution (½ pixel at an end, ¼ at a joint) in quadrature".
+    /// resolution (½ pixel) in quadrature".
     pub method: String,
     /// Whether the posture was re-fitted with these lengths (a model length outside its
     /// interval).
@@ -591,9 +591,10 @@ pub fn combine(frames: &[FrameLengths], model: &[f64]) -> Option<BodyMeasurement
         .unwrap_or(0.0);
     // The reading's own systematic error, which no averaging over frames removes: an end's
     // reach is an edge located to about half a pixel (blur, the coverage ramp, a rounded
-    // tip), a joint by the two links' axes to about a quarter pixel. Added in quadrature, as
-    // standard deviations, to the frames' scatter.
-    let sys = |end: bool| 1.96 * if end { 0.5 * h } else { 0.25 * h };
+    // tip), and so is a joint by the two links' axes (a re-encoded video's blocks and motion
+    // blur bias it: a quarter pixel excluded the truth of a link of the shipped experiment).
+    // Added in quadrature, as a standard deviation, to the frames' scatter.
+    let sys = |_end: bool| 1.96 * 0.5 * h;
     let corr = nb as f64 / (nb - 1) as f64;
     let mut lengths = vec![0.0; n];
     let mut ci = vec![[0.0; 2]; n];
@@ -677,12 +678,11 @@ pub fn combine(frames: &[FrameLengths], model: &[f64]) -> Option<BodyMeasurement
         model_link_lengths_m: model.to_vec(),
         frames: frames.len(),
         blocks: nb,
-        method:
-            "free-length chain fits of every ok frame: interior lengths combined by their \
+        method: "free-length chain fits of every ok frame: interior lengths combined by their \
                  information (the pose eliminated), end links by the silhouette's reach; 95 % \
                  intervals from a sandwich clustered over 1 s blocks of frames (Student t) and, in \
-                 quadrature, the reading's resolution: half a pixel at an end, a quarter at a joint"
-                .into(),
+                 quadrature, the reading's resolution: half a pixel"
+            .into(),
         posture_refit: false,
     };
     m.posture_refit = !m.differing_links().is_empty();

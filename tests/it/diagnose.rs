@@ -77,9 +77,11 @@ fn a_hidden_current_is_found_recovered_and_then_nothing_else() {
     );
     // The verdict is in numbers, and the JSON has the interface keys.
     assert!(
-        d.verdict[0].starts_with("current: current.V_x = "),
-        "{}",
-        d.verdict[0]
+        d.verdict
+            .iter()
+            .any(|v| v.starts_with("current: current.V_x = ")),
+        "{:#?}",
+        d.verdict
     );
     let j = eeltrack::report::diagnosis::to_json(&d);
     assert!(j["steps"][0]["effect"] == "current" && j["steps"][0]["delta_bic"].is_number());
@@ -95,7 +97,13 @@ fn no_hidden_effect_no_false_alarm() {
     let runs = dataset(dir.path(), &[], 12.0);
     let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 2).unwrap();
     assert!(d.selected.is_empty(), "false alarm: {:#?}", d.verdict);
-    assert!(d.verdict[0].starts_with("no evidence of a missing effect among the candidates"));
+    assert!(
+        d.verdict
+            .iter()
+            .any(|v| v.starts_with("no evidence of a missing effect among the candidates")),
+        "{:#?}",
+        d.verdict
+    );
     // …and the residual's shape, per run.
     assert!(
         d.verdict
@@ -147,6 +155,17 @@ fn diagnose_command_writes_json_and_report() {
     assert!(std::fs::read_to_string(d.join("rep/report.html"))
         .unwrap()
         .contains("Error ladder"));
+}
+
+/// The cross-validated error before and after the physics' first step: its first two rungs
+/// (those with a cross-validation; the stages' rungs before them have none).
+fn search_rungs(d: &eeltrack::estimate::diagnose::Diagnosis) -> (f64, f64) {
+    let cv: Vec<f64> = d
+        .ladder
+        .iter()
+        .filter_map(|r| r.cv_position_rmse_m)
+        .collect();
+    (cv[0], cv[1])
 }
 
 fn found(
@@ -208,10 +227,7 @@ fn found(
             );
         }
     }
-    let (before, after) = (
-        d.ladder[0].cv_position_rmse_m.unwrap(),
-        d.ladder[1].cv_position_rmse_m.unwrap(),
-    );
+    let (before, after) = search_rungs(&d);
     let floor = runs
         .iter()
         .map(eeltrack::estimate::metrics::noise_floor)
@@ -225,14 +241,18 @@ fn found(
     d
 }
 
-/// …and the silhouette says so too: the nominal body's is shorter than the measured one (the
-/// verdict names the mismatch), the adopted body's matches it.
+/// Issue 27: the body stage measures the longer end links from the silhouettes (each within
+/// 5 %, the model file's length outside its interval) and adopts them; on the path the
+/// physics then finds what the video does not show — the head's mass and drag (each within
+/// 15 %) — with the length factor, now relative to the measured body, at 1; the measured
+/// body's silhouette matches the track's.
 #[test]
 fn a_hidden_asymmetric_body_is_found() {
+    use eeltrack::estimate::diagnose::stages::Stage;
     let d = found(
         "asymmetric:length_factor=1.5,head_mass_factor=1.5,head_drag_factor=1.5",
         &[
-            ("asymmetric.length_factor", 1.5),
+            ("asymmetric.length_factor", 1.0),
             ("asymmetric.head_mass_factor", 1.5),
             ("asymmetric.head_drag_factor", 1.5),
         ],
@@ -242,17 +262,21 @@ fn a_hidden_asymmetric_body_is_found() {
             "asymmetric.head_drag_factor",
         ],
     );
+    let b = d
+        .stages
+        .iter()
+        .find_map(|s| match s {
+            Stage::Body(b) => Some(b),
+            _ => None,
+        })
+        .expect("a body stage");
+    assert!(b.adopted && b.differing_links == vec![1, 5], "{b:?}");
+    for (k, want) in [0.15, 0.1, 0.1, 0.1, 0.15].iter().enumerate() {
+        let l = b.link_lengths_m[k];
+        assert!((l - want).abs() <= 0.05 * want, "link {}: {b:?}", k + 1);
+    }
     let base = d.silhouette.as_ref().unwrap();
-    assert!(base.length_ratio > 1.1, "{base:?}");
-    assert!(
-        d.verdict
-            .iter()
-            .any(|v| v.contains("measured silhouette differs")),
-        "{:#?}",
-        d.verdict
-    );
-    let adopted = d.steps[0].candidates[0].silhouette.as_ref().unwrap();
-    assert!((adopted.length_ratio - 1.0).abs() < 0.01, "{adopted:?}");
+    assert!((base.length_ratio - 1.0).abs() < 0.02, "{base:?}");
     assert!(d.steps[0].candidates[0].silhouette_contradicts.is_none());
 }
 
@@ -269,12 +293,35 @@ fn hidden_added_mass_is_found() {
     );
 }
 
+/// Issue 27: a slew limit is measured in the joints stage, on the joint angles alone, and
+/// not searched on the path; the rate within 15 %, its interval covering it.
 #[test]
 fn a_hidden_servo_slew_limit_is_found() {
-    found(
-        "servo_limit:rate=0.7854,tau=0",
-        &[("servo_limit.rate", std::f64::consts::FRAC_PI_4)],
-        &["servo_limit.rate"],
+    use eeltrack::estimate::diagnose::stages::Stage;
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dataset(dir.path(), &["servo_limit:rate=0.7854,tau=0"], 12.0);
+    let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 1).unwrap();
+    let j = d
+        .stages
+        .iter()
+        .find_map(|s| match s {
+            Stage::Joints(j) => Some(j),
+            _ => None,
+        })
+        .expect("a joints stage");
+    let a = j
+        .adopted
+        .as_ref()
+        .unwrap_or_else(|| panic!("{:#?}", d.verdict));
+    let rate = &a.params["servo_limit.rate"];
+    let t = std::f64::consts::FRAC_PI_4;
+    assert!((rate.value - t).abs() <= 0.15 * t, "{rate:?}");
+    let [lo, hi] = rate.ci95.unwrap();
+    assert!(lo <= t && t <= hi, "{rate:?}");
+    assert!(
+        !d.selected.iter().any(|s| s.starts_with("servo")),
+        "{:#?}",
+        d.verdict
     );
 }
 
@@ -308,8 +355,10 @@ fn two_hidden_effects_are_both_found_stepwise() {
         .map(|s| 1 + s.with.len())
         .sum();
     assert_eq!(adopted, 2, "{:#?}", d.verdict);
+    // The ladder: the model file, the measured body (its stage), then one rung per step.
     assert!(
-        d.ladder.len() == 1 + d.steps.iter().filter(|s| s.effect.is_some()).count()
+        d.ladder.len() == 2 + d.steps.iter().filter(|s| s.effect.is_some()).count()
+            && d.ladder[0].model == "model file"
             && d.ladder
                 .windows(2)
                 .all(|w| w[1].position_rmse_m < w[0].position_rmse_m),

@@ -204,9 +204,16 @@ fn assert_issue_figures(name: &str) -> Figures {
         .zip(&body.model_link_lengths_m)
         .enumerate()
     {
-        assert!((l - m).abs() <= 0.05 * m, "{name}: link {}: {body:?}", k + 1);
+        assert!(
+            (l - m).abs() <= 0.05 * m,
+            "{name}: link {}: {body:?}",
+            k + 1
+        );
     }
-    assert!(body.differing_links().is_empty() && !body.posture_refit, "{name}: {body:?}");
+    assert!(
+        body.differing_links().is_empty() && !body.posture_refit,
+        "{name}: {body:?}"
+    );
     f
 }
 
@@ -379,9 +386,11 @@ fn practice_current_runs_name_no_wrong_body() {
     assert!(last < d.baseline.total_rmse(), "{:?}", d.ladder);
     let said = eeltrack::estimate::metrics::human_length(last);
     assert!(
-        d.verdict.iter().any(|v| (v.starts_with("not explained by the library")
-            || v.starts_with("a small remainder"))
-            && v.contains(&said)),
+        d.verdict
+            .iter()
+            .any(|v| (v.starts_with("not explained by the library")
+                || v.starts_with("a small remainder"))
+                && v.contains(&said)),
         "{said}: {:#?}",
         d.verdict
     );
@@ -431,7 +440,9 @@ fn physics_params(
 }
 
 /// The joints stage of a diagnosis.
-fn joint_stage(d: &eeltrack::estimate::diagnose::Diagnosis) -> eeltrack::estimate::joints::JointStage {
+fn joint_stage(
+    d: &eeltrack::estimate::diagnose::Diagnosis,
+) -> eeltrack::estimate::joints::JointStage {
     use eeltrack::estimate::diagnose::stages::Stage;
     d.stages
         .iter()

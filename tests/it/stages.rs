@@ -22,10 +22,20 @@ fn staged(dir: &Path, flags: &[&str]) -> Value {
     for (name, gait, x0) in [("f", "forward", "1.0"), ("c", "circular", "1.5")] {
         let video = dir.join(format!("{name}.avi"));
         let mut cmd = eeltrack();
-        cmd.args(["render", "--gait", gait, "--duration", "12", "--x0", x0, "--y0", "1.0"])
-            .args(flags)
-            .arg("--output")
-            .arg(&video);
+        cmd.args([
+            "render",
+            "--gait",
+            gait,
+            "--duration",
+            "12",
+            "--x0",
+            x0,
+            "--y0",
+            "1.0",
+        ])
+        .args(flags)
+        .arg("--output")
+        .arg(&video);
         cmd.assert().success();
         std::fs::write(
             dir.join(format!("{name}.run.toml")),
@@ -110,7 +120,12 @@ fn assert_servo(d: &Value, rate: Option<f64>) {
 
 /// The physics stage adopted only the current, within 25 % of `v`.
 fn assert_only_current(d: &Value, v: [f64; 2]) {
-    assert_eq!(selected(d), vec!["current".to_string()], "{:#}", d["verdict"]);
+    assert_eq!(
+        selected(d),
+        vec!["current".to_string()],
+        "{:#}",
+        d["verdict"]
+    );
     let p = &stage(d, "physics")["params"];
     let (vx, vy) = (
         p["current.V_x"]["value"].as_f64().unwrap(),
@@ -122,7 +137,10 @@ fn assert_only_current(d: &Value, v: [f64; 2]) {
         "V = ({vx}, {vy}) against {v:?}"
     );
     let not = &stage(d, "physics")["not_searched"];
-    assert!(not.as_array().unwrap().iter().any(|e| e == "asymmetric"), "{not}");
+    assert!(
+        not.as_array().unwrap().iter().any(|e| e == "asymmetric"),
+        "{not}"
+    );
 }
 
 #[test]

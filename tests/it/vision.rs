@@ -290,9 +290,15 @@ fn luma_decoding_matches_the_colour_decode_in_gray() {
     if practice.is_file() {
         videos.push(practice);
     } else if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!("{} is missing (CI=true: the practice runs must be there)", practice.display());
+        panic!(
+            "{} is missing (CI=true: the practice runs must be there)",
+            practice.display()
+        );
     } else {
-        eprintln!("skipped the practice video: {} is missing", practice.display());
+        eprintln!(
+            "skipped the practice video: {} is missing",
+            practice.display()
+        );
     }
     for video in videos {
         let (mut colour, info) = FrameSource::open(&video).unwrap();

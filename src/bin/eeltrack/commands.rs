@@ -502,10 +502,14 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         cmpcmd::diagnosis_report(&runs, &d, &json, dir)?;
     }
     for s in &d.steps {
-        println!("step from [{}]:", s.from.join(", "));
+        println!(
+            "physics step, starting from the model file{}{}:",
+            if s.from.is_empty() { "" } else { " + " },
+            s.from.join(" + ")
+        );
         for c in &s.candidates {
             println!(
-                "  {:<16} {:<5} ΔBIC {:>9.1} (naive {:>9.1})  explains {:>5.1} %  CV RMSE {:>10}  improves {:>5}  excludes off: {}{}",
+                "  {:<16} {:<5} ΔBIC {:>9.1} (naive {:>9.1})  explains {:>5.1} %  CV RMSE {:>10}  improves {:>5}  interval excludes the effect's absence: {}{}",
                 c.effect,
                 c.method,
                 c.delta_bic,
@@ -513,7 +517,7 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
                 100.0 * c.explained,
                 c.cv_position_rmse_m.map(eeltrack::estimate::metrics::human_length).unwrap_or_else(|| "—".into()),
                 c.cv_improved.map(|n| format!("{n}/{}", runs.len())).unwrap_or_else(|| "—".into()),
-                c.excludes_off,
+                if c.excludes_off { "yes" } else { "no" },
                 if c.decisive { "  DECISIVE" } else { "" }
             );
             if !c.at_bound.is_empty() {

@@ -274,6 +274,48 @@ pub struct Diagnosis {
     pub stages: Vec<stages::Stage>,
 }
 
+impl Diagnosis {
+    /// Every effect the diagnosis names, by any stage: `asymmetric` when the body stage
+    /// measured a body other than the model file's, the joints stage's servo effect, the
+    /// physics' selected effects.
+    pub fn effects_found(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for st in &self.stages {
+            match st {
+                stages::Stage::Body(b) if b.adopted => out.push(BODY_EFFECTS[0].to_string()),
+                stages::Stage::Joints(j) => {
+                    if let Some(e) = j.effect() {
+                        out.push(e.def.name.to_string());
+                    }
+                }
+                _ => {}
+            }
+        }
+        for s in &self.selected {
+            if !out.contains(s) {
+                out.push(s.clone());
+            }
+        }
+        out
+    }
+
+    /// The estimates of effect `name`'s parameters where its stage gave them: the joints
+    /// stage's for its servo effect, else the physics step that adopted it.
+    pub fn estimates_of(&self, name: &str) -> Option<ParamValues> {
+        for st in &self.stages {
+            if let stages::Stage::Joints(j) = st {
+                if j.effect().is_some_and(|e| e.def.name == name) {
+                    return j.adopted.as_ref().map(|a| a.params.clone());
+                }
+            }
+        }
+        self.steps
+            .iter()
+            .find(|s| s.effect.as_deref() == Some(name) || s.with.iter().any(|w| w == name))
+            .map(|s| s.params.clone())
+    }
+}
+
 /// The final model's error far above the tracking noise floor: physics the library lacks.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Unexplained {
@@ -353,10 +395,12 @@ pub fn diagnose(
     )
 }
 
-/// Effects an earlier stage measures, not searched on the path after it: the body's
-/// geometry (`asymmetric`'s length factor would re-fit what the silhouettes measured) and
-/// the servos.
+/// Effects that change the body: the body stage folds a model file's into the measured body.
+/// They stay searchable on the path after it — an asymmetric body's head mass and drag are
+/// physics the video does not show — and a length factor that moves the silhouette away from
+/// the measured one is refereed by the silhouette (`silhouette_contradicts`).
 pub(crate) const BODY_EFFECTS: &[&str] = &["asymmetric"];
+/// Effects the joints stage measures, not searched on the path after it.
 const SERVO_EFFECTS: &[&str] = &["servo_lag", "servo_limit"];
 
 /// [`diagnose`] with every option: the body and the joints measured from the video first
@@ -378,7 +422,10 @@ pub fn diagnose_with(
     // measured joint angles instead of the commands, so that the path's search is not asked
     // to make up for them.
     let mut replayed = Vec::new();
-    if joints.as_ref().is_some_and(|j| !j.not_in_library.is_empty()) {
+    if joints
+        .as_ref()
+        .is_some_and(|j| !j.not_in_library.is_empty())
+    {
         for r in &mut staged {
             let Some(path) = r.posture.as_ref().map(|p| p.path.clone()) else {
                 continue;
@@ -396,13 +443,50 @@ pub fn diagnose_with(
         }
     }
     let mut not_searched: Vec<&'static str> = Vec::new();
-    if body.is_some() {
-        not_searched.extend(BODY_EFFECTS);
-    }
     if joints.is_some() {
         not_searched.extend(SERVO_EFFECTS);
     }
     let mut d = search(&staged, baseline_params, opts, &not_searched)?;
+    // The error ladder through the stages: the model file as it is, then with what each
+    // measuring stage changed, then the physics' rungs (the search's baseline is the staged
+    // model).
+    let body_changed = body.as_ref().is_some_and(|b| b.adopted);
+    let joints_changed =
+        joints.as_ref().is_some_and(|j| j.adopted.is_some()) || !replayed.is_empty();
+    if body_changed || joints_changed {
+        let rung = |label: &str, rs: &[Run]| -> Option<Rung> {
+            let models: Vec<Model> = rs.iter().map(Run::model).collect();
+            let s = fit_candidate(rs, &models, baseline_params, vec![], None).ok()?;
+            Some(Rung {
+                model: label.to_string(),
+                run_position_rmse_m: s.run_rmse_m.clone(),
+                position_rmse_m: s.total_rmse(),
+                cv_position_rmse_m: None,
+            })
+        };
+        let t0 = Instant::now();
+        let mut pre: Vec<Rung> = Vec::new();
+        pre.extend(rung("model file", runs));
+        if body_changed && joints_changed {
+            let mut body_only: Vec<Run> = runs.to_vec();
+            if let Some(b) = &body {
+                for r in &mut body_only {
+                    b.apply(r);
+                }
+            }
+            pre.extend(rung("+ measured body", &body_only));
+        }
+        if let Some(first) = d.ladder.first_mut() {
+            first.model = match (body_changed, joints_changed) {
+                (true, false) => "+ measured body".into(),
+                (false, true) => "+ measured joints".into(),
+                _ => "+ measured body and joints".into(),
+            };
+        }
+        pre.append(&mut d.ladder);
+        d.ladder = pre;
+        *d.timing_s.entry("stage_ladder").or_insert(0.0) += t0.elapsed().as_secs_f64();
+    }
     let last = d.steps.iter().rev().find(|s| s.effect.is_some());
     let params = last.map(|s| s.params.clone()).unwrap_or_default();
     let finding = match last {
