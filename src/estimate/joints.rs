@@ -525,10 +525,9 @@ fn peak_rate(
 /// Fewest frames with an `ok` posture for a joints stage.
 pub const MIN_FRAMES: usize = 30;
 
-/// The joints stage over runs with postures; `None` when they have fewer than
-/// [`MIN_FRAMES`] posture frames together or different joint counts.
-pub fn joint_stage(runs: &[Run]) -> Option<JointStage> {
-    let nj = runs.first()?.body.n_joints();
+/// Every run's joint data (the frames with an `ok` posture); `None` when a run has another
+/// joint count.
+fn series_of(runs: &[Run], nj: usize) -> Option<Vec<Series<'_>>> {
     let mut series = Vec::new();
     for r in runs {
         let Some(p) = &r.posture else { continue };
@@ -551,6 +550,63 @@ pub fn joint_stage(runs: &[Run]) -> Option<JointStage> {
             sigma: p.sigma_rad.clone(),
         });
     }
+    Some(series)
+}
+
+/// What the description says beyond the tracker's accuracy, joint by joint.
+fn beyond_accuracy(description: &[JointDescription]) -> Vec<String> {
+    let mut out = Vec::new();
+    for d in description {
+        let mut what = Vec::new();
+        if (d.gain - 1.0).abs() > GAIN_ACCURACY {
+            what.push(format!("reaches {:.0} % of its command", 100.0 * d.gain));
+        }
+        if d.offset_rad.abs() > OFFSET_ACCURACY_RAD {
+            what.push(format!("sits {:+.1}° off it", d.offset_rad.to_degrees()));
+        }
+        if !what.is_empty() {
+            out.push(format!(
+                "joint {} {} (delay {:.0} ms)",
+                d.joint,
+                what.join(" and "),
+                d.delay_ms
+            ));
+        }
+    }
+    out
+}
+
+/// The stage's sentence.
+fn finding_of(adopted: Option<&ServoFit>, none: &ServoFit, not_in_library: &[String]) -> String {
+    match (adopted, not_in_library.is_empty()) {
+        (Some(a), _) => format!(
+            "{} ({}), joint RMS {:.2}° → {:.2}° (ΔBIC {:.0})",
+            a.model,
+            a.params
+                .iter()
+                .map(|(k, p)| super::figures::param_text(k, p.value, p.ci95, &p.unit))
+                .collect::<Vec<_>>()
+                .join(", "),
+            none.rms_rad.to_degrees(),
+            a.rms_rad.to_degrees(),
+            a.delta_bic
+        ),
+        (None, false) => format!(
+            "not explained by the library's servo effects: {}",
+            not_in_library.join("; ")
+        ),
+        (None, true) => format!(
+            "the joints follow their commands (RMS {:.2}° from them; no servo model decisive)",
+            none.rms_rad.to_degrees()
+        ),
+    }
+}
+
+/// The joints stage over runs with postures; `None` when they have fewer than
+/// [`MIN_FRAMES`] posture frames together or different joint counts.
+pub fn joint_stage(runs: &[Run]) -> Option<JointStage> {
+    let nj = runs.first()?.body.n_joints();
+    let series = series_of(runs, nj)?;
     let frames: usize = series.iter().map(|s| s.t.len()).sum();
     if frames < MIN_FRAMES {
         return None;
@@ -644,54 +700,15 @@ pub fn joint_stage(runs: &[Run]) -> Option<JointStage> {
     let desc_neff = (n as f64 / autocorrelation_time(&desc_resid, nj)).clamp(10.0, n as f64);
     let description_delta_bic =
         bic(desc_rss, n, 3 * nj, desc_neff) - bic(ref_rss, n, reference.0.k(), desc_neff);
-    let mut not_in_library = Vec::new();
-    if description_delta_bic < DECISIVE_BIC {
-        for d in &description {
-            let mut what = Vec::new();
-            if (d.gain - 1.0).abs() > GAIN_ACCURACY {
-                what.push(format!("reaches {:.0} % of its command", 100.0 * d.gain));
-            }
-            if d.offset_rad.abs() > OFFSET_ACCURACY_RAD {
-                what.push(format!("sits {:+.1}° off it", d.offset_rad.to_degrees()));
-            }
-            if !what.is_empty() {
-                not_in_library.push(format!(
-                    "joint {} {} (delay {:.0} ms)",
-                    d.joint,
-                    what.join(" and "),
-                    d.delay_ms
-                ));
-            }
-        }
-    }
+    let not_in_library = if description_delta_bic < DECISIVE_BIC {
+        beyond_accuracy(&description)
+    } else {
+        Vec::new()
+    };
     let adopted = best
         .filter(|_| not_in_library.is_empty())
         .map(|i| candidates[i].clone());
-    let finding = match (&adopted, not_in_library.is_empty()) {
-        (Some(a), _) => format!(
-            "{} ({}), joint RMS {:.2}° → {:.2}° (ΔBIC {:.0})",
-            a.model,
-            a.params
-                .iter()
-                .map(|(k, p)| format!(
-                    "{k} = {}",
-                    super::figures::with_interval(p.value, p.ci95, &p.unit)
-                ))
-                .collect::<Vec<_>>()
-                .join(", "),
-            candidates[0].rms_rad.to_degrees(),
-            a.rms_rad.to_degrees(),
-            a.delta_bic
-        ),
-        (None, false) => format!(
-            "not explained by the library's servo effects: {}",
-            not_in_library.join("; ")
-        ),
-        (None, true) => format!(
-            "the joints follow their commands (RMS {:.2}° from them; no servo model decisive)",
-            candidates[0].rms_rad.to_degrees()
-        ),
-    };
+    let finding = finding_of(adopted.as_ref(), &candidates[0], &not_in_library);
     Some(JointStage {
         frames,
         noise_rad,

@@ -138,7 +138,10 @@ fn assert_only_current(d: &Value, v: [f64; 2]) {
     );
     let not = &stage(d, "physics")["not_searched"];
     assert!(
-        not.as_array().unwrap().iter().any(|e| e == "asymmetric"),
+        not.as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e.as_str() == Some("servo_limit")),
         "{not}"
     );
 }

@@ -501,10 +501,7 @@ pub fn diagnose_with(
             d.selected.join(", "),
             params
                 .iter()
-                .map(|(k, p)| format!(
-                    "{k} = {}",
-                    super::figures::with_interval(p.value, p.ci95, &p.unit)
-                ))
+                .map(|(k, p)| super::figures::param_text(k, p.value, p.ci95, &p.unit))
                 .collect::<Vec<_>>()
                 .join(", "),
             human_length(d.baseline.total_rmse()),

@@ -73,10 +73,7 @@ pub(super) fn describe(f: &FitResult, effect: &str) -> String {
     f.estimates
         .iter()
         .filter(|e| e.name.starts_with(&format!("{effect}.")))
-        .map(|e| match e.stderr {
-            Some(s) => format!("{} = {:.4} ± {:.4} {}", e.name, e.value, s, e.unit),
-            None => format!("{} = {:.4} {}", e.name, e.value, e.unit),
-        })
+        .map(|e| crate::estimate::figures::param_text(&e.name, e.value, e.ci95, &e.unit))
         .collect::<Vec<_>>()
         .join(", ")
 }
