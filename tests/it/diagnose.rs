@@ -248,7 +248,6 @@ fn found(
 /// body's silhouette matches the track's.
 #[test]
 fn a_hidden_asymmetric_body_is_found() {
-    use eeltrack::estimate::diagnose::stages::Stage;
     let d = found(
         "asymmetric:length_factor=1.5,head_mass_factor=1.5,head_drag_factor=1.5",
         &[
@@ -262,14 +261,7 @@ fn a_hidden_asymmetric_body_is_found() {
             "asymmetric.head_drag_factor",
         ],
     );
-    let b = d
-        .stages
-        .iter()
-        .find_map(|s| match s {
-            Stage::Body(b) => Some(b),
-            _ => None,
-        })
-        .expect("a body stage");
+    let b = d.body_stage().expect("a body stage");
     assert!(b.adopted && b.differing_links == vec![1, 5], "{b:?}");
     for (k, want) in [0.15, 0.1, 0.1, 0.1, 0.15].iter().enumerate() {
         let l = b.link_lengths_m[k];
@@ -297,18 +289,10 @@ fn hidden_added_mass_is_found() {
 /// not searched on the path; the rate within 15 %, its interval covering it.
 #[test]
 fn a_hidden_servo_slew_limit_is_found() {
-    use eeltrack::estimate::diagnose::stages::Stage;
     let dir = tempfile::tempdir().unwrap();
     let runs = dataset(dir.path(), &["servo_limit:rate=0.7854,tau=0"], 12.0);
     let d = diagnose(&runs, &[Param::parse("mu_w").unwrap()], 1).unwrap();
-    let j = d
-        .stages
-        .iter()
-        .find_map(|s| match s {
-            Stage::Joints(j) => Some(j),
-            _ => None,
-        })
-        .expect("a joints stage");
+    let j = d.joint_stage().expect("a joints stage");
     let a = j
         .adopted
         .as_ref()

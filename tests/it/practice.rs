@@ -368,17 +368,9 @@ fn practice_current_runs_name_no_wrong_body() {
     }
     // The stages first: the body as the model file says, the servos' lag small (the
     // engine's position servos), so nothing of either is searched on the path.
-    use eeltrack::estimate::diagnose::stages::Stage;
-    let body = d
-        .stages
-        .iter()
-        .find_map(|s| match s {
-            Stage::Body(b) => Some(b),
-            _ => None,
-        })
-        .expect("a body stage");
+    let body = d.body_stage().expect("a body stage");
     assert!(!body.adopted && body.differing_links.is_empty(), "{body:?}");
-    let j = joint_stage(&d);
+    let j = d.joint_stage().expect("a joints stage").clone();
     assert!(j.not_in_library.is_empty(), "{j:?}");
     // What the final model leaves is said with its numbers: the ladder's last rung, against
     // the floor, as "not explained" or as a small remainder.
@@ -418,39 +410,11 @@ fn practice_current_runs_find_the_current() {
         d.verdict
     );
     // The final model's current (fitted together with every effect adopted after it).
-    let p = physics_params(&d);
+    let p = d.physics_stage().expect("a physics stage").params.clone();
     let v = |k: &str| p[k].value;
     let (vx, vy) = (v("current.V_x"), v("current.V_y"));
     let err = ((vx + 0.00940).powi(2) + (vy + 0.00342).powi(2)).sqrt();
     assert!(err <= 0.25 * 0.01000, "V = ({vx}, {vy}) m/s");
-}
-
-/// The physics stage's final parameters.
-fn physics_params(
-    d: &eeltrack::estimate::diagnose::Diagnosis,
-) -> eeltrack::estimate::diagnose::ParamValues {
-    use eeltrack::estimate::diagnose::stages::Stage;
-    d.stages
-        .iter()
-        .find_map(|s| match s {
-            Stage::Physics(p) => Some(p.params.clone()),
-            _ => None,
-        })
-        .expect("a physics stage")
-}
-
-/// The joints stage of a diagnosis.
-fn joint_stage(
-    d: &eeltrack::estimate::diagnose::Diagnosis,
-) -> eeltrack::estimate::joints::JointStage {
-    use eeltrack::estimate::diagnose::stages::Stage;
-    d.stages
-        .iter()
-        .find_map(|s| match s {
-            Stage::Joints(j) => Some(j.clone()),
-            _ => None,
-        })
-        .expect("a joints stage")
 }
 
 /// Issues 11, 15 and 27's acceptance test for the slew limit: found in the joints stage (on
@@ -471,7 +435,7 @@ fn practice_slew_limited_runs_find_the_servo_limit() {
             d.verdict
         );
     }
-    let j = joint_stage(&d);
+    let j = d.joint_stage().expect("a joints stage").clone();
     let a = j
         .adopted
         .as_ref()

@@ -275,6 +275,27 @@ pub struct Diagnosis {
 }
 
 impl Diagnosis {
+    /// The body stage, when the runs carried a body measurement.
+    pub fn body_stage(&self) -> Option<&stages::BodyStage> {
+        self.stages.iter().find_map(|s| match s {
+            stages::Stage::Body(b) => Some(b),
+            _ => None,
+        })
+    }
+    /// The joints stage, when the runs had postures.
+    pub fn joint_stage(&self) -> Option<&super::joints::JointStage> {
+        self.stages.iter().find_map(|s| match s {
+            stages::Stage::Joints(j) => Some(j),
+            _ => None,
+        })
+    }
+    /// The physics stage.
+    pub fn physics_stage(&self) -> Option<&stages::PhysicsStage> {
+        self.stages.iter().find_map(|s| match s {
+            stages::Stage::Physics(p) => Some(p),
+            _ => None,
+        })
+    }
     /// Every effect the diagnosis names, by any stage: `asymmetric` when the body stage
     /// measured a body other than the model file's, the joints stage's servo effect, the
     /// physics' selected effects.
