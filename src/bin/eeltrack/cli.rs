@@ -102,12 +102,16 @@ pub enum Command {
     Fit(FitArgs),
     /// Find the missing physics: which effect of the library the runs need, and how much.
     ///
-    /// Fits the baseline jointly over the runs, screens every effect of the library by a score
-    /// test, fits those that could be decisive with the baseline, ranks by ΔBIC (naive and
-    /// autocorrelation-adjusted), referees by leave-one-run-out cross-validation; adds the
-    /// decisive winner and searches again. Prints the verdict in numbers and the residual
-    /// tests; --report adds the error ladder and the overlays; --self-test measures what these
-    /// experiments can detect.
+    /// In three stages. The body: each link's length (m) as `process` measured it from the
+    /// silhouettes, against the model file's; a body outside its intervals is used from then
+    /// on. The joints: the servo effects fitted to the measured joint angles alone (no fluid
+    /// model); an adopted one is held fixed, joints the library cannot explain are replayed.
+    /// Then the physics on the path: fits the baseline jointly over the runs, screens every
+    /// remaining effect by a score test, fits those that could be decisive, ranks by ΔBIC
+    /// (naive and autocorrelation-adjusted), referees by leave-one-run-out cross-validation;
+    /// adds the decisive winner and searches again. Prints one verdict line per stage in
+    /// numbers (SI units) and the residual tests; --report adds the stages, the error ladder
+    /// and the path figures; --self-test measures what these experiments can detect.
     Diagnose(DiagnoseArgs),
     /// Track (and compare) every video of a folder or manifest in parallel.
     ///
@@ -304,8 +308,9 @@ pub struct DiagnoseArgs {
     /// Model TOML for every run, overriding the run descriptions'.
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Write the diagnosis JSON here (keys: steps[] with effect, params, delta_bic,
-    /// cv_position_rmse_m; selected[]).
+    /// Write the diagnosis JSON here (keys: stages[] — body: link_lengths_m,
+    /// link_lengths_ci95; joints: candidates, adopted; physics: selected, params —; steps[]
+    /// with effect, params, delta_bic, cv_position_rmse_m; selected[]; ladder[]; timing_s).
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Write report.html, report.md, report.json, the error ladder and the overlays here.
