@@ -265,10 +265,12 @@ fn reach(
 const PRIOR_WEIGHT: f64 = 1e-4;
 
 /// Rounds of the end links' reach, of pixel assignment within each, of Gauss–Newton steps
-/// within each assignment.
-const OUTER: usize = 4;
-const ICP: usize = 8;
-const INNER: usize = 10;
+/// within each assignment: the fit starts from the fixed-length chain, already close (more
+/// rounds changed no practice link by 0.1 mm and made the posture stage several times
+/// slower: `benches/vision.rs`).
+const OUTER: usize = 2;
+const ICP: usize = 4;
+const INNER: usize = 5;
 
 /// The chain with free lengths, started from the fixed-length chain `start` (from its start
 /// end) with the model's `lengths`. `None` when the fit fails or a length leaves
@@ -342,12 +344,13 @@ pub fn fit_free(pixels: &[PoolPixel], start: &ChainFit, model: &[f64]) -> Option
                     lambda *= 10.0;
                 }
                 moved = moved.max(step);
-                if !accepted || step < 1e-7 {
+                if !accepted || step < 1e-6 {
                     break;
                 }
             }
-            // The assignment is settled when a solve hardly moves the chain (1 µm, 1 µrad).
-            if moved < 1e-6 {
+            // The assignment is settled when a solve hardly moves the chain (10 µm, 10 µrad:
+            // a fiftieth of the practice footage's pixel).
+            if moved < 1e-5 {
                 break;
             }
         }
