@@ -29,6 +29,13 @@ pub struct Link {
 }
 
 impl Link {
+    /// The link `f` times as long, as a uniform link is: its mass × f, its inertia about its
+    /// centre × f³ (an asymmetric body's end links, a measured body).
+    pub fn scale_length(&mut self, f: f64) {
+        self.half_length *= f;
+        self.mass *= f;
+        self.inertia *= f * f * f;
+    }
     /// Side area A = 2d·h \[m²\], the area that meets the flow normal to the link.
     pub fn side_area(&self) -> f64 {
         2.0 * self.half_length * self.height

@@ -597,7 +597,7 @@ pub fn combine(frames: &[FrameLengths], model: &[f64]) -> Option<BodyMeasurement
     // tip), and so is a joint by the two links' axes (a re-encoded video's blocks and motion
     // blur bias it: a quarter pixel excluded the truth of a link of the shipped experiment).
     // Added in quadrature, as a standard deviation, to the frames' scatter.
-    let sys = |_end: bool| 1.96 * 0.5 * h;
+    let sys = 1.96 * 0.5 * h;
     let corr = nb as f64 / (nb - 1) as f64;
     let mut lengths = vec![0.0; n];
     let mut ci = vec![[0.0; 2]; n];
@@ -622,7 +622,7 @@ pub fn combine(frames: &[FrameLengths], model: &[f64]) -> Option<BodyMeasurement
             .collect();
         let (m, se) = mean_se(&vals)?;
         lengths[k] = m;
-        let half = (tq * se).hypot(sys(true));
+        let half = (tq * se).hypot(sys);
         ci[k] = [m - half, m + half];
     }
     let widths: Vec<f64> = (0..n)
@@ -667,7 +667,7 @@ pub fn combine(frames: &[FrameLengths], model: &[f64]) -> Option<BodyMeasurement
         for k in 0..ni {
             let se = cov[(k, k)].max(0.0).sqrt();
             lengths[k + 1] = est[k];
-            let half = (tq * se).hypot(sys(false));
+            let half = (tq * se).hypot(sys);
             ci[k + 1] = [est[k] - half, est[k] + half];
         }
     }

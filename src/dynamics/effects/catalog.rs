@@ -48,10 +48,7 @@ pub static CATALOG: &[EffectDef] = &[
             Contribution::Body(Box::new(move |b: &mut Body| {
                 let n = b.links.len();
                 for k in [0, n - 1] {
-                    let l = &mut b.links[k];
-                    l.half_length *= lf;
-                    l.mass *= lf;
-                    l.inertia *= lf * lf * lf;
+                    b.links[k].scale_length(lf);
                 }
                 let h = &mut b.links[0];
                 h.mass *= mf;

@@ -51,9 +51,7 @@ impl BodyStage {
         for (l, m) in b.links.iter_mut().zip(&self.link_lengths_m) {
             let f = m / (2.0 * l.half_length);
             if f.is_finite() && f > 0.0 {
-                l.half_length *= f;
-                l.mass *= f;
-                l.inertia *= f * f * f;
+                l.scale_length(f);
             }
         }
         run.body = b;
