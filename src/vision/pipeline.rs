@@ -231,7 +231,7 @@ pub fn detect(
         }
     };
     let background = match cfg.edges.detector {
-        DetectorKind::Background => Some(BackgroundSetup::new(calib, cfg, &info)?),
+        DetectorKind::Background => Some(BackgroundSetup::new(calib, cfg, &info, fps)?),
         DetectorKind::Edges => None,
     };
     let (tx, rx) = std::sync::mpsc::sync_channel::<Item>(48);
@@ -632,6 +632,7 @@ fn second_stage(
             detect::refine(
                 &window,
                 center,
+                f.frame,
                 &blob,
                 &calib.pool_from_image,
                 &b.fine,
@@ -671,6 +672,7 @@ impl BackgroundSetup {
         calib: &Calibration,
         cfg: &DetectConfig,
         info: &SourceInfo,
+        fps: f64,
     ) -> Result<Self, VisionError> {
         let region = calib.region_px();
         let centre =
@@ -700,6 +702,7 @@ impl BackgroundSetup {
                     lengths_m: cfg.body.link_lengths_m.clone(),
                     width_m: cfg.body.width_m,
                 }),
+                lengths_every: super::link_lengths::frame_stride(fps),
             },
             cluster_gap_px: (1.5 * width_px).ceil() as i32 + 2,
         })
