@@ -9,7 +9,9 @@
 //! (positive, bounded, smooth). Uncertainties come from the Jacobian in the physical parameters
 //! at the optimum: C = s² (JᵀJ)⁻¹ · n/n_eff, where n_eff = n/τ with τ the integrated
 //! autocorrelation time of the residuals (Geyer's initial monotone sequence; tracking errors
-//! are not white), and the 95 % interval is ±1.96 σ.
+//! are not white) — the local figure model comparisons use — and the reported 95 % interval
+//! is the widest of that, a sandwich clustered over time blocks and one clustered by run
+//! ([`super::intervals`]), which hold when the model is wrong.
 
 use super::model::{predict_with_joints, Model, Nuisance, Param};
 use super::run::Run;
@@ -362,7 +364,16 @@ pub struct Estimate {
     pub value: f64,
     /// None when the uncertainty could not be estimated.
     pub stderr: Option<f64>,
+    /// The 95 % interval: the widest of three estimates (`intervals`), which holds under a
+    /// model's misfit.
     pub ci95: Option<[f64; 2]>,
+    /// How `ci95` (and `stderr`) was obtained.
+    pub ci95_method: Option<super::intervals::IntervalMethod>,
+    /// The white-noise standard error × √(n/n_eff) alone: the local curvature, which the
+    /// diagnosis' tests of an effect's presence read (they compare models on the same data,
+    /// where a common misfit cancels).
+    #[serde(skip)]
+    pub stderr_local: Option<f64>,
     pub at_bound: bool,
 }
 
@@ -599,6 +610,8 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
                 value: x[j],
                 stderr: None,
                 ci95: None,
+                ci95_method: None,
+                stderr_local: None,
                 at_bound: false,
             });
         }
@@ -617,6 +630,19 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
             }
         } else {
             None
+        };
+        let local: Vec<Option<f64>> = (0..k)
+            .map(|j| {
+                cov.as_ref()
+                    .map(|c| c[(j, j)])
+                    .filter(|v| *v >= 0.0 && v.is_finite())
+                    .map(f64::sqrt)
+            })
+            .collect();
+        let robust = if cov.is_some() {
+            super::intervals::widest(runs, &jac, &blocks.concat(), k, &local)
+        } else {
+            vec![None; k]
         };
         if cov.is_none() {
             warnings.push(
@@ -637,11 +663,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
                     d.hi()
                 ));
             }
-            let se = cov
-                .as_ref()
-                .map(|c| c[(j, j)])
-                .filter(|v| *v >= 0.0 && v.is_finite())
-                .map(f64::sqrt);
+            let se = robust[j].map(|i| i.stderr);
             if let Some(se) = se.filter(|&se| !at_bound && se > (d.hi() - d.lo()).abs()) {
                 warnings.push(format!(
                     "{} = {:.6} ± {se:.3} {}: the uncertainty is wider than the whole search range [{}, {}]: the data do not determine it",
@@ -657,7 +679,9 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
                 unit: d.unit().into(),
                 value: x[j],
                 stderr: se,
-                ci95: se.map(|s| [x[j] - 1.96 * s, x[j] + 1.96 * s]),
+                ci95: robust[j].map(|i| [x[j] - i.half_width, x[j] + i.half_width]),
+                ci95_method: robust[j].map(|i| i.method),
+                stderr_local: local[j],
                 at_bound,
             });
         }

@@ -340,6 +340,7 @@ fn intervals(series: &[Series], kind: Kind, z: &[f64], r: &[Vec<f64>]) -> ParamV
                 name.to_string(),
                 ParamValue {
                     ci95: None,
+                    ci95_method: None,
                     stderr: None,
                     unit: unit.to_string(),
                     value: *v,
@@ -399,6 +400,7 @@ fn intervals(series: &[Series], kind: Kind, z: &[f64], r: &[Vec<f64>]) -> ParamV
             name.to_string(),
             ParamValue {
                 ci95: ci,
+                ci95_method: ci.map(|_| crate::estimate::intervals::IntervalMethod::TimeBlocks),
                 stderr: se_z.map(|s| s * v),
                 unit: unit.to_string(),
                 value: *v,

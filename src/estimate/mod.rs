@@ -2,10 +2,12 @@
 //! metrics, the residual tests, the diagnosis and its self-test. Nothing here names a file of
 //! its own, formats a report or touches OpenCV (the run loader reads the files it is given).
 
+pub mod coverage;
 pub mod diagnose;
 pub mod error;
 pub mod figures;
 pub mod fit;
+pub mod intervals;
 pub mod joints;
 pub mod metrics;
 pub mod model;

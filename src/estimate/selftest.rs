@@ -9,6 +9,10 @@
 //! synthetic runs with the baseline. A trial recovers its effect when diagnose selects it; it
 //! raises a false alarm when diagnose selects an effect that was not injected.
 //!
+//! The trials also count how often the recovered estimates' 95 % intervals hold the injected
+//! values (`interval_coverage`): with the fitted baseline as truth the model is right, so
+//! this checks the intervals' noise part; `estimate::coverage` checks them under a wrong model.
+//!
 //! What it cannot tell: tracking errors that are not white noise (a bias common to all runs,
 //! errors that follow the body's shape) are not simulated, so the rates are an upper bound on
 //! what real data allow.
@@ -64,6 +68,11 @@ pub struct SelfTest {
     pub recovery_rate: f64,
     /// Trials in which diagnose selected an effect that was not injected, over all trials.
     pub false_alarm_rate: f64,
+    /// Of the recovered effects' estimates with an interval, those whose 95 % interval holds
+    /// the injected value (None when there were none).
+    pub interval_coverage: Option<f64>,
+    /// How many estimates `interval_coverage` counts.
+    pub intervals: usize,
 }
 
 /// Heading noise σ \[rad\] from second differences of consecutive ok frames (as
@@ -305,17 +314,18 @@ pub fn self_test(
                     if let (Some(n), true) = (name, trial.recovered) {
                         if let Some(params) = d.estimates_of(n) {
                             for (k, t) in &trial.truth {
-                                let (Some(v), Some(t)) = (
-                                    params.get(k).map(|p| p.value),
-                                    t.as_f64(),
-                                ) else {
+                                let (Some(p), Some(t)) = (params.get(k), t.as_f64()) else {
                                     continue;
                                 };
+                                let v = p.value;
                                 trial.estimates.insert(
                                     k.clone(),
                                     serde_json::json!({
                                         "value": v,
                                         "relative_error": if t != 0.0 { Some((v - t) / t.abs()) } else { None },
+                                        "ci95": p.ci95,
+                                        "ci95_method": p.ci95_method,
+                                        "covered": p.ci95.map(|[lo, hi]| lo <= t && t <= hi),
                                     }),
                                 );
                             }
@@ -330,7 +340,15 @@ pub fn self_test(
     // which would flatter the recovery rate). It counts in the false-alarm rate's trials too,
     // without an alarm: it named nothing.
     let with: Vec<&Trial> = trials.iter().filter(|t| t.injected.is_some()).collect();
+    let covered: Vec<bool> = trials
+        .iter()
+        .flat_map(|t| t.estimates.values())
+        .filter_map(|e| e["covered"].as_bool())
+        .collect();
     Ok(SelfTest {
+        interval_coverage: (!covered.is_empty())
+            .then(|| covered.iter().filter(|c| **c).count() as f64 / covered.len() as f64),
+        intervals: covered.len(),
         noise,
         recovery_rate: with
             .iter()
@@ -401,5 +419,12 @@ pub fn describe(s: &SelfTest) -> Vec<String> {
         100.0 * s.recovery_rate,
         100.0 * s.false_alarm_rate
     ));
+    if let Some(c) = s.interval_coverage {
+        out.push(format!(
+            "the 95 % intervals of the recovered effects' estimates hold the injected value in {:.0} % of {} (a model that is right but for the effect: the intervals' noise part)",
+            100.0 * c,
+            s.intervals
+        ));
+    }
     out
 }

@@ -192,7 +192,7 @@ pub fn fit_runs(
     for e in &result.estimates {
         params_json.insert(
             e.name.clone(),
-            json!({"value": e.value, "stderr": e.stderr, "ci95": e.ci95, "unit": e.unit, "at_bound": e.at_bound}),
+            json!({"value": e.value, "stderr": e.stderr, "ci95": e.ci95, "ci95_method": e.ci95_method, "unit": e.unit, "at_bound": e.at_bound}),
         );
     }
     let corr = result.correlation.as_ref().map(|c| {

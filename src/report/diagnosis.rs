@@ -255,7 +255,7 @@ pub fn diagnosis_sections(page: &mut Page, d: &DiagnosisDoc, n_runs: usize) {
                 "ΔBIC adjusted (naive)",
                 "residual explained",
                 "CV position RMSE (held-out runs improved)",
-                "the interval excludes the effect's absence",
+                "the local interval (curvature × autocorrelation) excludes the effect's absence",
                 "",
             ],
             &rows,

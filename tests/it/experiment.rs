@@ -99,6 +99,17 @@ fn the_main_job_names_the_hidden_current_and_writes_a_report_that_opens() {
         within(fx, vx, 0.10) && within(fy, vy, 0.10),
         "V = ({fx}, {fy}), truth ({vx}, {vy})"
     );
+    // Issue 28: the intervals hold the truth (they were printed as ± 0.0000 around it) and
+    // say how they were made.
+    for (k, truth) in [("current.V_x", vx), ("current.V_y", vy)] {
+        let ci = step[k]["ci95"].as_array().expect("an interval");
+        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+        assert!(
+            lo <= truth && truth <= hi,
+            "{k}: [{lo}, {hi}] misses {truth}"
+        );
+        assert!(step[k]["ci95_method"].is_string(), "{}", step[k]);
+    }
     // The error falls by more than ten times, to within a few noise floors.
     let ladder = d["ladder"].as_array().unwrap();
     let (before, after) = (

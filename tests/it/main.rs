@@ -5,6 +5,7 @@ mod browser;
 mod cli;
 mod clock;
 mod compare;
+mod coverage;
 mod diagnose;
 mod docs;
 mod effect_example;

@@ -415,6 +415,18 @@ fn practice_current_runs_find_the_current() {
     let (vx, vy) = (v("current.V_x"), v("current.V_y"));
     let err = ((vx + 0.00940).powi(2) + (vy + 0.00342).powi(2)).sqrt();
     assert!(err <= 0.25 * 0.01000, "V = ({vx}, {vy}) m/s");
+    // Issue 28: the final model's 95 % intervals hold the truth (the white-noise figure gave
+    // V_x ± 0.0006 around −0.0076, three half-widths from −0.0094). With two runs that still
+    // disagree on how to share the drag, the between-runs interval has one degree of
+    // freedom and is wide (a few cm/s, measured 2026-12-18): honest, not informative — the
+    // width is asserted where its truth is known (`coverage.rs`), not here.
+    for (k, truth) in [("current.V_x", -0.00940), ("current.V_y", -0.00342)] {
+        let [lo, hi] = p[k].ci95.expect("an interval");
+        assert!(
+            lo <= truth && truth <= hi,
+            "{k}: [{lo}, {hi}] misses {truth}"
+        );
+    }
 }
 
 /// Issues 11, 15 and 27's acceptance test for the slew limit: found in the joints stage (on

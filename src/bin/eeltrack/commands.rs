@@ -509,7 +509,7 @@ pub fn run_diagnose(a: DiagnoseArgs) -> Result<()> {
         );
         for c in &s.candidates {
             println!(
-                "  {:<16} {:<5} ΔBIC {:>9.1} (naive {:>9.1})  explains {:>5.1} %  CV RMSE {:>10}  improves {:>5}  interval excludes the effect's absence: {}{}",
+                "  {:<16} {:<5} ΔBIC {:>9.1} (naive {:>9.1})  explains {:>5.1} %  CV RMSE {:>10}  improves {:>5}  local interval excludes the effect's absence: {}{}",
                 c.effect,
                 c.method,
                 c.delta_bic,
@@ -597,15 +597,14 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
         eeltrack::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
     }
     for e in &out.result.estimates {
-        let se = e
-            .stderr
-            .map(|s| format!("± {s:.6}"))
-            .unwrap_or_else(|| "(no uncertainty)".into());
-        let ci = e
-            .ci95
-            .map(|c| format!(", 95 % [{:.6}, {:.6}]", c[0], c[1]))
+        let how = e
+            .ci95_method
+            .map(|m| format!(" (95 %: {})", m.describe()))
             .unwrap_or_default();
-        println!("{} = {:.6} {} {}{}", e.name, e.value, se, e.unit, ci);
+        println!(
+            "{}{how}",
+            eeltrack::estimate::figures::param_text(&e.name, e.value, e.ci95, &e.unit)
+        );
     }
     for w in &out.result.warnings {
         eprintln!("WARNING: {w}");

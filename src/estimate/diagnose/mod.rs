@@ -127,6 +127,10 @@ impl Scored {
 pub struct ParamValue {
     /// 95 % interval, when estimable.
     pub ci95: Option<[f64; 2]>,
+    /// How `ci95` was obtained (`between_runs`, `time_blocks`, `autocorrelation`,
+    /// `linearised` for a screen's first-order figure).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ci95_method: Option<crate::estimate::intervals::IntervalMethod>,
     pub stderr: Option<f64>,
     pub unit: String,
     pub value: f64,
@@ -672,6 +676,9 @@ fn search(
                                 format!("{}.{}", d.name, spec.name),
                                 ParamValue {
                                     ci95: se.map(|s| [v - 1.96 * s, v + 1.96 * s]),
+                                    ci95_method: se.map(|_| {
+                                        crate::estimate::intervals::IntervalMethod::Linearised
+                                    }),
                                     stderr: se,
                                     unit: spec.unit.to_string(),
                                     value: v,
@@ -843,7 +850,7 @@ fn search(
                                 .estimates
                                 .iter()
                                 .filter(|e| e.name.starts_with(&format!("{}.", d.name)))
-                                .map(|e| (e.value, e.stderr))
+                                .map(|e| (e.value, e.stderr_local))
                                 .collect();
                             c.excludes_off = excludes_off(d, &vals);
                             c.at_bound = at_bound(d, &vals);
@@ -1235,6 +1242,7 @@ mod tests {
                 "servo_lag.tau".to_string(),
                 ParamValue {
                     ci95: None,
+                    ci95_method: None,
                     stderr: None,
                     unit: "s".into(),
                     value: 0.63,

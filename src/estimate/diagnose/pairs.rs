@@ -112,7 +112,7 @@ pub(super) fn search_pairs(
                 f.estimates
                     .iter()
                     .filter(|e| e.name.starts_with(&format!("{}.", d.name)))
-                    .map(|e| (e.value, e.stderr))
+                    .map(|e| (e.value, e.stderr_local))
                     .collect()
             };
             let (va, vb) = (vals(a), vals(b));

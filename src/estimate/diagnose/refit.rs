@@ -10,6 +10,7 @@ pub(super) fn param_values(f: &FitResult) -> ParamValues {
         .map(|e| {
             let v = ParamValue {
                 ci95: e.ci95,
+                ci95_method: e.ci95_method,
                 stderr: e.stderr,
                 unit: e.unit.clone(),
                 value: e.value,
