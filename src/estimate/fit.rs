@@ -490,92 +490,34 @@ fn initial_nuisance(model: &Model, run: &Run) -> Nuisance {
         })
 }
 
-/// Fit the physical parameters (possibly none) and every run's nuisance parameters (started
-/// from a grid search over the gait phase).
-pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
-    let k = setup.params.len();
+/// The Jacobian at the optimum (n × (k + 4R)), physical parameters in their own units (not
+/// the search transform's), nuisance parameters as they are: the uncertainties, and what a
+/// score test of a further parameter projects against. `false` when a column failed or the
+/// setup asks for no uncertainties (then the matrix has no columns).
+fn optimum_jacobian(
+    problem: &Problem,
+    x: &[f64],
+    blocks: &[Vec<f64>],
+    n: usize,
+) -> (DMatrix<f64>, bool) {
+    let setup = problem.setup;
     let runs = setup.runs;
-    if runs.is_empty() {
-        return Err(EstimateError::NoRuns);
-    }
-    let mut models0 = setup.models.clone();
-    for m in &mut models0 {
-        for (d, v) in setup.params.iter().zip(&setup.initial) {
-            d.set(m, *v);
-        }
-    }
-    let starts: Vec<Nuisance> = match &setup.start {
-        Some(s) if s.len() == runs.len() => s.clone(),
-        _ => runs
-            .iter()
-            .zip(&models0)
-            .map(|(r, m)| initial_nuisance(m, r))
-            .collect(),
-    };
-    let mut z0 = Vec::with_capacity(k + 4 * runs.len());
-    for (d, v) in setup.params.iter().zip(&setup.initial) {
-        z0.push(to_z(d, *v));
-    }
-    for n in &starts {
-        z0.extend([
-            n.time_offset_s,
-            n.initial_pose[0],
-            n.initial_pose[1],
-            n.initial_pose[2],
-        ]);
-    }
-    let z0 = DVector::from_vec(z0);
-    let mut problem = Problem {
-        setup,
-        z: z0.clone(),
-        blocks: vec![],
-        plans: vec![],
-    };
-    problem.set_params(&z0);
-    if problem.blocks.iter().any(|b| b.is_none()) {
-        return Err(EstimateError::InitialSimulation);
-    }
-    let (problem, report) = LevenbergMarquardt::new()
-        .with_patience(setup.max_evaluations.div_ceil(z0.len() + 1).max(1))
-        .with_ftol(setup.tol)
-        .with_xtol(setup.tol)
-        .minimize(problem);
-    let z = problem.z.clone();
-    let mut warnings = Vec::new();
-    if !report.termination.was_successful() {
-        warnings.push(format!(
-            "the optimiser stopped early: {:?}",
-            report.termination
-        ));
-    }
-    let x = problem.phys(&z);
-    let blocks: Vec<Vec<f64>> = problem
-        .blocks
-        .iter()
-        .cloned()
-        .collect::<Option<_>>()
-        .ok_or(EstimateError::OptimumSimulation)?;
-    let n: usize = blocks.iter().map(|b| b.len()).sum();
-    let rss: f64 = blocks.iter().flatten().map(|v| v * v).sum();
-    let tau = autocorrelation_time(runs, &blocks);
-    let n_eff = (n as f64 / tau).clamp((k + 4 * runs.len() + 1) as f64, n as f64);
-    // Jacobian at the optimum, physical parameters in their own units (not the search
-    // transform's), nuisance parameters as they are: the uncertainties, and what a score test
-    // of a further parameter projects against.
+    let k = setup.params.len();
+    let z = &problem.z;
     let p = z.len();
     let k_jac = if setup.uncertainties { k } else { 0 };
     let cols: Vec<Option<Vec<f64>>> = (0..k_jac)
         .into_par_iter()
         .map(|j| {
             let h = 1e-4 * x[j].abs().max(1e-12);
-            let mut xp = x.clone();
+            let mut xp = x.to_vec();
             xp[j] += h;
             let mut col = Vec::with_capacity(n);
             for (r, run) in runs.iter().enumerate() {
                 let b = run_residuals_planned(
                     &problem.model(&xp, r),
                     run,
-                    &problem.nuisance(&z, r),
+                    &problem.nuisance(z, r),
                     Plan::Replay(&problem.plans[r]),
                 )?;
                 col.extend(b.iter().zip(&blocks[r]).map(|(v, v0)| (v - v0) / h));
@@ -600,6 +542,25 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
     } else {
         ok = false;
     }
+    (jac, ok)
+}
+
+/// Each physical parameter's estimate with its interval ([`super::intervals::widest`]), their
+/// correlations, and the warnings (bound, singular, indistinguishable, wider than the range).
+#[allow(clippy::too_many_arguments)]
+fn estimates_at(
+    setup: &FitSetup,
+    z: &DVector<f64>,
+    x: &[f64],
+    jac: &DMatrix<f64>,
+    ok: bool,
+    blocks: &[Vec<f64>],
+    (rss, n, n_eff): (f64, usize, f64),
+    warnings: &mut Vec<String>,
+) -> (Vec<Estimate>, Option<DMatrix<f64>>) {
+    let k = setup.params.len();
+    let runs = setup.runs;
+    let p = z.len();
     let mut estimates = Vec::new();
     let mut correlation = None;
     if k > 0 && !setup.uncertainties {
@@ -618,7 +579,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
     } else if k > 0 {
         let dof = (n as f64 - p as f64).max(1.0);
         let s2 = rss / dof;
-        let jtj = jac.transpose() * &jac;
+        let jtj = jac.transpose() * jac;
         let cov = if ok {
             let svd = jtj.clone().svd(false, false);
             let smax = svd.singular_values.max();
@@ -640,7 +601,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
             })
             .collect();
         let robust = if cov.is_some() {
-            super::intervals::widest(runs, &jac, &blocks.concat(), k, &local)
+            super::intervals::widest(runs, jac, &blocks.concat(), k, &local)
         } else {
             vec![None; k]
         };
@@ -723,6 +684,89 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
             }
         }
     }
+    (estimates, correlation)
+}
+
+/// Fit the physical parameters (possibly none) and every run's nuisance parameters (started
+/// from a grid search over the gait phase).
+pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
+    let k = setup.params.len();
+    let runs = setup.runs;
+    if runs.is_empty() {
+        return Err(EstimateError::NoRuns);
+    }
+    let mut models0 = setup.models.clone();
+    for m in &mut models0 {
+        for (d, v) in setup.params.iter().zip(&setup.initial) {
+            d.set(m, *v);
+        }
+    }
+    let starts: Vec<Nuisance> = match &setup.start {
+        Some(s) if s.len() == runs.len() => s.clone(),
+        _ => runs
+            .iter()
+            .zip(&models0)
+            .map(|(r, m)| initial_nuisance(m, r))
+            .collect(),
+    };
+    let mut z0 = Vec::with_capacity(k + 4 * runs.len());
+    for (d, v) in setup.params.iter().zip(&setup.initial) {
+        z0.push(to_z(d, *v));
+    }
+    for n in &starts {
+        z0.extend([
+            n.time_offset_s,
+            n.initial_pose[0],
+            n.initial_pose[1],
+            n.initial_pose[2],
+        ]);
+    }
+    let z0 = DVector::from_vec(z0);
+    let mut problem = Problem {
+        setup,
+        z: z0.clone(),
+        blocks: vec![],
+        plans: vec![],
+    };
+    problem.set_params(&z0);
+    if problem.blocks.iter().any(|b| b.is_none()) {
+        return Err(EstimateError::InitialSimulation);
+    }
+    let (problem, report) = LevenbergMarquardt::new()
+        .with_patience(setup.max_evaluations.div_ceil(z0.len() + 1).max(1))
+        .with_ftol(setup.tol)
+        .with_xtol(setup.tol)
+        .minimize(problem);
+    let z = problem.z.clone();
+    let mut warnings = Vec::new();
+    if !report.termination.was_successful() {
+        warnings.push(format!(
+            "the optimiser stopped early: {:?}",
+            report.termination
+        ));
+    }
+    let x = problem.phys(&z);
+    let blocks: Vec<Vec<f64>> = problem
+        .blocks
+        .iter()
+        .cloned()
+        .collect::<Option<_>>()
+        .ok_or(EstimateError::OptimumSimulation)?;
+    let n: usize = blocks.iter().map(|b| b.len()).sum();
+    let rss: f64 = blocks.iter().flatten().map(|v| v * v).sum();
+    let tau = autocorrelation_time(runs, &blocks);
+    let n_eff = (n as f64 / tau).clamp((k + 4 * runs.len() + 1) as f64, n as f64);
+    let (jac, ok) = optimum_jacobian(&problem, &x, &blocks, n);
+    let (estimates, correlation) = estimates_at(
+        setup,
+        &z,
+        &x,
+        &jac,
+        ok,
+        &blocks,
+        (rss, n, n_eff),
+        &mut warnings,
+    );
     let nuisance: Vec<Nuisance> = (0..runs.len()).map(|r| problem.nuisance(&z, r)).collect();
     let models = (0..runs.len()).map(|r| problem.model(&x, r)).collect();
     Ok(FitResult {

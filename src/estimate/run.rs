@@ -174,7 +174,7 @@ impl MeasuredTrack {
             ));
         }
         let axis_col = headers.iter().position(|h| h == "axis_length");
-        use crate::limits::{MAX_CSV_ROWS, MAX_DURATION_S, MAX_POSITION_M, MAX_TRACK_SPEED_M_S};
+        use crate::limits::{MAX_CSV_ROWS, MAX_DURATION_S, MAX_POSITION_M};
         let mut fixes = Vec::new();
         let mut lines = Vec::new(); // the line of each fix, for messages
         let mut rows = 0;
@@ -202,13 +202,8 @@ impl MeasuredTrack {
                 }
                 Ok(Some(v))
             };
-            let status = match rec.get(8).unwrap_or("") {
-                "ok" => Status::Ok,
-                "interpolated" => Status::Interpolated,
-                "missing" => Status::Missing,
-                "rejected" => Status::Rejected,
-                other => return Err(err(line, format!("unknown status `{other}`"))),
-            };
+            let status = parse_status(rec.get(8).unwrap_or(""))
+                .ok_or_else(|| err(line, format!("unknown status `{}`", rec.get(8).unwrap_or(""))))?;
             let frame_field = rec.get(0).unwrap_or("");
             let frame: usize = frame_field.parse().map_err(|_| {
                 err(
@@ -292,28 +287,46 @@ impl MeasuredTrack {
                 }
             }
         }
-        // A fix metres from its neighbours within a frame is a glitch that would dominate any
-        // fit: refuse it by name rather than fit it.
-        for k in 1..fixes.len() {
-            let (a, b) = (&fixes[k - 1], &fixes[k]);
-            let d = ((b.pose[0] - a.pose[0]).powi(2) + (b.pose[1] - a.pose[1]).powi(2)).sqrt();
-            let v = d / (b.t - a.t);
-            if v > MAX_TRACK_SPEED_M_S {
-                return Err(err(
-                    lines[k],
-                    format!(
-                        "the fix at ({:.3}, {:.3}) m is {d:.3} m from the one on line {} ({:.3} s earlier): {v:.1} m/s, faster than any robot eel (> {MAX_TRACK_SPEED_M_S} m/s); mark the glitch `rejected` or fix it",
-                        b.pose[0], b.pose[1], lines[k - 1], b.t - a.t
-                    ),
-                ));
-            }
-        }
+        check_speeds(&fixes, &lines, path)?;
         Ok(MeasuredTrack {
             path: path.to_path_buf(),
             fixes,
             rows,
         })
     }
+}
+
+/// A track row's `status`.
+fn parse_status(field: &str) -> Option<Status> {
+    match field {
+        "ok" => Some(Status::Ok),
+        "interpolated" => Some(Status::Interpolated),
+        "missing" => Some(Status::Missing),
+        "rejected" => Some(Status::Rejected),
+        _ => None,
+    }
+}
+
+/// A fix metres from its neighbours within a frame is a glitch that would dominate any fit:
+/// refuse it by name (`lines`: each fix's line) rather than fit it.
+fn check_speeds(fixes: &[Fix], lines: &[u64], path: &Path) -> Result<(), RunError> {
+    use crate::limits::MAX_TRACK_SPEED_M_S;
+    for k in 1..fixes.len() {
+        let (a, b) = (&fixes[k - 1], &fixes[k]);
+        let d = ((b.pose[0] - a.pose[0]).powi(2) + (b.pose[1] - a.pose[1]).powi(2)).sqrt();
+        let v = d / (b.t - a.t);
+        if v > MAX_TRACK_SPEED_M_S {
+            return Err(line_error(
+                path,
+                lines[k],
+                format!(
+                    "the fix at ({:.3}, {:.3}) m is {d:.3} m from the one on line {} ({:.3} s earlier): {v:.1} m/s, faster than any robot eel (> {MAX_TRACK_SPEED_M_S} m/s); mark the glitch `rejected` or fix it",
+                    b.pose[0], b.pose[1], lines[k - 1], b.t - a.t
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A run's measured joint angles (`<stem>.posture.csv` beside its track), aligned with the

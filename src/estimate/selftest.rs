@@ -167,6 +167,130 @@ fn synthetic(
     Ok(out)
 }
 
+/// One injection (`def`, None: nothing) with noise realisation `seed`: the truth simulated
+/// from the fitted baseline, diagnosed from the user's own model.
+#[allow(clippy::too_many_arguments)]
+fn run_trial(
+    runs: &[Run],
+    base: &super::fit::FitResult,
+    noise: &[(String, f64, f64)],
+    baseline_params: &[Param],
+    opts: &Options,
+    amounts: &[crate::dynamics::effects::catalog::EffectInstance],
+    def: Option<&'static EffectDef>,
+    seed: u64,
+    j: usize,
+) -> Trial {
+    let mut truth = serde_json::Map::new();
+    let truth_models: Vec<Model> = base
+        .models
+        .iter()
+        .map(|m| {
+            let mut m = m.clone();
+            if let Some(d) = def {
+                let given = amounts.iter().find(|e| e.def.name == d.name);
+                for (i, spec) in d.params.iter().enumerate() {
+                    let v = given.map(|e| e.values[i]).unwrap_or(spec.default);
+                    Param::Effect(d, i).set(&mut m, v);
+                    truth.insert(
+                        format!("{}.{}", d.name, spec.name),
+                        serde_json::json!(v),
+                    );
+                }
+            }
+            m
+        })
+        .collect();
+    let mut trial = Trial {
+        injected: def.map(|d| d.name.to_string()),
+        truth,
+        selected: vec![],
+        recovered: false,
+        false_alarms: vec![],
+        estimates: Default::default(),
+        best: None,
+        baseline_position_rmse_m: None,
+        final_position_rmse_m: None,
+        best_delta_bic: None,
+        candidates: vec![],
+        seed,
+        error: None,
+    };
+    let synth: Result<Vec<Run>, EstimateError> = runs
+        .iter()
+        .enumerate()
+        .map(|(r, run)| {
+            let mut s = synthetic(
+                run,
+                &truth_models[r],
+                &base.nuisance[r],
+                (noise[r].1, noise[r].2),
+                1000 * seed + 17 * j as u64 + r as u64,
+            )?;
+            // Diagnose starts from the user's own model, not the truth.
+            s.effects = run.effects.clone();
+            Ok(s)
+        })
+        .collect();
+    let d = synth.and_then(|s| diagnose_with(&s, baseline_params, opts));
+    match d {
+        Err(e) => trial.error = Some(e.to_string()),
+        Ok(d) => {
+            trial.selected = d.selected.clone();
+            trial.baseline_position_rmse_m = d.ladder.first().map(|l| l.position_rmse_m);
+            trial.final_position_rmse_m = d.ladder.last().map(|l| l.position_rmse_m);
+            let first = d.steps.first();
+            trial.best = first
+                .and_then(|s| s.candidates.first())
+                .map(|c| c.effect.clone());
+            trial.best_delta_bic = first
+                .and_then(|s| s.candidates.first())
+                .map(|c| c.delta_bic);
+            trial.candidates = first
+                .map(|s| {
+                    s.candidates
+                        .iter()
+                        .map(|c| {
+                            (c.effect.clone(), c.method.to_string(), c.delta_bic, c.decisive)
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            let name = def.map(|d| d.name);
+            // Found by any stage: the body and the joints are measured, the rest
+            // searched on the path.
+            let found = d.effects_found();
+            trial.recovered = name.is_some_and(|n| found.iter().any(|s| s == n));
+            trial.false_alarms = found
+                .iter()
+                .filter(|s| Some(s.as_str()) != name)
+                .cloned()
+                .collect();
+            if let (Some(n), true) = (name, trial.recovered) {
+                if let Some(params) = d.estimates_of(n) {
+                    for (k, t) in &trial.truth {
+                        let (Some(p), Some(t)) = (params.get(k), t.as_f64()) else {
+                            continue;
+                        };
+                        let v = p.value;
+                        trial.estimates.insert(
+                            k.clone(),
+                            serde_json::json!({
+                                "value": v,
+                                "relative_error": if t != 0.0 { Some((v - t) / t.abs()) } else { None },
+                                "ci95": p.ci95,
+                                "ci95_method": p.ci95_method,
+                                "covered": p.ci95.map(|[lo, hi]| lo <= t && t <= hi),
+                            }),
+                        );
+                    }
+                }
+            }
+        }
+    }
+    trial
+}
+
 /// Run the self-test on `runs` with `baseline_params` fitted, diagnose's `opts`, and
 /// `repeats` noise realisations of every injection. `amounts` sets the injected values of
 /// the effects it names (the others are injected at their defaults).
@@ -226,114 +350,7 @@ pub fn self_test(
         .par_iter()
         .enumerate()
         .map(|(j, (def, seed))| {
-            let mut truth = serde_json::Map::new();
-            let truth_models: Vec<Model> = base
-                .models
-                .iter()
-                .map(|m| {
-                    let mut m = m.clone();
-                    if let Some(d) = def {
-                        let given = amounts.iter().find(|e| e.def.name == d.name);
-                        for (i, spec) in d.params.iter().enumerate() {
-                            let v = given.map(|e| e.values[i]).unwrap_or(spec.default);
-                            Param::Effect(d, i).set(&mut m, v);
-                            truth.insert(
-                                format!("{}.{}", d.name, spec.name),
-                                serde_json::json!(v),
-                            );
-                        }
-                    }
-                    m
-                })
-                .collect();
-            let mut trial = Trial {
-                injected: def.map(|d| d.name.to_string()),
-                truth,
-                selected: vec![],
-                recovered: false,
-                false_alarms: vec![],
-                estimates: Default::default(),
-                best: None,
-                baseline_position_rmse_m: None,
-                final_position_rmse_m: None,
-                best_delta_bic: None,
-                candidates: vec![],
-                seed: *seed,
-                error: None,
-            };
-            let synth: Result<Vec<Run>, EstimateError> = runs
-                .iter()
-                .enumerate()
-                .map(|(r, run)| {
-                    let mut s = synthetic(
-                        run,
-                        &truth_models[r],
-                        &base.nuisance[r],
-                        (noise[r].1, noise[r].2),
-                        1000 * seed + 17 * j as u64 + r as u64,
-                    )?;
-                    // Diagnose starts from the user's own model, not the truth.
-                    s.effects = run.effects.clone();
-                    Ok(s)
-                })
-                .collect();
-            let d = synth.and_then(|s| diagnose_with(&s, baseline_params, opts));
-            match d {
-                Err(e) => trial.error = Some(e.to_string()),
-                Ok(d) => {
-                    trial.selected = d.selected.clone();
-                    trial.baseline_position_rmse_m = d.ladder.first().map(|l| l.position_rmse_m);
-                    trial.final_position_rmse_m = d.ladder.last().map(|l| l.position_rmse_m);
-                    let first = d.steps.first();
-                    trial.best = first
-                        .and_then(|s| s.candidates.first())
-                        .map(|c| c.effect.clone());
-                    trial.best_delta_bic = first
-                        .and_then(|s| s.candidates.first())
-                        .map(|c| c.delta_bic);
-                    trial.candidates = first
-                        .map(|s| {
-                            s.candidates
-                                .iter()
-                                .map(|c| {
-                                    (c.effect.clone(), c.method.to_string(), c.delta_bic, c.decisive)
-                                })
-                                .collect()
-                        })
-                        .unwrap_or_default();
-                    let name = def.map(|d| d.name);
-                    // Found by any stage: the body and the joints are measured, the rest
-                    // searched on the path.
-                    let found = d.effects_found();
-                    trial.recovered = name.is_some_and(|n| found.iter().any(|s| s == n));
-                    trial.false_alarms = found
-                        .iter()
-                        .filter(|s| Some(s.as_str()) != name)
-                        .cloned()
-                        .collect();
-                    if let (Some(n), true) = (name, trial.recovered) {
-                        if let Some(params) = d.estimates_of(n) {
-                            for (k, t) in &trial.truth {
-                                let (Some(p), Some(t)) = (params.get(k), t.as_f64()) else {
-                                    continue;
-                                };
-                                let v = p.value;
-                                trial.estimates.insert(
-                                    k.clone(),
-                                    serde_json::json!({
-                                        "value": v,
-                                        "relative_error": if t != 0.0 { Some((v - t) / t.abs()) } else { None },
-                                        "ci95": p.ci95,
-                                        "ci95_method": p.ci95_method,
-                                        "covered": p.ci95.map(|[lo, hi]| lo <= t && t <= hi),
-                                    }),
-                                );
-                            }
-                        }
-                    }
-                }
-            }
-            trial
+            run_trial(runs, &base, &noise, baseline_params, opts, amounts, *def, *seed, j)
         })
         .collect();
     // An errored trial is a miss: a diagnosis that fails finds nothing (it is not left out,

@@ -192,7 +192,15 @@ pub fn fit_runs(
     for e in &result.estimates {
         params_json.insert(
             e.name.clone(),
-            json!({"value": e.value, "stderr": e.stderr, "ci95": e.ci95, "ci95_method": e.ci95_method, "unit": e.unit, "at_bound": e.at_bound}),
+            json!({
+                "value": e.value,
+                "stderr": e.stderr,
+                "ci95": e.ci95,
+                "ci95_method": e.ci95_method,
+                "stderr_autocorrelation": e.stderr_local,
+                "unit": e.unit,
+                "at_bound": e.at_bound
+            }),
         );
     }
     let corr = result.correlation.as_ref().map(|c| {
@@ -221,21 +229,26 @@ pub fn fit_runs(
             .estimates
             .iter()
             .map(|e| {
+                let text = crate::estimate::figures::param_text(&e.name, e.value, e.ci95, &e.unit);
+                let value = text
+                    .strip_prefix(&format!("{} = ", e.name))
+                    .or_else(|| text.strip_prefix(&format!("{} ", e.name)))
+                    .unwrap_or(&text)
+                    .to_string();
                 vec![
                     e.name.clone(),
-                    format!("{:.6}", e.value),
-                    e.unit.clone(),
+                    value,
                     e.stderr
-                        .map(|s| format!("{s:.6}"))
+                        .map(|s| crate::estimate::figures::significant(s, 2))
                         .unwrap_or_else(|| "n/a".into()),
-                    e.ci95
-                        .map(|c| format!("[{:.6}, {:.6}]", c[0], c[1]))
+                    e.ci95_method
+                        .map(|m| m.describe().to_string())
                         .unwrap_or_else(|| "n/a".into()),
                 ]
             })
             .collect();
         page.table(
-            &["parameter", "value", "unit", "std. error", "95 % interval"],
+            &["parameter", "value [95 % interval] unit", "std. error", "interval by"],
             &rows,
         );
         for w in &result.warnings {

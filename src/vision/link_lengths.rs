@@ -157,47 +157,58 @@ fn normal(
     let pts = points_of(&x[..2], beta, lengths);
     let dirs: Vec<Vector2<f64>> = beta.iter().map(|b| unit(*b)).collect();
     let normals: Vec<Vector2<f64>> = dirs.iter().map(|d| Vector2::new(-d.y, d.x)).collect();
-    let mut a = DMatrix::zeros(m, m);
-    let mut g = DVector::zeros(m);
-    let mut row = vec![0.0; m];
-    let (mut cost, mut wsum) = (0.0, 0.0);
-    let mut per_link = vec![(0.0, 0.0); n];
+    // A pixel on link k enters through its perpendicular distance d = n_k·(p − P_k) and
+    // s = −u_k·(p − P_k) alone: its Jacobian row is r_k + s e_{2+k}, with r_k the same for
+    // every pixel of the link. So the normal equations need only six weighted sums per link
+    // (Σw, Σws, Σws², Σwd, Σwsd, Σwd²), not an outer product per pixel.
+    let mut sums = vec![[0.0f64; 6]; n];
     for (px, k) in pixels.iter().zip(assign) {
         let Some(k) = *k else {
             continue;
         };
-        row.iter_mut().for_each(|v| *v = 0.0);
         let start = if k == 0 { pts[1] } else { pts[k] };
         let rel = px.p - start;
         let d = normals[k].dot(&rel);
-        row[0] = -normals[k].x;
-        row[1] = -normals[k].y;
-        row[2 + k] = -dirs[k].dot(&rel);
-        for j in 1..k {
-            row[2 + j] = -lengths[j] * normals[k].dot(&normals[j]);
-            if j < n - 1 {
-                row[2 + n + j - 1] = -normals[k].dot(&dirs[j]);
-            }
-        }
-        cost += px.w * d * d;
-        wsum += px.w;
-        per_link[k].0 += px.w * d * d;
-        per_link[k].1 += px.w;
-        for i in 0..m {
-            if row[i] == 0.0 {
-                continue;
-            }
-            let wi = px.w * row[i];
-            g[i] += wi * d;
-            for j in i..m {
-                a[(i, j)] += wi * row[j];
-            }
-        }
+        let sv = -dirs[k].dot(&rel);
+        let w = px.w;
+        let acc = &mut sums[k];
+        acc[0] += w;
+        acc[1] += w * sv;
+        acc[2] += w * sv * sv;
+        acc[3] += w * d;
+        acc[4] += w * sv * d;
+        acc[5] += w * d * d;
     }
-    for i in 0..m {
-        for j in 0..i {
-            a[(i, j)] = a[(j, i)];
+    let mut a = DMatrix::zeros(m, m);
+    let mut g = DVector::zeros(m);
+    let (mut cost, mut wsum) = (0.0, 0.0);
+    let mut per_link = vec![(0.0, 0.0); n];
+    let mut r0 = DVector::<f64>::zeros(m);
+    for (k, &[w, ws, wss, wd, wsd, wdd]) in sums.iter().enumerate() {
+        if w == 0.0 {
+            continue;
         }
+        r0.fill(0.0);
+        r0[0] = -normals[k].x;
+        r0[1] = -normals[k].y;
+        for j in 1..k {
+            r0[2 + j] = -lengths[j] * normals[k].dot(&normals[j]);
+            if j < n - 1 {
+                r0[2 + n + j - 1] = -normals[k].dot(&dirs[j]);
+            }
+        }
+        let e = 2 + k;
+        a.ger(w, &r0, &r0, 1.0);
+        for i in 0..m {
+            a[(i, e)] += ws * r0[i];
+            a[(e, i)] += ws * r0[i];
+        }
+        a[(e, e)] += wss;
+        g.axpy(wd, &r0, 1.0);
+        g[e] += wsd;
+        cost += wdd;
+        wsum += w;
+        per_link[k] = (wdd, w);
     }
     if let Some((model, j0, mu)) = prior {
         let np = 2 + n;
