@@ -140,6 +140,30 @@ impl MeasuredTrack {
         super::noise::position_noise_floor(self.ok().map(|f| (f.frame, [f.pose[0], f.pose[1]])))
     }
 
+    /// Whether `other` is the same measurement: the same ok frames at the same times, with
+    /// positions that differ by no more than the tracking noise floor (RMS; the smaller of the
+    /// two tracks' floors, at least 1 µm). Two copies of one track, one nudged by a micrometre,
+    /// are one experiment, not two.
+    pub fn same_measurement(&self, other: &MeasuredTrack) -> bool {
+        let (a, b): (Vec<&Fix>, Vec<&Fix>) = (self.ok().collect(), other.ok().collect());
+        if a.is_empty()
+            || a.len() != b.len()
+            || a.iter()
+                .zip(&b)
+                .any(|(p, q)| p.frame != q.frame || (p.t - q.t).abs() > 1e-6)
+        {
+            return false;
+        }
+        let ms = a
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p.pose[0] - q.pose[0]).powi(2) + (p.pose[1] - q.pose[1]).powi(2))
+            .sum::<f64>()
+            / a.len() as f64;
+        let floor = self.noise_floor().min(other.noise_floor()).max(1e-6);
+        ms.sqrt() <= floor
+    }
+
     /// Read a track CSV (`frame,t,x,y,theta,u,v,area,status[,axis_length]`; the silhouette
     /// columns `area` and `axis_length` are read into [`Fix::silhouette`] when both are there).
     pub fn read(path: &Path) -> Result<MeasuredTrack, RunError> {
@@ -202,8 +226,12 @@ impl MeasuredTrack {
                 }
                 Ok(Some(v))
             };
-            let status = parse_status(rec.get(8).unwrap_or(""))
-                .ok_or_else(|| err(line, format!("unknown status `{}`", rec.get(8).unwrap_or(""))))?;
+            let status = parse_status(rec.get(8).unwrap_or("")).ok_or_else(|| {
+                err(
+                    line,
+                    format!("unknown status `{}`", rec.get(8).unwrap_or("")),
+                )
+            })?;
             let frame_field = rec.get(0).unwrap_or("");
             let frame: usize = frame_field.parse().map_err(|_| {
                 err(
@@ -797,6 +825,10 @@ impl Run {
         });
         let mut inputs = vec![track.to_path_buf(), run_path.clone()];
         inputs.extend(model_path.clone());
+        // The tracker's sidecar was read (the body, the video): no output may replace it.
+        if sidecar.is_file() {
+            inputs.push(sidecar.clone());
+        }
         if let Gait::Replay(r) = &gait {
             inputs.push(r.source().to_path_buf());
         }

@@ -192,10 +192,7 @@ fn run_trial(
                 for (i, spec) in d.params.iter().enumerate() {
                     let v = given.map(|e| e.values[i]).unwrap_or(spec.default);
                     Param::Effect(d, i).set(&mut m, v);
-                    truth.insert(
-                        format!("{}.{}", d.name, spec.name),
-                        serde_json::json!(v),
-                    );
+                    truth.insert(format!("{}.{}", d.name, spec.name), serde_json::json!(v));
                 }
             }
             m
@@ -251,7 +248,12 @@ fn run_trial(
                     s.candidates
                         .iter()
                         .map(|c| {
-                            (c.effect.clone(), c.method.to_string(), c.delta_bic, c.decisive)
+                            (
+                                c.effect.clone(),
+                                c.method.to_string(),
+                                c.delta_bic,
+                                c.decisive,
+                            )
                         })
                         .collect()
                 })
@@ -350,7 +352,17 @@ pub fn self_test(
         .par_iter()
         .enumerate()
         .map(|(j, (def, seed))| {
-            run_trial(runs, &base, &noise, baseline_params, opts, amounts, *def, *seed, j)
+            run_trial(
+                runs,
+                &base,
+                &noise,
+                baseline_params,
+                opts,
+                amounts,
+                *def,
+                *seed,
+                j,
+            )
         })
         .collect();
     // An errored trial is a miss: a diagnosis that fails finds nothing (it is not left out,

@@ -248,7 +248,12 @@ pub fn fit_runs(
             })
             .collect();
         page.table(
-            &["parameter", "value [95 % interval] unit", "std. error", "interval by"],
+            &[
+                "parameter",
+                "value [95 % interval] unit",
+                "std. error",
+                "interval by",
+            ],
             &rows,
         );
         for w in &result.warnings {

@@ -161,31 +161,22 @@ fn normal(
     // s = −u_k·(p − P_k) alone: its Jacobian row is r_k + s e_{2+k}, with r_k the same for
     // every pixel of the link. So the normal equations need only six weighted sums per link
     // (Σw, Σws, Σws², Σwd, Σwsd, Σwd²), not an outer product per pixel.
-    let mut sums = vec![[0.0f64; 6]; n];
+    let mut sums = vec![super::posture::LinkSums::default(); n];
     for (px, k) in pixels.iter().zip(assign) {
         let Some(k) = *k else {
             continue;
         };
         let start = if k == 0 { pts[1] } else { pts[k] };
         let rel = px.p - start;
-        let d = normals[k].dot(&rel);
-        let sv = -dirs[k].dot(&rel);
-        let w = px.w;
-        let acc = &mut sums[k];
-        acc[0] += w;
-        acc[1] += w * sv;
-        acc[2] += w * sv * sv;
-        acc[3] += w * d;
-        acc[4] += w * sv * d;
-        acc[5] += w * d * d;
+        sums[k].add(px.w, -dirs[k].dot(&rel), normals[k].dot(&rel));
     }
     let mut a = DMatrix::zeros(m, m);
     let mut g = DVector::zeros(m);
     let (mut cost, mut wsum) = (0.0, 0.0);
     let mut per_link = vec![(0.0, 0.0); n];
     let mut r0 = DVector::<f64>::zeros(m);
-    for (k, &[w, ws, wss, wd, wsd, wdd]) in sums.iter().enumerate() {
-        if w == 0.0 {
+    for (k, sum) in sums.iter().enumerate() {
+        if sum.weight() == 0.0 {
             continue;
         }
         r0.fill(0.0);
@@ -197,18 +188,10 @@ fn normal(
                 r0[2 + n + j - 1] = -normals[k].dot(&dirs[j]);
             }
         }
-        let e = 2 + k;
-        a.ger(w, &r0, &r0, 1.0);
-        for i in 0..m {
-            a[(i, e)] += ws * r0[i];
-            a[(e, i)] += ws * r0[i];
-        }
-        a[(e, e)] += wss;
-        g.axpy(wd, &r0, 1.0);
-        g[e] += wsd;
-        cost += wdd;
-        wsum += w;
-        per_link[k] = (wdd, w);
+        sum.add_to(&r0, 2 + k, &mut a, &mut g);
+        cost += sum.cost();
+        wsum += sum.weight();
+        per_link[k] = (sum.cost(), sum.weight());
     }
     if let Some((model, j0, mu)) = prior {
         let np = 2 + n;

@@ -270,6 +270,51 @@ fn cost(pixels: &[PoolPixel], pts: &[Vector2<f64>], beta: &[f64], lengths: &[f64
         .sum()
 }
 
+/// The weighted sums of one link's pixels that normal equations need when every pixel's row
+/// is r_k + s e_k (r_k the same for the whole link, s the pixel's own) and its residual d:
+/// Σw, Σws, Σws², Σwd, Σwsd, Σwd² — six numbers per link instead of an outer product per
+/// pixel (the fixed-length fit here, the free-length one of `link_lengths`).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct LinkSums([f64; 6]);
+
+impl LinkSums {
+    pub(crate) fn add(&mut self, w: f64, s: f64, d: f64) {
+        let a = &mut self.0;
+        a[0] += w;
+        a[1] += w * s;
+        a[2] += w * s * s;
+        a[3] += w * d;
+        a[4] += w * s * d;
+        a[5] += w * d * d;
+    }
+    /// Σw.
+    pub(crate) fn weight(&self) -> f64 {
+        self.0[0]
+    }
+    /// Σwd², the link's share of the cost.
+    pub(crate) fn cost(&self) -> f64 {
+        self.0[5]
+    }
+    /// Add the link's part of JᵀWJ to `a` and of JᵀWd to `g`: rows r0 + s e_`e`.
+    pub(crate) fn add_to(
+        &self,
+        r0: &DVector<f64>,
+        e: usize,
+        a: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) {
+        let [w, ws, wss, wd, wsd, _] = self.0;
+        a.ger(w, r0, r0, 1.0);
+        for i in 0..r0.len() {
+            a[(i, e)] += ws * r0[i];
+            a[(e, i)] += ws * r0[i];
+        }
+        a[(e, e)] += wss;
+        g.axpy(wd, r0, 1.0);
+        g[e] += wsd;
+    }
+}
+
 fn fit_from(
     pixels: &[PoolPixel],
     c: Vector2<f64>,
@@ -333,20 +378,17 @@ fn fit_from(
         let mut jtj = DMatrix::<f64>::zeros(m, m);
         let mut jtr = DVector::<f64>::zeros(m);
         let mut row = vec![0.0; m];
+        // A pixel nearest link k enters through d = n_k·(p − P_k) and s = −u_k·(p − P_k)
+        // alone (its row is r_k + s e_{2+k}, r_k the same for the whole link): six weighted
+        // sums per link replace an outer product per pixel. The end vertices' pixels, whose
+        // rows point each its own way, are added one by one.
+        let mut sums = vec![LinkSums::default(); n];
         for px in pixels {
             let (which, _) = nearest(px.p, &pts, &dirs, lengths);
-            row.iter_mut().for_each(|x| *x = 0.0);
-            let r = match which {
+            match which {
                 Nearest::Segment(k) => {
                     let rel = px.p - pts[k];
-                    let d = normals[k].dot(&rel);
-                    row[0] = -normals[k].x;
-                    row[1] = -normals[k].y;
-                    row[2 + k] = -dirs[k].dot(&rel);
-                    for j in 0..k {
-                        row[2 + j] = -lengths[j] * normals[k].dot(&normals[j]);
-                    }
-                    d
+                    sums[k].add(px.w, -dirs[k].dot(&rel), normals[k].dot(&rel));
                 }
                 // The outer side of a bend (beyond both links' ends) tells nothing of either
                 // link's direction, and a mitre or a housing there pulls the joint outwards.
@@ -358,22 +400,22 @@ fn fit_from(
                         continue;
                     }
                     let e = rel / d;
+                    row.iter_mut().for_each(|x| *x = 0.0);
                     row[0] = -e.x;
                     row[1] = -e.y;
                     for j in 0..v {
                         row[2 + j] = -lengths[j] * e.dot(&normals[j]);
                     }
-                    d
-                }
-            };
-            for a in 0..m {
-                if row[a] == 0.0 {
-                    continue;
-                }
-                let wa = px.w * row[a];
-                jtr[a] += wa * r;
-                for b in a..m {
-                    jtj[(a, b)] += wa * row[b];
+                    for a in 0..m {
+                        if row[a] == 0.0 {
+                            continue;
+                        }
+                        let wa = px.w * row[a];
+                        jtr[a] += wa * d;
+                        for b in a..m {
+                            jtj[(a, b)] += wa * row[b];
+                        }
+                    }
                 }
             }
         }
@@ -381,6 +423,19 @@ fn fit_from(
             for b in 0..a {
                 jtj[(a, b)] = jtj[(b, a)];
             }
+        }
+        let mut r0 = DVector::<f64>::zeros(m);
+        for (k, sum) in sums.iter().enumerate() {
+            if sum.weight() == 0.0 {
+                continue;
+            }
+            r0.fill(0.0);
+            r0[0] = -normals[k].x;
+            r0[1] = -normals[k].y;
+            for j in 0..k {
+                r0[2 + j] = -lengths[j] * normals[k].dot(&normals[j]);
+            }
+            sum.add_to(&r0, 2 + k, &mut jtj, &mut jtr);
         }
         // Levenberg–Marquardt: damp until the cost falls.
         let mut accepted = false;

@@ -81,7 +81,7 @@ fn no_command_overwrites_one_of_its_inputs() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let t = sim_track(d, "a", 4.0);
-    let t2 = sim_track(d, "b", 4.0);
+    let t2 = simulated_track(d, "b", GaitKind::Circular, 4.0, &|p| p);
     let run_file = d.join("a.run.toml");
     let cmd = d.join("cmd.csv");
     std::fs::write(
@@ -144,6 +144,131 @@ fn no_command_overwrites_one_of_its_inputs() {
     for (p, b) in inputs.iter().zip(&before) {
         assert_eq!(&std::fs::read(p).unwrap(), b, "{} was touched", p.display());
     }
+}
+
+/// Issue 30: the tracker's sidecar is an input of every command that reads the track (its
+/// body and video): `--json X.track.json` is refused, and the sidecar is untouched.
+#[test]
+fn no_command_overwrites_the_trackers_sidecar() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let t = sim_track(d, "a", 4.0);
+    let t2 = simulated_track(d, "b", GaitKind::Circular, 4.0, &|p| p);
+    let sidecar = d.join("a.track.json");
+    std::fs::write(&sidecar, "{}").unwrap();
+    for args in [
+        vec!["compare", s(&t), "--json", s(&sidecar)],
+        vec!["compare", s(&t), "--residuals", s(&sidecar)],
+        vec![
+            "fit",
+            s(&t),
+            s(&t2),
+            "--param",
+            "mu_w",
+            "--json",
+            s(&sidecar),
+        ],
+        vec!["diagnose", s(&t), s(&t2), "--json", s(&sidecar)],
+    ] {
+        refused(&args, 1, &["would overwrite the input"]);
+    }
+    assert_eq!(std::fs::read_to_string(&sidecar).unwrap(), "{}");
+}
+
+/// Issue 30: one measurement is one experiment. The same track twice (or a copy nudged by a
+/// micrometre, within the noise floor) would count as two runs in `fit` — every interval
+/// narrower by √2 — and a test run that is also a training run reports a training error;
+/// `diagnose` counts such copies once.
+#[test]
+fn a_run_given_twice_is_one_experiment() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let t = sim_track(d, "a", 4.0);
+    let copy = simulated_track(d, "a2", GaitKind::Forward, 4.0, &|p| p);
+    let nudged = simulated_track(d, "a3", GaitKind::Forward, 4.0, &|p| {
+        [p[0] + 1e-6, p[1], p[2]]
+    });
+    let other = simulated_track(d, "b", GaitKind::Circular, 4.0, &|p| p);
+    for dup in [&copy, &nudged] {
+        refused(
+            &["fit", s(&t), s(dup), "--param", "mu_w"],
+            1,
+            &["are the same track", "give it once"],
+        );
+        refused(
+            &["fit", s(&t), "--test", s(dup), "--param", "mu_w"],
+            1,
+            &["must not be trained on"],
+        );
+    }
+    refused(
+        &["diagnose", s(&t), s(&nudged)],
+        1,
+        &["at least two different runs", "counted once"],
+    );
+    // Different runs still fit together.
+    let (code, err) = run(&["fit", s(&t), s(&other), "--param", "mu_w"]);
+    assert_eq!(code, Some(0), "{err}");
+}
+
+/// Issue 30: an effect named twice (two `--effect`s, two `[[effect]]` tables, or one of each)
+/// or a parameter given twice in one spec is refused, not summed or silently taken.
+#[test]
+fn an_effect_or_a_parameter_named_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let t = sim_track(d, "a", 4.0);
+    refused(
+        &[
+            "compare",
+            s(&t),
+            "--effect",
+            "current",
+            "--effect",
+            "current:V_x=0.02",
+        ],
+        1,
+        &["`current` is named twice"],
+    );
+    refused(
+        &["compare", s(&t), "--effect", "current:V_x=0.01,V_x=0.02"],
+        1,
+        &["`V_x` is given twice"],
+    );
+    let two = d.join("two.toml");
+    std::fs::write(
+        &two,
+        "name = \"two\"\n[[effect]]\nname = \"current\"\nV_x = 0.01\n[[effect]]\nname = \"current\"\nV_y = 0.01\n",
+    )
+    .unwrap();
+    refused(
+        &["compare", s(&t), "--model", s(&two)],
+        1,
+        &["two.toml", "`current` is named twice"],
+    );
+    let one = d.join("one.toml");
+    std::fs::write(
+        &one,
+        "name = \"one\"\n[[effect]]\nname = \"current\"\nV_x = 0.01\n",
+    )
+    .unwrap();
+    refused(
+        &[
+            "compare",
+            s(&t),
+            "--model",
+            s(&one),
+            "--effect",
+            "current:V_y=0.01",
+        ],
+        1,
+        &["`current` is named twice"],
+    );
+    refused(
+        &["simulate", "--duration", "1", "--model", s(&two)],
+        1,
+        &["`current` is named twice"],
+    );
 }
 
 #[test]

@@ -184,6 +184,16 @@ fn check_outputs(outputs: &[(Option<&Path>, &str)], inputs: &[&Path]) -> Result<
     Ok(())
 }
 
+/// `--effect` specs added to a model's effects; an effect named twice (two `--effect`s, or one
+/// the model file has already) is refused.
+fn add_effects(list: &mut Vec<EffectInstance>, specs: &[String]) -> Result<()> {
+    for spec in specs {
+        list.push(EffectInstance::parse(spec)?);
+    }
+    eeltrack::dynamics::effects::catalog::check_unique(list)?;
+    Ok(())
+}
+
 /// The files every run of a job was read from.
 fn run_inputs(runs: &[Run]) -> Vec<&Path> {
     runs.iter()
@@ -241,9 +251,7 @@ fn process_compare(track: &Path, run_file: &Path) -> Result<()> {
 
 pub fn run_compare(a: CompareArgs) -> Result<()> {
     let mut run = Run::load(&a.track, a.run.as_deref(), a.model.as_deref())?;
-    for spec in &a.effects.effect {
-        run.effects.push(EffectInstance::parse(spec)?);
-    }
+    add_effects(&mut run.effects, &a.effects.effect)?;
     let residuals = a
         .residuals
         .clone()
@@ -570,9 +578,7 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
     }
     let load = |p: &PathBuf| -> Result<Run> {
         let mut r = Run::load(p, None, a.model.as_deref())?;
-        for spec in &a.effects.effect {
-            r.effects.push(EffectInstance::parse(spec)?);
-        }
+        add_effects(&mut r.effects, &a.effects.effect)?;
         Ok(r)
     };
     let train: Vec<Run> = a
@@ -584,6 +590,27 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
     let test: Vec<Run> = a.test.iter().map(load).collect::<Result<_, _>>()?;
     if train.is_empty() {
         bail!("no training runs: give track CSVs (positional or --train)");
+    }
+    // One measurement given twice would count as two experiments (every interval narrower by
+    // √2), and a test run that is also trained on reports a training error as a test error.
+    for (i, r) in train.iter().enumerate() {
+        if let Some(o) = train[..i]
+            .iter()
+            .find(|o| o.track.same_measurement(&r.track))
+        {
+            bail!(
+                "{} and {} are the same track (equal within the tracking noise floor): a run given twice counts as two experiments; give it once",
+                o.track.path.display(),
+                r.track.path.display()
+            );
+        }
+        if let Some(t) = test.iter().find(|t| t.track.same_measurement(&r.track)) {
+            bail!(
+                "{} is a training run and {} a test run, but they are the same track: a test run must not be trained on",
+                r.track.path.display(),
+                t.track.path.display()
+            );
+        }
     }
     let mut inputs = run_inputs(&train);
     inputs.extend(run_inputs(&test));
@@ -632,9 +659,7 @@ fn build_effects(
     from_file: Vec<EffectInstance>,
 ) -> Result<(Body, EffectSet)> {
     let mut list = from_file;
-    for spec in &a.effects.effect {
-        list.push(EffectInstance::parse(spec)?);
-    }
+    add_effects(&mut list, &a.effects.effect)?;
     Ok(eeltrack::dynamics::effects::catalog::build(body, &list))
 }
 

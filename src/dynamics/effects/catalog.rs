@@ -129,6 +129,10 @@ pub enum EffectError {
     },
     #[error("effect `{effect}`: `{text}` is not a number")]
     NotANumber { effect: String, text: String },
+    #[error("effect `{effect}`: `{param}` is given twice; give each parameter once")]
+    ParamTwice { effect: String, param: String },
+    #[error("effect `{effect}` is named twice (in a model file's [[effect]] tables, by --effect, or one in each); name each effect once, with all its parameters")]
+    Twice { effect: String },
     #[error("effect `{effect}`: {param} = {value} {unit} is outside [{lo}, {hi}]")]
     OutOfRange {
         effect: String,
@@ -169,6 +173,15 @@ impl EffectInstance {
                 effect: name.to_string(),
                 text: v.to_string(),
             })?;
+            if values
+                .iter()
+                .any(|(q, _): &(&str, f64)| q.trim() == k.trim())
+            {
+                return Err(EffectError::ParamTwice {
+                    effect: name.to_string(),
+                    param: k.trim().to_string(),
+                });
+            }
             values.push((k, x));
         }
         Self::with_values(name, &values)
@@ -213,6 +226,19 @@ impl EffectInstance {
             values: def.params.iter().map(|p| p.off).collect(),
         }
     }
+}
+
+/// Refuse a list that names an effect twice: two `current` tables are not a current of their
+/// sum, and which one a simulation should take is a guess.
+pub fn check_unique(list: &[EffectInstance]) -> Result<(), EffectError> {
+    for (i, e) in list.iter().enumerate() {
+        if list[..i].iter().any(|o| o.def.name == e.def.name) {
+            return Err(EffectError::Twice {
+                effect: e.def.name.to_string(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// The body and effect set of the paper's model plus `extra` effects.
@@ -275,5 +301,6 @@ pub fn effects_from_tables(
         let e = EffectInstance::with_values(name, &kv).map_err(|e| err(e.to_string()))?;
         out.push(e);
     }
+    check_unique(&out).map_err(|e| err(e.to_string()))?;
     Ok(out)
 }

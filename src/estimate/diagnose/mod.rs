@@ -572,15 +572,21 @@ fn search(
         ));
     }
     // The same data twice is not two experiments: it would let an effect "improve" a held-out
-    // run that was also in the training set. Identical tracks (by content hash) count once.
+    // run that was also in the training set. Identical tracks (by content hash), or tracks
+    // equal within the tracking noise floor, count once.
     let mut notes = Vec::new();
     let mut unique: Vec<Run> = Vec::new();
     let mut hashes: Vec<u64> = Vec::new();
     for r in runs {
         let h = track_hash(r);
-        match hashes.iter().position(|&u| u == h) {
+        let same = hashes.iter().position(|&u| u == h).or_else(|| {
+            unique
+                .iter()
+                .position(|u| u.track.same_measurement(&r.track))
+        });
+        match same {
             Some(k) => notes.push(format!(
-                "`{}` has the same track as `{}` (the same measurement twice): counted once",
+                "`{}` has the same track as `{}` (the same measurement twice, equal within the tracking noise floor): counted once",
                 r.name, unique[k].name
             )),
             None => {
