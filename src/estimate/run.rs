@@ -141,9 +141,10 @@ impl MeasuredTrack {
     }
 
     /// Whether `other` is the same measurement: the same ok frames at the same times, with
-    /// positions that differ by no more than the tracking noise floor (RMS; the smaller of the
-    /// two tracks' floors, at least 1 µm). Two copies of one track, one nudged by a micrometre,
-    /// are one experiment, not two.
+    /// positions that differ by under a tenth of the tracking noise floor (RMS; the smaller of
+    /// the two tracks' floors, at least 0.1 mm). Two copies of one track, one nudged by a
+    /// micrometre, are one experiment, not two; two trackings of one motion with their own
+    /// noise differ by about the floor and stay two.
     pub fn same_measurement(&self, other: &MeasuredTrack) -> bool {
         let (a, b): (Vec<&Fix>, Vec<&Fix>) = (self.ok().collect(), other.ok().collect());
         if a.is_empty()
@@ -160,8 +161,8 @@ impl MeasuredTrack {
             .map(|(p, q)| (p.pose[0] - q.pose[0]).powi(2) + (p.pose[1] - q.pose[1]).powi(2))
             .sum::<f64>()
             / a.len() as f64;
-        let floor = self.noise_floor().min(other.noise_floor()).max(1e-6);
-        ms.sqrt() <= floor
+        let floor = self.noise_floor().min(other.noise_floor()).max(1e-4);
+        ms.sqrt() <= 0.1 * floor
     }
 
     /// Read a track CSV (`frame,t,x,y,theta,u,v,area,status[,axis_length]`; the silhouette

@@ -1,8 +1,9 @@
 //! `eeltrack batch`: every video of a folder (or a manifest) tracked in parallel, each compared
 //! with its simulation when it has a run description; resumable, failure-isolated, shardable.
 //!
-//! Outputs go to the batch's output folder, one set per video (`<stem>.track.csv`,
-//! `<stem>.track.json`, `<stem>.compare.json` when compared), plus `summary.csv` and
+//! Outputs go to the batch's output folder, one set per video (`<name>.track.csv`,
+//! `<name>.track.json`, `<name>.compare.json` when compared; the name is the video's stem,
+//! made unique where two videos share one: [`output_name`]), plus `summary.csv` and
 //! `summary.json` listing every video with its status, and `diagnosis.json` (`diagnose` across
 //! the runs) when at least two videos have run descriptions. A video whose inputs are unchanged —
 //! the key is the SHA-256 of the video, calibration and run file contents, the parameters and
@@ -203,6 +204,43 @@ fn stem(video: &Path) -> String {
         .unwrap_or_else(|| "video".into())
 }
 
+/// The name of `video`'s outputs in the batch of `videos` (`<name>.track.csv`, …): its stem;
+/// where two videos of the batch share a stem (`forward.mp4`, `forward.avi`; `day1/forward.avi`,
+/// `day2/forward.avi`), each of them also gets its extension (`forward-mp4`), then its folder's
+/// name (`day1-forward-avi`), then its place in the batch (`forward-avi-3`) until no two
+/// names are the same. Computed over the whole list, so that every shard of one manifest
+/// names each video alike.
+pub fn output_name(videos: &[PathBuf], video: &Path) -> String {
+    let ext = |v: &Path| {
+        v.extension()
+            .map(|e| e.to_string_lossy().to_lowercase())
+            .unwrap_or_default()
+    };
+    let parent = |v: &Path| {
+        v.parent()
+            .and_then(|p| p.file_name())
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    let levels: [&dyn Fn(&Path) -> String; 3] =
+        [&|v| stem(v), &|v| format!("{}-{}", stem(v), ext(v)), &|v| {
+            format!("{}-{}-{}", parent(v), stem(v), ext(v))
+        }];
+    let mut candidate = String::new();
+    for level in levels {
+        candidate = level(video);
+        if videos
+            .iter()
+            .filter(|v| v.as_path() != video)
+            .all(|v| level(v) != candidate)
+        {
+            return candidate;
+        }
+    }
+    let place = videos.iter().position(|v| v == video).unwrap_or(0);
+    format!("{candidate}-{}", place + 1)
+}
+
 /// The build of this program: the SHA-256 of its executable (computed once), so that a
 /// rebuilt tool recomputes every video, whatever its version number says.
 fn build_id() -> &'static str {
@@ -289,22 +327,22 @@ impl Stamp {
     }
 }
 
-/// Every output `process_one` may write for a video.
-fn outputs_of(out: &Path, video: &Path) -> Vec<PathBuf> {
-    let track_csv = out.join(format!("{}.track.csv", stem(video)));
+/// Every output `process_one` may write for a video whose outputs are called `name`.
+fn outputs_of(out: &Path, name: &str) -> Vec<PathBuf> {
+    let track_csv = out.join(format!("{name}.track.csv"));
     vec![
         ProcessJob::sidecar(&track_csv),
         ProcessJob::posture_output(&track_csv),
-        out.join(format!("{}.compare.json", stem(video))),
-        out.join(format!("{}.residuals.csv", stem(video))),
+        out.join(format!("{name}.compare.json")),
+        out.join(format!("{name}.residuals.csv")),
         track_csv,
     ]
 }
 
 /// The stamp file beside a video's outputs, holding its key and its summary entry; written
 /// last, so that its presence means every output of the video is complete.
-fn stamp_path(out: &Path, video: &Path) -> PathBuf {
-    out.join(format!("{}.batch.json", stem(video)))
+fn stamp_path(out: &Path, name: &str) -> PathBuf {
+    out.join(format!("{name}.batch.json"))
 }
 
 /// What the caller sees of a running batch (progress bars, log lines).
@@ -322,7 +360,8 @@ impl BatchHooks for () {}
 
 fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHooks) -> Entry {
     let out = &job.out;
-    let track_csv = out.join(format!("{}.track.csv", stem(video)));
+    let name = output_name(&job.videos, video);
+    let track_csv = out.join(format!("{name}.track.csv"));
     let mut e = Entry {
         video: video.to_path_buf(),
         status: EntryStatus::Failed,
@@ -356,7 +395,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         }
     };
     e.key = key.clone();
-    let stamp = stamp_path(out, video);
+    let stamp = stamp_path(out, &name);
     if !job.force {
         if let Some(prev) = std::fs::read_to_string(&stamp)
             .ok()
@@ -374,7 +413,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
             };
         }
     }
-    let outputs = outputs_of(out, video);
+    let outputs = outputs_of(out, &name);
     e.recomputed = true;
     let mut track = job.config.track;
     if let Some(g) = run.as_deref().and_then(crate::estimate::run::gait_name_of) {
@@ -417,10 +456,10 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         let compared = Run::load(&track_csv, Some(rf), None)
             .map_err(anyhow::Error::from)
             .and_then(|r| {
-                let res = out.join(format!("{}.residuals.csv", stem(video)));
+                let res = out.join(format!("{name}.residuals.csv"));
                 let o = compare(&r, &res, None)?;
                 atomic_write_str(
-                    &out.join(format!("{}.compare.json", stem(video))),
+                    &out.join(format!("{name}.compare.json")),
                     &serde_json::to_string_pretty(&o.json).unwrap_or_default(),
                 )
                 .map_err(anyhow::Error::from)?;
@@ -443,7 +482,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     if e.gait.is_empty() {
         // No comparison this time: an earlier run's must not pass for this one's.
         for stale in ["compare.json", "residuals.csv"] {
-            let _ = std::fs::remove_file(out.join(format!("{}.{stale}", stem(video))));
+            let _ = std::fs::remove_file(out.join(format!("{name}.{stale}")));
         }
     }
     if e.ok == 0 {
@@ -751,8 +790,9 @@ pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<PathBuf> {
         Ok((c, f.models[0].clone(), f.nuisance[0]))
     };
     let mut sections = Vec::new();
+    let all: Vec<PathBuf> = s.videos.iter().map(|e| e.video.clone()).collect();
     for e in &s.videos {
-        let name = stem(&e.video);
+        let name = output_name(&all, &e.video);
         let mut r = RunSection {
             name: name.clone(),
             video: e

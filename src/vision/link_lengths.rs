@@ -468,21 +468,6 @@ pub fn t975(nu: usize) -> f64 {
         + (3.0 * z.powi(7) + 19.0 * z.powi(5) + 17.0 * z.powi(3) - 15.0 * z) / (384.0 * v.powi(3))
 }
 
-/// Frames per second the body is measured on ([`frame_stride`]): consecutive frames of a
-/// 15–30 frames/s video see nearly the same bend (the intervals cluster over
-/// [`BLOCK_S`] blocks for that reason), so every frame would cost the tracker its speed for
-/// little information.
-pub const LENGTH_RATE_HZ: f64 = 5.0;
-
-/// Measure the body on every this many frames of a video at `fps`: ⌊fps / 5⌋, at least 1.
-pub fn frame_stride(fps: f64) -> usize {
-    if fps.is_finite() && fps > 0.0 {
-        ((fps / LENGTH_RATE_HZ).floor() as usize).max(1)
-    } else {
-        1
-    }
-}
-
 /// Blocks of consecutive frames treated as independent: about a second each.
 pub const BLOCK_S: f64 = 1.0;
 /// Fewest frames with a free-length fit for a measurement.

@@ -231,7 +231,7 @@ pub fn detect(
         }
     };
     let background = match cfg.edges.detector {
-        DetectorKind::Background => Some(BackgroundSetup::new(calib, cfg, &info, fps)?),
+        DetectorKind::Background => Some(BackgroundSetup::new(calib, cfg, &info)?),
         DetectorKind::Edges => None,
     };
     let (tx, rx) = std::sync::mpsc::sync_channel::<Item>(48);
@@ -672,7 +672,6 @@ impl BackgroundSetup {
         calib: &Calibration,
         cfg: &DetectConfig,
         info: &SourceInfo,
-        fps: f64,
     ) -> Result<Self, VisionError> {
         let region = calib.region_px();
         let centre =
@@ -702,7 +701,9 @@ impl BackgroundSetup {
                     lengths_m: cfg.body.link_lengths_m.clone(),
                     width_m: cfg.body.width_m,
                 }),
-                lengths_every: super::link_lengths::frame_stride(fps),
+                // Every frame: a posture re-fitted at the measured lengths
+                // (`link_lengths::refit_postures`) is read from that frame's free fit.
+                lengths_every: 1,
             },
             cluster_gap_px: (1.5 * width_px).ceil() as i32 + 2,
         })

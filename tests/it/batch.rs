@@ -439,3 +439,52 @@ fn the_slurm_script_shards_and_merges_like_one_batch() {
         "{calls:?}"
     );
 }
+
+/// Issue 30: two videos with one stem (`day1/forward.avi`, `day2/forward.avi` in a manifest;
+/// likewise `forward.mp4` beside `forward.avi`) get outputs of their own — the folder's name,
+/// then the extension, made part of the name — so neither video's results are lost, and a
+/// rerun recomputes nothing.
+#[test]
+fn videos_that_share_a_stem_keep_their_own_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (day, seed) in [("day1", 1), ("day2", 2)] {
+        let sub = d.join(day);
+        std::fs::create_dir_all(&sub).unwrap();
+        super::cli::small_video_secs(&sub, "forward", 2.0, seed);
+        std::fs::remove_file(sub.join("forward.truth.csv")).ok();
+    }
+    let manifest = d.join("videos.txt");
+    std::fs::write(&manifest, "day1/forward.avi\nday2/forward.avi\n").unwrap();
+    let out = d.join("out");
+    let (code, err) = batch(&[manifest.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    let s = summary(&out);
+    assert_eq!((s.succeeded, s.recomputed), (2, 2), "{err}");
+    let tracks: Vec<_> = s.videos.iter().map(|e| e.track_csv.clone()).collect();
+    assert_ne!(tracks[0], tracks[1], "{tracks:?}");
+    for (t, day) in tracks.iter().zip(["day1", "day2"]) {
+        assert!(t.is_file(), "{}", t.display());
+        let name = t.file_name().unwrap().to_string_lossy().into_owned();
+        assert_eq!(name, format!("{day}-forward-avi.track.csv"));
+    }
+    let (code, err) = batch(&[manifest.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(summary(&out).recomputed, 0, "{err}");
+    // The naming rule on its own: a stem shared across extensions takes the extension.
+    let names = |v: &[&str]| -> Vec<String> {
+        let paths: Vec<std::path::PathBuf> = v.iter().map(std::path::PathBuf::from).collect();
+        paths
+            .iter()
+            .map(|p| eeltrack::jobs::batch::output_name(&paths, p))
+            .collect()
+    };
+    assert_eq!(
+        names(&["/a/forward.mp4", "/a/forward.avi", "/a/back.avi"]),
+        ["forward-mp4", "forward-avi", "back"]
+    );
+    assert_eq!(
+        names(&["/x/a/f.avi", "/x/b/f.avi", "/y/a/f.avi"]),
+        ["a-f-avi-1", "b-f-avi", "a-f-avi-3"]
+    );
+}

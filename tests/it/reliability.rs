@@ -264,11 +264,21 @@ fn an_effect_or_a_parameter_named_twice_is_refused() {
         1,
         &["`current` is named twice"],
     );
+    let out = d.join("sim.csv");
     refused(
-        &["simulate", "--duration", "1", "--model", s(&two)],
+        &[
+            "simulate",
+            "--duration",
+            "1",
+            "--model",
+            s(&two),
+            "-o",
+            s(&out),
+        ],
         1,
         &["`current` is named twice"],
     );
+    assert!(!out.exists());
 }
 
 #[test]

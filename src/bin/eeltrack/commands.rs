@@ -599,7 +599,7 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
             .find(|o| o.track.same_measurement(&r.track))
         {
             bail!(
-                "{} and {} are the same track (equal within the tracking noise floor): a run given twice counts as two experiments; give it once",
+                "{} and {} are the same track (equal within a tenth of the tracking noise floor): a run given twice counts as two experiments; give it once",
                 o.track.path.display(),
                 r.track.path.display()
             );

@@ -573,7 +573,7 @@ fn search(
     }
     // The same data twice is not two experiments: it would let an effect "improve" a held-out
     // run that was also in the training set. Identical tracks (by content hash), or tracks
-    // equal within the tracking noise floor, count once.
+    // equal within a tenth of the tracking noise floor, count once.
     let mut notes = Vec::new();
     let mut unique: Vec<Run> = Vec::new();
     let mut hashes: Vec<u64> = Vec::new();
@@ -586,7 +586,7 @@ fn search(
         });
         match same {
             Some(k) => notes.push(format!(
-                "`{}` has the same track as `{}` (the same measurement twice, equal within the tracking noise floor): counted once",
+                "`{}` has the same track as `{}` (the same measurement twice, equal within a tenth of the tracking noise floor): counted once",
                 r.name, unique[k].name
             )),
             None => {
