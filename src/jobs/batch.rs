@@ -74,11 +74,39 @@ pub struct Summary {
     pub recomputed: usize,
     /// `I/N` when this is a shard, for provenance.
     pub shard: Option<String>,
+    /// For a shard: the whole list it is a share of (how many videos, and the SHA-256 of their
+    /// sorted paths), so that a merge can tell shards of one split from shards of another.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split_of: Option<SplitOf>,
     pub tool_version: String,
     /// The diagnosis across the batch's compared runs (verdict and selected effects), when at
     /// least two runs have run descriptions.
     #[serde(default)]
     pub diagnosis: Option<BatchDiagnosis>,
+}
+
+/// The video list a shard was cut from.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SplitOf {
+    pub videos: usize,
+    pub key: String,
+}
+
+impl SplitOf {
+    fn of(videos: &[PathBuf]) -> SplitOf {
+        use sha2::{Digest, Sha256};
+        let mut sorted: Vec<String> = videos.iter().map(|v| v.display().to_string()).collect();
+        sorted.sort();
+        let mut h = Sha256::new();
+        for v in &sorted {
+            h.update(v.as_bytes());
+            h.update(b"\n");
+        }
+        SplitOf {
+            videos: videos.len(),
+            key: format!("{:x}", h.finalize()),
+        }
+    }
 }
 
 /// What `diagnose` found across a batch.
@@ -546,6 +574,7 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> anyhow::Result<Summa
         entries,
         job.shard.map(|s| format!("{}/{}", s.index, s.count)),
     );
+    summary.split_of = job.shard.map(|_| SplitOf::of(&job.videos));
     summary.diagnosis = diagnose_batch(&job.out, &summary.videos);
     write_summary(&job.out, &summary)?;
     Ok(summary)
@@ -630,6 +659,7 @@ pub fn summarize(mut videos: Vec<Entry>, shard: Option<String>) -> Summary {
         recomputed: videos.iter().filter(|e| e.recomputed).count(),
         videos,
         shard,
+        split_of: None,
         tool_version: env!("CARGO_PKG_VERSION").into(),
         diagnosis: None,
     }
@@ -686,28 +716,132 @@ pub fn write_summary(dir: &Path, s: &Summary) -> anyhow::Result<()> {
 /// Join shard summaries (each `DIR/summary.json`) into one.
 pub fn merge(dirs: &[PathBuf]) -> anyhow::Result<Summary> {
     let mut all = Vec::new();
+    let mut shards: Vec<(Shard, Option<SplitOf>, &PathBuf)> = Vec::new();
+    let mut seen: Vec<PathBuf> = Vec::new();
     for d in dirs {
+        let canonical = d.canonicalize().unwrap_or_else(|_| d.clone());
+        if seen.contains(&canonical) {
+            anyhow::bail!(
+                "--merge {}: the same shard folder is given twice; give each shard once",
+                d.display()
+            );
+        }
+        seen.push(canonical);
         let p = d.join("summary.json");
         let text =
             std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
         let s: Summary = serde_json::from_str(&text)
             .map_err(|e| anyhow::anyhow!("{}: not a batch summary: {e}", p.display()))?;
+        let shard: Shard = s
+            .shard
+            .as_deref()
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{}: not a shard's summary (no `shard`): --merge joins the folders of `batch --shard I/N`",
+                    p.display()
+                )
+            })?
+            .parse()
+            .map_err(|e: ShardError| anyhow::anyhow!("{}: {e}", p.display()))?;
         // A shard's outputs live beside its summary: resolve them there, wherever the
         // shard's folder was written from or has moved to since.
-        all.extend(s.videos.into_iter().map(|mut e| {
+        for mut e in s.videos {
             if let Some(name) = e.track_csv.file_name() {
                 e.track_csv = d.join(name);
             }
-            e
-        }));
+            if e.status == EntryStatus::Ok && !e.track_csv.is_file() {
+                anyhow::bail!(
+                    "{}: the summary lists {} as tracked, but its track {} is not there: merge complete shard folders (the summaries and every output)",
+                    p.display(),
+                    e.video.display(),
+                    e.track_csv.display()
+                );
+            }
+            all.push(e);
+        }
+        shards.push((shard, s.split_of, d));
     }
+    check_split(&shards)?;
     all.sort_by(|a, b| a.video.cmp(&b.video));
     all.dedup_by(|a, b| a.video == b.video);
     Ok(summarize(all, None))
 }
 
+/// The shards of a merge form exactly one complete split of one video list: one N, every
+/// index 1…N once, the same list (when the summaries say which).
+fn check_split(shards: &[(Shard, Option<SplitOf>, &PathBuf)]) -> anyhow::Result<()> {
+    let Some((first, split, dir)) = shards.first() else {
+        anyhow::bail!("--merge: no shard folders given");
+    };
+    for (s, sp, d) in shards {
+        if s.count != first.count {
+            anyhow::bail!(
+                "--merge: {} is shard {}/{} but {} is shard {}/{}: shards of different splits do not make one batch",
+                dir.display(),
+                first.index,
+                first.count,
+                d.display(),
+                s.index,
+                s.count
+            );
+        }
+        if let (Some(a), Some(b)) = (split, sp) {
+            if a != b {
+                anyhow::bail!(
+                    "--merge: {} and {} are shards of different video lists ({} and {} videos): merge the shards of one batch",
+                    dir.display(),
+                    d.display(),
+                    a.videos,
+                    b.videos
+                );
+            }
+        }
+    }
+    for i in 1..=first.count {
+        let with: Vec<&PathBuf> = shards
+            .iter()
+            .filter(|(s, _, _)| s.index == i)
+            .map(|(_, _, d)| *d)
+            .collect();
+        match with.len() {
+            0 => anyhow::bail!(
+                "--merge: shard {i}/{} is missing (given: {}); merge all {} shards",
+                first.count,
+                shards
+                    .iter()
+                    .map(|(s, _, d)| format!("{} = {}/{}", d.display(), s.index, s.count))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                first.count
+            ),
+            1 => {}
+            _ => anyhow::bail!(
+                "--merge: shard {i}/{} is given twice ({}); give each shard once",
+                first.count,
+                with.iter()
+                    .map(|d| d.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }
+    }
+    Ok(())
+}
+
 /// [`merge`], then the diagnosis across all shards' compared runs, written into `out`.
 pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
+    // The joined summary and diagnosis would replace a shard's own.
+    let out_c = out.canonicalize().unwrap_or_else(|_| out.to_path_buf());
+    if let Some(d) = dirs
+        .iter()
+        .find(|d| d.canonicalize().unwrap_or_else(|_| d.to_path_buf()) == out_c)
+    {
+        anyhow::bail!(
+            "--out {} is one of the shards being merged ({}): its summary and diagnosis would be overwritten; give another --out",
+            out.display(),
+            d.display()
+        );
+    }
     let mut s = merge(dirs)?;
     s.diagnosis = diagnose_batch(out, &s.videos);
     write_summary(out, &s)?;

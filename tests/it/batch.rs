@@ -178,6 +178,42 @@ fn two_shards_merged_equal_the_whole_batch() {
     ]);
     assert_eq!(code, Some(1), "the merged batch has failures too");
     assert_eq!(essence(&summary(&m)), essence(&summary(&whole)));
+    // Issue 30: only one complete split of one batch merges; the rest is refused by name,
+    // and no summary is written.
+    let c = d.join("c");
+    batch(&[
+        d.to_str().unwrap(),
+        "--out",
+        c.to_str().unwrap(),
+        "--shard",
+        "1/3",
+    ]);
+    let only_summary = d.join("only_summary");
+    std::fs::create_dir_all(&only_summary).unwrap();
+    std::fs::copy(a.join("summary.json"), only_summary.join("summary.json")).unwrap();
+    let a_summary = std::fs::read(a.join("summary.json")).unwrap();
+    let s = |p: &std::path::PathBuf| p.to_str().unwrap().to_string();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec![s(&a)], "shard 2/2 is missing"),
+        (vec![s(&a), s(&a)], "given twice"),
+        (vec![s(&c), s(&b)], "different splits"),
+        (vec![s(&only_summary), s(&b)], "is not there"),
+    ];
+    for (i, (dirs, says)) in cases.iter().enumerate() {
+        let out = d.join(format!("refused{i}"));
+        let mut args = vec!["--merge".to_string()];
+        args.extend(dirs.iter().cloned());
+        args.extend(["--out".to_string(), s(&out)]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (code, err) = batch(&args);
+        assert_eq!(code, Some(1), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?} should say `{says}`: {err}");
+        assert!(!out.join("summary.json").exists(), "{args:?}");
+    }
+    let (code, err) = batch(&["--merge", &s(&a), &s(&b), "--out", &s(&a)]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("is one of the shards"), "{err}");
+    assert_eq!(std::fs::read(a.join("summary.json")).unwrap(), a_summary);
 }
 
 #[test]
