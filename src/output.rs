@@ -66,6 +66,52 @@ pub fn check_replaceable(path: &Path) -> Result<(), WriteError> {
     })
 }
 
+/// The temporaries being written (`.eeltrack-*` beside their outputs), so that an interrupt
+/// can remove them: a temporary file removes itself when its writer drops it, but a process
+/// killed by a signal drops nothing.
+static TEMPORARIES: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// A temporary's entry in [`TEMPORARIES`], for as long as it lives.
+#[derive(Debug)]
+struct Registered(PathBuf);
+
+impl Registered {
+    fn new(path: &Path) -> Registered {
+        TEMPORARIES
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(path.to_path_buf());
+        Registered(path.to_path_buf())
+    }
+}
+
+impl Drop for Registered {
+    fn drop(&mut self) {
+        let mut t = TEMPORARIES.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(i) = t.iter().position(|p| p == &self.0) {
+            t.swap_remove(i);
+        }
+    }
+}
+
+/// On SIGINT or SIGTERM, remove every temporary being written and exit with 130 or 143 (128 +
+/// the signal, as a shell reports it): an interrupted job leaves its finished outputs and
+/// nothing else. Each executable calls it once, first.
+pub fn remove_temporaries_on_signal() -> std::io::Result<()> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])?;
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            let list = TEMPORARIES.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            for p in list {
+                let _ = std::fs::remove_file(p);
+            }
+            std::process::exit(128 + sig);
+        }
+    });
+    Ok(())
+}
+
 /// Write `path` atomically through `fill`.
 pub fn atomic_write<E: std::fmt::Display>(
     path: &Path,
@@ -90,6 +136,7 @@ pub fn atomic_write<E: std::fmt::Display>(
                 dir.display()
             ))
         })?;
+    let _registered = Registered::new(tmp.path());
     {
         let mut w = std::io::BufWriter::new(tmp.as_file_mut());
         fill(&mut w).map_err(|e| err(e.to_string()))?;
@@ -121,11 +168,15 @@ pub fn atomic_write_str(path: &Path, text: &str) -> Result<(), WriteError> {
 /// writer): removed when dropped, unless [`commit`] renamed it into place. Any early return
 /// (a writer that cannot open, a failed frame) therefore leaves nothing behind.
 #[derive(Debug)]
-pub struct TempSibling(Option<tempfile::TempPath>);
+pub struct TempSibling {
+    path: Option<tempfile::TempPath>,
+    /// Dropped after `path` (fields drop in order): the file is gone before its entry.
+    _registered: Registered,
+}
 
 impl TempSibling {
     pub fn path(&self) -> &Path {
-        self.0.as_deref().unwrap_or(Path::new(""))
+        self.path.as_deref().unwrap_or(Path::new(""))
     }
 }
 
@@ -162,12 +213,16 @@ pub fn temp_sibling(path: &Path) -> Result<TempSibling, WriteError> {
             path: path.to_path_buf(),
             message: format!("cannot create a temporary file in {}: {e}", dir.display()),
         })?;
-    Ok(TempSibling(Some(tmp.into_temp_path())))
+    let registered = Registered::new(tmp.path());
+    Ok(TempSibling {
+        path: Some(tmp.into_temp_path()),
+        _registered: registered,
+    })
 }
 
 /// Rename a finished temporary file into place (on failure the temporary is removed).
 pub fn commit(mut tmp: TempSibling, path: &Path) -> Result<(), WriteError> {
-    let t = tmp.0.take().ok_or_else(|| WriteError {
+    let t = tmp.path.take().ok_or_else(|| WriteError {
         path: path.to_path_buf(),
         message: "the temporary file was already committed".into(),
     })?;

@@ -853,3 +853,45 @@ fn a_robot_turning_the_other_way_has_a_negative_turn_rate_ratio() {
         "{text}"
     );
 }
+
+/// Issue 30: Ctrl-C or SIGTERM while a video is being written (`render`, `process
+/// --overlay`) removes the hidden temporary and exits 130 / 143; no output appears.
+#[test]
+fn an_interrupted_writer_leaves_no_temporary_behind() {
+    for (signal, code) in [("-INT", 130), ("-TERM", 143)] {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let out = d.join("r.avi");
+        let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin("eeltrack"))
+            .args(["render", "--duration", "120", "-o"])
+            .arg(&out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let temporaries = || -> Vec<String> {
+            std::fs::read_dir(d)
+                .unwrap()
+                .flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(".eeltrack-"))
+                .collect()
+        };
+        // Wait until the video's temporary is being written (at most 60 s).
+        let t0 = std::time::Instant::now();
+        while temporaries().is_empty() && t0.elapsed().as_secs() < 60 {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        assert!(!temporaries().is_empty(), "render never started writing");
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        let killed = std::process::Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(code), "{signal}");
+        assert!(temporaries().is_empty(), "{signal}: {:?}", temporaries());
+        assert!(!out.exists(), "{signal}");
+    }
+}

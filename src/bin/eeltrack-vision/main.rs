@@ -12,6 +12,8 @@ use cli::{Cli, Command};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    // An interrupted job removes the temporaries it was writing (`output`).
+    let _ = eeltrack::output::remove_temporaries_on_signal();
     if let Some(id) = std::env::var_os(cli::SOURCE_ID_VAR) {
         if id != cli::SOURCE_ID {
             eprintln!(

@@ -22,6 +22,8 @@ use std::process::ExitCode;
 const VISION_EXE: &str = "eeltrack-vision";
 
 fn main() -> ExitCode {
+    // An interrupted job removes the temporaries it was writing (`output`).
+    let _ = eeltrack::output::remove_temporaries_on_signal();
     let cli = Cli::parse();
     match cli.command {
         Command::Simulate(a) => cli::finish(commands::run_simulate(a)),
