@@ -102,7 +102,10 @@ pub fn remove_temporaries_on_signal() -> std::io::Result<()> {
     let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])?;
     std::thread::spawn(move || {
         if let Some(sig) = signals.forever().next() {
-            let list = TEMPORARIES.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            let list = TEMPORARIES
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .clone();
             for p in list {
                 let _ = std::fs::remove_file(p);
             }

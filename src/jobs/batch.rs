@@ -539,6 +539,7 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> anyhow::Result<Summa
             job.out.display()
         )
     })?;
+    let _lock = lock_out(&job.out)?;
     remove_stale_temporaries(&job.out);
     let selected: Vec<PathBuf> = match job.shard {
         Some(s) => job
@@ -630,6 +631,31 @@ pub fn diagnose_batch(out: &Path, videos: &[Entry]) -> Option<BatchDiagnosis> {
         key,
         json,
     })
+}
+
+/// Hold `out` for this batch: an advisory lock on `out/.batch.lock`, which the system
+/// releases when the process ends however it ends. A second batch (or merge) into the same
+/// folder would redo the work and remove the first's temporaries; it is refused.
+fn lock_out(out: &Path) -> anyhow::Result<std::fs::File> {
+    let path = out.join(".batch.lock");
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| anyhow::anyhow!("{}: cannot create the lock file: {e}", path.display()))?;
+    match f.try_lock() {
+        Ok(()) => Ok(f),
+        Err(std::fs::TryLockError::WouldBlock) => Err(anyhow::anyhow!(
+            "{}: another batch is writing into this folder (it holds {}); wait for it to finish or give another --out",
+            out.display(),
+            path.display()
+        )),
+        Err(std::fs::TryLockError::Error(e)) => Err(anyhow::anyhow!(
+            "{}: cannot lock: {e}",
+            path.display()
+        )),
+    }
 }
 
 /// A batch killed mid-way (SIGKILL cannot be caught) leaves its temporary files: hidden
@@ -842,6 +868,7 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
             d.display()
         );
     }
+    let _lock = lock_out(out)?;
     let mut s = merge(dirs)?;
     s.diagnosis = diagnose_batch(out, &s.videos);
     write_summary(out, &s)?;

@@ -524,3 +524,43 @@ fn videos_that_share_a_stem_keep_their_own_outputs() {
         ["a-f-avi-1", "b-f-avi", "a-f-avi-3"]
     );
 }
+
+/// Issue 30: two batches into one `--out` at once: the second is refused at once (it would
+/// redo the work and remove the first's temporaries), naming the lock; once the first has
+/// ended — however it ended — the folder is free again.
+#[test]
+fn a_second_batch_into_the_same_folder_is_refused_while_the_first_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    super::cli::small_video_secs(d, "long", 20.0, 1);
+    std::fs::remove_file(d.join("long.truth.csv")).ok();
+    let out = d.join("out");
+    let mut first = std::process::Command::new(assert_cmd::cargo::cargo_bin("eeltrack"))
+        .args(["batch", d.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while !out.join(".batch.lock").exists() && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let (code, err) = batch(&[d.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let still_running = first.try_wait().unwrap().is_none();
+    if still_running {
+        assert_eq!(code, Some(1), "{err}");
+        assert!(
+            err.contains("another batch is writing into this folder"),
+            "{err}"
+        );
+    }
+    first.kill().ok();
+    first.wait().unwrap();
+    // The lock went with the process: a new batch runs.
+    let (code, err) = batch(&[d.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        still_running,
+        "the first batch ended before the second started: no overlap tested"
+    );
+}
