@@ -895,3 +895,50 @@ fn an_interrupted_writer_leaves_no_temporary_behind() {
         assert!(!out.exists(), "{signal}");
     }
 }
+
+/// Issue 30: a replay says nothing past its command log's end: `simulate` and `render` with a
+/// `--duration` beyond it are refused (they replayed the log from its start again), naming
+/// the log and its length; without `--duration` the log's length is used.
+#[test]
+fn a_replay_is_never_run_past_its_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let log = d.join("c.csv");
+    std::fs::write(
+        &log,
+        "t,phi1,phi2,phi3,phi4\n0,0,0,0,0\n1,0.1,0,0,0\n2,0,0,0,0\n",
+    )
+    .unwrap();
+    let out = d.join("s.csv");
+    refused(
+        &[
+            "simulate",
+            "--gait-csv",
+            s(&log),
+            "--duration",
+            "30",
+            "-o",
+            s(&out),
+        ],
+        1,
+        &["c.csv", "2.000 s long", "--duration 2.000 or less"],
+    );
+    assert!(!out.exists());
+    let video = d.join("r.avi");
+    refused(
+        &[
+            "render",
+            "--gait-csv",
+            s(&log),
+            "--duration",
+            "30",
+            "-o",
+            s(&video),
+        ],
+        1,
+        &["2.000 s long"],
+    );
+    assert!(!video.exists());
+    let (code, err) = run(&["simulate", "--gait-csv", s(&log), "-o", s(&out)]);
+    assert_eq!(code, Some(0), "{err}");
+}

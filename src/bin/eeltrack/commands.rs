@@ -673,6 +673,21 @@ fn load_model(a: &crate::cli::GaitArgs) -> Result<(Body, Vec<EffectInstance>)> {
     Ok((body, m.effects))
 }
 
+/// A replayed command log says nothing past its end: a `--duration` beyond it would replay
+/// the log from its start again (a periodic gait nobody commanded).
+fn check_replay_duration(a: &crate::cli::GaitArgs, gait: &Gait) -> Result<()> {
+    if let (Gait::Replay(r), Some(d)) = (gait, a.duration) {
+        let len = gait.duration();
+        if d > len + 1e-9 {
+            bail!(
+                "{}: the command log is {len:.3} s long; --duration {d} s would replay it from its start again past its end: give --duration {len:.3} or less, or leave it out (the log's length)",
+                r.source().display()
+            );
+        }
+    }
+    Ok(())
+}
+
 fn sim_config(a: &crate::cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
     let method = match a.method {
         crate::cli::MethodArg::Dopri5 => Method::Dopri5 {
@@ -718,6 +733,7 @@ pub fn run_simulate(a: SimulateArgs) -> Result<()> {
     check_outputs(&outputs, &gait_inputs(&a.gait))?;
     let (body, file_effects) = load_model(&a.gait)?;
     let gait = build_gait(&a.gait, &body)?;
+    check_replay_duration(&a.gait, &gait)?;
     let cfg = sim_config(&a.gait, &gait, a.rate);
     let (body, effects) = build_effects(&a.gait, &body, file_effects)?;
     let res = simulate(&body, &effects, &gait, &cfg)?;
@@ -796,6 +812,7 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         },
         ..Scene::default()
     };
+    check_replay_duration(&a.gait, &gait)?;
     let cfg = sim_config(&a.gait, &gait, scene.fps);
     let (body, effects) = build_effects(&a.gait, &body, file_effects)?;
     let res = simulate(&body, &effects, &gait, &cfg)?;
