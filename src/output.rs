@@ -115,6 +115,24 @@ pub fn remove_temporaries_on_signal() -> std::io::Result<()> {
     Ok(())
 }
 
+/// A video output must name its container by its extension: `.avi` (Motion-JPEG) or `.mp4`
+/// (MPEG-4). Checked before any work, so that a job does not fail at its end.
+pub fn check_video_output(path: &Path, flag: &str) -> Result<(), WriteError> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    if ext == "avi" || ext == "mp4" {
+        return Ok(());
+    }
+    Err(WriteError {
+        path: path.to_path_buf(),
+        message: format!(
+            "{flag}: a video is written as a Motion-JPEG .avi or an MPEG-4 .mp4; give a path ending in .avi or .mp4"
+        ),
+    })
+}
+
 /// Write `path` atomically through `fill`.
 pub fn atomic_write<E: std::fmt::Display>(
     path: &Path,

@@ -199,15 +199,48 @@ pub fn discover(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
         }
         return Ok(v);
     }
-    let text = std::fs::read_to_string(input)
+    let is_video = |p: &Path| {
+        p.extension().is_some_and(|e| {
+            VIDEO_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str())
+        })
+    };
+    if is_video(input) {
+        return Err(anyhow::anyhow!(
+            "{}: a video, not a folder or a manifest: give the folder that holds it (or a manifest listing it), or track it alone with `eeltrack process {}`",
+            input.display(),
+            input.display()
+        ));
+    }
+    let bytes = std::fs::read(input)
         .map_err(|e| anyhow::anyhow!("{}: cannot read the manifest: {e}", input.display()))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: not a manifest (a text file of video paths, one per line): not UTF-8 text at byte {}",
+            input.display(),
+            e.utf8_error().valid_up_to()
+        )
+    })?;
+    // A byte-order mark (written by some editors) is not part of the first path.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let base = input.parent().unwrap_or(Path::new("."));
-    let mut v: Vec<PathBuf> = text
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#'))
-        .map(|l| absolute(base.join(l)))
-        .collect();
+    let mut v: Vec<PathBuf> = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let l = line.trim();
+        if l.is_empty() || l.starts_with('#') {
+            continue;
+        }
+        let p = base.join(l);
+        if !is_video(&p) {
+            return Err(anyhow::anyhow!(
+                "{}: line {}: `{l}` is not a video ({}); a manifest lists one video path per line (`#` starts a comment)",
+                input.display(),
+                i + 1,
+                VIDEO_EXTENSIONS.join(", ")
+            ));
+        }
+        // A listed video that is not there fails alone (`process_one`), as any video does.
+        v.push(absolute(p));
+    }
     v.sort();
     v.dedup();
     if v.is_empty() {
@@ -407,6 +440,13 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         track_csv: track_csv.clone(),
         key: String::new(),
     };
+    if !video.is_file() {
+        e.reason = format!(
+            "{}: no such video (listed in the manifest); the other videos are processed",
+            video.display()
+        );
+        return e;
+    }
     let calib = match Calibration::locate(video, None) {
         Ok(c) => c,
         Err(err) => {

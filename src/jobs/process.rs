@@ -452,6 +452,10 @@ pub fn process_with_workers(
     crate::output::check_outputs(&outputs, &inputs)
         .map_err(|e| VisionError::Other(e.to_string()))?;
     validate_params(&job.edges, &job.track, job.fps)?;
+    if let Some(o) = &job.overlay {
+        crate::output::check_video_output(o, "--overlay")
+            .map_err(|e| VisionError::Other(e.to_string()))?;
+    }
     // Fail before any work when an output folder cannot take files.
     for out in std::iter::once(&job.output).chain(job.overlay.iter()) {
         let dir = match out.parent() {

@@ -564,3 +564,72 @@ fn a_second_batch_into_the_same_folder_is_refused_while_the_first_runs() {
         "the first batch ended before the second started: no overlap tested"
     );
 }
+
+/// Issue 30: messages that point the right way. A video given where a folder or manifest
+/// belongs; a manifest with a byte-order mark, a line that is not a video, a video that is
+/// not there (that one fails alone, named); `--report` naming a file (refused before any
+/// work); `process --overlay` with a path that is no video container (refused before
+/// tracking, no track written).
+#[test]
+fn batch_and_process_inputs_say_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let v = super::cli::small_video_secs(d, "a", 2.0, 1);
+    std::fs::remove_file(d.join("a.truth.csv")).ok();
+    let out = d.join("out");
+    let o = out.to_str().unwrap();
+    let (code, err) = batch(&[v.to_str().unwrap(), "--out", o]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("a video, not a folder or a manifest"), "{err}");
+    let m = d.join("m.txt");
+    std::fs::write(&m, "a.avi\nnotes.txt\n").unwrap();
+    let (code, err) = batch(&[m.to_str().unwrap(), "--out", o]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("line 2") && err.contains("is not a video"),
+        "{err}"
+    );
+    std::fs::write(&m, "\u{feff}a.avi\ngone.avi\n").unwrap();
+    let report_file = d.join("report.html");
+    std::fs::write(&report_file, "x").unwrap();
+    let (code, err) = batch(&[
+        m.to_str().unwrap(),
+        "--out",
+        o,
+        "--report",
+        report_file.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("exists and is not a folder"), "{err}");
+    assert!(!out.exists(), "refused before any work");
+    let (code, err) = batch(&[m.to_str().unwrap(), "--out", o]);
+    assert_eq!(code, Some(1), "one video is missing: {err}");
+    let s = summary(&out);
+    let by = |n: &str| s.videos.iter().find(|e| e.video.ends_with(n)).unwrap();
+    assert_eq!(
+        by("a.avi").status.to_string(),
+        "ok",
+        "the BOM is not part of the path"
+    );
+    assert!(
+        by("gone.avi").reason.contains("no such video"),
+        "{:?}",
+        by("gone.avi")
+    );
+    let track = d.join("a.track.csv");
+    let (code, err) = {
+        let o = Command::cargo_bin("eeltrack")
+            .unwrap()
+            .args(["process", v.to_str().unwrap(), "--overlay"])
+            .arg(d.join("y.txt"))
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains(".avi or an MPEG-4 .mp4"), "{err}");
+    assert!(!track.exists(), "refused before tracking");
+}

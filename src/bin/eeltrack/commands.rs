@@ -257,6 +257,9 @@ pub fn run_compare(a: CompareArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| cmpcmd::default_residuals(&a.track));
     let mut inputs = run_inputs(std::slice::from_ref(&run));
+    if let Some(o) = &a.overlay {
+        eeltrack::output::check_video_output(o, "--overlay")?;
+    }
     if let (Some(_), Some((video, calib))) = (&a.overlay, &run.video) {
         inputs.extend([video.as_path(), calib.as_path()]);
     }
@@ -349,6 +352,13 @@ impl eeltrack::jobs::batch::BatchHooks for BatchProgress {
 
 pub fn run_batch(a: BatchArgs) -> Result<()> {
     use std::io::IsTerminal;
+    // The report is written after every video: a path it cannot be is refused first.
+    if let Some(r) = a.report.as_deref().filter(|r| r.exists() && !r.is_dir()) {
+        bail!(
+            "--report {}: exists and is not a folder; the report is a folder (report.html and its figures): give a folder path",
+            r.display()
+        );
+    }
     if !a.merge.is_empty() {
         let out = a
             .out
