@@ -417,6 +417,31 @@ fn stage_sections(page: &mut Page, stages: &[Stage]) {
                     ));
                 }
                 page.para(&p.finding);
+                if !p.params.is_empty() {
+                    let rows: Vec<Vec<String>> = p
+                        .params
+                        .iter()
+                        .map(|(k, v)| {
+                            let text = crate::estimate::figures::param_text(
+                                k, v.value, v.ci95, &v.unit,
+                            );
+                            let value = text
+                                .strip_prefix(&format!("{k} = "))
+                                .or_else(|| text.strip_prefix(&format!("{k} ")))
+                                .unwrap_or(&text)
+                                .to_string();
+                            vec![
+                                k.clone(),
+                                value,
+                                v.ci95_method
+                                    .map(|m| m.describe().to_string())
+                                    .unwrap_or_else(|| "—".into()),
+                            ]
+                        })
+                        .collect();
+                    page.para("The final model's parameters, each with its 95 % interval and how it was made (the widest of the runs' disagreement, 2 s blocks of the residuals, and their autocorrelation):");
+                    page.table(&["parameter", "value [95 % interval]", "interval by"], &rows);
+                }
             }
         }
     }
