@@ -422,9 +422,8 @@ fn stage_sections(page: &mut Page, stages: &[Stage]) {
                         .params
                         .iter()
                         .map(|(k, v)| {
-                            let text = crate::estimate::figures::param_text(
-                                k, v.value, v.ci95, &v.unit,
-                            );
+                            let text =
+                                crate::estimate::figures::param_text(k, v.value, v.ci95, &v.unit);
                             let value = text
                                 .strip_prefix(&format!("{k} = "))
                                 .or_else(|| text.strip_prefix(&format!("{k} ")))
@@ -440,7 +439,10 @@ fn stage_sections(page: &mut Page, stages: &[Stage]) {
                         })
                         .collect();
                     page.para("The final model's parameters, each with its 95 % interval and how it was made (the widest of the runs' disagreement, 2 s blocks of the residuals, and their autocorrelation):");
-                    page.table(&["parameter", "value [95 % interval]", "interval by"], &rows);
+                    page.table(
+                        &["parameter", "value [95 % interval]", "interval by"],
+                        &rows,
+                    );
                 }
             }
         }

@@ -191,3 +191,41 @@ pub(super) fn track_hash(r: &Run) -> u64 {
     }
     h.finish()
 }
+
+/// The runs with each measurement once: identical tracks (by content hash), or tracks equal
+/// within a tenth of the tracking noise floor, count once — the same data twice is not two
+/// experiments, and would let an effect "improve" a held-out run that was also trained on.
+/// With the notes saying which were dropped; fewer than two left is an error.
+pub(super) fn distinct_runs(runs: &[Run]) -> Result<(Vec<Run>, Vec<String>), EstimateError> {
+    // The same data twice is not two experiments: it would let an effect "improve" a held-out
+    // run that was also in the training set. Identical tracks (by content hash), or tracks
+    // equal within a tenth of the tracking noise floor, count once.
+    let mut notes = Vec::new();
+    let mut unique: Vec<Run> = Vec::new();
+    let mut hashes: Vec<u64> = Vec::new();
+    for r in runs {
+        let h = track_hash(r);
+        let same = hashes.iter().position(|&u| u == h).or_else(|| {
+            unique
+                .iter()
+                .position(|u| u.track.same_measurement(&r.track))
+        });
+        match same {
+            Some(k) => notes.push(format!(
+                "`{}` has the same track as `{}` (the same measurement twice, equal within a tenth of the tracking noise floor): counted once",
+                r.name, unique[k].name
+            )),
+            None => {
+                hashes.push(h);
+                unique.push(r.clone());
+            }
+        }
+    }
+    if unique.len() < 2 {
+        return Err(EstimateError::TooFewRuns(format!(
+            "diagnose needs at least two different runs; {}",
+            notes.join("; ")
+        )));
+    }
+    Ok((unique, notes))
+}

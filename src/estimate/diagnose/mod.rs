@@ -42,6 +42,7 @@ mod pairs;
 mod refit;
 mod screen;
 pub mod stages;
+mod step;
 mod verdict;
 
 use crossval::*;
@@ -49,6 +50,7 @@ use pairs::*;
 pub use pairs::{pair_name, PAIR_POOL};
 use refit::*;
 use screen::*;
+use step::*;
 pub use verdict::residual_shape;
 use verdict::*;
 
@@ -241,6 +243,28 @@ pub struct Step {
     pub residual_tests_before: Vec<super::resid::ResidualTests>,
     /// …and with the best candidate (fitted), per run.
     pub residual_tests_after: Vec<super::resid::ResidualTests>,
+}
+
+impl Step {
+    /// A step that adopted nothing: no candidate was decisive.
+    fn nothing_decisive(
+        from: Vec<String>,
+        candidates: Vec<CandidateScore>,
+        [residual_tests_before, residual_tests_after]: [Vec<super::resid::ResidualTests>; 2],
+    ) -> Step {
+        Step {
+            from,
+            effect: None,
+            with: Vec::new(),
+            params: ParamValues::new(),
+            delta_bic: None,
+            cv_position_rmse_m: None,
+            candidates,
+            note: "no candidate is decisive".into(),
+            residual_tests_before,
+            residual_tests_after,
+        }
+    }
 }
 
 /// Residual tests of every run under a fit.
@@ -551,14 +575,16 @@ pub fn diagnose_with(
     Ok(d)
 }
 
-/// The effect search on the path (forward selection over the library, every effect not in
-/// the runs' models and not in `not_searched`).
-fn search(
-    runs: &[Run],
-    baseline_params: &[Param],
-    opts: &Options,
-    not_searched: &[&'static str],
-) -> Result<Diagnosis, EstimateError> {
+/// The tracking noise floor over the runs \[m\]: the RMS of each run's.
+fn noise_floor_of(runs: &[Run]) -> f64 {
+    rms(&runs
+        .iter()
+        .map(super::metrics::noise_floor)
+        .collect::<Vec<_>>())
+}
+
+/// At least two runs (the referee leaves one out) and at least one step.
+fn check_request(runs: &[Run], opts: &Options) -> Result<(), EstimateError> {
     if runs.len() < 2 {
         return Err(EstimateError::TooFewRuns(
             "diagnose needs at least two runs (it cross-validates by leaving one out)".into(),
@@ -571,595 +597,222 @@ fn search(
                 .into(),
         ));
     }
-    // The same data twice is not two experiments: it would let an effect "improve" a held-out
-    // run that was also in the training set. Identical tracks (by content hash), or tracks
-    // equal within a tenth of the tracking noise floor, count once.
-    let mut notes = Vec::new();
-    let mut unique: Vec<Run> = Vec::new();
-    let mut hashes: Vec<u64> = Vec::new();
-    for r in runs {
-        let h = track_hash(r);
-        let same = hashes.iter().position(|&u| u == h).or_else(|| {
-            unique
-                .iter()
-                .position(|u| u.track.same_measurement(&r.track))
-        });
-        match same {
-            Some(k) => notes.push(format!(
-                "`{}` has the same track as `{}` (the same measurement twice, equal within a tenth of the tracking noise floor): counted once",
-                r.name, unique[k].name
-            )),
-            None => {
-                hashes.push(h);
-                unique.push(r.clone());
-            }
-        }
-    }
-    if unique.len() < 2 {
-        return Err(EstimateError::TooFewRuns(format!(
-            "diagnose needs at least two different runs; {}",
-            notes.join("; ")
-        )));
-    }
-    let runs: &[Run] = &unique;
-    for r in runs {
-        r.check_comparable()?;
-    }
-    let mut timing: std::collections::BTreeMap<&'static str, f64> = Default::default();
-    let mut clock = |stage: &'static str, t0: Instant| {
-        *timing.entry(stage).or_insert(0.0) += t0.elapsed().as_secs_f64();
-    };
-    let n_base = baseline_params.len();
-    // Tracking noise floor over the runs [m] (RMS of each run's).
-    let floor = rms(&runs
-        .iter()
-        .map(super::metrics::noise_floor)
-        .collect::<Vec<_>>());
-    let mut models: Vec<Model> = runs.iter().map(Run::model).collect();
-    let mut params = baseline_params.to_vec();
-    let mut selected: Vec<String> = Vec::new();
-    let t0 = Instant::now();
-    let mut current = fit_candidate(runs, &models, &params, vec![], None)?;
-    clock("baseline_fit", t0);
-    let t0 = Instant::now();
-    let base_fit = current.fit.clone().ok_or(EstimateError::BaselineFit)?;
-    current.cv_run_rmse_m = Some(cross_validate(runs, &base_fit, &params)?);
-    clock("cross_validation", t0);
-    let baseline = current.clone();
-    // The silhouette the video measures against the model's: every fitted candidate must
-    // agree with it at least as well as the model it extends (`silhouette` module).
-    let mut current_silhouette = silhouette_fit(runs, &base_fit.models, &base_fit.nuisance);
-    let baseline_silhouette = current_silhouette.clone();
-    if let Some(m) = current_silhouette
-        .as_ref()
-        .and_then(super::silhouette::mismatch)
-    {
-        notes.push(m);
-    }
-    let mut ladder = vec![Rung {
-        model: "baseline".to_string(),
-        run_position_rmse_m: current.run_rmse_m.clone(),
-        position_rmse_m: current.total_rmse(),
-        cv_position_rmse_m: current.cv_rmse(),
-    }];
-    let mut steps = Vec::new();
-    let mut verdict = notes;
-    while selected.len() < opts.max_steps {
-        let present: Vec<&str> = models[0].effects.iter().map(|e| e.def.name).collect();
-        let defs: Vec<&'static EffectDef> = CATALOG
-            .iter()
-            .filter(|d| !present.contains(&d.name) && !not_searched.contains(&d.name))
-            .collect();
-        if defs.is_empty() {
-            break;
-        }
-        let Some(cur_fit) = current.fit.clone() else {
-            break;
-        };
-        // Screen every candidate.
-        let t0 = Instant::now();
-        let screens: Vec<Option<Screen>> =
-            defs.par_iter().map(|d| screen(runs, &cur_fit, d)).collect();
-        clock("screening", t0);
-        let bic_of = |rss_after: f64, k_extra: usize, n: f64| {
-            n * (rss_after.max(1e-300) / current.rss).ln() + k_extra as f64 * n.ln()
-        };
-        let mut cands: Vec<CandidateScore> = defs
-            .iter()
-            .zip(&screens)
-            .map(|(d, sc)| {
-                let probe_explained = sc
-                    .as_ref()
-                    .filter(|sc| sc.probe_rss.is_finite())
-                    .map(|sc| 1.0 - sc.probe_rss / current.rss);
-                let (dbic, dbic_naive, explained, params, excl) = match sc {
-                    Some(sc) => {
-                        let after = current.rss - sc.delta_rss;
-                        let mut pj = ParamValues::new();
-                        for (i, spec) in searched(d).into_iter().map(|j| &d.params[j]).enumerate() {
-                            let (v, se) = (sc.values[i], sc.stderr[i]);
-                            pj.insert(
-                                format!("{}.{}", d.name, spec.name),
-                                ParamValue {
-                                    ci95: se.map(|s| [v - 1.96 * s, v + 1.96 * s]),
-                                    ci95_method: se.map(|_| {
-                                        crate::estimate::intervals::IntervalMethod::Linearised
-                                    }),
-                                    stderr: se,
-                                    unit: spec.unit.to_string(),
-                                    value: v,
-                                },
-                            );
-                        }
-                        let vals: Vec<(f64, Option<f64>)> = sc
-                            .values
-                            .iter()
-                            .copied()
-                            .zip(sc.stderr.iter().copied())
-                            .collect();
-                        (
-                            bic_of(after, d.params.len(), current.n_eff),
-                            bic_of(after, d.params.len(), current.n as f64),
-                            sc.delta_rss / current.rss,
-                            pj,
-                            excludes_off(d, &vals),
-                        )
-                    }
-                    None => (f64::INFINITY, f64::INFINITY, 0.0, Default::default(), false),
-                };
-                CandidateScore {
-                    effect: d.name.into(),
-                    method: CandidateMethod::Score,
-                    params,
-                    delta_bic: dbic,
-                    delta_bic_naive: dbic_naive,
-                    score_delta_bic: dbic,
-                    explained,
-                    correlation_with_baseline: Default::default(),
-                    cv_position_rmse_m: None,
-                    cv_improved: None,
-                    excludes_off: excl,
-                    at_bound: Vec::new(),
-                    fit_error: None,
-                    decisive: false,
-                    probe_explained,
-                    joints_contradict: None,
-                    silhouette: None,
-                    silhouette_contradicts: None,
-                    scored: current.clone(),
-                }
-            })
-            .collect();
-        // Refit the best-screened candidates; refit more while an unfitted one still
-        // screens better than the best fitted one.
-        let t0 = Instant::now();
-        // First round: the candidates that could be decisive (a fit lowers the BIC further
-        // than the first-order screen, but not by four times), at most `refit`, and the
-        // best-screened one if it screens below 0 (every one with `refit` = all). Then, one
-        // at a time and at most EXTRA_REFITS times, the best unfitted candidate screening
-        // below 0 while it heads the ranking or no fitted candidate can be decisive: when
-        // the current fit has bent its parameters to make up for the missing effect (μ_w
-        // for a slew limit), the linearisation there can miss it altogether.
-        let all = opts.refit == usize::MAX;
-        let mut extra = EXTRA_REFITS;
-        let mut first_round = true;
-        loop {
-            cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
-            let best_fitted = cands
-                .iter()
-                .find(|c| c.method == CandidateMethod::Fit)
-                .map(|c| c.delta_bic)
-                .unwrap_or(f64::INFINITY);
-            let unfitted = cands
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| c.method == CandidateMethod::Score && c.delta_bic.is_finite());
-            let todo: Vec<usize> = if first_round {
-                unfitted
-                    .filter(|(i, c)| {
-                        all || c.delta_bic < REFIT_BIC
-                            || (*i == 0 && c.delta_bic < 0.0)
-                            || c.probe_explained.is_some_and(|p| p > 0.0)
-                    })
-                    .map(|(i, _)| i)
-                    .take(if all { usize::MAX } else { opts.refit.max(1) })
-                    .collect()
-            } else {
-                unfitted
-                    .take(1)
-                    .filter(|(_, c)| {
-                        extra > 0
-                            && c.delta_bic < 0.0
-                            && (c.delta_bic < best_fitted || best_fitted >= DECISIVE_BIC)
-                    })
-                    .map(|(i, _)| i)
-                    .collect()
-            };
-            if todo.is_empty() {
-                break;
-            }
-            if !first_round {
-                extra -= 1;
-            }
-            first_round = false;
-            let jobs: Vec<(usize, &'static EffectDef, Vec<f64>)> = todo
-                .iter()
-                .filter_map(|&i| {
-                    defs.iter().find(|d| d.name == cands[i].effect).map(|d| {
-                        let screen: Vec<f64> = searched(d)
-                            .iter()
-                            .filter_map(|&j| {
-                                let key = format!("{}.{}", d.name, d.params[j].name);
-                                cands[i].params.get(&key).map(|p| p.value)
-                            })
-                            .collect();
-                        (i, *d, screen)
-                    })
-                })
-                .collect();
-            let fits: Vec<(usize, Result<Scored, EstimateError>)> = jobs
-                .par_iter()
-                .map(|(i, d, screen)| {
-                    let (i, d) = (*i, *d);
-                    // Physical values from the model as adopted so far (the user's at the
-                    // first step), not the current fit's: that fit bent them to make up for
-                    // the missing effect, and a candidate started there can settle in the
-                    // valley where the two trade off (μ_w twice its value with a slew limit).
-                    // The effect at its defaults, and at the best-fitting of a few other
-                    // amounts when that is not the defaults (`refit_start`): the better fit
-                    // is kept. Phases and poses start warm; the polish tries a fresh grid too.
-                    let alt = refit_start(
-                        runs,
-                        &models,
-                        &cur_fit.models,
-                        &cur_fit.nuisance,
-                        current.rss,
-                        d,
-                        screen,
-                    );
-                    let mut ps = params.clone();
-                    ps.extend(effect_params(d));
-                    let mut names = selected.clone();
-                    names.push(d.name.to_string());
-                    let from = |ms: &[Model]| {
-                        fit_candidate(runs, ms, &ps, names.clone(), Some(cur_fit.nuisance.clone()))
-                    };
-                    let (a, b) = rayon::join(
-                        || from(&with_defaults(&models, d)),
-                        || alt.as_deref().map(from),
-                    );
-                    let best = match (a, b) {
-                        (Ok(a), Some(Ok(b))) if b.rss < a.rss => Ok(b),
-                        (Err(_), Some(Ok(b))) => Ok(b),
-                        (a, _) => a,
-                    };
-                    (i, best)
-                })
-                .collect();
-            for (i, res) in fits {
-                // A refit that ends above the model it extends is reported as failed too.
-                let res = res.map_err(|e| e.to_string()).and_then(|s| {
-                    match worse_than_nested(current.rss, &s, &cands[i].effect) {
-                        Some(why) => Err(why),
-                        None => Ok(s),
-                    }
-                });
-                let c = &mut cands[i];
-                c.method = CandidateMethod::Fit;
-                let Some(d) = defs.iter().find(|d| d.name == c.effect) else {
-                    continue;
-                };
-                match res {
-                    Ok(s) => {
-                        if let Some(f) = s.fit.as_ref() {
-                            let vals: Vec<(f64, Option<f64>)> = f
-                                .estimates
-                                .iter()
-                                .filter(|e| e.name.starts_with(&format!("{}.", d.name)))
-                                .map(|e| (e.value, e.stderr_local))
-                                .collect();
-                            c.excludes_off = excludes_off(d, &vals);
-                            c.at_bound = at_bound(d, &vals);
-                            c.params = param_values(f);
-                            c.correlation_with_baseline =
-                                baseline_correlations(f, n_base, &c.effect);
-                        }
-                        c.delta_bic = delta_bic(&current, &s, current.n_eff);
-                        c.delta_bic_naive = delta_bic(&current, &s, current.n as f64);
-                        c.explained = 1.0 - s.rss / current.rss;
-                        c.scored = s;
-                    }
-                    Err(e) => {
-                        // Reported as failed: no first-order values passed off as a fit.
-                        c.method = CandidateMethod::FitFailed;
-                        c.fit_error = Some(e);
-                        c.params = Default::default();
-                        c.delta_bic = f64::INFINITY;
-                        c.delta_bic_naive = f64::INFINITY;
-                        c.explained = 0.0;
-                    }
-                }
-            }
-        }
-        cands.sort_by(|a, b| a.delta_bic.total_cmp(&b.delta_bic));
-        // The joints as a witness: a fitted model whose joints move slower than the measured
-        // ones has used the servo to absorb something else (a timing misfit).
-        for c in cands
-            .iter_mut()
-            .filter(|c| c.method == CandidateMethod::Fit)
-        {
-            if let Some(f) = c.scored.fit.as_ref() {
-                c.joints_contradict = joints_contradict(runs, f);
-                c.silhouette = silhouette_fit(runs, &f.models, &f.nuisance);
-                c.silhouette_contradicts = c
-                    .silhouette
-                    .as_ref()
-                    .zip(current_silhouette.as_ref())
-                    .and_then(|(a, b)| silhouette_contradicts(a, b));
-            }
-        }
-        clock("refits", t0);
-        // The referee: leave-one-run-out for the best fitted candidate, and for a runner-up
-        // that might tie with it.
-        let t0 = Instant::now();
-        let cv_now = current.cv_run_rmse_m.clone().unwrap_or_default();
-        let best_bic = cands.first().map(|c| c.delta_bic).unwrap_or(f64::INFINITY);
-        for (rank, c) in cands.iter_mut().take(2).enumerate() {
-            // Only a candidate that can still be decisive is worth a cross-validation.
-            if c.method != CandidateMethod::Fit
-                || c.delta_bic >= DECISIVE_BIC
-                || (rank == 1 && c.delta_bic - best_bic >= 2.0)
-            {
-                continue;
-            }
-            let Some(d) = CATALOG.iter().find(|d| d.name == c.effect) else {
-                continue;
-            };
-            let Some(f) = c.scored.fit.as_ref() else {
-                continue;
-            };
-            let mut ps = params.clone();
-            ps.extend(effect_params(d));
-            if let Ok(cv) = cross_validate(runs, f, &ps) {
-                c.cv_improved = Some(cv.iter().zip(&cv_now).filter(|(a, b)| a < b).count());
-                c.cv_position_rmse_m = Some(rms(&cv));
-                c.scored.cv_run_rmse_m = Some(cv);
-            }
-            c.decisive = c.delta_bic < DECISIVE_BIC
-                && c.excludes_off
-                && c.at_bound.is_empty()
-                && c.joints_contradict.is_none()
-                && c.silhouette_contradicts.is_none()
-                && c.cv_position_rmse_m
-                    .is_some_and(|v| v < (1.0 - CV_GAIN) * rms(&cv_now));
-        }
-        clock("cross_validation", t0);
-        // Two effects hidden together: unless the winner is clearly better, try pairs.
-        let t0 = Instant::now();
-        let (pair, pair_cands) = if clearly_better(&cands, runs.len()) {
-            (None, Vec::new())
-        } else {
-            search_pairs(
-                &PairContext {
-                    runs,
-                    models: &models,
-                    params: &params,
-                    selected: &selected,
-                    current: &current,
-                    cur_fit: &cur_fit,
-                    cv_now: &cv_now,
-                    silhouette: current_silhouette.as_ref(),
-                },
-                &cands,
-            )
-        };
-        clock("pairs", t0);
-        let from = selected.clone();
-        let Some(best) = cands.first().cloned() else {
-            break;
-        };
-        let residual_tests_before = tests_of(runs, current.fit.as_ref());
-        if let Some(p) = pair {
-            let [a, b] = p.effects;
-            let mut s = p.score;
-            let mut ps = params.clone();
-            ps.extend(effect_params(a));
-            ps.extend(effect_params(b));
-            // Polish to `fit`'s tolerance, as for a single effect.
-            let t0 = Instant::now();
-            if let Some(f) = s.scored.fit.as_ref() {
-                if let Ok(q) = fit_candidate_to(
-                    runs,
-                    &f.models,
-                    &ps,
-                    s.scored.effects.clone(),
-                    Some(f.nuisance.clone()),
-                    true,
-                ) {
-                    take_polished(&mut s, q, &current);
-                }
-            }
-            clock("polish", t0);
-            let Some(fitted) = s.scored.fit.clone() else {
-                break;
-            };
-            let before = current.total_rmse();
-            let cv_before = current.cv_rmse();
-            let residual_tests_after = tests_of(runs, Some(&fitted));
-            models = fitted.models.clone();
-            current_silhouette =
-                silhouette_fit(runs, &fitted.models, &fitted.nuisance).or(current_silhouette);
-            params = ps;
-            selected.extend([a.name.to_string(), b.name.to_string()]);
-            current = s.scored.clone();
-            ladder.push(Rung {
-                model: format!("+ {} + {}", a.name, b.name),
-                run_position_rmse_m: current.run_rmse_m.clone(),
-                position_rmse_m: current.total_rmse(),
-                cv_position_rmse_m: current.cv_rmse(),
-            });
-            let note = format!(
-                "{} and {} found together: jointly ΔBIC {:.1}, against {:.1} for the best single effect ({}, which the other biased)",
-                a.name, b.name, s.delta_bic, best.delta_bic, best.effect
-            );
-            verdict.push(format!(
-                "{} + {} (found together): {}; {}; {}",
-                a.name,
-                b.name,
-                describe(&fitted, a.name),
-                describe(&fitted, b.name),
-                adoption_numbers(&s, runs.len(), (before, cv_before), &current),
-            ));
-            cands.extend(pair_cands);
-            steps.push(Step {
-                from,
-                effect: Some(a.name.to_string()),
-                with: vec![b.name.to_string()],
-                params: s.params.clone(),
-                delta_bic: Some(s.delta_bic),
-                cv_position_rmse_m: s.cv_position_rmse_m,
-                candidates: cands,
-                note,
-                residual_tests_before,
-                residual_tests_after,
-            });
-            continue;
-        }
-        let residual_tests_after = tests_of(
-            runs,
-            best.scored
-                .fit
-                .as_ref()
-                .filter(|_| best.method == CandidateMethod::Fit),
-        );
-        if !best.decisive {
-            cands.extend(pair_cands);
-            steps.push(Step {
-                from,
-                effect: None,
-                with: Vec::new(),
-                params: ParamValues::new(),
-                delta_bic: None,
-                cv_position_rmse_m: None,
-                candidates: cands,
-                note: "no candidate is decisive".into(),
-                residual_tests_before,
-                residual_tests_after,
-            });
-            break;
-        }
-        let mut note = String::new();
-        if let Some(second) = cands
-            .get(1)
-            .filter(|s| s.decisive && s.delta_bic - best.delta_bic < 2.0)
-        {
-            let (fa, fb) = (best.scored.fit.as_ref(), second.scored.fit.as_ref());
-            let gait = fa.zip(fb).and_then(|(fa, fb)| {
-                separating_gait(&fa.models[0], &fb.models[0], runs[0].body.n_joints())
-            });
-            note = format!(
-                "{} and {} cannot be told apart (ΔBIC {:.1} vs {:.1}){}",
-                best.effect,
-                second.effect,
-                best.delta_bic,
-                second.delta_bic,
-                gait.map(|(g, d)| format!(
-                    "; a `{}` run would separate them (their predictions differ by {} after 20 s)",
-                    g.name(),
-                    human_length(d)
-                ))
-                .unwrap_or_default()
-            );
-            verdict.push(note.clone());
-        }
-        // Polish the adopted model to `fit`'s tolerance (selection stops earlier).
-        let mut best = best;
-        let t0 = Instant::now();
-        if let (Some(f), Some(d)) = (
-            best.scored.fit.clone(),
-            CATALOG.iter().find(|d| d.name == best.effect),
-        ) {
-            let mut ps = params.clone();
-            ps.extend(effect_params(d));
-            // Up to three starts, the best kept: the selection fit; the effect's defaults on the
-            // current fit's own values; and on the adopted model's values with phases and
-            // poses from a fresh grid search (the selection started from the previous model's
-            // phases and poses, which compensated for the missing effect).
-            // With several correlated parameters (the asymmetric body's three factors and
-            // μ_w) a fit from the bent phases can settle in a valley the others do not share
-            // (drag factor 1.05 instead of 1.5 in a self-test).
-            // The other starts only when the fit leaves more than twice the tracking noise
-            // floor: a fit at the floor has nothing left to find.
-            let mut starts: Vec<(Vec<Model>, Option<Vec<Nuisance>>)> =
-                vec![(f.models.clone(), Some(f.nuisance.clone()))];
-            if best.scored.total_rmse() > 2.0 * floor {
-                starts.push((
-                    with_defaults(&cur_fit.models, d),
-                    Some(cur_fit.nuisance.clone()),
-                ));
-                starts.push((with_defaults(&models, d), None));
-            }
-            let tries: Vec<Result<Scored, EstimateError>> = starts
-                .into_par_iter()
-                .map(|(ms, start)| {
-                    fit_candidate_to(runs, &ms, &ps, best.scored.effects.clone(), start, false)
-                })
-                .collect();
-            // The best of them, then to `fit`'s tolerance from there.
-            let polished = tries
-                .into_iter()
-                .filter_map(Result::ok)
-                .min_by(|a, b| a.rss.total_cmp(&b.rss))
-                .and_then(|t| {
-                    let f = t.fit.as_ref()?;
-                    let p = fit_candidate_to(
-                        runs,
-                        &f.models,
-                        &ps,
-                        t.effects.clone(),
-                        Some(f.nuisance.clone()),
-                        true,
-                    );
-                    Some(p.unwrap_or(t))
-                });
-            if let Some(p) = polished {
-                if take_polished(&mut best, p, &current) {
-                    if let Some(pf) = best.scored.fit.as_ref() {
-                        best.correlation_with_baseline =
-                            baseline_correlations(pf, n_base, &best.effect);
-                    }
-                    cands[0] = best.clone();
-                }
-            }
-        }
-        clock("polish", t0);
-        let Some(fitted) = best.scored.fit.clone() else {
-            break;
-        };
-        let before = current.total_rmse();
-        let cv_before = current.cv_rmse();
-        models = fitted.models.clone();
-        current_silhouette =
-            silhouette_fit(runs, &fitted.models, &fitted.nuisance).or(current_silhouette);
-        if let Some(d) = CATALOG.iter().find(|d| d.name == best.effect) {
-            params.extend(effect_params(d));
-        }
-        selected.push(best.effect.clone());
-        current = best.scored.clone();
-        ladder.push(Rung {
-            model: format!("+ {}", best.effect),
+    Ok(())
+}
+
+/// The forward selection's state: the model as adopted so far, its fit, and what the
+/// diagnosis has said and found.
+struct State {
+    models: Vec<Model>,
+    params: Vec<Param>,
+    selected: Vec<String>,
+    current: Scored,
+    current_silhouette: Option<SilhouetteFit>,
+    ladder: Vec<Rung>,
+    steps: Vec<Step>,
+    verdict: Vec<String>,
+}
+
+impl State {
+    /// The runs' own models fitted with the baseline's parameters; the verdict starts with
+    /// `notes`.
+    fn baseline(
+        runs: &[Run],
+        baseline_params: &[Param],
+        notes: Vec<String>,
+    ) -> Result<State, EstimateError> {
+        let models: Vec<Model> = runs.iter().map(Run::model).collect();
+        let params = baseline_params.to_vec();
+        let current = fit_candidate(runs, &models, &params, vec![], None)?;
+        let ladder = vec![Rung {
+            model: "baseline".to_string(),
             run_position_rmse_m: current.run_rmse_m.clone(),
             position_rmse_m: current.total_rmse(),
-            cv_position_rmse_m: current.cv_rmse(),
+            cv_position_rmse_m: None,
+        }];
+        Ok(State {
+            models,
+            params,
+            selected: Vec::new(),
+            current,
+            current_silhouette: None,
+            ladder,
+            steps: Vec::new(),
+            verdict: notes,
+        })
+    }
+
+    /// The silhouette the video measures against the baseline fit's: every fitted candidate
+    /// must agree with it at least as well as the model it extends (`silhouette` module); a
+    /// mismatch already in the baseline goes into the verdict. The baseline's, for the JSON.
+    fn measure_silhouette(&mut self, runs: &[Run], base_fit: &FitResult) -> Option<SilhouetteFit> {
+        self.current_silhouette = silhouette_fit(runs, &base_fit.models, &base_fit.nuisance);
+        if let Some(m) = self
+            .current_silhouette
+            .as_ref()
+            .and_then(super::silhouette::mismatch)
+        {
+            self.verdict.push(m);
+        }
+        self.current_silhouette.clone()
+    }
+
+    /// The library's effects the model lacks, less those an earlier stage measured.
+    fn candidates(&self, not_searched: &[&'static str]) -> Vec<&'static EffectDef> {
+        let present: Vec<&str> = self.models[0].effects.iter().map(|e| e.def.name).collect();
+        CATALOG
+            .iter()
+            .filter(|d| !present.contains(&d.name) && !not_searched.contains(&d.name))
+            .collect()
+    }
+
+    /// Two effects hidden together: unless the step's winner is clearly better, the pair
+    /// search (`pairs`); the pair to adopt, if any, and every pair tried.
+    fn pairs(
+        &self,
+        runs: &[Run],
+        cur_fit: &FitResult,
+        cv_now: &[f64],
+        cands: &[CandidateScore],
+    ) -> (Option<Pair>, Vec<CandidateScore>) {
+        if clearly_better(cands, runs.len()) {
+            return (None, Vec::new());
+        }
+        search_pairs(
+            &PairContext {
+                runs,
+                models: &self.models,
+                params: &self.params,
+                selected: &self.selected,
+                current: &self.current,
+                cur_fit,
+                cv_now,
+                silhouette: self.current_silhouette.as_ref(),
+            },
+            cands,
+        )
+    }
+
+    /// Adopt the pair `p` (found together, beating `best`, the best single effect), its
+    /// fit polished to `fit`'s tolerance; the step recorded with `cands` and the pairs tried.
+    /// False when the pair has no fit to adopt.
+    #[allow(clippy::too_many_arguments)]
+    fn adopt_pair(
+        &mut self,
+        runs: &[Run],
+        p: Pair,
+        best: &CandidateScore,
+        mut cands: Vec<CandidateScore>,
+        pair_cands: Vec<CandidateScore>,
+        from: Vec<String>,
+        residual_tests_before: Vec<super::resid::ResidualTests>,
+    ) -> bool {
+        let [a, b] = p.effects;
+        let mut s = p.score;
+        let mut ps = self.params.clone();
+        ps.extend(effect_params(a));
+        ps.extend(effect_params(b));
+        // Polish to `fit`'s tolerance, as for a single effect.
+        if let Some(f) = s.scored.fit.as_ref() {
+            if let Ok(q) = fit_candidate_to(
+                runs,
+                &f.models,
+                &ps,
+                s.scored.effects.clone(),
+                Some(f.nuisance.clone()),
+                true,
+            ) {
+                take_polished(&mut s, q, &self.current);
+            }
+        }
+        let Some(fitted) = s.scored.fit.clone() else {
+            return false;
+        };
+        let before = self.current.total_rmse();
+        let cv_before = self.current.cv_rmse();
+        let residual_tests_after = tests_of(runs, Some(&fitted));
+        self.models = fitted.models.clone();
+        self.current_silhouette = silhouette_fit(runs, &fitted.models, &fitted.nuisance)
+            .or(self.current_silhouette.take());
+        self.params = ps;
+        self.selected
+            .extend([a.name.to_string(), b.name.to_string()]);
+        self.current = s.scored.clone();
+        self.ladder.push(Rung {
+            model: format!("+ {} + {}", a.name, b.name),
+            run_position_rmse_m: self.current.run_rmse_m.clone(),
+            position_rmse_m: self.current.total_rmse(),
+            cv_position_rmse_m: self.current.cv_rmse(),
         });
-        verdict.push(format!(
+        let note = format!(
+            "{} and {} found together: jointly ΔBIC {:.1}, against {:.1} for the best single effect ({}, which the other biased)",
+            a.name, b.name, s.delta_bic, best.delta_bic, best.effect
+        );
+        self.verdict.push(format!(
+            "{} + {} (found together): {}; {}; {}",
+            a.name,
+            b.name,
+            describe(&fitted, a.name),
+            describe(&fitted, b.name),
+            adoption_numbers(&s, runs.len(), (before, cv_before), &self.current),
+        ));
+        cands.extend(pair_cands);
+        self.steps.push(Step {
+            from,
+            effect: Some(a.name.to_string()),
+            with: vec![b.name.to_string()],
+            params: s.params.clone(),
+            delta_bic: Some(s.delta_bic),
+            cv_position_rmse_m: s.cv_position_rmse_m,
+            candidates: cands,
+            note,
+            residual_tests_before,
+            residual_tests_after,
+        });
+        true
+    }
+
+    /// Adopt the single candidate `best` (polished); the step recorded with `cands`, the pairs
+    /// tried and the tie `note`. False when it has no fit to adopt.
+    #[allow(clippy::too_many_arguments)]
+    fn adopt(
+        &mut self,
+        runs: &[Run],
+        best: CandidateScore,
+        mut cands: Vec<CandidateScore>,
+        pair_cands: Vec<CandidateScore>,
+        from: Vec<String>,
+        note: String,
+        residual_tests: [Vec<super::resid::ResidualTests>; 2],
+    ) -> bool {
+        let [residual_tests_before, residual_tests_after] = residual_tests;
+        let Some(fitted) = best.scored.fit.clone() else {
+            return false;
+        };
+        let before = self.current.total_rmse();
+        let cv_before = self.current.cv_rmse();
+        self.models = fitted.models.clone();
+        self.current_silhouette = silhouette_fit(runs, &fitted.models, &fitted.nuisance)
+            .or(self.current_silhouette.take());
+        if let Some(d) = CATALOG.iter().find(|d| d.name == best.effect) {
+            self.params.extend(effect_params(d));
+        }
+        self.selected.push(best.effect.clone());
+        self.current = best.scored.clone();
+        self.ladder.push(Rung {
+            model: format!("+ {}", best.effect),
+            run_position_rmse_m: self.current.run_rmse_m.clone(),
+            position_rmse_m: self.current.total_rmse(),
+            cv_position_rmse_m: self.current.cv_rmse(),
+        });
+        self.verdict.push(format!(
             "{}: {}; {}",
             best.effect,
             describe(&fitted, &best.effect),
-            adoption_numbers(&best, runs.len(), (before, cv_before), &current),
+            adoption_numbers(&best, runs.len(), (before, cv_before), &self.current),
         ));
         cands.extend(pair_cands);
-        steps.push(Step {
+        self.steps.push(Step {
             from,
             effect: Some(best.effect.clone()),
             with: Vec::new(),
@@ -1171,62 +824,150 @@ fn search(
             residual_tests_before,
             residual_tests_after,
         });
+        true
     }
-    if selected.is_empty() {
-        verdict.push(format!(
-            "no evidence of a missing effect among the candidates; the baseline's position error is {} (cross-validated {})",
-            human_length(baseline.total_rmse()),
-            baseline.cv_rmse().map(human_length).unwrap_or_default()
-        ));
-        if let Some(f) = baseline.fit.as_ref() {
-            for (i, r) in runs.iter().enumerate() {
-                if let Ok(c) = compare_run(r, &f.models[i], &f.nuisance[i]) {
-                    verdict.push(format!(
-                        "{}: residual shape {}",
-                        r.name,
-                        residual_shape(&c.residuals)
-                    ));
-                }
+}
+
+/// The effect search on the path (forward selection over the library, every effect not in
+/// the runs' models and not in `not_searched`).
+fn search(
+    runs: &[Run],
+    baseline_params: &[Param],
+    opts: &Options,
+    not_searched: &[&'static str],
+) -> Result<Diagnosis, EstimateError> {
+    check_request(runs, opts)?;
+    let (unique, notes) = distinct_runs(runs)?;
+    let runs: &[Run] = &unique;
+    for r in runs {
+        r.check_comparable()?;
+    }
+    let mut timing: std::collections::BTreeMap<&'static str, f64> = Default::default();
+    let mut clock = |stage: &'static str, t0: Instant| {
+        *timing.entry(stage).or_insert(0.0) += t0.elapsed().as_secs_f64();
+    };
+    let n_base = baseline_params.len();
+    let floor = noise_floor_of(runs);
+    let t0 = Instant::now();
+    let mut st = State::baseline(runs, baseline_params, notes)?;
+    clock("baseline_fit", t0);
+    let t0 = Instant::now();
+    let base_fit = st.current.fit.clone().ok_or(EstimateError::BaselineFit)?;
+    st.current.cv_run_rmse_m = Some(cross_validate(runs, &base_fit, &st.params)?);
+    clock("cross_validation", t0);
+    let baseline = st.current.clone();
+    st.ladder[0].cv_position_rmse_m = st.current.cv_rmse();
+    let baseline_silhouette = st.measure_silhouette(runs, &base_fit);
+    while st.selected.len() < opts.max_steps {
+        let defs = st.candidates(not_searched);
+        if defs.is_empty() {
+            break;
+        }
+        let Some(cur_fit) = st.current.fit.clone() else {
+            break;
+        };
+        // Screen every candidate.
+        let t0 = Instant::now();
+        let screens: Vec<Option<Screen>> =
+            defs.par_iter().map(|d| screen(runs, &cur_fit, d)).collect();
+        clock("screening", t0);
+        let ctx = StepContext {
+            runs,
+            models: &st.models,
+            params: &st.params,
+            selected: &st.selected,
+            current: &st.current,
+            cur_fit: &cur_fit,
+            defs: &defs,
+            silhouette: st.current_silhouette.as_ref(),
+            n_base,
+            opts,
+        };
+        let mut cands = screened(&ctx, &screens);
+        let t0 = Instant::now();
+        refit_candidates(&ctx, &mut cands);
+        witnesses(&ctx, &mut cands);
+        clock("refits", t0);
+        // The referee: leave-one-run-out for the best fitted candidate, and for a runner-up
+        // that might tie with it.
+        let t0 = Instant::now();
+        let cv_now = st.current.cv_run_rmse_m.clone().unwrap_or_default();
+        referee(&ctx, &mut cands, &cv_now);
+        clock("cross_validation", t0);
+        // Two effects hidden together: unless the winner is clearly better, try pairs.
+        let t0 = Instant::now();
+        let (pair, pair_cands) = st.pairs(runs, &cur_fit, &cv_now, &cands);
+        clock("pairs", t0);
+        let from = st.selected.clone();
+        let Some(best) = cands.first().cloned() else {
+            break;
+        };
+        let residual_tests_before = tests_of(runs, st.current.fit.as_ref());
+        if let Some(p) = pair {
+            let t0 = Instant::now();
+            let adopted = st.adopt_pair(
+                runs,
+                p,
+                &best,
+                cands,
+                pair_cands,
+                from,
+                residual_tests_before,
+            );
+            clock("polish", t0);
+            if adopted {
+                continue;
             }
+            break;
+        }
+        let residual_tests_after = tests_of(
+            runs,
+            best.scored
+                .fit
+                .as_ref()
+                .filter(|_| best.method == CandidateMethod::Fit),
+        );
+        if !best.decisive {
+            cands.extend(pair_cands);
+            st.steps.push(Step::nothing_decisive(
+                from,
+                cands,
+                [residual_tests_before, residual_tests_after],
+            ));
+            break;
+        }
+        let note = tie_note(&best, &cands, runs).unwrap_or_default();
+        if !note.is_empty() {
+            st.verdict.push(note.clone());
+        }
+        // Polish the adopted model to `fit`'s tolerance (selection stops earlier).
+        let t0 = Instant::now();
+        let (best, replaced) = polish(&ctx, best, floor);
+        if replaced {
+            cands[0] = best.clone();
+        }
+        clock("polish", t0);
+        if !st.adopt(
+            runs,
+            best,
+            cands,
+            pair_cands,
+            from,
+            note,
+            [residual_tests_before, residual_tests_after],
+        ) {
+            break;
         }
     }
-    let final_rmse = current.total_rmse();
-    let base = baseline.total_rmse();
-    let share = if base > 0.0 {
-        (final_rmse / base).powi(2).min(1.0)
-    } else {
-        1.0
-    };
-    let above_floor = floor > 0.0 && final_rmse > UNEXPLAINED_FLOOR_RATIO * floor;
-    let unexplained = (above_floor && share >= UNEXPLAINED_MIN_SHARE).then(|| Unexplained {
-        share,
-        position_rmse_m: final_rmse,
-        floor_ratio: final_rmse / floor,
-    });
-    if let Some(u) = &unexplained {
-        verdict.push(format!(
-            "not explained by the library: {:.0} % of the baseline's mean-square position error remains ({} = {:.0}× the tracking noise floor of {}); the runs hold physics that none of the candidates{} describes",
-            100.0 * u.share,
-            human_length(u.position_rmse_m),
-            u.floor_ratio,
-            human_length(floor),
-            if selected.is_empty() { "" } else { " added so far" },
-        ));
-    } else if above_floor {
-        verdict.push(format!(
-            "a small remainder: {} ({:.1} % of the baseline's mean-square position error) is {:.0}× the tracking noise floor of {}, which is estimated from second differences and does not see tracking errors that are correlated in time; tracking bias or an effect too small to matter here",
-            human_length(final_rmse),
-            100.0 * share,
-            final_rmse / floor,
-            human_length(floor),
-        ));
-    }
+    let (lines, unexplained) =
+        conclusion(runs, &baseline, &st.current, floor, st.selected.is_empty());
+    st.verdict.extend(lines);
     Ok(Diagnosis {
         baseline,
-        steps,
-        selected,
-        verdict,
-        ladder,
+        steps: st.steps,
+        selected: st.selected,
+        verdict: st.verdict,
+        ladder: st.ladder,
         timing_s: timing,
         noise_floor_m: floor,
         unexplained,

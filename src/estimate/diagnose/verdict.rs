@@ -147,3 +147,98 @@ pub fn residual_shape(res: &[crate::estimate::metrics::Residual]) -> String {
         cr * 100.0
     )
 }
+
+/// The verdict's closing lines: with nothing adopted, each run's residual shape; then what the
+/// final model leaves above the tracking noise floor (`floor` \[m\]) — physics the library
+/// lacks when it is a large share of the baseline's error, a small remainder otherwise.
+pub(super) fn conclusion(
+    runs: &[Run],
+    baseline: &Scored,
+    current: &Scored,
+    floor: f64,
+    nothing_selected: bool,
+) -> (Vec<String>, Option<Unexplained>) {
+    let mut lines = Vec::new();
+    if nothing_selected {
+        lines.push(format!(
+            "no evidence of a missing effect among the candidates; the baseline's position error is {} (cross-validated {})",
+            human_length(baseline.total_rmse()),
+            baseline.cv_rmse().map(human_length).unwrap_or_default()
+        ));
+        if let Some(f) = baseline.fit.as_ref() {
+            for (i, r) in runs.iter().enumerate() {
+                if let Ok(c) = compare_run(r, &f.models[i], &f.nuisance[i]) {
+                    lines.push(format!(
+                        "{}: residual shape {}",
+                        r.name,
+                        residual_shape(&c.residuals)
+                    ));
+                }
+            }
+        }
+    }
+    let final_rmse = current.total_rmse();
+    let base = baseline.total_rmse();
+    let share = if base > 0.0 {
+        (final_rmse / base).powi(2).min(1.0)
+    } else {
+        1.0
+    };
+    let above_floor = floor > 0.0 && final_rmse > UNEXPLAINED_FLOOR_RATIO * floor;
+    let unexplained = (above_floor && share >= UNEXPLAINED_MIN_SHARE).then(|| Unexplained {
+        share,
+        position_rmse_m: final_rmse,
+        floor_ratio: final_rmse / floor,
+    });
+    if let Some(u) = &unexplained {
+        lines.push(format!(
+            "not explained by the library: {:.0} % of the baseline's mean-square position error remains ({} = {:.0}× the tracking noise floor of {}); the runs hold physics that none of the candidates{} describes",
+            100.0 * u.share,
+            human_length(u.position_rmse_m),
+            u.floor_ratio,
+            human_length(floor),
+            if nothing_selected { "" } else { " added so far" },
+        ));
+    } else if above_floor {
+        lines.push(format!(
+            "a small remainder: {} ({:.1} % of the baseline's mean-square position error) is {:.0}× the tracking noise floor of {}, which is estimated from second differences and does not see tracking errors that are correlated in time; tracking bias or an effect too small to matter here",
+            human_length(final_rmse),
+            100.0 * share,
+            final_rmse / floor,
+            human_length(floor),
+        ));
+    }
+    (lines, unexplained)
+}
+
+/// When the step's runner-up is decisive too and within 2 of the best's ΔBIC: the two cannot
+/// be told apart, and the gait that would separate them.
+pub(super) fn tie_note(
+    best: &CandidateScore,
+    cands: &[CandidateScore],
+    runs: &[Run],
+) -> Option<String> {
+    if let Some(second) = cands
+        .get(1)
+        .filter(|s| s.decisive && s.delta_bic - best.delta_bic < 2.0)
+    {
+        let (fa, fb) = (best.scored.fit.as_ref(), second.scored.fit.as_ref());
+        let gait = fa.zip(fb).and_then(|(fa, fb)| {
+            separating_gait(&fa.models[0], &fb.models[0], runs[0].body.n_joints())
+        });
+        return Some(format!(
+            "{} and {} cannot be told apart (ΔBIC {:.1} vs {:.1}){}",
+            best.effect,
+            second.effect,
+            best.delta_bic,
+            second.delta_bic,
+            gait.map(|(g, d)| format!(
+                "; a `{}` run would separate them (their predictions differ by {} after 20 s)",
+                g.name(),
+                human_length(d)
+            ))
+            .unwrap_or_default()
+        ));
+    }
+    None
+}
