@@ -666,33 +666,6 @@ impl State {
             .collect()
     }
 
-    /// Two effects hidden together: unless the step's winner is clearly better, the pair
-    /// search (`pairs`); the pair to adopt, if any, and every pair tried.
-    fn pairs(
-        &self,
-        runs: &[Run],
-        cur_fit: &FitResult,
-        cv_now: &[f64],
-        cands: &[CandidateScore],
-    ) -> (Option<Pair>, Vec<CandidateScore>) {
-        if clearly_better(cands, runs.len()) {
-            return (None, Vec::new());
-        }
-        search_pairs(
-            &PairContext {
-                runs,
-                models: &self.models,
-                params: &self.params,
-                selected: &self.selected,
-                current: &self.current,
-                cur_fit,
-                cv_now,
-                silhouette: self.current_silhouette.as_ref(),
-            },
-            cands,
-        )
-    }
-
     /// Adopt the pair `p` (found together, beating `best`, the best single effect), its
     /// fit polished to `fit`'s tolerance; the step recorded with `cands` and the pairs tried.
     /// False when the pair has no fit to adopt.
@@ -871,6 +844,7 @@ fn search(
         let screens: Vec<Option<Screen>> =
             defs.par_iter().map(|d| screen(runs, &cur_fit, d)).collect();
         clock("screening", t0);
+        let cv_now = st.current.cv_run_rmse_m.clone().unwrap_or_default();
         let ctx = StepContext {
             runs,
             models: &st.models,
@@ -880,6 +854,7 @@ fn search(
             cur_fit: &cur_fit,
             defs: &defs,
             silhouette: st.current_silhouette.as_ref(),
+            cv_now: &cv_now,
             n_base,
             opts,
         };
@@ -891,12 +866,15 @@ fn search(
         // The referee: leave-one-run-out for the best fitted candidate, and for a runner-up
         // that might tie with it.
         let t0 = Instant::now();
-        let cv_now = st.current.cv_run_rmse_m.clone().unwrap_or_default();
-        referee(&ctx, &mut cands, &cv_now);
+        referee(&ctx, &mut cands);
         clock("cross_validation", t0);
         // Two effects hidden together: unless the winner is clearly better, try pairs.
         let t0 = Instant::now();
-        let (pair, pair_cands) = st.pairs(runs, &cur_fit, &cv_now, &cands);
+        let (pair, pair_cands) = if clearly_better(&cands, runs.len()) {
+            (None, Vec::new())
+        } else {
+            search_pairs(&ctx, &cands)
+        };
         clock("pairs", t0);
         let from = st.selected.clone();
         let Some(best) = cands.first().cloned() else {

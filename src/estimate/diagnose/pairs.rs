@@ -55,26 +55,10 @@ fn plausible(c: &CandidateScore) -> bool {
         && c.silhouette_contradicts.is_none()
 }
 
-/// Everything a pair search needs from the step.
-pub(super) struct PairContext<'a> {
-    pub runs: &'a [Run],
-    /// The models as adopted so far (the user's at the first step).
-    pub models: &'a [Model],
-    /// The parameters fitted so far.
-    pub params: &'a [Param],
-    pub selected: &'a [String],
-    pub current: &'a Scored,
-    pub cur_fit: &'a FitResult,
-    /// The current model's held-out errors.
-    pub cv_now: &'a [f64],
-    /// The current model's silhouette against the measured one.
-    pub silhouette: Option<&'a SilhouetteFit>,
-}
-
 /// Fit the pairs of the step's best plausible candidates and return the one to adopt, if any
 /// (with every pair tried, for the report).
 pub(super) fn search_pairs(
-    ctx: &PairContext,
+    ctx: &StepContext,
     cands: &[CandidateScore],
 ) -> (Option<Pair>, Vec<CandidateScore>) {
     let pool: Vec<&'static EffectDef> = cands
@@ -158,7 +142,7 @@ pub(super) fn search_pairs(
 /// (`best_single`, the step's lowest ΔBIC) by the decisive margin and pass a single
 /// candidate's tests, then cross-validation; the pair to adopt, if it does.
 fn referee(
-    ctx: &PairContext,
+    ctx: &StepContext,
     effects: [&'static EffectDef; 2],
     best: &mut CandidateScore,
     best_single: f64,

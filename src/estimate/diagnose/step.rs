@@ -16,7 +16,10 @@ pub(super) struct StepContext<'a> {
     pub current: &'a Scored,
     pub cur_fit: &'a FitResult,
     pub defs: &'a [&'static EffectDef],
+    /// The current model's silhouette against the measured one.
     pub silhouette: Option<&'a SilhouetteFit>,
+    /// The current model's held-out errors (leave one run out).
+    pub cv_now: &'a [f64],
     /// How many of `params` are the baseline's.
     pub n_base: usize,
     pub opts: &'a Options,
@@ -247,9 +250,9 @@ pub(super) fn witnesses(ctx: &StepContext, cands: &mut [CandidateScore]) {
 }
 
 /// The referee: leave-one-run-out for the best fitted candidate, and for a runner-up that
-/// might tie with it (`cv_now`: the current model's held-out errors); sets `decisive`.
-pub(super) fn referee(ctx: &StepContext, cands: &mut [CandidateScore], cv_now: &[f64]) {
-    let (runs, params) = (ctx.runs, ctx.params);
+/// might tie with it (against the current model's held-out errors); sets `decisive`.
+pub(super) fn referee(ctx: &StepContext, cands: &mut [CandidateScore]) {
+    let (runs, params, cv_now) = (ctx.runs, ctx.params, ctx.cv_now);
     let best_bic = cands.first().map(|c| c.delta_bic).unwrap_or(f64::INFINITY);
     for (rank, c) in cands.iter_mut().take(2).enumerate() {
         // Only a candidate that can still be decisive is worth a cross-validation.
