@@ -486,6 +486,7 @@ pub fn process_with_workers(
         None => crate::dynamics::Body::reel2(),
     };
     let prior = BodyPrior::of(&body);
+    check_scale(&calibration, prior.length_m)?;
     let mut track_params = job.track;
     if track_params.body_area_m2.is_none() {
         track_params.body_area_m2 = Some(prior.area_m2);
@@ -657,6 +658,39 @@ pub fn process_with_workers(
         calibration,
         sidecar,
     })
+}
+
+/// The region the robot can be in (the calibration's `[pool] outline`, or its reference points'
+/// hull with a margin) must hold the robot and not be absurdly large for it: more than 1.5 body
+/// lengths across, less than 2000. A calibration whose `units` disagree with its values
+/// (metres declared as `cm`) otherwise sends the detector looking for a robot a hundred times
+/// too large for minutes and ends in "no blob".
+fn check_scale(calibration: &Calibration, body_length_m: f64) -> Result<(), VisionError> {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in &calibration.pool_outline_m {
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    if !(span.is_finite() && body_length_m > 0.0) {
+        return Ok(());
+    }
+    let ratio = span / body_length_m;
+    let hint = if ratio < 1.5 {
+        "smaller than the robot: are the `world` values in metres while `units` says \"cm\" or \"mm\"?"
+    } else if ratio > 2000.0 {
+        "far larger than any pool for this robot: are the `world` values in cm or mm while `units` says \"m\"?"
+    } else {
+        return Ok(());
+    };
+    Err(VisionError::Other(format!(
+        "{}: the region the robot can be in ({}) spans {} m, {ratio:.3} × the robot's length of {body_length_m:.3} m — {hint} Fix `units` (or the values) and run again",
+        calibration.path.display(),
+        calibration.outline_source,
+        crate::estimate::figures::significant(span, 3)
+    )))
 }
 
 /// The QA overlay: every frame with the detected outline, centroid, heading arrow, the path so

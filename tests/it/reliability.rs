@@ -942,3 +942,24 @@ fn a_replay_is_never_run_past_its_log() {
     let (code, err) = run(&["simulate", "--gait-csv", s(&log), "-o", s(&out)]);
     assert_eq!(code, Some(0), "{err}");
 }
+
+/// Issue 30: a calibration whose `units` disagree with its values (metres declared as `cm`)
+/// is refused before any work, saying which unit looks wrong — it used to spend minutes in
+/// the detector and end in "no blob".
+#[test]
+fn a_calibration_in_the_wrong_units_is_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let v = small_video(d, "u");
+    let calib = d.join("u.calib.toml");
+    let text = std::fs::read_to_string(&calib).unwrap();
+    assert!(text.contains("units = \"m\""), "{text}");
+    let cm = d.join("cm.calib.toml");
+    std::fs::write(&cm, text.replace("units = \"m\"", "units = \"cm\"")).unwrap();
+    refused(
+        &["process", s(&v), "--calib", s(&cm)],
+        1,
+        &["cm.calib.toml", "smaller than the robot", "units"],
+    );
+    assert!(!d.join("u.track.csv").exists(), "refused before tracking");
+}
