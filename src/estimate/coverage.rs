@@ -106,13 +106,6 @@ pub struct Trial {
     pub fit: FitResult,
 }
 
-impl Trial {
-    /// Parameter names of the fit, in its order.
-    pub fn names(&self) -> Vec<String> {
-        self.fit.estimates.iter().map(|e| e.name.clone()).collect()
-    }
-}
-
 /// The noise process of [`TrackingErrors`] at `times`, one axis.
 fn axis_errors(e: &TrackingErrors, times: &[f64], period: f64, rng: &mut impl RngExt) -> Vec<f64> {
     let white = Normal::new(0.0, e.white_m.max(1e-12)).expect("σ > 0");

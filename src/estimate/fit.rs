@@ -554,7 +554,7 @@ fn estimates_at(
     x: &[f64],
     jac: &DMatrix<f64>,
     ok: bool,
-    blocks: &[Vec<f64>],
+    residuals: &[f64],
     (rss, n, n_eff): (f64, usize, f64),
     warnings: &mut Vec<String>,
 ) -> (Vec<Estimate>, Option<DMatrix<f64>>) {
@@ -601,7 +601,7 @@ fn estimates_at(
             })
             .collect();
         let robust = if cov.is_some() {
-            super::intervals::widest(runs, jac, &blocks.concat(), k, &local)
+            super::intervals::widest(runs, jac, residuals, k, &local)
         } else {
             vec![None; k]
         };
@@ -757,13 +757,14 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
     let tau = autocorrelation_time(runs, &blocks);
     let n_eff = (n as f64 / tau).clamp((k + 4 * runs.len() + 1) as f64, n as f64);
     let (jac, ok) = optimum_jacobian(&problem, &x, &blocks, n);
+    let residuals = blocks.concat();
     let (estimates, correlation) = estimates_at(
         setup,
         &z,
         &x,
         &jac,
         ok,
-        &blocks,
+        &residuals,
         (rss, n, n_eff),
         &mut warnings,
     );
@@ -780,6 +781,6 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
         n_eff,
         iterations: report.number_of_evaluations,
         jacobian: ok.then_some(jac),
-        residuals: blocks.concat(),
+        residuals,
     })
 }

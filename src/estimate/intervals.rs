@@ -53,8 +53,6 @@ pub fn row_times(run: &Run) -> Vec<f64> {
 pub struct Sandwich {
     /// (k + 4R) × (k + 4R): physical parameters first, then each run's nuisance.
     pub covariance: DMatrix<f64>,
-    /// Blocks, over all runs.
-    pub blocks: usize,
     /// Degrees of freedom of the t quantile.
     pub dof: usize,
 }
@@ -108,11 +106,7 @@ pub fn sandwich(runs: &[Run], jac: &DMatrix<f64>, resid: &[f64], block_s: f64) -
     }
     let covariance = &bread * meat * &bread * (blocks as f64 / (blocks - 1) as f64);
     let dof = blocks - 1;
-    Some(Sandwich {
-        covariance,
-        blocks,
-        dof,
-    })
+    Some(Sandwich { covariance, dof })
 }
 
 /// The delete-one-run jackknife of the physical parameters, one Newton step from the joint
@@ -125,7 +119,7 @@ pub fn jackknife_runs(
     resid: &[f64],
     k: usize,
 ) -> Option<Sandwich> {
-    let sizes: Vec<usize> = runs.iter().map(|r| row_times(r).len()).collect();
+    let sizes: Vec<usize> = runs.iter().map(Run::residual_len).collect();
     jackknife(&sizes, 4, jac, resid, k)
 }
 
@@ -177,7 +171,6 @@ fn jackknife(
     covariance.view_mut((0, 0), (k, k)).copy_from(&phys);
     Some(Sandwich {
         covariance,
-        blocks: r_n,
         dof: r_n - 1,
     })
 }

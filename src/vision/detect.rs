@@ -43,11 +43,9 @@ pub struct FineSpec {
     pub glare_share: f64,
     /// Keep the outline (for the QA overlay).
     pub keep_contours: bool,
-    /// Fit the posture (the model's chain) to the coverage, when given.
+    /// Fit the posture (the model's chain, and the free-length chain that measures the body:
+    /// `vision::link_lengths`) to the coverage, when given.
     pub posture: Option<PostureSpec>,
-    /// Fit the free-length chain (the body's measurement, `vision::link_lengths`) on every
-    /// this many frames (frame numbers divisible by it; 0: never).
-    pub lengths_every: usize,
 }
 
 /// Groups of coarse blobs that belong together (a body split at a thin joint): blobs whose
@@ -114,7 +112,6 @@ pub struct FineScratch {
 pub fn refine(
     window: &[&CoarseFrame],
     center: usize,
-    frame: usize,
     blob: &CoarseBlob,
     pool_from_image: &Matrix3<f64>,
     spec: &FineSpec,
@@ -311,16 +308,10 @@ pub fn refine(
     } else {
         Vec::new()
     };
-    let posture = spec.posture.as_ref().and_then(|ps| {
-        let lengths = spec.lengths_every > 0 && frame.is_multiple_of(spec.lengths_every);
-        posture::fit(
-            &s.pixels,
-            moments.centroid,
-            moments.axis_angle(),
-            ps,
-            lengths,
-        )
-    });
+    let posture = spec
+        .posture
+        .as_ref()
+        .and_then(|ps| posture::fit(&s.pixels, moments.centroid, moments.axis_angle(), ps));
     Ok(Some(Candidate {
         moments,
         contour_px,
@@ -424,12 +415,10 @@ mod tests {
             glare_share: 0.05,
             keep_contours: true,
             posture: None,
-            lengths_every: 0,
         };
         let c = refine(
             &window,
             2,
-            0,
             &with.blobs[0],
             &Matrix3::identity(),
             &spec,

@@ -747,7 +747,7 @@ mod tests {
         let pts = chain_of(at, th, phi, truth);
         let px = raster(&pts, 0.04, H);
         let (c, axis) = moments_of(&px);
-        let bp = posture::fit(&px, c, axis, &spec(model), true)?;
+        let bp = posture::fit(&px, c, axis, &spec(model))?;
         let free = bp.free.as_ref()?;
         Some(FrameLengths::of(free, bp.head_at_plus(th), 0.0))
     }
@@ -836,7 +836,7 @@ mod tests {
         let pts = chain_of(Vector2::new(1.0, 1.0), th, &phi, &truth);
         let px = raster(&pts, 0.04, H);
         let (c, axis) = moments_of(&px);
-        let bp = posture::fit(&px, c, axis, &spec(&[0.1; 5]), true).unwrap();
+        let bp = posture::fit(&px, c, axis, &spec(&[0.1; 5])).unwrap();
         let err = |got: &[f64]| {
             got.iter()
                 .zip(&phi)

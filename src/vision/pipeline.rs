@@ -632,7 +632,6 @@ fn second_stage(
             detect::refine(
                 &window,
                 center,
-                f.frame,
                 &blob,
                 &calib.pool_from_image,
                 &b.fine,
@@ -701,9 +700,6 @@ impl BackgroundSetup {
                     lengths_m: cfg.body.link_lengths_m.clone(),
                     width_m: cfg.body.width_m,
                 }),
-                // Every frame: a posture re-fitted at the measured lengths
-                // (`link_lengths::refit_postures`) is read from that frame's free fit.
-                lengths_every: 1,
             },
             cluster_gap_px: (1.5 * width_px).ceil() as i32 + 2,
         })

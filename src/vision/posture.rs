@@ -131,15 +131,14 @@ impl PostureSpec {
     }
 }
 
-/// Fit the posture of a blob with centroid `c` and principal axis `axis` \[rad\], and with
-/// `lengths` the free-length chain too ([`BlobPosture::free`]).
+/// Fit the posture of a blob with centroid `c` and principal axis `axis` \[rad\], and the
+/// free-length chain that measures the body ([`BlobPosture::free`]).
 /// `None` when there are too few pixels or the fit does not converge to finite values.
 pub fn fit(
     pixels: &[PoolPixel],
     c: Vector2<f64>,
     axis: f64,
     spec: &PostureSpec,
-    lengths: bool,
 ) -> Option<BlobPosture> {
     if spec.lengths_m.len() < 2 || pixels.len() < 4 * spec.lengths_m.len() {
         return None;
@@ -151,9 +150,7 @@ pub fn fit(
     } else {
         Some(fit_from(pixels, c, -u, &spec.lengths_m, spec.width_m)?)
     };
-    let free = lengths
-        .then(|| super::link_lengths::fit_free(pixels, &plus, &spec.lengths_m))
-        .flatten();
+    let free = super::link_lengths::fit_free(pixels, &plus, &spec.lengths_m);
     Some(BlobPosture {
         axis,
         plus,
@@ -708,7 +705,7 @@ mod tests {
             let pts = chain(Vector2::new(1.0, 1.0), th, &phi, 0.1);
             let px = raster(&pts, 0.04, 0.0047);
             let (c, axis) = moments_of(&px);
-            let fit = fit(&px, c, axis, &spec, false).expect("a fit");
+            let fit = fit(&px, c, axis, &spec).expect("a fit");
             let heading = th; // towards the head, roughly
             let got = fit.head_first(heading).joint_angles();
             for (g, w) in got.iter().zip(&phi) {
