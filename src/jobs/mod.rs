@@ -2,6 +2,7 @@
 //! beside their inputs, and turns errors into messages for the terminal.
 
 pub mod batch;
+pub mod calibrate;
 pub mod compare;
 pub mod overlay;
 pub mod process;

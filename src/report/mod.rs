@@ -1,6 +1,7 @@
 //! Presentation: figures (plotters), HTML pages, JSON documents and terminal tables made from
 //! the typed results of `estimate` and `vision`.
 
+pub mod calib_page;
 pub mod diagnosis;
 pub mod experiment;
 pub mod figure;

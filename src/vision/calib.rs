@@ -35,7 +35,7 @@ pub enum CalibError {
     },
     #[error("{}: {message}", path.display())]
     Degenerate { path: PathBuf, message: String },
-    #[error("no calibration found for {}; looked for {}. Pass --calib FILE or put one there", video.display(), tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
+    #[error("no calibration found for {}; looked for {}. Pass --calib FILE or put one there; `eeltrack calibrate {} --layout LAYOUT.toml` makes one from the pool's marker layout (a calibration without pixels, e.g. layouts/experiment.layout.toml)", video.display(), tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "), video.display())]
     NotFound { video: PathBuf, tried: Vec<PathBuf> },
 }
 
@@ -43,6 +43,9 @@ pub enum CalibError {
 #[serde(deny_unknown_fields)]
 struct CalibFile {
     units: String,
+    /// The pool direction towards the image's top (checked against the points).
+    #[serde(default)]
+    image_up: Option<String>,
     #[serde(default)]
     point: Vec<PointSpec>,
     #[serde(default)]
@@ -109,6 +112,43 @@ pub struct MarkerRefinement {
     pub clicked_reprojection_rms_px: f64,
     /// Per point: name, shift from the click \[px\] (None: kept as clicked), dark core radius \[px\].
     pub points: Vec<(String, Option<f64>, Option<f64>)>,
+}
+
+/// The pool direction that points to the image's top.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageUp {
+    PosX,
+    NegX,
+    PosY,
+    NegY,
+}
+
+impl ImageUp {
+    pub fn parse(s: &str) -> Option<ImageUp> {
+        Some(match s.trim() {
+            "+x" | "x" => ImageUp::PosX,
+            "-x" => ImageUp::NegX,
+            "+y" | "y" => ImageUp::PosY,
+            "-y" => ImageUp::NegY,
+            _ => return None,
+        })
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ImageUp::PosX => "+x",
+            ImageUp::NegX => "-x",
+            ImageUp::PosY => "+y",
+            ImageUp::NegY => "-y",
+        }
+    }
+    pub fn vector(self) -> Vector2<f64> {
+        match self {
+            ImageUp::PosX => Vector2::new(1.0, 0.0),
+            ImageUp::NegX => Vector2::new(-1.0, 0.0),
+            ImageUp::PosY => Vector2::new(0.0, 1.0),
+            ImageUp::NegY => Vector2::new(0.0, -1.0),
+        }
+    }
 }
 
 /// Apply a homography to a point.
@@ -242,6 +282,15 @@ impl Calibration {
             });
         }
         let mut c = Calibration::from_points(points, path)?;
+        if let Some(up) = &file.image_up {
+            let dir = ImageUp::parse(up).ok_or_else(|| CalibError::Parse {
+                path: path.to_path_buf(),
+                message: format!(
+                    "image_up = \"{up}\": it takes the pool direction towards the image's top, one of \"+x\", \"-x\", \"+y\", \"-y\""
+                ),
+            })?;
+            c.check_image_up(dir)?;
+        }
         if let Some(pool) = file.pool {
             if pool.outline.len() < 3 {
                 return Err(CalibError::Parse {
@@ -523,6 +572,31 @@ impl Calibration {
         Ok(())
     }
 
+    /// The file's `image_up` agrees with its points: at the points' centre, the pool direction
+    /// `up` points into the image's upper half (a swapped pair of points, or a layout
+    /// copied from another camera mount, fails here).
+    pub fn check_image_up(&self, up: ImageUp) -> Result<(), CalibError> {
+        let n = self.points.len() as f64;
+        let c = self
+            .points
+            .iter()
+            .map(|p| Vector2::new(p.world_m[0], p.world_m[1]))
+            .sum::<Vector2<f64>>()
+            / n;
+        let d = self.pixel_from_pool(c + 1e-3 * up.vector()) - self.pixel_from_pool(c);
+        if d.y >= 0.0 {
+            return Err(CalibError::Degenerate {
+                path: self.path.clone(),
+                message: format!(
+                    "image_up = \"{}\" says the pool's {} points towards the image's top, but the points put it towards the bottom; check the points' pixels (a swapped pair?) or image_up",
+                    up.as_str(),
+                    up.as_str()
+                ),
+            });
+        }
+        Ok(())
+    }
+
     /// Whether a pool position lies inside the region the robot can be in.
     pub fn in_region(&self, p: Vector2<f64>) -> bool {
         let poly = &self.pool_outline_m;
@@ -574,7 +648,9 @@ impl Calibration {
         let mut report = Vec::new();
         for p in moved.iter_mut() {
             let click = Vector2::new(p.pixel[0], p.pixel[1]);
-            let found = cv::refine_marker(gray, click, 14).ok().flatten();
+            let found = cv::refine_marker(gray, click, 14, cv::CLICK_WEIGHT_TOP)
+                .ok()
+                .flatten();
             match found {
                 Some((c, r)) if (c - click).norm() <= 2.0 => {
                     report.push((p.name.clone(), Some((c - click).norm()), Some(r)));

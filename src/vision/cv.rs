@@ -763,6 +763,16 @@ impl Canvas {
         init();
         Canvas { mat: frame.clone() }
     }
+    /// A colour canvas of a frame, gray or colour (drawings on a gray frame keep their colour).
+    pub fn colour_of(frame: &Mat) -> CvResult<Canvas> {
+        init();
+        if frame.channels() == 3 {
+            return Ok(Canvas::from_frame(frame));
+        }
+        let mut mat = Mat::default();
+        imgproc::cvt_color(frame, &mut mat, imgproc::COLOR_GRAY2BGR, 0).map_err(msg)?;
+        Ok(Canvas { mat })
+    }
     /// Fill a polygon with exact-area anti-aliasing: rasterised at 8× resolution, then the
     /// coverage is averaged down (INTER_AREA) and blended. (OpenCV's LINE_AA fill grows a
     /// polygon by about half a pixel, which would bias every ground truth.)
@@ -1370,15 +1380,31 @@ pub fn outlines_of(
     Ok(out.into_iter().map(|c| c.1).collect())
 }
 
+/// The weights of a marker's centroid ([`refine_marker`]) ramp from the dark core's level
+/// (1) to this share of the way to its surroundings' level (0). `calibrate` uses 0.7: a pixel
+/// less than 30 % as dark as the marker weighs nothing, so a grout line or a caustic beside a
+/// marker does not pull its centre (the ramp is a symmetric function of a pixel's coverage by
+/// the marker: unbiased for a round one). On the shipped renders (tiles 0.15 m, markers 2–5 cm
+/// from grout) it puts the centres 0.03–0.05 px RMS from the truth, where the full ramp gave
+/// 0.15–0.17 px.
+pub const MARKER_WEIGHT_TOP: f64 = 0.7;
+/// The full ramp, to the surroundings' level: `process`'s refinement of clicked points, kept
+/// as it was measured (switching it to [`MARKER_WEIGHT_TOP`] improved the practice tracks by
+/// 0.03–0.07 mm but changes what the diagnosis of the practice runs p3 + p4 adopts; see the
+/// closing note of issue 29).
+pub const CLICK_WEIGHT_TOP: f64 = 1.0;
+
 /// Sub-pixel centre of a dark reference marker near a clicked pixel, and the radius of its
-/// dark core \[px\]: within a window of
-/// `radius` px, Otsu's threshold splits dark from light, the dark component nearest the click
-/// is the marker, and its darkness-weighted centroid (coverage between the marker's core level
-/// and its surroundings') is the centre. `None` when nothing marker-like is there.
+/// dark core \[px\]: within a window of `radius` px, Otsu's threshold splits dark from light,
+/// the dark component nearest the click is the marker, and its darkness-weighted centroid over
+/// the component grown by 2 px (weights ramping from the core's level to `top` of the way to
+/// its surroundings': [`MARKER_WEIGHT_TOP`], [`CLICK_WEIGHT_TOP`]) is the centre. `None` when
+/// nothing marker-like is there.
 pub fn refine_marker(
     gray: &Mat,
     click: Vector2<f64>,
     radius: i32,
+    top: f64,
 ) -> CvResult<Option<(Vector2<f64>, f64)>> {
     init();
     let (u0, v0) = (click.x.round() as i32, click.y.round() as i32);
@@ -1469,7 +1495,8 @@ pub fn refine_marker(
         if !region[i] {
             continue;
         }
-        let w = ((hi - g[i] as f64) / (hi - lo)).clamp(0.0, 1.0);
+        let level = lo + top * (hi - lo);
+        let w = ((level - g[i] as f64) / (level - lo)).clamp(0.0, 1.0);
         a += w;
         sx += w * (i % s) as f64;
         sy += w * (i / s) as f64;
@@ -1482,6 +1509,65 @@ pub fn refine_marker(
         Vector2::new(x0 as f64 + sx / a, y0 as f64 + sy / a),
         r,
     )))
+}
+
+/// Dark round blobs of a gray image (OpenCV's `SimpleBlobDetector`): centre \[px\] and
+/// diameter \[px\]. Thresholds 10, 20, …, 230 gray levels, a blob kept when it persists over
+/// at least two; 3 px² up to 1 % of the image; round (circularity ≥ 0.6; a circle seen by a
+/// tilted camera is an ellipse, so inertia ratio ≥ 0.25) and convex (≥ 0.85).
+pub fn dark_round_blobs(gray: &Mat) -> CvResult<Vec<(Vector2<f64>, f64)>> {
+    use opencv::features2d::{SimpleBlobDetector, SimpleBlobDetector_Params};
+    init();
+    let mut p = SimpleBlobDetector_Params::default().map_err(msg)?;
+    p.threshold_step = 10.0;
+    p.min_threshold = 10.0;
+    p.max_threshold = 230.0;
+    p.min_repeatability = 2;
+    p.min_dist_between_blobs = 3.0;
+    p.filter_by_color = true;
+    p.blob_color = 0;
+    p.filter_by_area = true;
+    p.min_area = 3.0;
+    p.max_area = (0.01 * gray.cols() as f64 * gray.rows() as f64) as f32;
+    p.filter_by_circularity = true;
+    p.min_circularity = 0.6;
+    p.max_circularity = f32::MAX;
+    p.filter_by_inertia = true;
+    p.min_inertia_ratio = 0.25;
+    p.max_inertia_ratio = f32::MAX;
+    p.filter_by_convexity = true;
+    p.min_convexity = 0.85;
+    p.max_convexity = f32::MAX;
+    let mut det = SimpleBlobDetector::create(p).map_err(msg)?;
+    let mut kps: Vector<core::KeyPoint> = Vector::new();
+    det.detect(gray, &mut kps, &core::no_array()).map_err(msg)?;
+    Ok(kps
+        .iter()
+        .map(|k| {
+            (
+                Vector2::new(k.pt().x as f64, k.pt().y as f64),
+                k.size() as f64,
+            )
+        })
+        .collect())
+}
+
+/// A gray image's bytes, row after row (a copy).
+pub fn gray_bytes(gray: &Mat) -> CvResult<Vec<u8>> {
+    let m = if gray.is_continuous() {
+        gray.clone()
+    } else {
+        gray.try_clone().map_err(msg)?
+    };
+    Ok(m.data_bytes().map_err(msg)?.to_vec())
+}
+
+/// A gray image of `width` × `height` from its bytes, row after row.
+pub fn gray_mat(width: i32, height: i32, bytes: &[u8]) -> CvResult<Mat> {
+    init();
+    Mat::new_rows_cols_with_data(height, width, bytes)
+        .and_then(|m| m.try_clone())
+        .map_err(msg)
 }
 
 /// The first frame of a video (or image folder), in gray levels, for the marker refinement.

@@ -156,6 +156,102 @@ fn no_calibration_says_where_it_looked() {
         "run.calib.toml",
         "no calibration found",
     );
+    // It says which command makes one.
+    let out = eeltrack()
+        .args(["process", v.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("eeltrack calibrate"), "{err}");
+}
+
+/// `calibrate` through the command line: the calibration and its picture written and
+/// printed, nothing replaced without --force, a bad hint a usage error (2), a layout that
+/// names no such marker or has a bad field an error naming the file, and nothing left behind.
+#[test]
+fn calibrate_writes_once_and_refuses_bad_layouts_and_hints() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = small_video(dir.path(), "run");
+    let calib = dir.path().join("run.calib.toml");
+    let layout = dir.path().join("pool.layout.toml");
+    let text: String = std::fs::read_to_string(&calib)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with("pixel"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&layout, &text).unwrap();
+    std::fs::remove_file(&calib).unwrap();
+    let run = |args: &[&str]| eeltrack().args(args).output().unwrap();
+    let (vs, ls) = (v.to_str().unwrap(), layout.to_str().unwrap());
+    let out = run(&["calibrate", vs, "--layout", ls]);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        said.contains("8 of 8 markers") && said.contains("run.calib.png"),
+        "{said}"
+    );
+    assert!(calib.is_file() && dir.path().join("run.calib.png").is_file());
+    let before = std::fs::read(&calib).unwrap();
+    let out = run(&["calibrate", vs, "--layout", ls]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
+    assert_eq!(std::fs::read(&calib).unwrap(), before);
+    assert!(run(&["calibrate", vs, "--layout", ls, "--force"])
+        .status
+        .success());
+    // The made calibration is the one `process` finds, and it tracks.
+    assert!(run(&["process", vs]).status.success());
+    let o = dir.path().join("o.calib.toml");
+    let os = o.to_str().unwrap();
+    for (hint, code, says) in [
+        ("M1", 2, "NAME=U,V"),
+        ("M1=1,x", 2, "two numbers"),
+        ("NOPE=10,10", 1, "no marker `NOPE`"),
+        ("M1=-5,10", 1, "outside"),
+    ] {
+        let out = run(&["calibrate", vs, "--layout", ls, "-o", os, "--hint", hint]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{hint}: {err}");
+        assert!(err.contains(says), "{hint}: {err}");
+        assert!(!o.exists());
+    }
+    for (bad, says) in [
+        (
+            text.replace("units = \"m\"", "units = \"inch\""),
+            "unknown unit",
+        ),
+        (format!("{text}image_up = \"north\"\n"), "image_up"),
+        (
+            text.replace("world = [0.1200, 0.1200]", "world = [0.12]"),
+            "two",
+        ),
+        ("units = \"m\"\n".to_string(), "at least 4"),
+    ] {
+        let l2 = dir.path().join("bad.layout.toml");
+        std::fs::write(&l2, bad).unwrap();
+        let out = run(&["calibrate", vs, "--layout", l2.to_str().unwrap(), "-o", os]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains("bad.layout.toml") && err.contains(says),
+            "{says}: {err}"
+        );
+        assert!(!o.exists());
+    }
+    // The output may not be an input.
+    let out = run(&["calibrate", vs, "--layout", ls, "-o", ls, "--force"]);
+    assert_eq!(out.status.code(), Some(1));
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".eeltrack-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
 }
 
 #[test]

@@ -98,7 +98,14 @@ fn mentions(page: &str, flag: &str) -> bool {
 fn reference_pages_match_help() {
     let commands = subcommands();
     for expected in [
-        "process", "simulate", "compare", "fit", "diagnose", "batch", "render",
+        "process",
+        "simulate",
+        "compare",
+        "fit",
+        "diagnose",
+        "batch",
+        "render",
+        "calibrate",
     ] {
         assert!(
             commands.iter().any(|c| c.as_str() == expected),

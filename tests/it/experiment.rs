@@ -224,6 +224,12 @@ fn every_command_of_the_tutorial_runs_and_the_error_falls() {
     assert!(blocks.len() >= 8, "{} command blocks", blocks.len());
     let tmp = tempfile::tempdir().unwrap();
     copy_inputs(&tmp.path().join("videos/experiment"));
+    std::fs::create_dir_all(tmp.path().join("layouts")).unwrap();
+    std::fs::copy(
+        root().join("layouts/experiment.layout.toml"),
+        tmp.path().join("layouts/experiment.layout.toml"),
+    )
+    .unwrap();
     let bin = assert_cmd::cargo::cargo_bin("eeltrack");
     let path = format!(
         "{}:{}",
@@ -245,6 +251,10 @@ fn every_command_of_the_tutorial_runs_and_the_error_falls() {
         );
     }
     let x = tmp.path().join("my_experiment");
+    // Step 1: the calibrations were made by `calibrate` from the layout, not shipped.
+    let made = std::fs::read_to_string(x.join("forward.calib.toml")).unwrap();
+    assert!(made.contains("Written by `eeltrack calibrate`"), "{made}");
+    assert!(x.join("forward.calib.png").is_file());
     // Step 2: the paper's model misses the forward run far above the noise floor.
     let first = json(&x.join("forward.compare.json"));
     let rmse0 = first["runs"][0]["position_rmse_m"].as_f64().unwrap();

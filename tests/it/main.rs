@@ -2,6 +2,7 @@
 
 mod batch;
 mod browser;
+mod calibrate;
 mod cli;
 mod clock;
 mod compare;

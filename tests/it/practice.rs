@@ -11,14 +11,14 @@ use eeltrack::vision::track::{Status, TrackParams, Travel};
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-fn practice_dir() -> PathBuf {
+pub(crate) fn practice_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/practice")
 }
 
 /// Whether the practice runs are there. A clone on its own has no `../shared` beside it:
 /// outside CI the test says so in one line and is skipped; with `CI=true` a missing folder
 /// is a failure (CI must test against the independent data).
-fn practice_available() -> bool {
+pub(crate) fn practice_available() -> bool {
     let dir = practice_dir();
     if dir.join("p1/p1.avi").is_file() {
         return true;
@@ -35,9 +35,9 @@ fn practice_available() -> bool {
 }
 
 #[derive(Debug)]
-struct Figures {
+pub(crate) struct Figures {
     coverage: f64,
-    position_rmse_m: f64,
+    pub(crate) position_rmse_m: f64,
     heading_rmse_rad: f64,
     flips: usize,
     /// Share of frames with joint angles (posture ok or interpolated).
@@ -87,8 +87,17 @@ fn practice_job(name: &str, out: &Path) -> ProcessJob {
 /// Track run `name` as `eeltrack process` does with no flag (the gait's direction of travel
 /// from the run description, outputs into a temporary folder) and score it.
 fn track_practice(name: &str) -> Figures {
+    track_practice_with(name, None)
+}
+
+/// As [`track_practice`], with another calibration than the shipped `pN.calib.toml`.
+pub(crate) fn track_practice_with(name: &str, calib: Option<&Path>) -> Figures {
     let out = tempfile::tempdir().unwrap();
-    let done = process(&practice_job(name, out.path()), &|_| {}).unwrap();
+    let mut job = practice_job(name, out.path());
+    if let Some(c) = calib {
+        job.calib = c.to_path_buf();
+    }
+    let done = process(&job, &|_| {}).unwrap();
     let dir = practice_dir().join(name);
     let truth = std::fs::read_to_string(dir.join(format!("{name}.truth.csv"))).unwrap();
     let mut rdr = csv::Reader::from_reader(truth.as_bytes());

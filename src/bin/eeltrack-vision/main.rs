@@ -32,6 +32,7 @@ fn main() -> ExitCode {
         Command::Fit(a) => commands::run_fit(a),
         Command::Batch(a) => commands::run_batch(a),
         Command::Diagnose(a) => commands::run_diagnose(a),
+        Command::Calibrate(a) => commands::run_calibrate(a),
     };
     cli::finish(r)
 }

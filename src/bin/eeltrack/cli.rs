@@ -125,6 +125,45 @@ pub enum Command {
     /// Renders through a tilted camera, with the exact ground truth (`<stem>.truth.csv`) and
     /// the calibration (`<stem>.calib.toml`).
     Render(RenderArgs),
+    /// Make a video's calibration from its pool's marker layout: no pixels to type.
+    ///
+    /// Finds the dark round markers on the still background of the video's first seconds
+    /// (the median of 9 frames), matches them to LAYOUT (a calibration file without `pixel`
+    /// lines: `units`, `[[point]]` tables with `name` and `world`, optionally `image_up` and
+    /// `[pool] outline`) with one homography of a camera above the pool (RANSAC over 4-point
+    /// samples; a mirror image refused), and writes `<stem>.calib.toml` (pixels in px, world
+    /// in m, each point's reprojection error in px and mm) and the picture `<stem>.calib.png`
+    /// to check it (markers, pool outline, a 0.5 m grid). Writes nothing when it cannot
+    /// decide: it names the missing or ambiguous markers, which `--hint` then gives.
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// The video (or folder of numbered images) whose camera to calibrate.
+    pub video: PathBuf,
+    /// The pool's marker layout (TOML): `units`, `[[point]]` tables with `name` and `world`
+    /// (a calibration file with its `pixel` lines deleted is one); optional `image_up` (the
+    /// pool direction towards the image's top, "+x" | "-x" | "+y" | "-y"; decides a symmetric
+    /// layout, default "+y") and `[pool] outline`.
+    #[arg(long)]
+    pub layout: PathBuf,
+    /// The calibration to write (default `<stem>.calib.toml` beside the video; the picture
+    /// goes beside it as `<name>.png`). With --page: the page (default `<stem>.calib.html`).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// A marker's pixel, for one the detection missed or a symmetric layout: NAME=U,V (column
+    /// and row in px; moved to the detected marker within 8 px). Repeatable.
+    #[arg(long = "hint", value_name = "NAME=U,V")]
+    pub hints: Vec<eeltrack::jobs::calibrate::Hint>,
+    /// Replace an existing output.
+    #[arg(long)]
+    pub force: bool,
+    /// Write, instead, one self-contained HTML page with the video's first frames on which
+    /// you click the layout's markers in order and copy the finished calibration (for footage
+    /// in which nothing can be detected).
+    #[arg(long)]
+    pub page: bool,
 }
 
 /// The help of `--effect`: every effect of the library with its parameters and units.

@@ -3,7 +3,8 @@
 //! `eeltrack-vision`); each calls only the commands it links.
 
 use crate::cli::{
-    BatchArgs, CompareArgs, DiagnoseArgs, FitArgs, ProcessArgs, RenderArgs, SimulateArgs,
+    BatchArgs, CalibrateArgs, CompareArgs, DiagnoseArgs, FitArgs, ProcessArgs, RenderArgs,
+    SimulateArgs,
 };
 use anyhow::{bail, Context, Result};
 use eeltrack::dynamics::effects::catalog::EffectInstance;
@@ -856,5 +857,77 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         calib.display()
     );
     println!("{}", a.output.display());
+    Ok(())
+}
+
+pub fn run_calibrate(a: CalibrateArgs) -> Result<()> {
+    use eeltrack::jobs::calibrate;
+    if a.page {
+        if !a.hints.is_empty() {
+            bail!(
+                "--hint and --page: the page is for clicking every marker; give one or the other"
+            );
+        }
+        let out = a
+            .output
+            .clone()
+            .unwrap_or_else(|| calibrate::default_page(&a.video));
+        calibrate::page(&a.video, &a.layout, &out, a.force)?;
+        println!(
+            "wrote {}: open it in a browser, click the markers in the order it asks, and save the TOML it shows as {}",
+            out.display(),
+            calibrate::default_outputs(&a.video).0.display()
+        );
+        return Ok(());
+    }
+    let (default_calib, default_png) = calibrate::default_outputs(&a.video);
+    let (output, picture) = match &a.output {
+        Some(o) => (o.clone(), calibrate::picture_beside(o)),
+        None => (default_calib, default_png),
+    };
+    let done = calibrate::calibrate(&calibrate::CalibrateJob {
+        video: a.video.clone(),
+        layout: a.layout.clone(),
+        output,
+        picture,
+        hints: a.hints.clone(),
+        force: a.force,
+    })?;
+    let c = &done.calibration;
+    for m in &done.found {
+        println!(
+            "  {:<8} ({:8.2}, {:8.2}) px  world ({:.3}, {:.3}) m  off by {:.3} px, {:.2} mm  [{}]",
+            m.name,
+            m.pixel[0],
+            m.pixel[1],
+            m.world_m[0],
+            m.world_m[1],
+            m.error_px,
+            m.error_mm,
+            m.source
+        );
+    }
+    for m in &done.missing {
+        println!(
+            "  {:<8} not found; the calibration puts it at ({:.1}, {:.1}) px{}",
+            m.name,
+            m.predicted_px[0],
+            m.predicted_px[1],
+            if m.in_view { "" } else { ", outside the image" }
+        );
+    }
+    if let Some(n) = &done.symmetry_note {
+        println!("note: {n}");
+    }
+    println!(
+        "{} of {} markers; reprojection RMS {:.3} px, {:.2} mm; {} other dark blob(s) ignored",
+        done.found.len(),
+        done.found.len() + done.missing.len(),
+        c.reprojection_rms_px,
+        c.reprojection_rms_mm,
+        done.others.len()
+    );
+    println!("wrote {}", done.output.display());
+    println!("check it: {}", done.picture.display());
     Ok(())
 }

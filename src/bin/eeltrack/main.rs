@@ -5,7 +5,7 @@
 //! `--version`) run here; this executable does not link OpenCV's video and image-codec modules,
 //! whose dependency closure on Debian (FFmpeg, GStreamer, GDAL, …: 240 shared libraries) costs
 //! 0.3 s of dynamic loading at every start. The commands that read or write frames (`process`,
-//! `compare`, `diagnose`, `batch`, `render`) replace this process with `eeltrack-vision`, the
+//! `compare`, `diagnose`, `batch`, `render`, `calibrate`) replace this process with `eeltrack-vision`, the
 //! same command line linked with all of it, installed beside this executable.
 
 mod cli;
