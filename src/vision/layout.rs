@@ -257,7 +257,12 @@ impl Layout {
 }
 
 /// Layout samples tried (each against every ordered 4 of the found markers).
-pub const MAX_SAMPLES: usize = 80;
+pub const MAX_SAMPLES: usize = 60;
+/// Assignments refined at most.
+const MAX_REFINED: usize = 2000;
+/// The largest ratio of a camera's stretch of the pool along one direction to another (at
+/// the layout's centre): 5 is a view 78° from the vertical.
+pub const MAX_STRETCH: f64 = 5.0;
 /// Samples are drawn from the layout's first this many markers.
 const MAX_LAYOUT_FOR_SAMPLES: usize = 16;
 /// Found markers considered (the largest first).
@@ -470,11 +475,36 @@ impl Search<'_> {
         last
     }
 
+    /// A camera above the pool, not one looking along it: at the layout's centre the image's
+    /// stretch along any direction is within [`MAX_STRETCH`] of its stretch across it (a
+    /// camera tilted 78° from the vertical). Homographies that crush the layout into a sliver,
+    /// where any few blobs fit, fail here.
+    fn camera_like(&self, h: &Matrix3<f64>) -> bool {
+        let n = self.layout.points.len();
+        let c = (0..n).map(|i| self.layout.world(i)).sum::<Vector2<f64>>() / n as f64;
+        let d = 1e-3;
+        let p0 = apply(h, c);
+        let ju = (apply(h, c + Vector2::new(d, 0.0)) - p0) / d;
+        let jv = (apply(h, c + Vector2::new(0.0, d)) - p0) / d;
+        let j = nalgebra::Matrix2::from_columns(&[ju, jv]);
+        let sv = j.singular_values();
+        let (hi, lo) = (sv.max(), sv.min());
+        lo > 0.0 && hi / lo <= MAX_STRETCH
+    }
+
     /// Every distinct assignment that some 4-point sample explains, refined, best first.
     fn run(&self) -> Vec<Assignment> {
         let m = self.offered.len();
         let mut seen: HashMap<Vec<(usize, usize)>, usize> = HashMap::new();
+        // Stop once a sample explains every layout point that can be explained: no other
+        // sample can do better, and a symmetric layout's rival comes from the same sample
+        // (the same markers read in another order), so it is already found. Otherwise every
+        // sample is tried (a sample with a hidden marker explains nothing).
+        let reachable = self.layout.points.len().min(m);
         for q in self.layout.quadruples() {
+            if seen.keys().map(Vec::len).max().unwrap_or(0) >= reachable {
+                break;
+            }
             let w: [Vector2<f64>; 4] = q.map(|i| self.layout.world(i));
             let tri = [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)];
             let sign: Vec<f64> = tri
@@ -527,7 +557,11 @@ impl Search<'_> {
         }
         let mut keys: Vec<(Vec<(usize, usize)>, usize)> = seen.into_iter().collect();
         keys.sort_by(|a, b| b.0.len().cmp(&a.0.len()).then(b.1.cmp(&a.1)));
-        keys.truncate(64);
+        // Every assignment with the most markers (and one fewer: refining may grow it) is
+        // refined, up to a bound that only a video with hundreds of look-alike blobs reaches.
+        let top = keys.first().map_or(0, |k| k.0.len());
+        keys.retain(|k| k.0.len() + 1 >= top);
+        keys.truncate(MAX_REFINED);
         let mut out: Vec<Assignment> = Vec::new();
         for (key, _) in keys {
             let pairs = key
@@ -535,7 +569,7 @@ impl Search<'_> {
                 .map(|&(layout, offered)| Pair { layout, offered })
                 .collect();
             if let Some(a) = self.refine(pairs) {
-                if !out.iter().any(|b| b.pairs == a.pairs) {
+                if self.camera_like(&a.image_from_pool) && !out.iter().any(|b| b.pairs == a.pairs) {
                     out.push(a);
                 }
             }
@@ -565,6 +599,40 @@ fn up_angle(layout: &Layout, h: &Matrix3<f64>, up: ImageUp) -> f64 {
     let d = apply(h, c + 0.01 * scale * up.vector()) - apply(h, c);
     // The image's top is −v.
     d.x.abs().atan2(-d.y)
+}
+
+/// How many ways the layout maps onto itself by a homography of a camera above the pool (1:
+/// none but the identity; 2: e.g. a rectangle's half turn). Only then can equally good
+/// assignments be the layout's symmetry rather than too few markers found.
+pub fn symmetries(layout: &Layout) -> usize {
+    let n = layout.points.len();
+    let (mut lo, mut hi) = (layout.world(0), layout.world(0));
+    for i in 0..n {
+        lo = lo.inf(&layout.world(i));
+        hi = hi.sup(&layout.world(i));
+    }
+    let s = 1000.0 / (hi - lo).norm().max(1e-9);
+    // The layout as a camera above it would see it: rows grow downwards.
+    let seen: Vec<Offered> = (0..n)
+        .map(|i| {
+            let w = layout.world(i) - lo;
+            Offered {
+                px: Vector2::new(s * w.x, -s * w.y),
+                hint_for: None,
+            }
+        })
+        .collect();
+    let all = Search {
+        layout,
+        offered: &seen,
+        turn: -1.0,
+    }
+    .run();
+    // Symmetric to within 2 mm on a 3 m pool.
+    all.iter()
+        .filter(|a| a.pairs.len() == n && a.rms_px < 0.7)
+        .count()
+        .max(1)
 }
 
 /// Match the layout to the offered markers (found ones and hints).
@@ -630,6 +698,23 @@ pub fn match_layout(layout: &Layout, offered: &[Offered]) -> Result<Matched, Mat
     let up = layout.image_up.unwrap_or(ImageUp::PosY);
     let mut all: Vec<&Assignment> = vec![&best];
     all.extend(rivals.iter().copied());
+    let symmetric = symmetries(layout);
+    if all.len() > symmetric {
+        let found = offered.iter().filter(|o| o.hint_for.is_none()).count();
+        let anchor = best.pairs[0].layout;
+        return Err(MatchError::Ambiguous(format!(
+            "the markers found do not decide the camera: {} assignments of {} layout markers to the {found} dark blobs found fit equally well ({:.2} px RMS){}. Give the pixel of a marker or two: --hint {}=U,V, or make the calibration by clicking (--page)",
+            all.len(),
+            best.pairs.len(),
+            best.rms_px,
+            if best.pairs.len() < n {
+                format!("; {} of the layout's {n} markers matched, the others hidden or not marker-like", best.pairs.len())
+            } else {
+                String::new()
+            },
+            layout.points[anchor].name
+        )));
+    }
     let limit = 60f64.to_radians();
     let near: Vec<&&Assignment> = all
         .iter()
@@ -759,6 +844,16 @@ mod tests {
             let want = apply(&(turn * h), l.world(p.layout));
             assert!((o3[p.offered].px - want).norm() < 1e-6);
         }
+    }
+
+    #[test]
+    fn a_rectangle_maps_onto_itself_twice_and_an_off_centre_marker_breaks_it() {
+        assert_eq!(symmetries(&layout(RECT)), 2);
+        let off = layout(&format!("{RECT}[[point]]\nname=\"G\"\nworld=[0.6,1.2]\n"));
+        assert_eq!(symmetries(&off), 1);
+        // A square's corners and centre: four quarter turns.
+        let square = "units = \"m\"\n[[point]]\nname=\"A\"\nworld=[0,0]\n[[point]]\nname=\"B\"\nworld=[2,0]\n[[point]]\nname=\"C\"\nworld=[2,2]\n[[point]]\nname=\"D\"\nworld=[0,2]\n[[point]]\nname=\"E\"\nworld=[1,1]\n";
+        assert_eq!(symmetries(&layout(square)), 4);
     }
 
     #[test]

@@ -232,6 +232,17 @@ fn hidden_markers_extra_blobs_and_turned_or_tilted_cameras_are_calibrated_to_the
         extra.markers.push((format!("X{k}"), *w));
     }
     cases.push(("four extra dark blobs", extra, "", 8));
+    // Two hidden and ten look-alike blobs (markers' size and darkness) scattered on the floor.
+    let mut crowd = base.clone();
+    crowd.markers.retain(|(n, _)| n != "M4" && n != "M7");
+    for k in 0..10 {
+        let (a, b) = (0.37 * k as f64 + 0.05, 0.61 * k as f64 + 0.2);
+        crowd.markers.push((
+            format!("Y{k}"),
+            [0.3 + 2.4 * (a % 1.0), 0.3 + 1.4 * (b % 1.0)],
+        ));
+    }
+    cases.push(("two hidden, ten look-alike blobs", crowd, "", 6));
     let mut rot = base.clone();
     rot.corners_px = turned(&base, 35.0, 0.7);
     cases.push(("camera turned 35°", rot, "", 8));
