@@ -210,6 +210,23 @@ impl Body {
         if !fl.mu_w.is_finite() || fl.mu_w < 0.0 {
             return Err(bad("fluid.mu_w".into(), "must be ≥ 0"));
         }
+        // μ_w = ρ A C / 2 (paper §2.1; `reel2`): the drag coefficient C it implies for the
+        // reference (middle) link is O(1) for any body in water; a thousand is a unit error,
+        // and would make the drag's time scale so short that the integrator runs out of steps
+        // minutes later, blaming the gait.
+        let area = self.links[self.middle()].side_area();
+        let c = fl.mu_w / (0.5 * fl.density * area);
+        if c > MAX_DRAG_COEFFICIENT {
+            return Err(bad(
+                "fluid.mu_w".into(),
+                &format!(
+                    "= {} kg/m is a drag coefficient C = 2 μ_w / (ρ A) = {c:.3e} for the middle link (side area A = {area:.4} m², ρ = {} kg/m³); a body in water has C of order 1 (the paper's μ_w = ρ A C / 2 with C = 1 is {:.3} kg/m): check the value and its unit (kg/m)",
+                    fl.mu_w,
+                    fl.density,
+                    0.5 * fl.density * area
+                ),
+            ));
+        }
         if !(1..=64).contains(&fl.quadrature_points) {
             return Err(bad("fluid.quadrature_points".into(), "must be 1..=64"));
         }
@@ -219,6 +236,9 @@ impl Body {
         Ok(())
     }
 }
+
+/// The largest drag coefficient C = 2 μ_w / (ρ A) a model may imply (bluff bodies: 1–2).
+pub const MAX_DRAG_COEFFICIENT: f64 = 1000.0;
 
 /// Model file (TOML). Every field is optional and falls back to `reel2`; `[[link]]` entries
 /// override single links (1-based `index`, 1 = head).

@@ -799,14 +799,43 @@ impl Run {
         // A run file's `duration` is how long the gait was commanded: the same holds for it.
         let mut track_data = track_data;
         let mut clipped_s = 0.0;
+        let run_err = |message: String| RunError::Parse {
+            path: run_path.clone(),
+            message,
+        };
+        if let Gait::Wave(w) = &gait {
+            if w.params.omega == 0.0 {
+                return Err(run_err(
+                    "[gait] omega = 0: the joints never move, so there is no gait to compare a track with; give omega > 0 (rad/s; the paper's is π)".into(),
+                ));
+            }
+        }
         let end = match (&gait, file.gait.duration) {
             (Gait::Replay(_), d) => Some(d.map_or(gait.duration(), |d| d.min(gait.duration()))),
             (Gait::Wave(_), d) => d,
         };
+        if let (Some(d), Gait::Wave(_)) = (file.gait.duration, &gait) {
+            let period = gait.period();
+            if d < period {
+                return Err(run_err(format!(
+                    "[gait] duration = {d} s is shorter than one period of the gait ({period:.2} s): a comparison needs at least one period; give the time the gait was commanded, in s"
+                )));
+            }
+        }
         if let Some(end) = end {
             let last = track_data.fixes.last().map_or(0.0, |f| f.t);
+            let first_ok = track_data.ok().next().map(|f| f.t);
             track_data.fixes.retain(|f| f.t <= end + 1e-9);
             clipped_s = (last - end).max(0.0);
+            if let (Some(t0), None) = (first_ok, track_data.ok().next()) {
+                return Err(RunError::Parse {
+                    path: track.to_path_buf(),
+                    message: format!(
+                        "the track's first tracked row is at t = {t0:.3} s, after the commanded gait ends ({end:.3} s, {}): its `t` must count from the start of the run (the video's first frame); subtract the offset",
+                        if matches!(gait, Gait::Replay(_)) { "the command log's length" } else { "the run description's duration" }
+                    ),
+                });
+            }
         }
         // The video and calibration, from the track's sidecar (for the ghost overlay).
         let sidecar = track.with_extension("json");

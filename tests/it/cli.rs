@@ -544,3 +544,107 @@ fn simulate_writes_the_documented_columns_and_a_plot() {
         .assert()
         .success();
 }
+
+/// Issue 30: a run description whose gait cannot be compared says so, naming the run file
+/// and the key, instead of "shorter than one gait period" about the track; a track whose `t`
+/// starts after the commanded gait ends says its clock is offset, not "no ok rows".
+#[test]
+fn gaits_that_cannot_be_compared_and_offset_clocks_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = small_video_secs(dir.path(), "run", 3.0, 2);
+    let track = dir.path().join("run.track.csv");
+    let out = eeltrack()
+        .args(["process", v.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = dir.path().join("run.run.toml");
+    let report = dir.path().join("run.compare.json");
+    let ts = track.to_str().unwrap();
+    let args = ["compare", ts, "--json", report.to_str().unwrap()];
+    for (gait, says) in [
+        ("name = \"forward\"\nomega = 0\n", "omega = 0"),
+        (
+            "name = \"forward\"\nduration = 0.01\n",
+            "shorter than one period of the gait",
+        ),
+    ] {
+        std::fs::write(&run, format!("[gait]\n{gait}")).unwrap();
+        fails(&args, &report, "run.run.toml", says);
+    }
+    // The track's clock 3000 s late, against a gait commanded for 3 s.
+    std::fs::write(&run, "[gait]\nname = \"forward\"\nduration = 3.0\n").unwrap();
+    let text = std::fs::read_to_string(&track).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().to_string();
+    let t_col = header.split(',').position(|c| c == "t").unwrap();
+    let mut shifted = vec![header];
+    for l in lines {
+        let mut f: Vec<String> = l.split(',').map(str::to_string).collect();
+        if let Ok(t) = f[t_col].parse::<f64>() {
+            f[t_col] = format!("{}", t + 3000.0);
+        }
+        shifted.push(f.join(","));
+    }
+    std::fs::write(&track, shifted.join("\n") + "\n").unwrap();
+    fails(
+        &args,
+        &report,
+        "run.track.csv",
+        "after the commanded gait ends",
+    );
+}
+
+/// Issue 30: `mu_w = 1e12` in a model file is refused at once as a unit error, naming the
+/// field and the drag coefficient it implies (it used to run out of integration steps after
+/// 90 s and blame the gait).
+#[test]
+fn an_implausible_drag_coefficient_is_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("m.toml");
+    std::fs::write(&model, "[fluid]\nmu_w = 1e12\n").unwrap();
+    let out_csv = dir.path().join("s.csv");
+    let t = std::time::Instant::now();
+    fails(
+        &[
+            "simulate",
+            "--gait",
+            "forward",
+            "--model",
+            model.to_str().unwrap(),
+            "-o",
+            out_csv.to_str().unwrap(),
+        ],
+        &out_csv,
+        "fluid.mu_w",
+        "drag coefficient",
+    );
+    assert!(t.elapsed().as_secs() < 30, "took {:?}", t.elapsed());
+    // The paper's value and a hundred times it load.
+    for v in ["2.5", "250"] {
+        std::fs::write(&model, format!("[fluid]\nmu_w = {v}\n")).unwrap();
+        let out = eeltrack()
+            .args([
+                "simulate",
+                "--gait",
+                "forward",
+                "--duration",
+                "1",
+                "--model",
+            ])
+            .arg(&model)
+            .arg("-o")
+            .arg(&out_csv)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{v}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
