@@ -109,6 +109,73 @@ impl Frame {
     }
 }
 
+/// Why FFmpeg could not open `path`, from the file's own structure: empty, an MP4/MOV cut
+/// off before its index (the `moov` box, written last, so a recording that was interrupted
+/// has none), an AVI or MP4 with an unsupported codec, or not a video at all.
+pub fn why_unopenable(path: &Path) -> String {
+    use std::io::{Read, Seek, SeekFrom};
+    let unknown = "OpenCV's FFmpeg backend cannot decode it (not a video, or an unsupported codec)";
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return unknown.into();
+    };
+    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+    if len == 0 {
+        return "the file is empty (0 bytes): nothing was recorded, or the copy failed".into();
+    }
+    let mut head = [0u8; 12];
+    if f.read_exact(&mut head).is_err() {
+        return format!("the file has only {len} bytes: no video header");
+    }
+    if &head[0..4] == b"RIFF" && &head[8..12] == b"AVI " {
+        return "an AVI file that FFmpeg cannot open: a damaged header or a codec this OpenCV build lacks".into();
+    }
+    if &head[4..8] != b"ftyp" {
+        return unknown.into();
+    }
+    // An ISO media file (MP4, MOV): walk its top-level boxes.
+    let (mut at, mut moov, mut cut) = (0u64, false, false);
+    while at + 8 <= len {
+        let mut hdr = [0u8; 16];
+        if f.seek(SeekFrom::Start(at)).is_err() || f.read_exact(&mut hdr[..8]).is_err() {
+            break;
+        }
+        let size32 = u32::from_be_bytes([hdr[0], hdr[1], hdr[2], hdr[3]]) as u64;
+        let kind = [hdr[4], hdr[5], hdr[6], hdr[7]];
+        let size = match size32 {
+            0 => len - at,
+            1 => {
+                if f.read_exact(&mut hdr[8..16]).is_err() {
+                    cut = true;
+                    break;
+                }
+                u64::from_be_bytes(hdr[8..16].try_into().unwrap_or([0; 8]))
+            }
+            s => s,
+        };
+        if size < 8 {
+            break;
+        }
+        moov |= &kind == b"moov";
+        if at + size > len {
+            cut = true;
+            break;
+        }
+        at += size;
+    }
+    if !moov {
+        return format!(
+            "an MP4/MOV file without its index (the `moov` box){}: the recording was cut off before it was finalised, so no frame can be located. The file is truncated; a recovery tool (e.g. untrunc, with an intact file from the same camera) can rebuild the index",
+            if cut {
+                format!(", its last box running past the end of the file ({len} bytes)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    "an MP4/MOV file that FFmpeg cannot open: a codec this OpenCV build lacks, or a damaged index"
+        .into()
+}
+
 /// Where frames come from: a video file or a folder of numbered images.
 pub enum FrameSource {
     Video {
@@ -206,10 +273,7 @@ impl FrameSource {
             videoio::VideoCapture::from_file(path.to_string_lossy().as_ref(), videoio::CAP_FFMPEG)
                 .map_err(|e| SourceError::CannotOpen(msg(e).to_string()))?;
         if !cap.is_opened().unwrap_or(false) {
-            return Err(SourceError::CannotOpen(
-                "OpenCV's FFmpeg backend cannot decode it (not a video, or an unsupported codec)"
-                    .into(),
-            ));
+            return Err(SourceError::CannotOpen(why_unopenable(path)));
         }
         let get = |p| cap.get(p).unwrap_or(0.0);
         let info = SourceInfo {

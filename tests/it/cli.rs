@@ -648,3 +648,32 @@ fn an_implausible_drag_coefficient_is_refused_at_once() {
         );
     }
 }
+
+/// Issue 30: a video FFmpeg cannot open says why, from the file itself: an MP4 cut off
+/// before its index is "truncated" (not "not a video"), an empty file is empty.
+#[test]
+fn unopenable_videos_say_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = std::fs::read(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("videos/experiment/forward.mp4"),
+    )
+    .unwrap();
+    let calib = std::fs::read(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("videos/experiment/forward.calib.toml"),
+    )
+    .unwrap();
+    for (stem, bytes, says) in [
+        ("cut", &src[..src.len() / 2], "truncated"),
+        ("empty", &src[..0], "empty"),
+    ] {
+        let v = dir.path().join(format!("{stem}.mp4"));
+        std::fs::write(&v, bytes).unwrap();
+        std::fs::write(dir.path().join(format!("{stem}.calib.toml")), &calib).unwrap();
+        fails(
+            &["process", v.to_str().unwrap()],
+            &dir.path().join(format!("{stem}.track.csv")),
+            &format!("{stem}.mp4"),
+            says,
+        );
+    }
+}
