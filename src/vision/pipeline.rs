@@ -26,7 +26,7 @@ pub enum VisionError {
     NotVideo { path: PathBuf, message: String },
     #[error("{}: the video has no frames", path.display())]
     NoFrames { path: PathBuf },
-    #[error("{}: truncated: the container announces {announced} frames but only {decoded} decode; re-copy or re-export the file", path.display())]
+    #[error("{}: decoding stopped after {decoded} of the {announced} frames the container announces: the file is truncated (cut off) or damaged there, and this codec's decoder does not resume past it (a Motion-JPEG AVI skips a damaged frame and goes on); re-copy or re-export the file, or keep its first {decoded} frames (`ffmpeg -i IN -frames:v {decoded} -c copy OUT`)", path.display())]
     Truncated {
         path: PathBuf,
         announced: usize,
