@@ -127,12 +127,70 @@ pub struct CalibrateDone {
     pub others: Vec<[f64; 2]>,
     /// How the layout's symmetry was decided, when it had to be.
     pub symmetry_note: Option<String>,
+    /// What the user should check although a calibration was written.
+    pub warnings: Vec<String>,
+    /// The expected number of chance assignments as good as this one (a-contrario).
+    pub chance_fits: f64,
     pub frames_in_background: usize,
     pub output: PathBuf,
     pub picture: PathBuf,
 }
 
+/// A pool between 0.3 m and 200 m across: anything else is a layout whose `units` disagree
+/// with its values (metres declared as cm make a 3 cm pool).
+fn check_layout_size(layout: &Layout) -> Result<(), CalibrateError> {
+    let extent = layout::layout_extent(layout);
+    if !(0.3..=200.0).contains(&extent) {
+        return Err(CalibrateError::Layout(LayoutError::Parse {
+            path: layout.path.clone(),
+            message: format!(
+                "its markers span {extent:.3} m: a pool is 0.3–200 m across; the values look like another unit than `units` says (metres declared as cm make a 3 cm pool, centimetres declared as m a 290 m one)"
+            ),
+        }));
+    }
+    Ok(())
+}
+
+/// No output inside an input folder (an image folder's frames are inputs).
+fn check_not_inside(outputs: &[&Path], input: &Path) -> Result<(), CalibrateError> {
+    if !input.is_dir() {
+        return Ok(());
+    }
+    let Ok(dir) = std::fs::canonicalize(input) else {
+        return Ok(());
+    };
+    for out in outputs {
+        let parent = out
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        if std::fs::canonicalize(parent).is_ok_and(|p| p.starts_with(&dir)) {
+            return Err(CalibrateError::Write(WriteError {
+                path: out.to_path_buf(),
+                message: format!(
+                    "this output would go inside the image folder {} whose files are the video's frames; choose another -o",
+                    input.display()
+                ),
+            }));
+        }
+    }
+    Ok(())
+}
+
 fn check_new(path: &Path, force: bool) -> Result<(), CalibrateError> {
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        return Err(CalibrateError::Write(WriteError {
+            path: path.to_path_buf(),
+            message: format!(
+                "the folder {} does not exist; create it or choose another -o",
+                parent.display()
+            ),
+        }));
+    }
     if !force && std::fs::symlink_metadata(path).is_ok() {
         return Err(CalibrateError::Exists {
             path: path.to_path_buf(),
@@ -168,6 +226,18 @@ fn offered_hints(
                 ),
             });
         };
+        if let Some(o) = hints[..k]
+            .iter()
+            .find(|o| o.name != h.name && (o.px[0] - h.px[0]).hypot(o.px[1] - h.px[1]) < 2.0)
+        {
+            return Err(CalibrateError::Hint {
+                given,
+                message: format!(
+                    "`{}` is hinted at the same pixel; two markers cannot be at one place",
+                    o.name
+                ),
+            });
+        }
         if hints[..k].iter().any(|o| o.name == h.name) {
             return Err(CalibrateError::Hint {
                 given,
@@ -203,16 +273,94 @@ fn offered_hints(
     Ok(out)
 }
 
+/// The hints against what the detected markers say without them: when those decide the
+/// camera on their own (no rival), every hint must lie within [`HINT_REACH_PX`] of where they
+/// put its marker — a hint at the wrong marker, or far from any, is refused rather than obeyed.
+fn check_hints(
+    layout: &Layout,
+    hints: &[Hint],
+    hinted: &[(Offered, &'static str)],
+    found: &[markers::Candidate],
+    area: f64,
+    with_hints: &layout::Assignment,
+) -> Result<(), CalibrateError> {
+    let mut plain: Vec<Offered> = found
+        .iter()
+        .map(|c| Offered {
+            px: c.px,
+            hint_for: None,
+        })
+        .collect();
+    // A hint moved onto a detected marker is that marker.
+    plain.extend(
+        hinted
+            .iter()
+            .filter(|(_, how)| *how == "hint, refined")
+            .map(|(o, _)| Offered {
+                px: o.px,
+                hint_for: None,
+            }),
+    );
+    let Ok(m) = layout::match_layout(layout, &plain, area) else {
+        return Ok(());
+    };
+    // Hints that force a fit much worse than the markers' own (a hint at the wrong marker
+    // relabels them all) are refused, whether or not the layout is symmetric.
+    let u = &m.assignment;
+    if u.pairs.len() >= with_hints.pairs.len() && with_hints.rms_px > 3.0 * u.rms_px + 0.3 {
+        let given: Vec<String> = hints
+            .iter()
+            .map(|h| format!("{}={},{}", h.name, h.px[0], h.px[1]))
+            .collect();
+        return Err(CalibrateError::Hint {
+            given: given.join(" --hint "),
+            message: format!(
+                "with the hints the markers fit one camera to {:.2} px RMS, without them to {:.3} px ({} of the layout's {}): a hint names the wrong marker or the wrong pixel; check it, or drop it",
+                with_hints.rms_px,
+                u.rms_px,
+                u.pairs.len(),
+                layout.points.len()
+            ),
+        });
+    }
+    if m.symmetric_alternatives > 0 {
+        return Ok(());
+    }
+    for (h, (o, _)) in hints.iter().zip(hinted) {
+        let Some(i) = o.hint_for else { continue };
+        let w = layout.points[i].world_m;
+        let q = apply(&m.assignment.image_from_pool, Vector2::new(w[0], w[1]));
+        let d = (q - o.px).norm();
+        if d > HINT_REACH_PX {
+            return Err(CalibrateError::Hint {
+                given: format!("{}={},{}", h.name, h.px[0], h.px[1]),
+                message: format!(
+                    "the other markers ({} of the layout's {}, {:.2} px RMS, without the hints) put {} at ({:.1}, {:.1}), {d:.0} px from the hint: check the marker's name and that U,V is its column and row; drop the hint if the detection is right",
+                    m.assignment.pairs.len(),
+                    layout.points.len(),
+                    m.assignment.rms_px,
+                    h.name,
+                    q.x,
+                    q.y
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// A hint moves to a detected marker this close \[px\].
 pub const HINT_REACH_PX: f64 = 8.0;
 
 /// Find the layout's markers in the video and write the calibration and its picture.
 pub fn calibrate(job: &CalibrateJob) -> Result<CalibrateDone, CalibrateError> {
     let layout = Layout::load(&job.layout)?;
+    check_layout_size(&layout)?;
     output::check_outputs(
         &[(&job.output, "-o"), (&job.picture, "the picture")],
         &[&job.video, &job.layout],
     )?;
+    check_not_inside(&[&job.output, &job.picture], &job.video)?;
     check_new(&job.output, job.force)?;
     check_new(&job.picture, job.force)?;
     let video_err = |source| CalibrateError::Video {
@@ -234,12 +382,24 @@ pub fn calibrate(job: &CalibrateJob) -> Result<CalibrateDone, CalibrateError> {
         px: c.px,
         hint_for: None,
     }));
-    let matched = layout::match_layout(&layout, &offered).map_err(|e| CalibrateError::Match {
-        video: job.video.clone(),
-        message: match e {
-            MatchError::TooFew(m) | MatchError::Mirrored(m) | MatchError::Ambiguous(m) => m,
-        },
-    })?;
+    let area = size.0 as f64 * size.1 as f64;
+    let matched =
+        layout::match_layout(&layout, &offered, area).map_err(|e| CalibrateError::Match {
+            video: job.video.clone(),
+            message: match e {
+                MatchError::TooFew(m) | MatchError::Mirrored(m) | MatchError::Ambiguous(m) => m,
+            },
+        })?;
+    if !hinted.is_empty() {
+        check_hints(
+            &layout,
+            &job.hints,
+            &hinted,
+            &found,
+            area,
+            &matched.assignment,
+        )?;
+    }
     let a = &matched.assignment;
     let points: Vec<RefPoint> = a
         .pairs
@@ -250,12 +410,36 @@ pub fn calibrate(job: &CalibrateJob) -> Result<CalibrateDone, CalibrateError> {
             world_m: layout.points[p.layout].world_m,
         })
         .collect();
-    let mut calib = Calibration::from_points(points, &job.output)?;
+    let not_a_camera = |e: CalibError| {
+        CalibrateError::Match {
+        video: job.video.clone(),
+        message: format!(
+            "the markers matched to the layout {} make no calibration of a camera above the pool ({}); nothing was written. Check the layout's world values, or give --hint for a marker or two",
+            job.layout.display(),
+            e.to_string()
+                .trim_start_matches(&format!("{}: ", job.output.display()))
+        ),
+    }
+    };
+    let mut calib = Calibration::from_points(points, &job.output).map_err(not_a_camera)?;
+    if !calib.outliers.is_empty() {
+        return Err(CalibrateError::Match {
+            video: job.video.clone(),
+            message: format!(
+                "the markers matched to the layout do not agree with one homography: {} fit{} none of the others' camera; nothing was written. Check those markers' world values in {}, or give --hint for them",
+                calib.outliers.join(", "),
+                if calib.outliers.len() == 1 { "s" } else { "" },
+                job.layout.display()
+            ),
+        });
+    }
     if let Some(o) = &layout.outline_m {
         calib.pool_outline_m = o.clone();
         calib.outline_source = "file";
     }
-    calib.check_image(info.width.max(size.0), info.height.max(size.1))?;
+    calib
+        .check_image(info.width.max(size.0), info.height.max(size.1))
+        .map_err(not_a_camera)?;
     let found_markers: Vec<FoundMarker> = a
         .pairs
         .iter()
@@ -314,6 +498,8 @@ pub fn calibrate(job: &CalibrateJob) -> Result<CalibrateDone, CalibrateError> {
         missing,
         others,
         symmetry_note,
+        warnings: matched.warnings.clone(),
+        chance_fits: matched.chance_fits,
         frames_in_background: frames,
         output: job.output.clone(),
         picture: job.picture.clone(),
@@ -361,14 +547,17 @@ fn calibration_toml(
     if let Some(n) = &done.symmetry_note {
         s.push_str(&format!("# Note: {n}.\n"));
     }
+    for w in &done.warnings {
+        s.push_str(&format!("# Warning: {w}.\n"));
+    }
     s.push_str("units = \"m\"\n");
     if let Some(u) = layout.image_up.or(up) {
         s.push_str(&format!("image_up = \"{}\"\n", u.as_str()));
     }
     for m in &done.found {
         s.push_str(&format!(
-            "\n[[point]]\nname = \"{}\"\npixel = [{:.3}, {:.3}] # {}; off the homography by {:.3} px, {:.2} mm\nworld = [{:.6}, {:.6}]\n",
-            m.name.replace('\\', "\\\\").replace('"', "\\\""),
+            "\n[[point]]\nname = {}\npixel = [{:.3}, {:.3}] # {}; off the homography by {:.3} px, {:.2} mm\nworld = [{:.6}, {:.6}]\n",
+            toml_string(&m.name),
             m.pixel[0],
             m.pixel[1],
             m.source,
@@ -386,6 +575,11 @@ fn calibration_toml(
         s.push_str(&format!("\n[pool]\noutline = [{}]\n", corners.join(", ")));
     }
     s
+}
+
+/// A TOML basic string (quotes, backslashes and control characters escaped).
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
 }
 
 /// The check picture: the background frame, the pool outline and a 0.5 m grid projected,

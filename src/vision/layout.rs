@@ -104,6 +104,14 @@ pub fn parse_image_up(v: Option<&str>, path: &Path) -> Result<Option<ImageUp>, L
 
 impl Layout {
     pub fn load(path: &Path) -> Result<Layout, LayoutError> {
+        if let Ok(m) = std::fs::metadata(path) {
+            if !m.is_file() {
+                return Err(LayoutError::Parse {
+                    path: path.to_path_buf(),
+                    message: "is not a regular file (a folder, fifo or device); give the layout's TOML file".into(),
+                });
+            }
+        }
         let text = std::fs::read_to_string(path).map_err(|source| LayoutError::Io {
             path: path.to_path_buf(),
             source,
@@ -144,6 +152,12 @@ impl Layout {
                 return Err(err(format!(
                     "point `{}`: world {:?} is not finite or out of range",
                     p.name, p.world
+                )));
+            }
+            if p.name.trim().is_empty() || p.name.chars().any(char::is_control) {
+                return Err(err(format!(
+                    "point {:?}: a marker's name must be non-empty and printable",
+                    p.name
                 )));
             }
             if let Some(q) = points.iter().find(|q| q.name == p.name) {
@@ -223,9 +237,32 @@ impl Layout {
     /// Four-point samples of the layout, best spread first: every 4-subset whose smallest
     /// triangle is at least 2 % of the layout's largest, at most [`MAX_SAMPLES`].
     fn quadruples(&self) -> Vec<[usize; 4]> {
-        let n = self.points.len().min(MAX_LAYOUT_FOR_SAMPLES);
-        let tri =
-            |a: usize, b: usize, c: usize| cross(self.world(a), self.world(b), self.world(c)).abs();
+        // At most MAX_LAYOUT_FOR_SAMPLES markers, spread over the layout (farthest-point
+        // order from the first), so that a large grid is not sampled along one row.
+        let mut pick: Vec<usize> = vec![0];
+        let mut dist: Vec<f64> = (0..self.points.len())
+            .map(|i| (self.world(i) - self.world(0)).norm())
+            .collect();
+        while pick.len() < self.points.len().min(MAX_LAYOUT_FOR_SAMPLES) {
+            let Some((far, _)) = dist.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
+                break;
+            };
+            pick.push(far);
+            for (i, d) in dist.iter_mut().enumerate() {
+                *d = d.min((self.world(i) - self.world(far)).norm());
+            }
+        }
+        pick.sort_unstable();
+        pick.dedup();
+        let n = pick.len();
+        let tri = |a: usize, b: usize, c: usize| {
+            cross(
+                self.world(pick[a]),
+                self.world(pick[b]),
+                self.world(pick[c]),
+            )
+            .abs()
+        };
         let mut largest = 0.0f64;
         for a in 0..n {
             for b in a + 1..n {
@@ -244,7 +281,7 @@ impl Layout {
                             .min(tri(a, c, d))
                             .min(tri(b, c, d));
                         if s >= 0.02 * largest && largest > 0.0 {
-                            out.push(([a, b, c, d], s));
+                            out.push(([pick[a], pick[b], pick[c], pick[d]], s));
                         }
                     }
                 }
@@ -258,6 +295,8 @@ impl Layout {
 
 /// Layout samples tried (each against every ordered 4 of the found markers).
 pub const MAX_SAMPLES: usize = 60;
+/// An assignment is evidence when fewer than this many as good are expected by chance.
+pub const MAX_CHANCE_FITS: f64 = 0.01;
 /// Assignments refined at most.
 const MAX_REFINED: usize = 2000;
 /// The largest ratio of a camera's stretch of the pool along one direction to another (at
@@ -295,6 +334,8 @@ pub struct Assignment {
     pub image_from_pool: Matrix3<f64>,
     /// RMS distance of the matched markers from the layout's projection \[px\].
     pub rms_px: f64,
+    /// The largest of those distances \[px\].
+    pub max_residual_px: f64,
 }
 
 /// What the match found.
@@ -307,6 +348,11 @@ pub struct Matched {
     pub image_up_used: Option<ImageUp>,
     /// Whether `image_up` was the default rather than the layout's.
     pub image_up_default: bool,
+    /// What the user should know although the match decided (e.g. the default `image_up`
+    /// contradicted).
+    pub warnings: Vec<String>,
+    /// The evidence: the expected number of chance assignments as good (a-contrario NFA).
+    pub chance_fits: f64,
 }
 
 /// Why no calibration can be made.
@@ -365,6 +411,8 @@ struct Search<'a> {
     /// Image orientation of a layout triangle: −1 for a camera above the pool (rows grow
     /// downwards), +1 for its mirror.
     turn: f64,
+    /// Homographies tried (for the chance of a fit as good as the best).
+    tried: std::cell::Cell<usize>,
 }
 
 impl Search<'_> {
@@ -463,6 +511,7 @@ impl Search<'_> {
                 pairs: pairs.clone(),
                 image_from_pool: h,
                 rms_px: rms,
+                max_residual_px: 0.0,
             };
             let (next, _) = self.score(&h, 0.04)?;
             let stable = next == pairs;
@@ -472,7 +521,58 @@ impl Search<'_> {
             }
             pairs = next;
         }
-        last
+        let a = last?;
+        // The sample's tolerance (4 % of the spacing) finds the markers; the fit decides
+        // which agree: a marker further from the least-squares homography than 4 robust σ
+        // (and 1 px) is none of the layout's (a wrong layout value, a look-alike blob).
+        let res: Vec<f64> = a
+            .pairs
+            .iter()
+            .map(|p| {
+                (apply(&a.image_from_pool, self.layout.world(p.layout))
+                    - self.offered[p.offered].px)
+                    .norm()
+            })
+            .collect();
+        let mut sorted = res.clone();
+        sorted.sort_by(f64::total_cmp);
+        let sigma = 1.4826 * sorted[sorted.len() / 2];
+        let bound = (4.0 * sigma).max(1.0);
+        let kept: Vec<Pair> = a
+            .pairs
+            .iter()
+            .zip(&res)
+            .filter(|(p, r)| **r <= bound || self.offered[p.offered].hint_for.is_some())
+            .map(|(p, _)| *p)
+            .collect();
+        if kept.len() < 4 {
+            return None;
+        }
+        self.fit(kept)
+    }
+
+    /// The least-squares homography over `pairs` and its residuals.
+    fn fit(&self, pairs: Vec<Pair>) -> Option<Assignment> {
+        let src: Vec<[f64; 2]> = pairs
+            .iter()
+            .map(|p| self.layout.points[p.layout].world_m)
+            .collect();
+        let dst: Vec<[f64; 2]> = pairs
+            .iter()
+            .map(|p| [self.offered[p.offered].px.x, self.offered[p.offered].px.y])
+            .collect();
+        let (h, _) = cv::find_homography(&src, &dst, false, 1.0).ok()?;
+        let res: Vec<f64> = pairs
+            .iter()
+            .map(|p| (apply(&h, self.layout.world(p.layout)) - self.offered[p.offered].px).norm())
+            .collect();
+        let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len() as f64).sqrt();
+        Some(Assignment {
+            max_residual_px: res.iter().copied().fold(0.0, f64::max),
+            pairs,
+            image_from_pool: h,
+            rms_px: rms,
+        })
     }
 
     /// A camera above the pool, not one looking along it: at the layout's centre the image's
@@ -542,6 +642,7 @@ impl Search<'_> {
                             let Some(h) = homography4(&w, &[pi, pj, pk, pl]) else {
                                 continue;
                             };
+                            self.tried.set(self.tried.get() + 1);
                             let Some((pairs, _)) = self.score(&h, 0.04) else {
                                 continue;
                             };
@@ -601,42 +702,67 @@ fn up_angle(layout: &Layout, h: &Matrix3<f64>, up: ImageUp) -> f64 {
     d.x.abs().atan2(-d.y)
 }
 
-/// How many ways the layout maps onto itself by a homography of a camera above the pool (1:
-/// none but the identity; 2: e.g. a rectangle's half turn). Only then can equally good
-/// assignments be the layout's symmetry rather than too few markers found.
-pub fn symmetries(layout: &Layout) -> usize {
-    let n = layout.points.len();
+/// Whether `rival` reads the same markers as `best` under a symmetry of the layout: the
+/// layout points the two assign to one marker correspond by a homography of the pool onto
+/// itself (within 0.5 % of the layout's size), which is not the identity. Otherwise the rival
+/// is a chance fit among look-alike blobs.
+fn is_symmetry(layout: &Layout, best: &Assignment, rival: &Assignment) -> bool {
+    let mut from = Vec::new();
+    let mut to = Vec::new();
+    for p in &best.pairs {
+        if let Some(q) = rival.pairs.iter().find(|q| q.offered == p.offered) {
+            from.push(layout.points[p.layout].world_m);
+            to.push(layout.points[q.layout].world_m);
+        }
+    }
+    if from.len() < 4 || from == to {
+        return false;
+    }
+    let Ok((h, _)) = cv::find_homography(&from, &to, false, 1.0) else {
+        return false;
+    };
+    let extent = layout_extent(layout);
+    from.iter().zip(&to).all(|(a, b)| {
+        (apply(&h, Vector2::new(a[0], a[1])) - Vector2::new(b[0], b[1])).norm() <= 0.005 * extent
+    })
+}
+
+/// The largest distance between two layout markers \[m\] (within √2, in linear time).
+pub fn layout_extent(layout: &Layout) -> f64 {
     let (mut lo, mut hi) = (layout.world(0), layout.world(0));
-    for i in 0..n {
+    for i in 0..layout.points.len() {
         lo = lo.inf(&layout.world(i));
         hi = hi.sup(&layout.world(i));
     }
-    let s = 1000.0 / (hi - lo).norm().max(1e-9);
-    // The layout as a camera above it would see it: rows grow downwards.
-    let seen: Vec<Offered> = (0..n)
-        .map(|i| {
-            let w = layout.world(i) - lo;
-            Offered {
-                px: Vector2::new(s * w.x, -s * w.y),
-                hint_for: None,
-            }
-        })
-        .collect();
-    let all = Search {
-        layout,
-        offered: &seen,
-        turn: -1.0,
-    }
-    .run();
-    // Symmetric to within 2 mm on a 3 m pool.
-    all.iter()
-        .filter(|a| a.pairs.len() == n && a.rms_px < 0.7)
-        .count()
-        .max(1)
+    (hi - lo).norm()
 }
 
-/// Match the layout to the offered markers (found ones and hints).
-pub fn match_layout(layout: &Layout, offered: &[Offered]) -> Result<Matched, MatchError> {
+/// The number of false alarms of an assignment (a-contrario): the expected number of
+/// assignments as good among the `tried` homographies if the blobs were scattered at random —
+/// `tried` × C(N − 4, k − 4) × p^(k − 4), p the chance that a blob lies within r of a
+/// projected marker (r twice the largest residual, at least 0.2 px). Under
+/// [`MAX_CHANCE_FITS`]: evidence.
+fn chance_fits(a: &Assignment, n: usize, blobs: usize, tried: usize, image_area: f64) -> f64 {
+    let k = a.pairs.len();
+    if k <= 4 {
+        return f64::INFINITY;
+    }
+    let r = (2.0 * a.max_residual_px).max(0.2);
+    let p = (blobs as f64 * std::f64::consts::PI * r * r / image_area.max(1.0)).min(1.0);
+    let mut comb = 1.0;
+    for i in 0..(k - 4) {
+        comb *= (n - 4 - i) as f64 / (i + 1) as f64;
+    }
+    tried.max(1) as f64 * comb * p.powi((k - 4) as i32)
+}
+
+/// Match the layout to the offered markers (found ones and hints) in an image of
+/// `image_area` px².
+pub fn match_layout(
+    layout: &Layout,
+    offered: &[Offered],
+    image_area: f64,
+) -> Result<Matched, MatchError> {
     let n = layout.points.len();
     let names = |v: &[usize]| {
         v.iter()
@@ -644,26 +770,39 @@ pub fn match_layout(layout: &Layout, offered: &[Offered]) -> Result<Matched, Mat
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let direct = Search {
-        layout,
-        offered,
-        turn: -1.0,
-    }
-    .run();
-    let hinted = |a: &Assignment| {
+    let search = |turn: f64| {
+        let s = Search {
+            layout,
+            offered,
+            turn,
+            tried: std::cell::Cell::new(0),
+        };
+        let found = s.run();
+        (found, s.tried.get())
+    };
+    let (direct, tried) = search(-1.0);
+    let (mirror, tried_m) = search(1.0);
+    let blobs = offered.len();
+    let hints = offered.iter().filter(|o| o.hint_for.is_some()).count();
+    let all_hinted = |a: &Assignment| {
         a.pairs
             .iter()
             .all(|p| offered[p.offered].hint_for.is_some())
     };
-    let enough = |a: &Assignment| a.pairs.len() >= 5 || (a.pairs.len() >= 4 && hinted(a));
-    let mirror = Search {
-        layout,
-        offered,
-        turn: 1.0,
-    }
-    .run();
-    let got = direct.first().map_or(0, |a| a.pairs.len());
-    if let Some(m) = mirror.first().filter(|a| enough(a) && a.pairs.len() > got) {
+    let nfa = |a: &Assignment, t: usize| chance_fits(a, n, blobs, t, image_area);
+    let enough = |a: &Assignment, t: usize| {
+        (a.pairs.len() >= 5 && nfa(a, t) < MAX_CHANCE_FITS) || (a.pairs.len() >= 4 && all_hinted(a))
+    };
+    let got = direct
+        .iter()
+        .filter(|a| enough(a, tried))
+        .map(|a| a.pairs.len())
+        .max()
+        .unwrap_or(0);
+    if let Some(m) = mirror
+        .first()
+        .filter(|a| enough(a, tried_m) && a.pairs.len() > got)
+    {
         return Err(MatchError::Mirrored(format!(
             "the markers match the layout's mirror image better ({} of {} markers, {:.2} px RMS) than the layout ({got}): a camera above the pool cannot see a mirror image; one world axis of the layout is reversed (x or y measured from the other wall?) — check the layout's `world` values",
             m.pairs.len(),
@@ -671,41 +810,68 @@ pub fn match_layout(layout: &Layout, offered: &[Offered]) -> Result<Matched, Mat
             m.rms_px
         )));
     }
-    let Some(best) = direct.first().filter(|a| enough(a)).cloned() else {
-        let found = offered.iter().filter(|o| o.hint_for.is_none()).count();
+    let Some(best) = direct.iter().find(|a| enough(a, tried)).cloned() else {
+        let found = blobs - hints;
+        // Any 4 blobs fit some homography.
+        let close = direct
+            .first()
+            .map_or(0, |a| a.pairs.len())
+            .max(found.min(4));
         return Err(MatchError::TooFew(format!(
-            "found {found} marker-like dark blobs, of which {got} match the layout's {n} markers with one homography; a calibration that checks itself needs 5{}. Pass --hint NAME=U,V (pixel of a marker) for markers the detection missed, or make the calibration by clicking: eeltrack calibrate VIDEO --layout LAYOUT --page",
-            if n < 5 { " (this layout has only 4: hint all four)" } else { "" }
+            "found {found} marker-like dark blobs; at most {close} of them fit the layout's {n} markers with one homography{}, too few to be told from chance{}. Pass --hint NAME=U,V (a marker's pixel) for markers the detection missed, or make the calibration by clicking: eeltrack calibrate VIDEO --layout LAYOUT --page",
+            direct.first().map_or(String::new(), |a| format!(" ({:.2} px RMS)", a.rms_px)),
+            if n < 5 { " (this layout has only 4 markers: hint all four)" } else { " (5 agreeing markers, more among look-alike blobs)" }
         )));
     };
-    // Assignments that fit as well as the best: a symmetric layout.
-    // An exactly symmetric layout gives its rival the same residuals (the same pixels under
-    // other labels); the allowance covers a layout symmetric to within a few millimetres.
+    let chance = nfa(&best, tried);
+    let mut warnings = Vec::new();
+    // Assignments that fit as well as the best: an exactly symmetric layout gives its rival
+    // the same residuals (the same pixels under other labels); the allowance covers a layout
+    // symmetric to within a few millimetres.
     let tie = |a: &Assignment| {
         a.pairs.len() == best.pairs.len()
             && a.pairs != best.pairs
             && a.rms_px <= 1.25 * best.rms_px + 0.1
     };
     let rivals: Vec<&Assignment> = direct.iter().filter(|a| tie(a)).collect();
+    let up = layout.image_up.unwrap_or(ImageUp::PosY);
     if rivals.is_empty() {
+        let angle = up_angle(layout, &best.image_from_pool, up);
+        if angle > std::f64::consts::FRAC_PI_2 {
+            let text = format!(
+                "the markers put the pool's {} towards the image's bottom ({:.0}° from its top)",
+                up.as_str(),
+                angle.to_degrees()
+            );
+            if layout.image_up.is_some() {
+                return Err(MatchError::Ambiguous(format!(
+                    "{text}, but the layout {} says image_up = \"{}\": the layout's world values or its image_up are wrong, or the markers that would show its asymmetry are hidden",
+                    layout.path.display(),
+                    up.as_str()
+                )));
+            }
+            warnings.push(format!(
+                "{text}: a camera turned round, or a layout whose world values are wrong; if the camera is not turned, set image_up = \"+y\" in the layout to make this an error"
+            ));
+        }
         return Ok(Matched {
             assignment: best,
             symmetric_alternatives: 0,
             image_up_used: None,
             image_up_default: false,
+            warnings,
+            chance_fits: chance,
         });
     }
-    let up = layout.image_up.unwrap_or(ImageUp::PosY);
     let mut all: Vec<&Assignment> = vec![&best];
     all.extend(rivals.iter().copied());
-    let symmetric = symmetries(layout);
-    if all.len() > symmetric {
-        let found = offered.iter().filter(|o| o.hint_for.is_none()).count();
-        let anchor = best.pairs[0].layout;
+    let anchor = best.pairs[0].layout;
+    if !rivals.iter().all(|r| is_symmetry(layout, &best, r)) {
         return Err(MatchError::Ambiguous(format!(
-            "the markers found do not decide the camera: {} assignments of {} layout markers to the {found} dark blobs found fit equally well ({:.2} px RMS){}. Give the pixel of a marker or two: --hint {}=U,V, or make the calibration by clicking (--page)",
+            "the markers found do not decide the camera: {} assignments of {} layout markers to the {} dark blobs found fit equally well ({:.2} px RMS){}. Give the pixel of a marker or two: --hint {}=U,V, or make the calibration by clicking (--page)",
             all.len(),
             best.pairs.len(),
+            blobs - hints,
             best.rms_px,
             if best.pairs.len() < n {
                 format!("; {} of the layout's {n} markers matched, the others hidden or not marker-like", best.pairs.len())
@@ -726,6 +892,8 @@ pub fn match_layout(layout: &Layout, offered: &[Offered]) -> Result<Matched, Mat
             symmetric_alternatives: rivals.len(),
             image_up_used: Some(up),
             image_up_default: layout.image_up.is_none(),
+            warnings,
+            chance_fits: chance,
         });
     }
     let first_of = |a: &Assignment, i: usize| {
@@ -734,12 +902,14 @@ pub fn match_layout(layout: &Layout, offered: &[Offered]) -> Result<Matched, Mat
             .find(|p| p.layout == i)
             .map(|p| offered[p.offered].px)
     };
-    let anchor = best.pairs[0].layout;
-    let places: Vec<String> = all
+    let mut places: Vec<String> = all
         .iter()
         .filter_map(|a| first_of(a, anchor))
         .map(|p| format!("({:.1}, {:.1})", p.x, p.y))
         .collect();
+    places.sort();
+    places.dedup();
+    places.truncate(8);
     let moved: Vec<usize> = (0..n)
         .filter(|&i| {
             let a = first_of(&best, i);
@@ -766,6 +936,8 @@ mod tests {
     fn layout(text: &str) -> Layout {
         Layout::from_toml(text, Path::new("l.layout.toml")).unwrap()
     }
+
+    const AREA: f64 = 640.0 * 480.0;
 
     const RECT: &str = "units = \"m\"\n[[point]]\nname=\"A\"\nworld=[0.1,0.1]\n[[point]]\nname=\"B\"\nworld=[2.9,0.1]\n[[point]]\nname=\"C\"\nworld=[2.9,1.9]\n[[point]]\nname=\"D\"\nworld=[0.1,1.9]\n[[point]]\nname=\"E\"\nworld=[1.5,0.1]\n[[point]]\nname=\"F\"\nworld=[1.5,1.9]\n";
 
@@ -812,7 +984,7 @@ mod tests {
         // Shuffle the offered markers: the match must not rely on their order.
         let mut o = offered(&l, &h);
         o.rotate_left(2);
-        let m = match_layout(&l, &o).unwrap();
+        let m = match_layout(&l, &o, AREA).unwrap();
         assert_eq!(m.symmetric_alternatives, 1);
         assert!(m.image_up_default);
         for p in &m.assignment.pairs {
@@ -822,13 +994,13 @@ mod tests {
         // The same pool seen by a camera turned 90°: +y points sideways, nothing decides.
         let turn = Matrix3::new(0.0, -1.0, 640.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
         let o = offered(&l, &(turn * h));
-        let e = match_layout(&l, &o).unwrap_err();
+        let e = match_layout(&l, &o, AREA).unwrap_err();
         assert!(matches!(e, MatchError::Ambiguous(_)), "{e}");
         assert!(e.to_string().contains("--hint A=U,V"), "{e}");
         // With image_up = "-x" (the pool's -x towards the image's top) it is decided.
         let mut l2 = l.clone();
         l2.image_up = Some(ImageUp::NegX);
-        let m = match_layout(&l2, &o).unwrap();
+        let m = match_layout(&l2, &o, AREA).unwrap();
         for p in &m.assignment.pairs {
             let want = apply(&(turn * h), l.world(p.layout));
             assert!((o[p.offered].px - want).norm() < 1e-6);
@@ -838,7 +1010,7 @@ mod tests {
         let a = apply(&(turn * h), l.world(0));
         let k = o3.iter().position(|q| (q.px - a).norm() < 1e-9).unwrap();
         o3[k].hint_for = Some(0);
-        let m = match_layout(&l, &o3).unwrap();
+        let m = match_layout(&l, &o3, AREA).unwrap();
         assert_eq!(m.symmetric_alternatives, 0);
         for p in &m.assignment.pairs {
             let want = apply(&(turn * h), l.world(p.layout));
@@ -847,13 +1019,27 @@ mod tests {
     }
 
     #[test]
-    fn a_rectangle_maps_onto_itself_twice_and_an_off_centre_marker_breaks_it() {
-        assert_eq!(symmetries(&layout(RECT)), 2);
+    fn half_and_quarter_turn_rivals_are_symmetries_even_with_the_off_centre_marker_hidden() {
+        let h = camera();
+        // An off-centre marker breaks the half turn; hidden, the visible markers keep it,
+        // and image_up decides.
         let off = layout(&format!("{RECT}[[point]]\nname=\"G\"\nworld=[0.6,1.2]\n"));
-        assert_eq!(symmetries(&off), 1);
-        // A square's corners and centre: four quarter turns.
-        let square = "units = \"m\"\n[[point]]\nname=\"A\"\nworld=[0,0]\n[[point]]\nname=\"B\"\nworld=[2,0]\n[[point]]\nname=\"C\"\nworld=[2,2]\n[[point]]\nname=\"D\"\nworld=[0,2]\n[[point]]\nname=\"E\"\nworld=[1,1]\n";
-        assert_eq!(symmetries(&layout(square)), 4);
+        let mut o = offered(&off, &h);
+        o.pop();
+        let m = match_layout(&off, &o, AREA).unwrap();
+        assert_eq!(m.symmetric_alternatives, 1);
+        for p in &m.assignment.pairs {
+            assert!((o[p.offered].px - apply(&h, off.world(p.layout))).norm() < 1e-6);
+        }
+        // A square's corners and centre: three quarter turns rival the truth.
+        let square = "units = \"m\"\n[[point]]\nname=\"A\"\nworld=[0.5,0]\n[[point]]\nname=\"B\"\nworld=[2.5,0]\n[[point]]\nname=\"C\"\nworld=[2.5,2]\n[[point]]\nname=\"D\"\nworld=[0.5,2]\n[[point]]\nname=\"E\"\nworld=[1.5,1]\n";
+        let sq = layout(square);
+        let o = offered(&sq, &h);
+        let m = match_layout(&sq, &o, AREA).unwrap();
+        assert_eq!(m.symmetric_alternatives, 3);
+        for p in &m.assignment.pairs {
+            assert!((o[p.offered].px - apply(&h, sq.world(p.layout))).norm() < 1e-6);
+        }
     }
 
     #[test]
@@ -865,10 +1051,10 @@ mod tests {
         let mirror = Matrix3::new(-1.0, 0.0, 3.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
         // The video shows the pool with x measured from the other wall.
         let o = offered(&l, &(h * mirror));
-        let e = match_layout(&l, &o).unwrap_err();
+        let e = match_layout(&l, &o, AREA).unwrap_err();
         assert!(matches!(e, MatchError::Mirrored(_)), "{e}");
         let o = offered(&l, &h)[..4].to_vec();
-        let e = match_layout(&l, &o).unwrap_err();
+        let e = match_layout(&l, &o, AREA).unwrap_err();
         assert!(matches!(e, MatchError::TooFew(_)), "{e}");
     }
 

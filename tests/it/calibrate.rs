@@ -443,3 +443,71 @@ fn the_page_clicked_in_a_headless_browser_writes_a_calibration_that_loads() {
         );
     }
 }
+
+/// Found by a hostile-input campaign (2026-12-18): each wrote a wrong calibration with exit 0.
+/// No marker in view, only look-alike blobs: five of them fitting a layout by chance is not
+/// evidence. A hint at the wrong marker relabels every marker: refused. A layout in the wrong
+/// unit: refused naming it. A picture that would land inside an image folder: refused.
+#[test]
+fn chance_fits_wrong_hints_wrong_units_and_outputs_among_frames_are_refused() {
+    let base = realistic();
+    let all = base.markers.clone();
+    let mut decoys = base.clone();
+    decoys.markers.clear();
+    for k in 0..10 {
+        let (a, b) = (0.53 * k as f64 + 0.11, 0.29 * k as f64 + 0.7);
+        decoys.markers.push((
+            format!("Z{k}"),
+            [0.2 + 2.6 * (a % 1.0), 0.2 + 1.6 * (b % 1.0)],
+        ));
+    }
+    for keep in [5usize, 6, 8] {
+        let dir = tempfile::tempdir().unwrap();
+        let (video, layout) = render_scene(&decoys, dir.path(), &all[..keep], "");
+        let j = job(&video, &layout, dir.path());
+        let r = calibrate(&j);
+        assert!(
+            r.is_err(),
+            "{keep} layout markers, none in view: {:?}",
+            r.map(|d| d.found)
+        );
+        assert!(!j.output.exists());
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (video, layout) = render_scene(&base, dir.path(), &all, "");
+    let truth = base.image_from_pool().unwrap();
+    let m3 = apply(&truth, Vector2::new(2.88, 0.12));
+    let mut wrong = job(&video, &layout, dir.path());
+    wrong.hints = vec![Hint {
+        name: "M1".into(),
+        px: [m3.x, m3.y],
+    }];
+    let err = calibrate(&wrong).unwrap_err();
+    assert!(matches!(err, CalibrateError::Hint { .. }), "{err}");
+    assert!(!wrong.output.exists());
+    let text = std::fs::read_to_string(&layout).unwrap();
+    let cm = dir.path().join("cm.layout.toml");
+    std::fs::write(&cm, text.replace("units = \"m\"", "units = \"cm\"")).unwrap();
+    let err = calibrate(&job(&video, &cm, dir.path())).unwrap_err();
+    assert!(err.to_string().contains("units"), "{err}");
+    // An image folder as the video: outputs inside it are refused.
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    let gray = eeltrack::vision::markers::background(&video).unwrap().0;
+    let png = eeltrack::vision::cv::Canvas::from_frame(&gray)
+        .png()
+        .unwrap();
+    for k in 0..3 {
+        std::fs::write(frames.join(format!("frame_{k:04}.png")), &png).unwrap();
+    }
+    let mut inside = job(&frames, &layout, &frames);
+    inside.output = frames.join("frame_0001.toml");
+    inside.picture = frames.join("frame_0001.png");
+    inside.force = true;
+    let err = calibrate(&inside).unwrap_err();
+    assert!(err.to_string().contains("image folder"), "{err}");
+    assert_eq!(std::fs::read(frames.join("frame_0001.png")).unwrap(), png);
+    // The same folder with the outputs beside it calibrates.
+    let ok = job(&frames, &layout, dir.path());
+    assert_eq!(calibrate(&ok).unwrap().found.len(), 8);
+}

@@ -919,13 +919,17 @@ pub fn run_calibrate(a: CalibrateArgs) -> Result<()> {
     if let Some(n) = &done.symmetry_note {
         println!("note: {n}");
     }
+    for w in &done.warnings {
+        eprintln!("eeltrack: warning: {w}");
+    }
     println!(
-        "{} of {} markers; reprojection RMS {:.3} px, {:.2} mm; {} other dark blob(s) ignored",
+        "{} of {} markers; reprojection RMS {:.3} px, {:.2} mm; {} other dark blob(s) ignored; fits this good expected by chance: {:.1e}",
         done.found.len(),
         done.found.len() + done.missing.len(),
         c.reprojection_rms_px,
         c.reprojection_rms_mm,
-        done.others.len()
+        done.others.len(),
+        done.chance_fits
     );
     println!("wrote {}", done.output.display());
     println!("check it: {}", done.picture.display());
