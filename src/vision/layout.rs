@@ -490,30 +490,8 @@ impl Search<'_> {
             if pairs.len() < 4 {
                 return last;
             }
-            let src: Vec<[f64; 2]> = pairs
-                .iter()
-                .map(|p| self.layout.points[p.layout].world_m)
-                .collect();
-            let dst: Vec<[f64; 2]> = pairs
-                .iter()
-                .map(|p| [self.offered[p.offered].px.x, self.offered[p.offered].px.y])
-                .collect();
-            let (h, _) = cv::find_homography(&src, &dst, false, 1.0).ok()?;
-            let ss: f64 = pairs
-                .iter()
-                .map(|p| {
-                    (apply(&h, self.layout.world(p.layout)) - self.offered[p.offered].px)
-                        .norm_squared()
-                })
-                .sum();
-            let rms = (ss / pairs.len() as f64).sqrt();
-            let a = Assignment {
-                pairs: pairs.clone(),
-                image_from_pool: h,
-                rms_px: rms,
-                max_residual_px: 0.0,
-            };
-            let (next, _) = self.score(&h, 0.04)?;
+            let a = self.fit(pairs.clone())?;
+            let (next, _) = self.score(&a.image_from_pool, 0.04)?;
             let stable = next == pairs;
             last = Some(a);
             if stable || next.len() < pairs.len() {
