@@ -677,3 +677,60 @@ fn unopenable_videos_say_why() {
         );
     }
 }
+
+/// Issue 30: `render` with the robot at the pool's corner (the simulation's origin, the old
+/// default) or swimming out of the pool is refused before any frame is written, saying when
+/// and where; by default the robot starts in the pool's middle.
+#[test]
+fn render_refuses_a_robot_outside_the_pool_and_starts_in_its_middle() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = dir.path().join("r.avi");
+    let vs = v.to_str().unwrap();
+    for args in [
+        vec![
+            "render",
+            "--duration",
+            "1",
+            "--x0",
+            "0",
+            "--y0",
+            "0",
+            "-o",
+            vs,
+        ],
+        vec![
+            "render",
+            "--duration",
+            "30",
+            "--x0",
+            "2.8",
+            "--y0",
+            "1",
+            "-o",
+            vs,
+        ],
+    ] {
+        fails(&args, &v, "pool", "outside");
+    }
+    let out = eeltrack()
+        .args(["render", "--duration", "1", "-o", vs])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let truth = std::fs::read_to_string(dir.path().join("r.truth.csv")).unwrap();
+    let first: Vec<f64> = truth
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        (first[2] - 1.5).abs() < 0.2 && (first[3] - 1.0).abs() < 0.2,
+        "{first:?}"
+    );
+}

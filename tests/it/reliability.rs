@@ -863,7 +863,14 @@ fn an_interrupted_writer_leaves_no_temporary_behind() {
         let d = dir.path();
         let out = d.join("r.avi");
         let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin("eeltrack"))
-            .args(["render", "--duration", "120", "-o"])
+            .args([
+                "render",
+                "--gait",
+                "turn_in_place",
+                "--duration",
+                "120",
+                "-o",
+            ])
             .arg(&out)
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())

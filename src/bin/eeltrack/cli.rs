@@ -538,12 +538,13 @@ pub struct GaitArgs {
     /// Step of rk4 [s].
     #[arg(long, allow_hyphen_values = true, default_value_t = 1e-3, value_parser = f64_in(limits::MIN_DT_S, 1.0))]
     pub dt: f64,
-    /// Initial x [m] of the observed centroid (or of the middle link with --start-middle).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_POSITION_M, limits::MAX_POSITION_M))]
-    pub x0: f64,
-    /// Initial y [m].
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_POSITION_M, limits::MAX_POSITION_M))]
-    pub y0: f64,
+    /// Initial x [m] of the observed centroid (or of the middle link with --start-middle);
+    /// default 0 (render: the pool's centre).
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_POSITION_M, limits::MAX_POSITION_M))]
+    pub x0: Option<f64>,
+    /// Initial y [m]; default 0 (render: the pool's centre).
+    #[arg(long, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_POSITION_M, limits::MAX_POSITION_M))]
+    pub y0: Option<f64>,
     /// Initial heading [rad].
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = f64_in(-limits::MAX_HEADING_RAD, limits::MAX_HEADING_RAD))]
     pub theta0: f64,

@@ -700,6 +700,16 @@ fn check_replay_duration(a: &crate::cli::GaitArgs, gait: &Gait) -> Result<()> {
 }
 
 fn sim_config(a: &crate::cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
+    sim_config_at(a, gait, rate, [0.0, 0.0])
+}
+
+/// As [`sim_config`], starting at `default_xy` [m] where --x0 / --y0 are not given.
+fn sim_config_at(
+    a: &crate::cli::GaitArgs,
+    gait: &Gait,
+    rate: f64,
+    default_xy: [f64; 2],
+) -> SimConfig {
     let method = match a.method {
         crate::cli::MethodArg::Dopri5 => Method::Dopri5 {
             rtol: a.rtol,
@@ -708,7 +718,11 @@ fn sim_config(a: &crate::cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
         },
         crate::cli::MethodArg::Rk4 => Method::Rk4 { dt: a.dt },
     };
-    let pose = [a.x0, a.y0, a.theta0];
+    let pose = [
+        a.x0.unwrap_or(default_xy[0]),
+        a.y0.unwrap_or(default_xy[1]),
+        a.theta0,
+    ];
     SimConfig {
         duration: a.duration.unwrap_or_else(|| gait.duration()),
         rate,
@@ -824,11 +838,33 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         ..Scene::default()
     };
     check_replay_duration(&a.gait, &gait)?;
-    let cfg = sim_config(&a.gait, &gait, scene.fps);
+    // The robot starts in the pool's middle unless told otherwise (the pool's corner, the
+    // simulation's origin, would put half of it on the deck).
+    let [l, w] = scene.pool_m;
+    let cfg = sim_config_at(&a.gait, &gait, scene.fps, [0.5 * l, 0.5 * w]);
     let (body, effects) = build_effects(&a.gait, &body, file_effects)?;
     let res = simulate(&body, &effects, &gait, &cfg)?;
     let frames = frames_from_simulation(&body, &res);
     let n = frames.len();
+    // A video in which the robot is not in the pool cannot be tracked: refuse it before
+    // rendering, saying when and where it leaves.
+    let outside: Vec<(f64, f64, f64)> = frames
+        .iter()
+        .filter_map(|(t, links)| {
+            links
+                .iter()
+                .find(|s| !(0.0..=l).contains(&s.pos.x) || !(0.0..=w).contains(&s.pos.y))
+                .map(|s| (*t, s.pos.x, s.pos.y))
+        })
+        .collect();
+    if let Some(&(t, x, y)) = outside.first() {
+        bail!(
+            "the robot is (partly) outside the {l} m × {w} m pool in {} of {n} frames, first at t = {t:.2} s with a link at ({x:.2}, {y:.2}) m: nothing could be tracked there; start it inside with --x0, --y0 (the pool's centre is {:.1}, {:.1}), turn it with --theta0, or shorten --duration",
+            outside.len(),
+            0.5 * l,
+            0.5 * w
+        );
+    }
     let spread = |k: usize, salt: usize| -> Vec<usize> {
         (0..k.min(n))
             .map(|i| ((i * 2 + 1) * n / (2 * k.max(1)) + salt) % n.max(1))
