@@ -151,6 +151,21 @@ impl ImageUp {
     }
 }
 
+/// Whether `p` lies inside the polygon `poly` (even–odd rule).
+fn inside_polygon(poly: &[[f64; 2]], p: Vector2<f64>) -> bool {
+    let mut inside = false;
+    let mut j = poly.len().wrapping_sub(1);
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[j]);
+        if (a[1] > p.y) != (b[1] > p.y) && p.x < (b[0] - a[0]) * (p.y - a[1]) / (b[1] - a[1]) + a[0]
+        {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}
+
 /// Apply a homography to a point.
 #[inline]
 pub fn apply(h: &Matrix3<f64>, p: Vector2<f64>) -> Vector2<f64> {
@@ -319,11 +334,28 @@ impl Calibration {
                     message: "[pool] outline has a non-finite or out-of-range coordinate".into(),
                 });
             }
-            c.pool_outline_m = pool
+            let outline: Vec<[f64; 2]> = pool
                 .outline
                 .iter()
                 .map(|p| [p[0] * scale, p[1] * scale])
                 .collect();
+            // The region must meet the reference points' hull (grown by its margin): an
+            // outline away from every point is a unit or sign error, not a pool (it used to
+            // end minutes later in "no blob").
+            let hull = &c.pool_outline_m;
+            let v = |p: &[f64; 2]| Vector2::new(p[0], p[1]);
+            let meets = outline.iter().any(|p| inside_polygon(hull, v(p)))
+                || hull.iter().any(|p| inside_polygon(&outline, v(p)))
+                || c.points
+                    .iter()
+                    .any(|p| inside_polygon(&outline, v(&p.world_m)));
+            if !meets {
+                return Err(CalibError::Parse {
+                    path: path.to_path_buf(),
+                    message: "[pool] outline lies away from every reference point (the region the robot can be in would hold no part of the calibrated pool); check its coordinates, their order and `units`".into(),
+                });
+            }
+            c.pool_outline_m = outline;
             c.outline_source = "file";
         }
         Ok(c)
@@ -599,19 +631,7 @@ impl Calibration {
 
     /// Whether a pool position lies inside the region the robot can be in.
     pub fn in_region(&self, p: Vector2<f64>) -> bool {
-        let poly = &self.pool_outline_m;
-        let mut inside = false;
-        let mut j = poly.len().wrapping_sub(1);
-        for i in 0..poly.len() {
-            let (a, b) = (poly[i], poly[j]);
-            if (a[1] > p.y) != (b[1] > p.y)
-                && p.x < (b[0] - a[0]) * (p.y - a[1]) / (b[1] - a[1]) + a[0]
-            {
-                inside = !inside;
-            }
-            j = i;
-        }
-        inside
+        inside_polygon(&self.pool_outline_m, p)
     }
 
     /// The region the robot can be in, as an image polygon \[px\].

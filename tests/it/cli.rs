@@ -734,3 +734,39 @@ fn render_refuses_a_robot_outside_the_pool_and_starts_in_its_middle() {
         "{first:?}"
     );
 }
+
+/// Issue 30: a `[pool] outline` away from every reference point is refused at once, naming
+/// the outline (it used to end in "no blob" after the whole video).
+#[test]
+fn an_outline_away_from_every_point_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = small_video(dir.path(), "run");
+    let calib = dir.path().join("run.calib.toml");
+    let good = std::fs::read_to_string(&calib).unwrap();
+    std::fs::write(
+        &calib,
+        format!("{good}\n[pool]\noutline = [[30, 20], [33, 20], [33, 22], [30, 22]]\n"),
+    )
+    .unwrap();
+    fails(
+        &["process", v.to_str().unwrap()],
+        &dir.path().join("run.track.csv"),
+        "run.calib.toml",
+        "outline lies away from every reference point",
+    );
+    // The pool's own outline is fine.
+    std::fs::write(
+        &calib,
+        format!("{good}\n[pool]\noutline = [[0, 0], [3, 0], [3, 2], [0, 2]]\n"),
+    )
+    .unwrap();
+    let out = eeltrack()
+        .args(["process", v.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
