@@ -703,7 +703,7 @@ fn sim_config(a: &crate::cli::GaitArgs, gait: &Gait, rate: f64) -> SimConfig {
     sim_config_at(a, gait, rate, [0.0, 0.0])
 }
 
-/// As [`sim_config`], starting at `default_xy` [m] where --x0 / --y0 are not given.
+/// As [`sim_config`], starting at `default_xy` (m) where --x0 / --y0 are not given.
 fn sim_config_at(
     a: &crate::cli::GaitArgs,
     gait: &Gait,
