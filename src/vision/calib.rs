@@ -133,6 +133,14 @@ impl ImageUp {
             _ => return None,
         })
     }
+    /// A file's `image_up` value, or the message saying what it takes.
+    pub fn from_key(s: &str) -> Result<ImageUp, String> {
+        ImageUp::parse(s).ok_or_else(|| {
+            format!(
+                "image_up = \"{s}\": it takes the pool direction towards the image's top, one of \"+x\", \"-x\", \"+y\", \"-y\""
+            )
+        })
+    }
     pub fn as_str(self) -> &'static str {
         match self {
             ImageUp::PosX => "+x",
@@ -164,6 +172,44 @@ fn inside_polygon(poly: &[[f64; 2]], p: Vector2<f64>) -> bool {
         j = i;
     }
     inside
+}
+
+/// Metres per unit of a file's `units` (shared by calibration and layout files).
+pub fn unit_scale(units: &str) -> Result<f64, String> {
+    match units {
+        "m" => Ok(1.0),
+        "cm" => Ok(0.01),
+        "mm" => Ok(0.001),
+        other => Err(format!(
+            "unknown unit `{other}`; use \"m\", \"cm\" or \"mm\""
+        )),
+    }
+}
+
+/// A file's `[pool] outline` in metres, checked: at least 3 corners of two finite numbers in
+/// range (shared by calibration and layout files).
+pub fn outline_in_metres(outline: &[Vec<f64>], scale: f64) -> Result<Vec<[f64; 2]>, String> {
+    if outline.len() < 3 {
+        return Err("[pool] outline needs at least 3 corners".into());
+    }
+    if let Some((k, c)) = outline.iter().enumerate().find(|(_, c)| c.len() != 2) {
+        return Err(format!(
+            "[pool] outline corner {} has {} numbers; each corner takes two ([x, y] in `units`)",
+            k + 1,
+            c.len()
+        ));
+    }
+    if outline
+        .iter()
+        .flatten()
+        .any(|v| !v.is_finite() || v.abs() > crate::limits::MAX_POSITION_M)
+    {
+        return Err("[pool] outline has a non-finite or out-of-range coordinate".into());
+    }
+    Ok(outline
+        .iter()
+        .map(|p| [p[0] * scale, p[1] * scale])
+        .collect())
 }
 
 /// Apply a homography to a point.
@@ -260,17 +306,11 @@ impl Calibration {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        let scale = match file.units.as_str() {
-            "m" => 1.0,
-            "cm" => 0.01,
-            "mm" => 0.001,
-            other => {
-                return Err(CalibError::Parse {
-                    path: path.to_path_buf(),
-                    message: format!("unknown unit `{other}`; use \"m\", \"cm\" or \"mm\""),
-                })
-            }
+        let parse_err = |message: String| CalibError::Parse {
+            path: path.to_path_buf(),
+            message,
         };
+        let scale = unit_scale(&file.units).map_err(parse_err)?;
         let mut points: Vec<RefPoint> = Vec::with_capacity(file.point.len());
         for p in file.point {
             for (what, v) in [("pixel", &p.pixel), ("world", &p.world)] {
@@ -298,47 +338,11 @@ impl Calibration {
         }
         let mut c = Calibration::from_points(points, path)?;
         if let Some(up) = &file.image_up {
-            let dir = ImageUp::parse(up).ok_or_else(|| CalibError::Parse {
-                path: path.to_path_buf(),
-                message: format!(
-                    "image_up = \"{up}\": it takes the pool direction towards the image's top, one of \"+x\", \"-x\", \"+y\", \"-y\""
-                ),
-            })?;
+            let dir = ImageUp::from_key(up).map_err(parse_err)?;
             c.check_image_up(dir)?;
         }
         if let Some(pool) = file.pool {
-            if pool.outline.len() < 3 {
-                return Err(CalibError::Parse {
-                    path: path.to_path_buf(),
-                    message: "[pool] outline needs at least 3 corners".into(),
-                });
-            }
-            if let Some((k, c)) = pool.outline.iter().enumerate().find(|(_, c)| c.len() != 2) {
-                return Err(CalibError::Parse {
-                    path: path.to_path_buf(),
-                    message: format!(
-                        "[pool] outline corner {} has {} numbers; each corner takes two ([x, y] in `units`)",
-                        k + 1,
-                        c.len()
-                    ),
-                });
-            }
-            if pool
-                .outline
-                .iter()
-                .flatten()
-                .any(|v| !v.is_finite() || v.abs() > crate::limits::MAX_POSITION_M)
-            {
-                return Err(CalibError::Parse {
-                    path: path.to_path_buf(),
-                    message: "[pool] outline has a non-finite or out-of-range coordinate".into(),
-                });
-            }
-            let outline: Vec<[f64; 2]> = pool
-                .outline
-                .iter()
-                .map(|p| [p[0] * scale, p[1] * scale])
-                .collect();
+            let outline = outline_in_metres(&pool.outline, scale).map_err(parse_err)?;
             // The region must meet the reference points' hull (grown by its margin): an
             // outline away from every point is a unit or sign error, not a pool (it used to
             // end minutes later in "no blob").

@@ -21,7 +21,7 @@
 //! orientation-preserving homography, and no other assignment agrees as well — unless the
 //! layout's `image_up` (default `+y`) singles one out, which the result then says.
 
-use crate::vision::calib::apply;
+use crate::vision::calib::{apply, outline_in_metres, unit_scale};
 use crate::vision::cv;
 use nalgebra::{Matrix3, SMatrix, SVector, Vector2};
 use serde::Deserialize;
@@ -89,19 +89,6 @@ struct PoolSpec {
     outline: Vec<Vec<f64>>,
 }
 
-/// Parse `image_up` (shared with the calibration file, which may carry it).
-pub fn parse_image_up(v: Option<&str>, path: &Path) -> Result<Option<ImageUp>, LayoutError> {
-    match v {
-        None => Ok(None),
-        Some(s) => ImageUp::parse(s).map(Some).ok_or_else(|| LayoutError::Parse {
-            path: path.to_path_buf(),
-            message: format!(
-                "image_up = \"{s}\": it takes the pool direction towards the image's top, one of \"+x\", \"-x\", \"+y\", \"-y\""
-            ),
-        }),
-    }
-}
-
 impl Layout {
     pub fn load(path: &Path) -> Result<Layout, LayoutError> {
         if let Ok(m) = std::fs::metadata(path) {
@@ -125,17 +112,13 @@ impl Layout {
             message,
         };
         let file: LayoutFile = toml::from_str(text).map_err(|e| err(e.to_string()))?;
-        let scale = match file.units.as_str() {
-            "m" => 1.0,
-            "cm" => 0.01,
-            "mm" => 0.001,
-            other => {
-                return Err(err(format!(
-                    "unknown unit `{other}`; use \"m\", \"cm\" or \"mm\""
-                )))
-            }
-        };
-        let image_up = parse_image_up(file.image_up.as_deref(), path)?;
+        let scale = unit_scale(&file.units).map_err(err)?;
+        let image_up = file
+            .image_up
+            .as_deref()
+            .map(ImageUp::from_key)
+            .transpose()
+            .map_err(err)?;
         let mut points: Vec<LayoutPoint> = Vec::new();
         for p in file.point {
             if p.world.len() != 2 {
@@ -190,32 +173,11 @@ impl Layout {
                 crate::limits::MAX_CALIB_POINTS
             )));
         }
-        let outline_m = match file.pool {
-            None => None,
-            Some(pool) => {
-                if pool.outline.len() < 3 || pool.outline.iter().any(|c| c.len() != 2) {
-                    return Err(err(
-                        "[pool] outline takes at least 3 corners of two numbers each ([x, y] in `units`)".into(),
-                    ));
-                }
-                if pool
-                    .outline
-                    .iter()
-                    .flatten()
-                    .any(|v| !v.is_finite() || v.abs() > crate::limits::MAX_POSITION_M)
-                {
-                    return Err(err(
-                        "[pool] outline has a non-finite or out-of-range coordinate".into(),
-                    ));
-                }
-                Some(
-                    pool.outline
-                        .iter()
-                        .map(|c| [c[0] * scale, c[1] * scale])
-                        .collect(),
-                )
-            }
-        };
+        let outline_m = file
+            .pool
+            .map(|pool| outline_in_metres(&pool.outline, scale))
+            .transpose()
+            .map_err(err)?;
         let layout = Layout {
             path: path.to_path_buf(),
             points,
