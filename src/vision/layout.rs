@@ -721,7 +721,6 @@ pub fn match_layout(
         (found, s.tried.get())
     };
     let (direct, tried) = search(-1.0);
-    let (mirror, tried_m) = search(1.0);
     let blobs = offered.len();
     let hints = offered.iter().filter(|o| o.hint_for.is_some()).count();
     let all_hinted = |a: &Assignment| {
@@ -739,6 +738,13 @@ pub fn match_layout(
         .map(|a| a.pairs.len())
         .max()
         .unwrap_or(0);
+    // The mirror can only explain more markers than the layout when the layout leaves some
+    // unexplained.
+    let (mirror, tried_m) = if got < n.min(blobs) {
+        search(1.0)
+    } else {
+        (Vec::new(), 0)
+    };
     if let Some(m) = mirror
         .first()
         .filter(|a| enough(a, tried_m) && a.pairs.len() > got)
