@@ -228,6 +228,15 @@ impl Gait {
             Gait::Replay(r) => r.eval(t, out),
         }
     }
+    /// The first time after `t` \[s, simulation time\] where the commanded angles are not
+    /// smooth (a replay's knot, where φ⃛ jumps, or the end of its stop beyond the log): the
+    /// integrator ends a step there rather than straddling it. A wave gait has none.
+    pub fn next_break(&self, t: f64) -> Option<f64> {
+        match self {
+            Gait::Wave(_) => None,
+            Gait::Replay(r) => r.next_break(t),
+        }
+    }
     /// The mirror image φ → −φ.
     pub fn mirrored(&self) -> Gait {
         match self {
@@ -307,6 +316,31 @@ impl Replay {
             }
         }
         (ups.len() >= 2).then(|| (ups[ups.len() - 1] - ups[0]) / (ups.len() - 1) as f64)
+    }
+    fn next_break(&self, t: f64) -> Option<f64> {
+        let shift = self.t0() + self.time_offset;
+        let x = t + shift;
+        let knots = &self.splines.first()?.t;
+        let (first, last) = (knots[0], *knots.last()?);
+        // Breaks: the stop's start before the log, the knots, the stop's end after it.
+        let tol = 1e-9 * x.abs().max(1.0);
+        let next = if x + tol < first - REPLAY_STOP_S {
+            first - REPLAY_STOP_S
+        } else if x + tol < first {
+            first
+        } else if x + tol < last {
+            let s = &self.splines[0];
+            let mut i = s.interval(x.min(last));
+            while i + 1 < knots.len() && knots[i + 1] <= x + tol {
+                i += 1;
+            }
+            knots[(i + 1).min(knots.len() - 1)]
+        } else if x + tol < last + REPLAY_STOP_S {
+            last + REPLAY_STOP_S
+        } else {
+            return None;
+        };
+        Some(next - shift)
     }
     fn eval(&self, t: f64, out: &mut JointState) {
         let t = t + self.t0() + self.time_offset;
@@ -452,7 +486,18 @@ impl Replay {
     }
 }
 
-/// Natural cubic spline through (t_i, y_i); held constant outside the data.
+/// How long a replayed command takes to come to rest beyond either end of its log \[s\].
+pub const REPLAY_STOP_S: f64 = 0.1;
+
+/// Natural cubic spline through (t_i, y_i); beyond either end brought to rest within
+/// [`REPLAY_STOP_S`] and then held.
+///
+/// The stop keeps the replay C² at the log's ends as it is at every knot: the natural spline's
+/// φ̈ is 0 there, and s ↦ v(1 − s/T)³(1 + 3s/T) takes φ̇ from the end's v to 0 with φ̈ = 0 at
+/// both ends (travelling 0.4·v·T). A hold that stopped φ̇ at once would be a velocity jump
+/// (an impulse on the body) at a time that moves with a run's fitted time offset: the
+/// integrator's steps would straddle it differently at each trial, and the fit's cost would
+/// jump where it must be smooth.
 #[derive(Debug, Clone, PartialEq)]
 struct Spline {
     t: Vec<f64>,
@@ -509,11 +554,37 @@ impl Spline {
     }
     fn eval(&self, x: f64) -> (f64, f64, f64) {
         let n = self.t.len();
-        if x <= self.t[0] {
-            return (self.y[0], 0.0, 0.0);
-        }
-        if x >= self.t[n - 1] {
-            return (self.y[n - 1], 0.0, 0.0);
+        if x <= self.t[0] || x >= self.t[n - 1] {
+            // Beyond an end: from that end's angle and rate v, to rest.
+            let (end, dir) = if x <= self.t[0] {
+                (0, -1.0)
+            } else {
+                (n - 1, 1.0)
+            };
+            let te = self.t[end];
+            let (y, v) = if n >= 2 {
+                let probe = if end == 0 { 0 } else { n - 2 };
+                let h = self.t[probe + 1] - self.t[probe];
+                let (y0, y1) = (self.y[probe], self.y[probe + 1]);
+                let (m0, m1) = (self.m[probe], self.m[probe + 1]);
+                let v = if end == 0 {
+                    (y1 - y0) / h - (2.0 * m0 + m1) * h / 6.0
+                } else {
+                    (y1 - y0) / h + (m0 + 2.0 * m1) * h / 6.0
+                };
+                (self.y[end], v)
+            } else {
+                (self.y[end], 0.0)
+            };
+            let tt = REPLAY_STOP_S;
+            let s = (dir * (x - te)).clamp(0.0, tt);
+            let u = s / tt;
+            // u = s/T, s the distance beyond the end: dφ/dx = v·P′(u), d²φ/dx² = ±v·P″(u)/T
+            // with P(u) = ∫₀ᵘ (1−σ)³(1+3σ) dσ = u − 2u³ + 2u⁴ − ⅗u⁵ (P(1) = 0.4).
+            let rate = v * (1.0 - u).powi(3) * (1.0 + 3.0 * u);
+            let acc = dir * v * (-12.0 * u * (1.0 - u).powi(2)) / tt;
+            let p = u - 2.0 * u.powi(3) + 2.0 * u.powi(4) - 0.6 * u.powi(5);
+            return (y + dir * v * tt * p, rate, acc);
         }
         let i = self.interval(x);
         let h = self.t[i + 1] - self.t[i];
@@ -723,6 +794,83 @@ mod tests {
             assert!(((c.phi[i] - a.phi[i]) / (2.0 * h) - b.dphi[i]).abs() < 1e-7);
             assert!(((c.dphi[i] - a.dphi[i]) / (2.0 * h) - b.ddphi[i]).abs() < 1e-6);
         }
+    }
+
+    /// A replay's ends: value, rate and acceleration continuous where the log stops, at rest
+    /// [`REPLAY_STOP_S`] later, and the distance of the stop the closed form's 0.4·v·T. A hold
+    /// that stopped at once (φ̇ = 0 beyond the log, as the first version did) fails the rate's
+    /// continuity by the full end rate.
+    #[test]
+    fn a_replay_comes_to_rest_smoothly_beyond_either_end_of_its_log() {
+        let t: Vec<f64> = (0..=100).map(|i| i as f64 * 0.01).collect();
+        let y: Vec<f64> = t.iter().map(|&x| 0.5 * (3.0 * x + 0.4).sin()).collect();
+        let s = Spline::natural(t.clone(), y);
+        let eps = 1e-9;
+        for (te, dir) in [(t[0], -1.0), (t[100], 1.0)] {
+            let inside = s.eval(te - dir * eps);
+            let outside = s.eval(te + dir * eps);
+            let v = inside.1;
+            assert!(v.abs() > 0.3, "the test needs a moving end: φ̇ = {v}");
+            assert!(
+                (inside.0 - outside.0).abs() < 1e-8,
+                "{inside:?} {outside:?}"
+            );
+            assert!(
+                (inside.1 - outside.1).abs() < 1e-6,
+                "{inside:?} {outside:?}"
+            );
+            assert!(
+                (inside.2 - outside.2).abs() < 1e-5,
+                "{inside:?} {outside:?}"
+            );
+            // At rest after the stop, having travelled 0.4·v·T on.
+            let rest = s.eval(te + dir * (REPLAY_STOP_S + 1e-6));
+            let later = s.eval(te + dir * 5.0);
+            assert_eq!(rest, later);
+            assert_eq!((rest.1, rest.2), (0.0, 0.0));
+            let travelled = rest.0 - s.eval(te).0;
+            assert!(
+                (travelled - dir * 0.4 * v * REPLAY_STOP_S).abs() < 1e-12,
+                "{travelled}"
+            );
+            // And the stop's own derivatives agree with its values' differences.
+            let x = te + dir * 0.037;
+            let h = 1e-6;
+            let (a, b, c) = (s.eval(x - h), s.eval(x), s.eval(x + h));
+            assert!(((c.0 - a.0) / (2.0 * h) - b.1).abs() < 1e-6);
+            assert!(((c.1 - a.1) / (2.0 * h) - b.2).abs() < 1e-4);
+        }
+    }
+
+    /// The breaks a replay reports: its knots inside the log, the stop's bounds beyond it, in
+    /// simulation time (the time offset moves them), none after the stop.
+    #[test]
+    fn a_replay_reports_its_knots_and_the_ends_of_its_stops_as_breaks() {
+        let t = vec![2.0, 2.5, 3.2, 4.0];
+        let r = Replay::from_samples(Path::new("x"), t, vec![vec![0.0, 0.1, -0.1, 0.2]]).unwrap();
+        let g = Gait::Replay(r);
+        let at = |t: f64| g.next_break(t).expect("a break");
+        let close = |a: f64, b: f64| assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        // Simulation time 0 is the first sample.
+        close(at(0.0), 0.5);
+        close(at(0.4999999), 0.5);
+        close(at(0.5), 1.2);
+        close(at(1.9), 2.0);
+        close(at(2.0), 2.0 + REPLAY_STOP_S);
+        assert_eq!(g.next_break(2.0 + REPLAY_STOP_S + 1e-6), None);
+        close(at(-1.0), -REPLAY_STOP_S);
+        close(at(-0.05), 0.0);
+        // Shifted by 0.3 s of gait time: every break 0.3 s earlier in simulation time.
+        let s = g.shifted(0.3);
+        assert!((s.next_break(0.0).unwrap() - 0.2).abs() < 1e-12);
+        assert!((s.next_break(0.25).unwrap() - 0.9).abs() < 1e-12);
+        // A wave gait is smooth.
+        let w = Gait::Wave(Wave::named(
+            GaitKind::Forward,
+            GaitKind::Forward.paper_params(),
+            4,
+        ));
+        assert_eq!(w.next_break(1.0), None);
     }
 
     #[test]

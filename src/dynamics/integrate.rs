@@ -8,6 +8,14 @@ use super::error::DynError;
 pub trait System {
     fn dim(&self) -> usize;
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DynError>;
+    /// The first time after `t` where the right-hand side is not smooth (it stays continuous):
+    /// DOPRI5 ends a step there. An error estimate built on a smooth right-hand side says
+    /// little about a step that straddles such a point (the steps then follow where the
+    /// points fall, not the tolerance, and the solution's error changes by jumps as the
+    /// points move with a parameter).
+    fn next_break(&self, _t: f64) -> Option<f64> {
+        None
+    }
 }
 
 /// Which integrator, with its settings.
@@ -246,6 +254,9 @@ fn dopri5<S: System>(
     };
     h = h.min(max_step).min(t_end - t).max(1e-10);
     let mut reject_run = 0;
+    // Replay: the plan's step ends (times), to which the breaks are added.
+    let mut plan_end = t0;
+    let mut in_plan = false;
     while t < t_end && next < times.len() {
         if stats.steps + stats.rejected > crate::limits::MAX_STEPS {
             return Err(DynError::StepBudget {
@@ -254,10 +265,25 @@ fn dopri5<S: System>(
             });
         }
         if let Some(it) = replay.as_mut() {
-            match it.next() {
-                Some(&hp) => h = hp,
-                // The plan ran out (it came from a shorter run): adaptive from here.
-                None => replay = None,
+            if !in_plan || plan_end <= t + 1e-12 * t.abs().max(1.0) {
+                match it.next() {
+                    Some(&hp) => {
+                        plan_end += hp;
+                        in_plan = true;
+                    }
+                    // The plan ran out (it came from a shorter run): adaptive from here.
+                    None => replay = None,
+                }
+            }
+            if replay.is_some() {
+                h = plan_end - t;
+            }
+        }
+        // The controller's step, kept when this one is shortened to end at a break.
+        let h_free = h;
+        if let Some(b) = sys.next_break(t) {
+            if b > t && t + h > b {
+                h = b - t;
             }
         }
         if t + h > t_end {
@@ -368,7 +394,17 @@ fn dopri5<S: System>(
             } else {
                 (0.9 * e.powf(-0.2)).clamp(0.2, 5.0)
             };
-            h = (h * fac).min(max_step);
+            // A step shortened to a break says nothing against the controller's own.
+            h = if h < h_free {
+                (h * fac).max(h_free.min(h * 5.0))
+            } else {
+                h * fac
+            }
+            .min(max_step);
+            if in_plan && plan_end > t + 1e-12 * t.abs().max(1.0) {
+                // Still inside the plan's step (a break cut it): its remainder next.
+                h = plan_end - t;
+            }
         } else {
             stats.rejected += 1;
             reject_run += 1;
@@ -420,6 +456,90 @@ mod tests {
         )
         .unwrap();
         assert!(worst < 1e-7, "{worst}");
+    }
+
+    /// y′ = |t − b| (a kink in the right-hand side's time derivative at b): y is piecewise
+    /// quadratic, which DOPRI5 integrates exactly on either side, so every error comes from
+    /// the step that straddles b.
+    struct Kink {
+        b: f64,
+        report: bool,
+    }
+    impl System for Kink {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn rhs(&mut self, t: f64, _y: &[f64], dy: &mut [f64]) -> Result<(), DynError> {
+            dy[0] = (t - self.b).abs();
+            Ok(())
+        }
+        fn next_break(&self, t: f64) -> Option<f64> {
+            (self.report && t < self.b).then_some(self.b)
+        }
+    }
+
+    fn kink_exact(b: f64, t: f64) -> f64 {
+        let f = |x: f64| (x - b) * (x - b).abs() / 2.0;
+        f(t) - f(0.0)
+    }
+
+    #[test]
+    fn dopri5_ends_a_step_at_a_break_and_a_replay_keeps_the_moved_break() {
+        let method = Method::Dopri5 {
+            rtol: 1e-6,
+            atol: 1e-9,
+            max_step: 1.0,
+        };
+        let solve = |b: f64, report: bool, plan: Plan| {
+            let mut y = f64::NAN;
+            let stats = integrate_planned(
+                &mut Kink { b, report },
+                0.0,
+                &[0.0],
+                &[3.0],
+                method,
+                plan,
+                |_, v| y = v[0],
+            )
+            .unwrap();
+            ((y - kink_exact(b, 3.0)).abs(), stats)
+        };
+        let ends = |p: &StepPlan| {
+            p.steps
+                .iter()
+                .scan(0.0, |t, h| {
+                    *t += h;
+                    Some(*t)
+                })
+                .collect::<Vec<f64>>()
+        };
+        // Not told: the step across the kink costs accuracy (what the first version did).
+        let (blind, _) = solve(1.234567, false, Plan::Adaptive);
+        assert!(blind > 1e-9, "{blind}");
+        // Told: a step ends at b, and the result is exact to rounding.
+        let mut plan = StepPlan::default();
+        let (err, _) = solve(1.234567, true, Plan::Record(&mut plan));
+        assert!(err < 1e-12, "{err}");
+        assert!(ends(&plan).iter().any(|t| (t - 1.234567).abs() < 1e-12));
+        // Replaying those steps on a system whose break moved: the replay cuts its step at
+        // the new break as well, and stays exact (straddling it would cost as much as `blind`).
+        {
+            let mut y = f64::NAN;
+            integrate_planned(
+                &mut Kink {
+                    b: 1.3,
+                    report: true,
+                },
+                0.0,
+                &[0.0],
+                &[3.0],
+                method,
+                Plan::Replay(&plan),
+                |_, v| y = v[0],
+            )
+            .unwrap();
+            assert!((y - kink_exact(1.3, 3.0)).abs() < 1e-12, "{y}");
+        }
     }
 
     #[test]

@@ -14,6 +14,9 @@ impl System for Dynamics<'_> {
     fn dim(&self) -> usize {
         self.state_len()
     }
+    fn next_break(&self, t: f64) -> Option<f64> {
+        self.gait.next_break(t)
+    }
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DynError> {
         self.evaluate_state(t, y);
         let acc = self

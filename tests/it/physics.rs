@@ -503,3 +503,94 @@ mod effects {
             .contains("outside"));
     }
 }
+
+/// Two formulations of one gait: a wave, and a replay of its angles sampled at 100 Hz (a
+/// commands log), swim the same path. The wave moves at t = 0, so the replay must start with
+/// the spline's rate there: the first version held a replay's first angle with φ̇ = 0 at and
+/// before its first sample (an impulsive start) and swam centimetres off.
+#[test]
+fn a_replay_of_a_waves_samples_swims_as_the_wave_does_at_any_time_offset() {
+    let body = Body::reel2();
+    let fx = EffectSet::baseline(&body);
+    let wave = gait(GaitKind::Forward);
+    let t: Vec<f64> = (0..=700).map(|i| i as f64 * 0.01).collect();
+    let mut cols = vec![Vec::new(); 4];
+    let mut js = JointState::zeros(4);
+    for &ti in &t {
+        wave.eval(ti, &mut js);
+        for (c, v) in cols.iter_mut().zip(&js.phi) {
+            c.push(*v);
+        }
+    }
+    wave.eval(0.0, &mut js);
+    assert!(js.dphi.iter().any(|v| v.abs() > 0.5), "{:?}", js.dphi);
+    let replay = Gait::Replay(
+        eeltrack::dynamics::gait::Replay::from_samples(std::path::Path::new("wave"), t, cols)
+            .unwrap(),
+    );
+    let sim = |g: &Gait| {
+        let cfg = SimConfig {
+            duration: 5.0,
+            rate: 20.0,
+            start: Start::Observed([0.0, 0.0, 0.0]),
+            ..Default::default()
+        };
+        simulate(&body, &fx, g, &cfg).unwrap()
+    };
+    for dt in [0.0, 0.37] {
+        let (a, b) = (sim(&wave.shifted(dt)), sim(&replay.shifted(dt)));
+        let moved = displacement(&a);
+        assert!(moved.0.hypot(moved.1) > 0.05, "{moved:?}");
+        let worst = a
+            .samples
+            .iter()
+            .zip(&b.samples)
+            .map(|(p, q)| pose_error(p.obs, q.obs))
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-3,
+            "time offset {dt} s: the replay strays {worst} m"
+        );
+    }
+}
+
+/// A run's fitted time offset moves where a replay's log starts in simulation time: the path
+/// must move smoothly with it. Second differences of the final pose over offsets 2 ms apart
+/// are then a small fraction of the first differences; a replay whose rate jumped at the
+/// log's start (the first version) made a kink there of the order of the first differences.
+#[test]
+fn a_replays_path_moves_smoothly_with_its_time_offset_across_the_logs_start() {
+    let body = Body::reel2();
+    let fx = EffectSet::baseline(&body);
+    let t: Vec<f64> = (0..=600).map(|i| i as f64 * 0.01).collect();
+    let cols: Vec<Vec<f64>> = (0..4)
+        .map(|j| {
+            t.iter()
+                .map(|&x| 0.6 * (2.0 * std::f64::consts::PI * 0.8 * x - j as f64).sin())
+                .collect()
+        })
+        .collect();
+    let replay =
+        eeltrack::dynamics::gait::Replay::from_samples(std::path::Path::new("log"), t, cols)
+            .unwrap();
+    let g = Gait::Replay(replay);
+    let end = |dt: f64| {
+        let cfg = SimConfig {
+            duration: 4.0,
+            rate: 10.0,
+            start: Start::Observed([0.0, 0.0, 0.0]),
+            ..Default::default()
+        };
+        final_pose(&simulate(&body, &fx, &g.shifted(dt), &cfg).unwrap())
+    };
+    let h = 2e-3;
+    let (m, z, p) = (end(-h), end(0.0), end(h));
+    for i in 0..3 {
+        let first = (p[i] - m[i]).abs() / 2.0;
+        let second = (p[i] - 2.0 * z[i] + m[i]).abs();
+        assert!(
+            second < 0.05 * first + 1e-7,
+            "coordinate {i}: first difference {first:e}, second {second:e}"
+        );
+    }
+}
