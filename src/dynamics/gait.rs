@@ -562,17 +562,10 @@ impl Spline {
                 (n - 1, 1.0)
             };
             let te = self.t[end];
+            // The end's angle and rate, from the spline's end interval.
             let (y, v) = if n >= 2 {
-                let probe = if end == 0 { 0 } else { n - 2 };
-                let h = self.t[probe + 1] - self.t[probe];
-                let (y0, y1) = (self.y[probe], self.y[probe + 1]);
-                let (m0, m1) = (self.m[probe], self.m[probe + 1]);
-                let v = if end == 0 {
-                    (y1 - y0) / h - (2.0 * m0 + m1) * h / 6.0
-                } else {
-                    (y1 - y0) / h + (m0 + 2.0 * m1) * h / 6.0
-                };
-                (self.y[end], v)
+                let (y, v, _) = self.on_interval(if end == 0 { 0 } else { n - 2 }, te);
+                (y, v)
             } else {
                 (self.y[end], 0.0)
             };
@@ -586,7 +579,10 @@ impl Spline {
             let p = u - 2.0 * u.powi(3) + 2.0 * u.powi(4) - 0.6 * u.powi(5);
             return (y + dir * v * tt * p, rate, acc);
         }
-        let i = self.interval(x);
+        self.on_interval(self.interval(x), x)
+    }
+    /// The cubic of interval i (between samples i and i + 1) at x, with its two derivatives.
+    fn on_interval(&self, i: usize, x: f64) -> (f64, f64, f64) {
         let h = self.t[i + 1] - self.t[i];
         let a = (self.t[i + 1] - x) / h;
         let b = (x - self.t[i]) / h;
