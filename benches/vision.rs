@@ -114,7 +114,10 @@ fn practice_p1_job(out: &std::path::Path) -> Option<ProcessJob> {
             ..TrackParams::default()
         },
         fps: None,
-        run: Some(pdir.join("p1.run.toml")),
+        run: Some(
+            eeltrack::estimate::run::RunSpec::load(&pdir.join("p1.run.toml"), None)
+                .expect("p1.run.toml"),
+        ),
     })
 }
 

@@ -8,6 +8,7 @@ pub mod estimate;
 pub mod geometry;
 pub mod jobs;
 pub mod limits;
+pub mod loads;
 pub mod names;
 pub mod output;
 pub mod report;

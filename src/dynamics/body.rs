@@ -136,20 +136,6 @@ impl Body {
         }
     }
 
-    /// Load a model file, or the built-in `reel2` when `path` is `None`.
-    pub fn load(path: Option<&Path>) -> Result<Body, DynError> {
-        match path {
-            None => Ok(Body::reel2()),
-            Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|e| DynError::Io {
-                    path: p.to_path_buf(),
-                    source: e,
-                })?;
-                Body::from_toml(&text, p)
-            }
-        }
-    }
-
     /// Parse a model file's text; `path` is only used in messages.
     pub fn from_toml(text: &str, path: &Path) -> Result<Body, DynError> {
         Ok(Body::with_effect_tables(text, path)?.0)

@@ -182,8 +182,10 @@ fn simulate_run(
         run_file: PathBuf::from(format!("{name}.run.toml")),
         gait_name: kind.name().into(),
         gait,
-        body: s.fitted.body.clone(),
-        effects: s.fitted.effects.clone(),
+        model: crate::dynamics::model::Model {
+            servo_fixed: false,
+            ..s.fitted.clone()
+        },
         model_label: "simulated".into(),
         video: None,
         clipped_s: 0.0,

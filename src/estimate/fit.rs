@@ -408,7 +408,10 @@ pub fn components(run: &Run, block: &[f64]) -> Vec<Vec<f64>> {
     let mut out: Vec<Vec<f64>> = (0..3)
         .map(|c| pose.iter().skip(c).step_by(3).copied().collect())
         .collect();
-    let nj = run.posture.as_ref().map_or(0, |_| run.body.n_joints());
+    let nj = run
+        .posture
+        .as_ref()
+        .map_or(0, |_| run.model.body.n_joints());
     if nj > 0 {
         out.extend((0..nj).map(|j| joints.iter().skip(j).step_by(nj).copied().collect()));
     }

@@ -533,7 +533,7 @@ fn series_of(runs: &[Run], nj: usize) -> Option<Vec<Series<'_>>> {
     let mut series = Vec::new();
     for r in runs {
         let Some(p) = &r.posture else { continue };
-        if r.body.n_joints() != nj || nj == 0 {
+        if r.model.body.n_joints() != nj || nj == 0 {
             return None;
         }
         let fixes: Vec<_> = r.track.ok().copied().collect();
@@ -607,7 +607,7 @@ fn finding_of(adopted: Option<&ServoFit>, none: &ServoFit, not_in_library: &[Str
 /// The joints stage over runs with postures; `None` when they have fewer than
 /// [`MIN_FRAMES`] posture frames together or different joint counts.
 pub fn joint_stage(runs: &[Run]) -> Option<JointStage> {
-    let nj = runs.first()?.body.n_joints();
+    let nj = runs.first()?.model.body.n_joints();
     let series = series_of(runs, nj)?;
     let frames: usize = series.iter().map(|s| s.t.len()).sum();
     if frames < MIN_FRAMES {

@@ -110,7 +110,7 @@ pub fn joint_following(
     // by the path fit's time offset would carry whatever that offset absorbs of the model's
     // error (on the shipped experiment −75 … −95 ms for joints that follow exactly).
     let gait = run.gait.clone();
-    let nj = run.body.n_joints();
+    let nj = run.model.body.n_joints();
     let mut js = crate::dynamics::gait::JointState::zeros(nj);
     let commanded_at = |t: f64, js: &mut crate::dynamics::gait::JointState| -> Vec<f64> {
         gait.eval(t, js);
@@ -366,7 +366,13 @@ pub fn compare_run(
     let joint_data = joint_following(run, model, nuisance)?;
     // A speed ratio of a run that hardly travels (a turn in place) is the noise's: only a
     // simulated travel of at least MIN_TRAVEL body lengths per gait period gives one.
-    let body_length: f64 = run.body.links.iter().map(|l| 2.0 * l.half_length).sum();
+    let body_length: f64 = run
+        .model
+        .body
+        .links
+        .iter()
+        .map(|l| 2.0 * l.half_length)
+        .sum();
     let travels = vs * period >= MIN_TRAVEL * body_length;
     let ratio = |a: f64, b: f64| (travels && b > 1e-6).then(|| a / b);
     let silhouette = super::silhouette::run_ratios(model, run, nuisance);

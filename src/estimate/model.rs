@@ -3,73 +3,11 @@
 //! camera would have measured.
 
 use crate::dynamics::body::Body;
-use crate::dynamics::effects::catalog::{self, EffectDef, EffectInstance};
-use crate::dynamics::effects::EffectSet;
+use crate::dynamics::effects::catalog::{self, EffectDef};
 use crate::dynamics::gait::Gait;
 use crate::dynamics::{simulate_planned, DynError, Method, Plan, Start};
 
-/// A model: the body (the paper's, or a model file's) and the effects added to it.
-#[derive(Debug, Clone)]
-pub struct Model {
-    pub body: Body,
-    pub effects: Vec<EffectInstance>,
-    /// No servo parameter is being fitted (the servo, if any, held at measured values, as the
-    /// diagnosis' physics stage holds it): a rate-limited servo's simulation may then replay
-    /// its steps at [`FIT_METHOD`] ([`method_for`]).
-    pub servo_fixed: bool,
-}
-
-impl Model {
-    pub fn new(body: Body) -> Model {
-        Model {
-            body,
-            effects: Vec::new(),
-            servo_fixed: false,
-        }
-    }
-    /// The body as the effects change it, and the effect set to simulate with.
-    pub fn build(&self) -> (Body, EffectSet) {
-        catalog::build(&self.body, &self.effects)
-    }
-    /// Whether the model behaves the same in any rotated and shifted frame (no current, no
-    /// effect tied to the pool): a fit may then differentiate the initial pose by moving the
-    /// prediction rigidly instead of simulating again.
-    pub fn frame_invariant(&self) -> bool {
-        let (_, effects) = self.build();
-        effects.fluid_env().current == nalgebra::Vector2::zeros()
-            && effects.effects.iter().all(|e| e.frame_invariant())
-    }
-    /// Whether the model behaves the same in any shifted frame: every effect's law is
-    /// [`Effect::frame_invariant`] (a uniform current moves with the frame's origin, so it
-    /// does not matter here, only for turns): shifting the initial pose then shifts the whole
-    /// prediction.
-    ///
-    /// [`Effect::frame_invariant`]: crate::dynamics::effects::Effect::frame_invariant
-    pub fn translation_invariant(&self) -> bool {
-        let (_, effects) = self.build();
-        effects.effects.iter().all(|e| e.frame_invariant())
-    }
-    /// Names of the effects beyond the paper's model.
-    pub fn label(&self) -> String {
-        if self.effects.is_empty() {
-            "baseline".into()
-        } else {
-            self.effects
-                .iter()
-                .map(|e| e.def.name)
-                .collect::<Vec<_>>()
-                .join(" + ")
-        }
-    }
-    fn effect_mut(&mut self, def: &'static EffectDef) -> &mut EffectInstance {
-        if let Some(i) = self.effects.iter().position(|e| e.def.name == def.name) {
-            &mut self.effects[i]
-        } else {
-            self.effects.push(EffectInstance::off(def));
-            self.effects.last_mut().expect("just pushed")
-        }
-    }
-}
+pub use crate::dynamics::model::Model;
 
 /// A parameter a fit can estimate: of the body, or of an effect (`effect.PARAM`).
 #[derive(Debug, Clone, Copy)]

@@ -91,8 +91,8 @@ pub fn residual_tests(run: &Run, model: &Model, nuisance: &Nuisance) -> Option<R
         return None;
     }
     let gait = run.gait.shifted(nuisance.time_offset_s);
-    let mid = run.body.n_joints() / 2;
-    let mut js = JointState::zeros(run.body.n_joints());
+    let mid = run.model.body.n_joints() / 2;
+    let mut js = JointState::zeros(run.model.body.n_joints());
     let u: Vec<f64> = centred(
         &run.track
             .ok()

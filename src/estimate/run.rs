@@ -19,7 +19,9 @@
 
 use crate::dynamics::body::Body;
 use crate::dynamics::gait::{Gait, Replay};
+pub use crate::vision::posture_csv::{read_posture_csv, PostureRows};
 use crate::vision::track::Status;
+pub use crate::vision::track_csv::{Fix, MeasuredTrack, Silhouette};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -33,12 +35,9 @@ pub enum RunError {
     },
     #[error("{}: {message}", path.display())]
     Parse { path: PathBuf, message: String },
-    #[error("{}: line {line}: {message}", path.display())]
-    Track {
-        path: PathBuf,
-        line: u64,
-        message: String,
-    },
+    /// A track or posture CSV that cannot be read, with its line.
+    #[error(transparent)]
+    Csv(#[from] crate::vision::track_csv::CsvError),
     #[error("no run description for {}; looked for {}. Pass --run FILE or write one (see `eeltrack compare --help`)", track.display(), tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
     NotFound { track: PathBuf, tried: Vec<PathBuf> },
     #[error("{}: {source}", path.display())]
@@ -89,46 +88,6 @@ pub struct ModelRef {
     pub file: Option<PathBuf>,
 }
 
-/// One measured row that has a pose.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Fix {
-    pub frame: usize,
-    /// \[s\]
-    pub t: f64,
-    /// Centroid \[m\] and heading \[rad\].
-    pub pose: [f64; 3],
-    pub status: Status,
-    /// The measured silhouette (area and equivalent length), when the track has both columns
-    /// and the row measured them (ok rows).
-    pub silhouette: Option<Silhouette>,
-}
-
-/// What a silhouette measures besides its pose: its area \[m²\] and its equivalent length
-/// along the principal axis, √(12 λ₁/A) \[m\] ([`crate::geometry::Moments::axis_length`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Silhouette {
-    pub area_m2: f64,
-    pub axis_length_m: f64,
-}
-
-impl Silhouette {
-    pub fn of(m: &crate::geometry::Moments) -> Silhouette {
-        Silhouette {
-            area_m2: m.area,
-            axis_length_m: m.axis_length(),
-        }
-    }
-}
-
-/// A measured track as read from its CSV.
-#[derive(Debug, Clone)]
-pub struct MeasuredTrack {
-    pub path: PathBuf,
-    /// Every row with a pose (ok and interpolated).
-    pub fixes: Vec<Fix>,
-    pub rows: usize,
-}
-
 impl MeasuredTrack {
     /// The rows measured directly (status ok).
     pub fn ok(&self) -> impl Iterator<Item = &Fix> {
@@ -164,198 +123,6 @@ impl MeasuredTrack {
         let floor = self.noise_floor().min(other.noise_floor()).max(1e-4);
         ms.sqrt() <= 0.1 * floor
     }
-
-    /// Read a track CSV (`frame,t,x,y,theta,u,v,area,status[,axis_length]`; the silhouette
-    /// columns `area` and `axis_length` are read into [`Fix::silhouette`] when both are there).
-    pub fn read(path: &Path) -> Result<MeasuredTrack, RunError> {
-        let (rdr, headers) = open_csv(path)?;
-        Self::from_csv(rdr, headers, path)
-    }
-
-    /// Parse a track CSV's bytes; `path` is only used in messages.
-    pub fn parse(bytes: &[u8], path: &Path) -> Result<MeasuredTrack, RunError> {
-        let mut rdr = csv::Reader::from_reader(bytes);
-        let headers = rdr
-            .headers()
-            .map_err(|e| line_error(path, 1, e.to_string()))?
-            .clone();
-        Self::from_csv(rdr, headers, path)
-    }
-
-    fn from_csv<R: std::io::Read>(
-        mut rdr: csv::Reader<R>,
-        headers: csv::StringRecord,
-        path: &Path,
-    ) -> Result<MeasuredTrack, RunError> {
-        let err = |line: u64, message: String| line_error(path, line, message);
-        let want = ["frame", "t", "x", "y", "theta", "u", "v", "area", "status"];
-        if headers.iter().take(want.len()).collect::<Vec<_>>() != want {
-            return Err(err(
-                1,
-                format!(
-                    "not a track: the header must start with `{}`",
-                    want.join(",")
-                ),
-            ));
-        }
-        let axis_col = headers.iter().position(|h| h == "axis_length");
-        use crate::limits::{MAX_CSV_ROWS, MAX_DURATION_S, MAX_POSITION_M};
-        let mut fixes = Vec::new();
-        let mut lines = Vec::new(); // the line of each fix, for messages
-        let mut rows = 0;
-        let mut last: Option<(usize, f64)> = None; // frame and time of the previous row
-        for (i, rec) in rdr.records().enumerate() {
-            let line = i as u64 + 2;
-            let rec = rec.map_err(|e| err(line, e.to_string()))?;
-            rows += 1;
-            if rows > MAX_CSV_ROWS {
-                return Err(err(line, format!("more than {MAX_CSV_ROWS} rows")));
-            }
-            let num = |k: usize| -> Result<Option<f64>, RunError> {
-                let f = rec.get(k).unwrap_or("");
-                if f.is_empty() {
-                    return Ok(None);
-                }
-                let v = f
-                    .parse::<f64>()
-                    .map_err(|_| err(line, format!("`{}` = `{f}` is not a number", want[k])))?;
-                if !v.is_finite() {
-                    return Err(err(
-                        line,
-                        format!("`{}` = {f} is not a finite number", want[k]),
-                    ));
-                }
-                Ok(Some(v))
-            };
-            let status = parse_status(rec.get(8).unwrap_or("")).ok_or_else(|| {
-                err(
-                    line,
-                    format!("unknown status `{}`", rec.get(8).unwrap_or("")),
-                )
-            })?;
-            let frame_field = rec.get(0).unwrap_or("");
-            let frame: usize = frame_field.parse().map_err(|_| {
-                err(
-                    line,
-                    format!("`frame` = `{frame_field}` is not a frame number (0, 1, 2, …)"),
-                )
-            })?;
-            let t = num(1)?
-                .ok_or_else(|| err(line, "`t` is empty: every row needs its time".into()))?;
-            if t < 0.0 {
-                return Err(err(
-                    line,
-                    format!(
-                        "`t` = {t} s is negative: a track's times count from the video's start"
-                    ),
-                ));
-            }
-            if t > MAX_DURATION_S {
-                return Err(err(
-                    line,
-                    format!(
-                        "`t` = {t} s: a track may span at most {MAX_DURATION_S} s (is t in s?)"
-                    ),
-                ));
-            }
-            if let Some((f0, t0)) = last {
-                if frame <= f0 || t <= t0 {
-                    return Err(err(
-                        line,
-                        format!(
-                            "frame {frame} at t = {t} s does not follow frame {f0} at t = {t0} s: rows must be sorted by frame and time, each once"
-                        ),
-                    ));
-                }
-            }
-            last = Some((frame, t));
-            if let (Some(x), Some(y), Some(th)) = (num(2)?, num(3)?, num(4)?) {
-                for (name, v) in [("x", x), ("y", y)] {
-                    if v.abs() > MAX_POSITION_M {
-                        return Err(err(
-                            line,
-                            format!("`{name}` = {v} m is beyond ±{MAX_POSITION_M} m (is it in m?)"),
-                        ));
-                    }
-                }
-                if th.abs() > 1e4 {
-                    return Err(err(line, format!("`theta` = {th} rad is not a heading")));
-                }
-                if matches!(status, Status::Ok | Status::Interpolated) {
-                    let silhouette = match (status, num(7)?, axis_col) {
-                        (Status::Ok, Some(area), Some(k)) => {
-                            let f = rec.get(k).unwrap_or("");
-                            let length = f.parse::<f64>().ok().filter(|v| v.is_finite());
-                            if !f.is_empty() && length.is_none_or(|l| l <= 0.0) {
-                                return Err(err(
-                                    line,
-                                    format!("`axis_length` = `{f}` is not a positive length in m"),
-                                ));
-                            }
-                            if area <= 0.0 {
-                                return Err(err(
-                                    line,
-                                    format!("`area` = {area} m² is not a positive area"),
-                                ));
-                            }
-                            length.map(|l| Silhouette {
-                                area_m2: area,
-                                axis_length_m: l,
-                            })
-                        }
-                        _ => None,
-                    };
-                    fixes.push(Fix {
-                        frame,
-                        t,
-                        pose: [x, y, th],
-                        status,
-                        silhouette,
-                    });
-                    lines.push(line);
-                }
-            }
-        }
-        check_speeds(&fixes, &lines, path)?;
-        Ok(MeasuredTrack {
-            path: path.to_path_buf(),
-            fixes,
-            rows,
-        })
-    }
-}
-
-/// A track row's `status`.
-fn parse_status(field: &str) -> Option<Status> {
-    match field {
-        "ok" => Some(Status::Ok),
-        "interpolated" => Some(Status::Interpolated),
-        "missing" => Some(Status::Missing),
-        "rejected" => Some(Status::Rejected),
-        _ => None,
-    }
-}
-
-/// A fix metres from its neighbours within a frame is a glitch that would dominate any fit:
-/// refuse it by name (`lines`: each fix's line) rather than fit it.
-fn check_speeds(fixes: &[Fix], lines: &[u64], path: &Path) -> Result<(), RunError> {
-    use crate::limits::MAX_TRACK_SPEED_M_S;
-    for k in 1..fixes.len() {
-        let (a, b) = (&fixes[k - 1], &fixes[k]);
-        let d = ((b.pose[0] - a.pose[0]).powi(2) + (b.pose[1] - a.pose[1]).powi(2)).sqrt();
-        let v = d / (b.t - a.t);
-        if v > MAX_TRACK_SPEED_M_S {
-            return Err(line_error(
-                path,
-                lines[k],
-                format!(
-                    "the fix at ({:.3}, {:.3}) m is {d:.3} m from the one on line {} ({:.3} s earlier): {v:.1} m/s, faster than any robot eel (> {MAX_TRACK_SPEED_M_S} m/s); mark the glitch `rejected` or fix it",
-                    b.pose[0], b.pose[1], lines[k - 1], b.t - a.t
-                ),
-            ));
-        }
-    }
-    Ok(())
 }
 
 /// A run's measured joint angles (`<stem>.posture.csv` beside its track), aligned with the
@@ -381,98 +148,6 @@ pub const MIN_JOINT_SIGMA_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
 /// Smallest position noise a weight assumes \[m\].
 pub const MIN_POSITION_SIGMA_M: f64 = 1e-4;
 
-/// An error on `line` of the CSV `path`.
-fn line_error(path: &Path, line: u64, message: String) -> RunError {
-    RunError::Track {
-        path: path.to_path_buf(),
-        line,
-        message,
-    }
-}
-
-/// A CSV reader over `path` and its header row.
-fn open_csv(path: &Path) -> Result<(csv::Reader<std::fs::File>, csv::StringRecord), RunError> {
-    let file = std::fs::File::open(path).map_err(|e| RunError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let mut rdr = csv::Reader::from_reader(file);
-    let headers = rdr
-        .headers()
-        .map_err(|e| line_error(path, 1, e.to_string()))?
-        .clone();
-    Ok((rdr, headers))
-}
-
-/// The rows of a posture CSV: frame, t \[s\], φ \[rad\] (when ok).
-pub type PostureRows = Vec<(usize, f64, Option<Vec<f64>>)>;
-
-/// Read a posture CSV (`frame,t,phi1..phi{N−1},length,area,status[,residual]`).
-pub fn read_posture_csv(path: &Path, n_joints: usize) -> Result<PostureRows, RunError> {
-    let err = |line: u64, message: String| line_error(path, line, message);
-    let (mut rdr, headers) = open_csv(path)?;
-    let mut want: Vec<String> = vec!["frame".into(), "t".into()];
-    want.extend((1..=n_joints).map(|j| format!("phi{j}")));
-    want.extend(["length", "area", "status"].map(String::from));
-    if headers.iter().take(want.len()).collect::<Vec<_>>() != want {
-        return Err(err(
-            1,
-            format!(
-                "not a posture of a {}-joint body: the header must start with `{}`",
-                n_joints,
-                want.join(",")
-            ),
-        ));
-    }
-    let status_col = 2 + n_joints + 2;
-    let mut out = Vec::new();
-    for (i, rec) in rdr.records().enumerate() {
-        let line = i as u64 + 2;
-        let rec = rec.map_err(|e| err(line, e.to_string()))?;
-        let frame: usize = rec
-            .get(0)
-            .unwrap_or("")
-            .parse()
-            .map_err(|_| err(line, "no frame number".into()))?;
-        let t: f64 = rec
-            .get(1)
-            .unwrap_or("")
-            .parse()
-            .ok()
-            .filter(|t: &f64| t.is_finite())
-            .ok_or_else(|| err(line, "no time".into()))?;
-        let ok = match rec.get(status_col).unwrap_or("") {
-            "ok" => true,
-            "interpolated" | "missing" | "rejected" => false,
-            other => return Err(err(line, format!("unknown status `{other}`"))),
-        };
-        let phi = if ok {
-            let mut v = Vec::with_capacity(n_joints);
-            for j in 0..n_joints {
-                let f = rec.get(2 + j).unwrap_or("");
-                let x: f64 = f
-                    .parse()
-                    .map_err(|_| err(line, format!("`{}` = `{f}` is not a number", want[2 + j])))?;
-                if !x.is_finite() || x.abs() > std::f64::consts::PI {
-                    return Err(err(
-                        line,
-                        format!(
-                            "`{}` = {x} is not a joint angle in [−π, π] rad",
-                            want[2 + j]
-                        ),
-                    ));
-                }
-                v.push(x);
-            }
-            Some(v)
-        } else {
-            None
-        };
-        out.push((frame, t, phi));
-    }
-    Ok(out)
-}
-
 /// A run ready to compare: measured track, commanded gait, model.
 #[derive(Debug, Clone)]
 pub struct Run {
@@ -481,9 +156,8 @@ pub struct Run {
     pub run_file: PathBuf,
     pub gait_name: String,
     pub gait: Gait,
-    pub body: Body,
-    /// Effects named by the model file or the command line.
-    pub effects: Vec<crate::dynamics::effects::catalog::EffectInstance>,
+    /// The run's model: the model file's body and effects (and those the command line adds).
+    pub model: crate::dynamics::model::Model,
     pub model_label: String,
     /// The video the track came from, with its calibration, when its JSON sidecar says so.
     pub video: Option<(PathBuf, PathBuf)>,
@@ -514,19 +188,56 @@ pub fn expected_travel(gait_name: &str) -> crate::vision::track::Travel {
     }
 }
 
-/// The gait name of a run description, if it can be read.
-pub fn gait_name_of(run_file: &Path) -> Option<String> {
-    RunFile::load(run_file).ok().map(|f| f.gait.name)
-}
-
 pub use crate::names::run_stem;
 
-/// The body of a run description's model (the built-in `reel2` when it names none).
-pub fn body_of_run(run_path: &Path) -> Result<Body, RunError> {
-    let file = RunFile::load(run_path)?;
-    let base = run_path.parent().unwrap_or(Path::new("."));
-    let model = file.model.file.as_ref().map(|f| base.join(f));
-    Ok(Body::load(model.as_deref())?)
+/// A run description read once, with the model file it names (or the one that overrides
+/// it) loaded: what every job that has a run description carries, so that neither file is
+/// parsed twice (`crate::loads` counts). The gait is built from it on demand (a replay reads
+/// its command log then).
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    pub path: PathBuf,
+    pub file: RunFile,
+    /// The model file used: the override, else the one the run description names; `None`:
+    /// the built-in `reel2`.
+    pub model_path: Option<PathBuf>,
+    pub model: crate::dynamics::model::Model,
+}
+
+impl RunSpec {
+    /// Read the run description at `path` and its model (`model` overrides the one it names).
+    pub fn load(path: &Path, model: Option<&Path>) -> Result<RunSpec, RunError> {
+        let file = RunFile::load(path)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let model_path = model
+            .map(Path::to_path_buf)
+            .or_else(|| file.model.file.as_ref().map(|f| base.join(f)));
+        let model = crate::dynamics::model::Model::load(model_path.as_deref())?;
+        Ok(RunSpec {
+            path: path.to_path_buf(),
+            file,
+            model_path,
+            model,
+        })
+    }
+
+    /// The gait's name and the gait on the model's joints.
+    pub fn gait(&self) -> Result<(String, Gait), RunError> {
+        self.file.gait(&self.path, &self.model.body)
+    }
+
+    /// The files the run description names (its model file, its command log), resolved beside
+    /// it.
+    pub fn named_files(&self) -> Vec<PathBuf> {
+        let base = self.path.parent().unwrap_or(Path::new("."));
+        self.file
+            .model
+            .file
+            .iter()
+            .chain(&self.file.gait.commands)
+            .map(|f| base.join(f))
+            .collect()
+    }
 }
 
 /// Find the run description of a track or video: explicit, `<stem>.run.toml`, `run.toml`.
@@ -536,7 +247,7 @@ pub fn locate_run(track: &Path, explicit: Option<&Path>) -> Result<PathBuf, RunE
     }
     let dir = track.parent().unwrap_or(Path::new("."));
     let tried = vec![
-        dir.join(format!("{}.run.toml", run_stem(track))),
+        crate::names::beside(dir, &run_stem(track), crate::names::RUN_TOML),
         dir.join("run.toml"),
     ];
     tried
@@ -555,6 +266,7 @@ impl RunFile {
             path: path.to_path_buf(),
             source: e,
         })?;
+        crate::loads::parsed(path);
         Self::from_toml(&text, path)
     }
 
@@ -623,12 +335,11 @@ impl Run {
         Ok(())
     }
 
-    /// The run's model: its body and its effects.
+    /// A copy of the run's model to fit or simulate (no servo held fixed).
     pub fn model(&self) -> super::model::Model {
         super::model::Model {
-            body: self.body.clone(),
-            effects: self.effects.clone(),
             servo_fixed: false,
+            ..self.model.clone()
         }
     }
 
@@ -636,7 +347,20 @@ impl Run {
     /// `run` and `model` override the lookups.
     pub fn load(track: &Path, run: Option<&Path>, model: Option<&Path>) -> Result<Run, RunError> {
         let track_data = MeasuredTrack::read(track)?;
-        let mut r = Run::with_track(track_data, run, model)?;
+        let run_path = locate_run(track, run)?;
+        Run::with_posture(track_data, &RunSpec::load(&run_path, model)?)
+    }
+
+    /// [`Run::load`] with the run description already read.
+    pub fn load_with(track: &Path, spec: &RunSpec) -> Result<Run, RunError> {
+        Run::with_posture(MeasuredTrack::read(track)?, spec)
+    }
+
+    /// A run of a track read from its CSV, with the posture CSV beside it when there is one.
+    fn with_posture(track_data: MeasuredTrack, spec: &RunSpec) -> Result<Run, RunError> {
+        let track = track_data.path.clone();
+        let track = track.as_path();
+        let mut r = Run::with_spec(track_data, spec)?;
         let posture = crate::names::posture_beside_track(track);
         if posture.is_file() {
             r.attach_posture(&posture)?;
@@ -671,12 +395,12 @@ impl Run {
                 posture.display()
             )));
         }
-        let rows = read_posture_csv(posture, self.body.n_joints())?;
+        let rows = read_posture_csv(posture, self.model.body.n_joints())?;
         let ok: Vec<(f64, Vec<f64>)> = rows
             .iter()
             .filter_map(|(_, t, p)| Some((*t, p.clone()?)))
             .collect();
-        let nj = self.body.n_joints();
+        let nj = self.model.body.n_joints();
         let mut t = Vec::with_capacity(ok.len() + 1);
         let mut cols = vec![Vec::with_capacity(ok.len() + 1); nj];
         for i in 0..ok.len() {
@@ -707,7 +431,7 @@ impl Run {
     /// Read the posture CSV `path` and align it with the track (frames whose track row is ok).
     /// A posture of another number of joints than the run's body is an error.
     pub fn attach_posture(&mut self, path: &Path) -> Result<(), RunError> {
-        let rows = read_posture_csv(path, self.body.n_joints())?;
+        let rows = read_posture_csv(path, self.model.body.n_joints())?;
         self.attach_posture_rows(path, rows)
     }
 
@@ -744,7 +468,7 @@ impl Run {
             .iter()
             .filter_map(|(f, _, p)| Some((*f, p.as_ref()?)))
             .collect();
-        let nj = self.body.n_joints();
+        let nj = self.model.body.n_joints();
         let mut sigma = Vec::with_capacity(nj);
         for j in 0..nj {
             let mut d2 = Vec::new();
@@ -765,23 +489,26 @@ impl Run {
         Ok(())
     }
 
-    /// A run from a track already in memory (its `path` names where it is, or will be, written).
+    /// A run from a track already in memory (its `path` names where it is, or will be,
+    /// written); `run` and `model` override the lookups.
     pub fn with_track(
         track_data: MeasuredTrack,
         run: Option<&Path>,
         model: Option<&Path>,
     ) -> Result<Run, RunError> {
+        let run_path = locate_run(&track_data.path, run)?;
+        Run::with_spec(track_data, &RunSpec::load(&run_path, model)?)
+    }
+
+    /// A run from a track already in memory and a run description already read.
+    pub fn with_spec(track_data: MeasuredTrack, spec: &RunSpec) -> Result<Run, RunError> {
         let track = track_data.path.clone();
         let track = track.as_path();
-        let run_path = locate_run(track, run)?;
-        let file = RunFile::load(&run_path)?;
-        let base = run_path.parent().unwrap_or(Path::new("."));
-        let model_path = model
-            .map(Path::to_path_buf)
-            .or_else(|| file.model.file.as_ref().map(|f| base.join(f)));
-        let crate::dynamics::model::ModelSpec { body, effects } =
-            crate::dynamics::model::ModelSpec::load(model_path.as_deref())?;
-        let (gait_name, gait) = file.gait(&run_path, &body)?;
+        let run_path = spec.path.clone();
+        let file = &spec.file;
+        let model_path = spec.model_path.clone();
+        let crate::dynamics::model::Model { body, effects, .. } = spec.model.clone();
+        let (gait_name, gait) = spec.gait()?;
         let measured_joints = match file.gait.joints.as_deref() {
             None | Some("commanded") => false,
             Some("measured") => true,
@@ -838,21 +565,12 @@ impl Run {
             }
         }
         // The video and calibration, from the track's sidecar (for the ghost overlay).
-        let sidecar = track.with_extension("json");
-        let sidecar_json = std::fs::read_to_string(&sidecar)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-        let body_measured = sidecar_json
-            .as_ref()
-            .and_then(|j| serde_json::from_value(j.get("body")?.clone()).ok())
-            .filter(|m: &crate::vision::link_lengths::BodyMeasurement| {
-                m.link_lengths_m.len() == body.links.len()
-            });
-        let video = sidecar_json.as_ref().and_then(|j| {
-            let v = j["input"]["path"].as_str()?.to_string();
-            let c = j["calibration"]["path"].as_str()?.to_string();
-            Some((PathBuf::from(v), PathBuf::from(c)))
-        });
+        let sidecar = crate::names::sidecar_of_track(track);
+        let read = crate::vision::sidecar::SidecarRead::read(&sidecar).unwrap_or_default();
+        let video = read.video();
+        let body_measured = read
+            .body
+            .filter(|m| m.link_lengths_m.len() == body.links.len());
         let mut inputs = vec![track.to_path_buf(), run_path.clone()];
         inputs.extend(model_path.clone());
         // The tracker's sidecar was read (the body, the video): no output may replace it.
@@ -869,8 +587,11 @@ impl Run {
             run_file: run_path,
             gait_name,
             gait,
-            body,
-            effects,
+            model: crate::dynamics::model::Model {
+                body,
+                effects,
+                servo_fixed: false,
+            },
             model_label: crate::dynamics::body::model_label(model_path.as_deref()),
             video,
             clipped_s,

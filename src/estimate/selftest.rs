@@ -225,7 +225,7 @@ fn run_trial(
                 1000 * seed + 17 * j as u64 + r as u64,
             )?;
             // Diagnose starts from the user's own model, not the truth.
-            s.effects = run.effects.clone();
+            s.model.effects = run.model.effects.clone();
             Ok(s)
         })
         .collect();
@@ -336,7 +336,7 @@ pub fn self_test(
             )
         })
         .collect();
-    let present: Vec<&str> = runs[0].effects.iter().map(|e| e.def.name).collect();
+    let present: Vec<&str> = runs[0].model.effects.iter().map(|e| e.def.name).collect();
     let mut injections: Vec<Option<&'static EffectDef>> = vec![None];
     injections.extend(
         CATALOG

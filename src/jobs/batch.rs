@@ -167,6 +167,79 @@ pub struct BatchJob {
     pub config: ProcessConfigFile,
 }
 
+impl BatchJob {
+    /// A batch of the videos in `input` (a folder or a manifest), into `out` (default
+    /// `eeltrack-batch` in the folder or beside the manifest), `jobs` videos at once (default:
+    /// one per two cores, at least one).
+    pub fn new(
+        input: &Path,
+        out: Option<PathBuf>,
+        jobs: Option<usize>,
+        force: bool,
+        shard: Option<Shard>,
+        config: ProcessConfigFile,
+    ) -> anyhow::Result<BatchJob> {
+        if !input.exists() {
+            anyhow::bail!("{}: no such folder or manifest", input.display());
+        }
+        let videos = discover(input)?;
+        let base = if input.is_dir() {
+            input.to_path_buf()
+        } else {
+            input.parent().map(Path::to_path_buf).unwrap_or_default()
+        };
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Ok(BatchJob {
+            videos,
+            out: out.unwrap_or_else(|| base.join("eeltrack-batch")),
+            jobs: jobs.unwrap_or((cores / 2).max(1)),
+            force,
+            shard,
+            config,
+        })
+    }
+
+    /// How many videos this invocation processes (its shard's share).
+    pub fn selected(&self) -> usize {
+        self.shard.map_or(self.videos.len(), |s| {
+            (0..self.videos.len())
+                .filter(|i| i % s.count == s.index - 1)
+                .count()
+        })
+    }
+}
+
+/// `--report DIR` is written after every video: a path that exists and is not a folder is
+/// refused before any work.
+pub fn check_report_dir(report: Option<&Path>) -> anyhow::Result<()> {
+    if let Some(r) = report.filter(|r| r.exists() && !r.is_dir()) {
+        anyhow::bail!(
+            "--report {}: exists and is not a folder; the report is a folder (report.html and its figures): give a folder path",
+            r.display()
+        );
+    }
+    Ok(())
+}
+
+impl Summary {
+    /// The diagnosis' verdict in one line: the adopted effects' sentences (each starts with
+    /// its name), else the first sentence; `None` without a diagnosis.
+    pub fn verdict_line(&self) -> Option<String> {
+        let d = self.diagnosis.as_ref()?;
+        let adopted: Vec<&str> = d
+            .verdict
+            .iter()
+            .filter(|v| d.selected.iter().any(|e| v.starts_with(&format!("{e}: "))))
+            .map(String::as_str)
+            .collect();
+        Some(if adopted.is_empty() {
+            d.verdict.first().cloned().unwrap_or_default()
+        } else {
+            adopted.join("; then ")
+        })
+    }
+}
+
 /// The videos of a folder (sorted) or of a manifest (one path per line, relative to the
 /// manifest; `#` comments and blank lines ignored).
 pub fn discover(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
@@ -313,20 +386,6 @@ fn build_id() -> &'static str {
     })
 }
 
-/// The files a run description names (its model file, its command log), resolved beside it.
-fn files_of_run(run: &Path) -> Vec<PathBuf> {
-    let Ok(file) = crate::estimate::run::RunFile::load(run) else {
-        return Vec::new();
-    };
-    let base = run.parent().unwrap_or(Path::new("."));
-    file.model
-        .file
-        .iter()
-        .chain(&file.gait.commands)
-        .map(|f| base.join(f))
-        .collect()
-}
-
 /// The input key of one video, or why it cannot be computed: the build, the contents of the
 /// video, its calibration, its run description and every file that names (model, commands),
 /// and the thresholds.
@@ -334,6 +393,7 @@ fn input_key(
     video: &Path,
     calib: &Path,
     run: Option<&Path>,
+    named: &[PathBuf],
     cfg: &ProcessConfigFile,
 ) -> anyhow::Result<String> {
     let mut h = Sha256::new();
@@ -347,7 +407,7 @@ fn input_key(
     let mut files = vec![calib.to_path_buf()];
     if let Some(r) = run {
         files.push(r.to_path_buf());
-        files.extend(files_of_run(r));
+        files.extend(named.iter().cloned());
     }
     for f in files {
         h.update(f.to_string_lossy().as_bytes());
@@ -390,12 +450,12 @@ impl Stamp {
 
 /// Every output `process_one` may write for a video whose outputs are called `name`.
 fn outputs_of(out: &Path, name: &str) -> Vec<PathBuf> {
-    let track_csv = out.join(format!("{name}.track.csv"));
+    let track_csv = crate::names::beside(out, name, crate::names::TRACK_CSV);
     vec![
         ProcessJob::sidecar(&track_csv),
         ProcessJob::posture_output(&track_csv),
-        out.join(format!("{name}.compare.json")),
-        out.join(format!("{name}.residuals.csv")),
+        crate::names::beside(out, name, crate::names::COMPARE_JSON),
+        crate::names::beside(out, name, crate::names::RESIDUALS_CSV),
         track_csv,
     ]
 }
@@ -403,7 +463,7 @@ fn outputs_of(out: &Path, name: &str) -> Vec<PathBuf> {
 /// The stamp file beside a video's outputs, holding its key and its summary entry; written
 /// last, so that its presence means every output of the video is complete.
 fn stamp_path(out: &Path, name: &str) -> PathBuf {
-    out.join(format!("{name}.batch.json"))
+    crate::names::beside(out, name, crate::names::BATCH_JSON)
 }
 
 /// What the caller sees of a running batch (progress bars, log lines).
@@ -422,7 +482,7 @@ impl BatchHooks for () {}
 fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHooks) -> Entry {
     let out = &job.out;
     let name = output_name(&job.videos, video);
-    let track_csv = out.join(format!("{name}.track.csv"));
+    let track_csv = crate::names::beside(out, &name, crate::names::TRACK_CSV);
     let mut e = Entry {
         video: video.to_path_buf(),
         status: EntryStatus::Failed,
@@ -454,8 +514,18 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
             return e;
         }
     };
-    let run = locate_run(video, None).ok();
-    let key = match input_key(video, &calib, run.as_deref(), &job.config) {
+    // The run description, read once (with its model) for the key, the tracker and the
+    // comparison; one that cannot be read fails the video (after the key: reused while the
+    // inputs are unchanged).
+    let run_path = locate_run(video, None).ok();
+    let run = run_path
+        .as_deref()
+        .map(|p| crate::estimate::run::RunSpec::load(p, None));
+    let named = match &run {
+        Some(Ok(r)) => r.named_files(),
+        _ => Vec::new(),
+    };
+    let key = match input_key(video, &calib, run_path.as_deref(), &named, &job.config) {
         Ok(k) => k,
         Err(r) => {
             e.reason = r.to_string();
@@ -483,9 +553,22 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     }
     let outputs = outputs_of(out, &name);
     e.recomputed = true;
+    let run = match run.transpose() {
+        Ok(r) => r,
+        Err(err) => {
+            e.reason = err.to_string();
+            if let Ok(st) = Stamp::of(&e, &[]) {
+                let _ = atomic_write_str(
+                    &stamp,
+                    &serde_json::to_string_pretty(&st).unwrap_or_default(),
+                );
+            }
+            return e;
+        }
+    };
     let mut track = job.config.track;
-    if let Some(g) = run.as_deref().and_then(crate::estimate::run::gait_name_of) {
-        track.travel = crate::estimate::run::expected_travel(&g);
+    if let Some(r) = &run {
+        track.travel = crate::estimate::run::expected_travel(&r.file.gait.name);
     }
     let pjob = ProcessJob {
         input: video.to_path_buf(),
@@ -521,13 +604,13 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     e.rejected = c["rejected"];
     e.missing = c["missing"];
     if let Some(rf) = &run {
-        let compared = Run::load(&track_csv, Some(rf), None)
+        let compared = Run::load_with(&track_csv, rf)
             .map_err(anyhow::Error::from)
             .and_then(|r| {
-                let res = out.join(format!("{name}.residuals.csv"));
+                let res = crate::names::beside(out, &name, crate::names::RESIDUALS_CSV);
                 let o = compare(&r, &res, None)?;
                 atomic_write_str(
-                    &out.join(format!("{name}.compare.json")),
+                    &crate::names::beside(out, &name, crate::names::COMPARE_JSON),
                     &serde_json::to_string_pretty(&o.json).unwrap_or_default(),
                 )
                 .map_err(anyhow::Error::from)?;
@@ -549,8 +632,8 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     }
     if e.gait.is_empty() {
         // No comparison this time: an earlier run's must not pass for this one's.
-        for stale in ["compare.json", "residuals.csv"] {
-            let _ = std::fs::remove_file(out.join(format!("{name}.{stale}")));
+        for stale in [crate::names::COMPARE_JSON, crate::names::RESIDUALS_CSV] {
+            let _ = std::fs::remove_file(crate::names::beside(out, &name, stale));
         }
     }
     if e.ok == 0 {
@@ -915,37 +998,30 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
     Ok(s)
 }
 
-/// The track's sidecar as JSON, when it has one.
-fn sidecar_json(track_csv: &Path) -> Option<serde_json::Value> {
-    let text = std::fs::read_to_string(ProcessJob::sidecar(track_csv)).ok()?;
-    serde_json::from_str(&text).ok()
+/// The track's sidecar, when it has one.
+fn sidecar_of(track_csv: &Path) -> Option<crate::vision::sidecar::SidecarRead> {
+    crate::vision::sidecar::SidecarRead::read(&ProcessJob::sidecar(track_csv))
 }
 
 /// The warning of a track whose head could not be told from its tail (its sidecar's
 /// `head_tail.ambiguous`), for the report (which names the video).
 fn head_tail_warning(track_csv: &Path) -> Option<String> {
-    let v = sidecar_json(track_csv)?;
-    v["head_tail"]["ambiguous"]
-        .as_bool()
-        .filter(|&a| a)
+    sidecar_of(track_csv)?
+        .head_tail
+        .filter(|h| h.ambiguous)
         .map(|_| crate::jobs::process::AMBIGUOUS_HEAD.to_string())
 }
 
 /// The frames of a track that are not `ok`, grouped by status and reason, from its sidecar's
 /// `issues` (empty when there is no sidecar).
 fn non_ok_frames(track_csv: &Path) -> Vec<(String, Vec<usize>)> {
-    let Some(v) = sidecar_json(track_csv) else {
-        return Vec::new();
-    };
     let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
-    for i in v["issues"].as_array().into_iter().flatten() {
-        let (Some(frame), Some(status)) = (i["frame"].as_u64(), i["status"].as_str()) else {
-            continue;
-        };
-        let key = format!("{status} ({})", i["reason"].as_str().unwrap_or(""));
+    let issues = sidecar_of(track_csv).and_then(|s| s.issues);
+    for i in issues.into_iter().flatten() {
+        let key = format!("{} ({})", i.status, i.reason);
         match groups.iter_mut().find(|g| g.0 == key) {
-            Some(g) => g.1.push(frame as usize),
-            None => groups.push((key, vec![frame as usize])),
+            Some(g) => g.1.push(i.frame),
+            None => groups.push((key, vec![i.frame])),
         }
     }
     groups

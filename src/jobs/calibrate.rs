@@ -87,8 +87,8 @@ pub fn default_outputs(video: &Path) -> (PathBuf, PathBuf) {
         .unwrap_or_else(|| "video".into());
     let dir = video.parent().unwrap_or(Path::new(""));
     (
-        dir.join(format!("{stem}.calib.toml")),
-        dir.join(format!("{stem}.calib.png")),
+        crate::names::beside(dir, &stem, crate::names::CALIB_TOML),
+        crate::names::beside(dir, &stem, crate::names::CALIB_PNG),
     )
 }
 
@@ -693,6 +693,58 @@ pub fn page(
     );
     output::atomic_write_str(out, &html)?;
     Ok(())
+}
+
+impl CalibrateDone {
+    /// The terminal's table: every marker found (pixel, world position, error, how found),
+    /// every one missing (where the calibration puts it), the symmetry note.
+    pub fn table_lines(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for m in &self.found {
+            out.push(format!(
+                "  {:<8} ({:8.2}, {:8.2}) px  world ({:.3}, {:.3}) m  off by {:.3} px, {:.2} mm  [{}]",
+                m.name,
+                m.pixel[0],
+                m.pixel[1],
+                m.world_m[0],
+                m.world_m[1],
+                m.error_px,
+                m.error_mm,
+                m.source
+            ));
+        }
+        for m in &self.missing {
+            out.push(format!(
+                "  {:<8} not found; the calibration puts it at ({:.1}, {:.1}) px{}",
+                m.name,
+                m.predicted_px[0],
+                m.predicted_px[1],
+                if m.in_view { "" } else { ", outside the image" }
+            ));
+        }
+        if let Some(n) = &self.symmetry_note {
+            out.push(format!("note: {n}"));
+        }
+        out
+    }
+
+    /// The terminal's summary: markers found, reprojection error, chance fits, files written.
+    pub fn summary_lines(&self) -> Vec<String> {
+        let c = &self.calibration;
+        vec![
+            format!(
+                "{} of {} markers; reprojection RMS {:.3} px, {:.2} mm; {} other dark blob(s) ignored; fits this good expected by chance: {:.1e}",
+                self.found.len(),
+                self.found.len() + self.missing.len(),
+                c.reprojection_rms_px,
+                c.reprojection_rms_mm,
+                self.others.len(),
+                self.chance_fits
+            ),
+            format!("wrote {}", self.output.display()),
+            format!("check it: {}", self.picture.display()),
+        ]
+    }
 }
 
 /// The page's default path: `<stem>.calib.html` beside the video.

@@ -1,9 +1,8 @@
-//! The `compare` and `fit` jobs: load runs, fit, measure, write CSV/JSON/report/overlay.
+//! The `compare` job: a track against its run's simulation (nuisance parameters only), its
+//! residuals CSV, JSON, report and ghost overlay; and `process`'s comparison of a fresh track.
 
-use crate::dynamics::effects::catalog::CATALOG;
-use crate::estimate::fit::{fit, FitResult, FitSetup, Loss};
-use crate::estimate::metrics::{compare_run, failures, Comparison, RunMetrics};
-use crate::estimate::model::{Model, Param, PARAMS};
+use crate::estimate::fit::{fit, FitSetup};
+use crate::estimate::metrics::{compare_run, failures, Comparison};
 use crate::estimate::run::Run;
 use crate::output::atomic_write;
 use crate::report::html::Page;
@@ -82,202 +81,6 @@ pub fn compare(
     })
 }
 
-/// `fit`: the physical parameters over the training runs; then, with them fixed, each test
-/// run's nuisance parameters and error.
-pub struct FitOutcome {
-    pub result: FitResult,
-    pub train: Vec<Comparison>,
-    pub test: Vec<Comparison>,
-    pub json: serde_json::Value,
-}
-
-pub fn parse_params(names: &[String]) -> anyhow::Result<Vec<Param>> {
-    names
-        .iter()
-        .map(|n| {
-            Param::parse(n).ok_or_else(|| {
-                let mut known: Vec<String> = PARAMS.iter().map(|p| p.name.to_string()).collect();
-                for d in CATALOG {
-                    known.extend(d.params.iter().map(|p| format!("{}.{}", d.name, p.name)));
-                }
-                anyhow::anyhow!("unknown parameter `{n}`; known: {}", known.join(", "))
-            })
-        })
-        .collect()
-}
-
-pub fn fit_runs(
-    train: &[Run],
-    test: &[Run],
-    params: Vec<Param>,
-    init: &[(String, f64)],
-    loss: Loss,
-    report: Option<&Path>,
-) -> anyhow::Result<FitOutcome> {
-    for r in train.iter().chain(test) {
-        r.check_comparable()?;
-    }
-    if params.is_empty() {
-        anyhow::bail!("name at least one --param to fit");
-    }
-    if let Loss::Huber(c) = loss {
-        if !(c.is_finite() && c > 0.0) {
-            return Err(anyhow::anyhow!(
-                "the Huber scale must be a finite length > 0 m, got {c}"
-            ));
-        }
-    }
-    for (i, p) in params.iter().enumerate() {
-        if params[..i].iter().any(|q| q.name() == p.name()) {
-            return Err(anyhow::anyhow!(
-                "--param {} is given twice: name each parameter once",
-                p.name()
-            ));
-        }
-    }
-    for (n, v) in init {
-        let Some(p) = params.iter().find(|p| p.name() == *n) else {
-            return Err(anyhow::anyhow!(
-                "--init {n}={v}: `{n}` is not fitted; add --param {n} or drop the --init"
-            ));
-        };
-        if !v.is_finite() || *v < p.lo() || *v > p.hi() {
-            return Err(anyhow::anyhow!(
-                "--init {n}={v}: the initial value must be a finite number in [{}, {}] {}",
-                p.lo(),
-                p.hi(),
-                p.unit()
-            ));
-        }
-    }
-    let models: Vec<Model> = train.iter().map(|r| r.model()).collect();
-    let initial: Vec<f64> = params
-        .iter()
-        .map(|d| {
-            init.iter()
-                .find(|(n, _)| *n == d.name())
-                .map(|(_, v)| *v)
-                .unwrap_or_else(|| d.start(&models[0]))
-        })
-        .collect();
-    let setup = FitSetup {
-        params: params.clone(),
-        initial,
-        loss,
-        ..FitSetup::new(train, models)
-    };
-    let result = fit(&setup)?;
-    let train_c: Vec<Comparison> = train
-        .iter()
-        .enumerate()
-        .map(|(i, r)| compare_run(r, &result.models[i], &result.nuisance[i]))
-        .collect::<Result<_, _>>()?;
-    // Test runs: physical parameters fixed at the estimates, nuisance fitted.
-    let mut test_c = Vec::new();
-    for r in test {
-        let mut m = r.model();
-        for e in &result.estimates {
-            if let Some(d) = Param::parse(&e.name) {
-                d.set(&mut m, e.value);
-            }
-        }
-        let s = FitSetup {
-            loss,
-            ..FitSetup::new(std::slice::from_ref(r), vec![m.clone()])
-        };
-        let f = fit(&s)?;
-        test_c.push(compare_run(r, &m, &f.nuisance[0])?);
-    }
-    let mut params_json = serde_json::Map::new();
-    for e in &result.estimates {
-        params_json.insert(
-            e.name.clone(),
-            json!({
-                "value": e.value,
-                "stderr": e.stderr,
-                "ci95": e.ci95,
-                "ci95_method": e.ci95_method,
-                "stderr_autocorrelation": e.stderr_local,
-                "unit": e.unit,
-                "at_bound": e.at_bound
-            }),
-        );
-    }
-    let corr = result.correlation.as_ref().map(|c| {
-        (0..c.nrows())
-            .map(|i| (0..c.ncols()).map(|j| c[(i, j)]).collect::<Vec<_>>())
-            .collect::<Vec<_>>()
-    });
-    let tm: Vec<RunMetrics> = train_c.iter().map(|c| c.metrics.clone()).collect();
-    let xm: Vec<RunMetrics> = test_c.iter().map(|c| c.metrics.clone()).collect();
-    let all: Vec<RunMetrics> = tm.iter().chain(&xm).cloned().collect();
-    let json = json!({
-        "params": params_json,
-        "correlation": {"names": result.estimates.iter().map(|e| e.name.clone()).collect::<Vec<_>>(), "matrix": corr},
-        "warnings": result.warnings,
-        "runs": tm,
-        "test_runs": xm,
-        "failures": failures(&all, FAILURE_FACTOR),
-        "residuals": {"n": result.n, "n_eff": result.n_eff, "rss": result.rss},
-        "loss": format!("{loss:?}"),
-    });
-    if let Some(dir) = report {
-        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-        let mut page = Page::new("eeltrack fit");
-        page.heading("Parameters");
-        let rows: Vec<Vec<String>> = result
-            .estimates
-            .iter()
-            .map(|e| {
-                let text = crate::estimate::figures::param_text(&e.name, e.value, e.ci95, &e.unit);
-                let value = text
-                    .strip_prefix(&format!("{} = ", e.name))
-                    .or_else(|| text.strip_prefix(&format!("{} ", e.name)))
-                    .unwrap_or(&text)
-                    .to_string();
-                vec![
-                    e.name.clone(),
-                    value,
-                    e.stderr
-                        .map(|s| crate::estimate::figures::significant(s, 2))
-                        .unwrap_or_else(|| "n/a".into()),
-                    e.ci95_method
-                        .map(|m| m.describe().to_string())
-                        .unwrap_or_else(|| "n/a".into()),
-                ]
-            })
-            .collect();
-        page.table(
-            &[
-                "parameter",
-                "value [95 % interval] unit",
-                "std. error",
-                "interval by",
-            ],
-            &rows,
-        );
-        for w in &result.warnings {
-            page.warning(w);
-        }
-        page.para(&format!(
-            "{} residuals ({} effective after the autocorrelation-time correction), RSS {:.4e}.",
-            result.n, result.n_eff as usize, result.rss
-        ));
-        report_runs(&mut page, dir, &train_c)?;
-        if !test_c.is_empty() {
-            page.heading("Test runs (parameters fixed at the training estimates)");
-            report_runs(&mut page, dir, &test_c)?;
-        }
-        page.write(dir, &json).map_err(anyhow::Error::from)?;
-    }
-    Ok(FitOutcome {
-        result,
-        train: train_c,
-        test: test_c,
-        json,
-    })
-}
-
 pub use crate::jobs::overlay::ghost_overlay;
 
 /// Default residual CSV of a track: `<stem>.residuals.csv` beside it.
@@ -286,12 +89,124 @@ pub fn default_residuals(track: &Path) -> PathBuf {
     crate::names::residuals_in(dir, track)
 }
 
-/// The diagnosis report in `dir` (see [`crate::report::diagnosis::write_report`]).
-pub fn diagnosis_report(
-    runs: &[Run],
-    d: &crate::estimate::diagnose::Diagnosis,
-    json: &serde_json::Value,
-    dir: &Path,
-) -> anyhow::Result<()> {
-    Ok(crate::report::diagnosis::write_report(runs, d, json, dir)?)
+/// `eeltrack compare`'s configuration.
+#[derive(Debug, Clone)]
+pub struct CompareJob {
+    /// Track CSV written by `process`.
+    pub track: PathBuf,
+    /// Run description (default: found beside the track).
+    pub run: Option<PathBuf>,
+    /// Model TOML overriding the run description's.
+    pub model: Option<PathBuf>,
+    /// Effects added to the model (`--effect`).
+    pub effects: Vec<crate::dynamics::effects::catalog::EffectInstance>,
+    pub json: Option<PathBuf>,
+    pub report: Option<PathBuf>,
+    /// Residual CSV; `None`: `<stem>.residuals.csv` beside the track.
+    pub residuals: Option<PathBuf>,
+    /// Ghost overlay video.
+    pub overlay: Option<PathBuf>,
+}
+
+/// What a finished `compare` hands back: the comparison and the note on what was clipped.
+pub struct Compared {
+    pub comparison: Comparison,
+    pub clipped: Option<String>,
+}
+
+/// Run a [`CompareJob`]: load the run, check the outputs (the overlay's also against the video
+/// and calibration it reads), compare, write the residuals, JSON, report and overlay.
+pub fn run_compare(job: &CompareJob) -> anyhow::Result<Compared> {
+    let mut run = Run::load(&job.track, job.run.as_deref(), job.model.as_deref())?;
+    super::add_effects(&mut run.model.effects, &job.effects)?;
+    let residuals = job
+        .residuals
+        .clone()
+        .unwrap_or_else(|| default_residuals(&job.track));
+    let mut inputs = super::run_inputs(std::slice::from_ref(&run));
+    if let Some(o) = &job.overlay {
+        crate::output::check_video_output(o, "--overlay")?;
+    }
+    if let (Some(_), Some((video, calib))) = (&job.overlay, &run.video) {
+        inputs.extend([video.as_path(), calib.as_path()]);
+    }
+    super::check_outputs(
+        &[
+            (Some(residuals.as_path()), "--residuals"),
+            (job.json.as_deref(), "--json"),
+            (job.overlay.as_deref(), "--overlay"),
+        ],
+        &inputs,
+    )?;
+    let out = compare(&run, &residuals, job.report.as_deref())?;
+    if let Some(j) = &job.json {
+        crate::output::atomic_write_str(j, &serde_json::to_string_pretty(&out.json)?)?;
+    }
+    if let Some(ov) = &job.overlay {
+        let model = run.model();
+        let n = crate::estimate::model::Nuisance {
+            time_offset_s: out.comparison.metrics.time_offset_s,
+            initial_pose: out.comparison.metrics.initial_pose,
+        };
+        ghost_overlay(&run, &model, &n, ov)?;
+    }
+    Ok(Compared {
+        comparison: out.comparison,
+        clipped: clipped_note(&run),
+    })
+}
+
+/// How much of the track lies past the end of the commands (not compared): a note for a frame
+/// or two, a warning when it is a noticeable share of the run; `None` when nothing is.
+pub fn clipped_note(run: &Run) -> Option<String> {
+    if run.clipped_s <= 0.0 {
+        return None;
+    }
+    let span = run.track.fixes.last().map_or(0.0, |f| f.t) + run.clipped_s;
+    let what = if run.clipped_s > 0.1 * span.max(1e-9) {
+        "warning"
+    } else {
+        "note"
+    };
+    Some(format!(
+        "{what}: the last {:.2} s of the {:.2} s track lie past the end of the commands ({}) and were not compared",
+        run.clipped_s,
+        span,
+        run.run_file.display()
+    ))
+}
+
+/// `process`'s comparison of the track it has just written with its run's simulation: the
+/// residuals, `<stem>.compare.json` and the path figure beside the track. The track is read
+/// back from its CSV, so that this comparison is exactly the one `compare` makes later.
+/// Returns the lines to show.
+pub fn compare_fresh_track(
+    track: &Path,
+    spec: &crate::estimate::run::RunSpec,
+) -> anyhow::Result<Vec<String>> {
+    let run = Run::load_with(track, spec)?;
+    let residuals = default_residuals(track);
+    let out = compare(&run, &residuals, None)?;
+    let json_path = track.with_file_name(format!(
+        "{}{}",
+        crate::estimate::run::run_stem(track),
+        crate::names::COMPARE_JSON
+    ));
+    crate::output::atomic_write_str(&json_path, &serde_json::to_string_pretty(&out.json)?)?;
+    let figs = crate::report::html::run_figures(&out.comparison);
+    let dir = track.parent().unwrap_or(Path::new("."));
+    let png = crate::report::html::write_figure(dir, &figs[0].0, &figs[0].1)?;
+    let mut lines: Vec<String> = metrics_text(std::slice::from_ref(&out.comparison.metrics))
+        .lines()
+        .map(str::to_string)
+        .collect();
+    lines.extend(clipped_note(&run));
+    lines.push(format!(
+        "compared with {} ({}): {}, {}",
+        spec.path.display(),
+        run.gait_name,
+        json_path.display(),
+        png.display()
+    ));
+    Ok(lines)
 }

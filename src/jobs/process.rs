@@ -16,17 +16,20 @@
 //! when the chain does not explain the silhouette), `residual` [m, coverage-weighted RMS
 //! distance of the silhouette to the chain].
 
-use crate::output::{atomic_write, atomic_write_str, commit, sha256_file, temp_sibling};
+use crate::output::{atomic_write_str, commit, sha256_file, temp_sibling};
 use crate::vision::calib::Calibration;
-use crate::vision::clock::{
-    find_missing_slots, repaired_time, ClockRepair, ClockSettings, RepairedGap, RepeatedFrame,
-    Sample,
-};
+use crate::vision::clock::{find_missing_slots, repaired_time, ClockRepair, ClockSettings, Sample};
 use crate::vision::cv::{Canvas, EdgeParams, FrameSource, VideoOut};
 use crate::vision::phase::{ClockPhase, Commanded};
 use crate::vision::pipeline::{detect, BodyPrior, DetectConfig, Detections, VisionError};
+pub use crate::vision::posture_csv::write_posture_csv;
 use crate::vision::posture_track::{posture_rows, PostureRow};
+pub use crate::vision::sidecar::{
+    ambiguous_head_warning, HeadTail, InputInfo, Issue, Parameters, PostureInfo, Sidecar,
+    AMBIGUOUS_HEAD,
+};
 use crate::vision::track::{track, Status, Track, TrackParams, Travel};
+pub use crate::vision::track_csv::{write_track_csv, TRACK_HEADER};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -203,9 +206,10 @@ pub struct ProcessJob {
     pub edges: EdgeParams,
     pub track: TrackParams,
     pub fps: Option<f64>,
-    /// The run description, when the video has one: its model's body sizes the detector and
-    /// the gates, and (with no travel direction known) its simulation tells head from tail.
-    pub run: Option<PathBuf>,
+    /// The run description, when the video has one, read once with its model: its body sizes
+    /// the detector and the gates, its commands' phase is the clock's evidence, and (with no
+    /// travel direction known) its simulation tells head from tail.
+    pub run: Option<crate::estimate::run::RunSpec>,
 }
 
 impl ProcessJob {
@@ -216,11 +220,11 @@ impl ProcessJob {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "track".into());
         let dir = input.parent().unwrap_or(Path::new("."));
-        dir.join(format!("{stem}.track.csv"))
+        crate::names::beside(dir, &stem, crate::names::TRACK_CSV)
     }
     /// The JSON sidecar of an output CSV: `x.track.csv` → `x.track.json`.
     pub fn sidecar(output: &Path) -> PathBuf {
-        output.with_extension("json")
+        crate::names::sidecar_of_track(output)
     }
     /// The posture CSV beside a track CSV: `x.track.csv` → `x.posture.csv` (another name
     /// `y.csv` → `y.posture.csv`).
@@ -229,131 +233,141 @@ impl ProcessJob {
     }
 }
 
-/// Provenance and summary written beside the track.
-#[derive(Debug, Clone, Serialize)]
-pub struct Sidecar {
-    pub tool: BTreeMap<&'static str, String>,
-    pub input: InputInfo,
-    pub calibration: Calibration,
-    pub parameters: Parameters,
-    pub counts: BTreeMap<&'static str, usize>,
-    pub dropped_frames: Vec<usize>,
-    /// Capture slots missing from the container, found from the motion (the frame numbers
-    /// are the file's; every frame from `frame` on is `slots_missed` slots later than its
-    /// number says, and its `t` says so).
-    pub repaired_gaps: Vec<RepairedGap>,
-    /// Frames the motion shows to repeat their predecessor's picture (also in
-    /// `dropped_frames`, status `missing`), with the evidence.
-    pub repeated_frames: Vec<RepeatedFrame>,
-    pub flips_resolved: usize,
-    /// How head and tail were told apart when the run's gait gives no direction of travel.
-    pub head_tail: Option<HeadTail>,
-    pub issues: Vec<Issue>,
-    pub output: PathBuf,
-    /// The posture CSV and how it was made.
-    pub posture: PostureInfo,
-    /// The body as the video measured it ([`crate::vision::link_lengths`]): each link's
-    /// length head to tail with its 95 % interval, against the model file's; `null` when too
-    /// few frames had a posture.
-    pub body: Option<crate::vision::link_lengths::BodyMeasurement>,
+/// `process` as the command line asks for it, before the files it implies are located.
+#[derive(Debug, Clone)]
+pub struct ProcessRequest {
+    /// The video (or folder of numbered images).
+    pub input: PathBuf,
+    /// Thresholds: the `--config` file (or the defaults) with the flags applied.
+    pub config: ProcessConfigFile,
+    /// `--travel` was given: the run description's gait does not decide it.
+    pub travel_given: bool,
+    /// Run description (default: found beside the video).
+    pub run: Option<PathBuf>,
+    /// Calibration (default: found beside the video).
+    pub calib: Option<PathBuf>,
+    /// Track CSV (default `<stem>.track.csv` beside the video).
+    pub output: Option<PathBuf>,
+    pub overlay: Option<PathBuf>,
+    pub fps: Option<f64>,
 }
 
-impl Sidecar {
-    /// Why no frame was tracked: the commonest reasons of the frames' statuses.
-    pub fn nothing_tracked(&self) -> String {
-        let mut why: BTreeMap<&str, usize> = BTreeMap::new();
-        for i in &self.issues {
-            *why.entry(i.reason.as_str()).or_default() += 1;
+/// The shipped sample: `videos/pool_run.avi` with `calib/pool_run.calib.toml`.
+pub fn sample() -> (PathBuf, PathBuf) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    (
+        root.join("videos/pool_run.avi"),
+        root.join("calib/pool_run.calib.toml"),
+    )
+}
+
+impl ProcessRequest {
+    /// Locate the run description and the calibration, default the output, and (with a run
+    /// description and no `--travel`) take the travel direction from its gait.
+    pub fn job(self) -> anyhow::Result<ProcessJob> {
+        if !self.input.exists() {
+            anyhow::bail!(
+                "{}: no such file or folder; check the path",
+                self.input.display()
+            );
         }
-        let mut why: Vec<(&str, usize)> = why.into_iter().collect();
-        why.sort_by_key(|w| std::cmp::Reverse(w.1));
-        let top: Vec<String> = why
-            .iter()
-            .take(3)
-            .map(|(r, n)| format!("{n} frames: {r}"))
-            .collect();
-        format!(
-            "no frame of {} was tracked ({}); check the calibration, the thresholds (--config) and that the robot is in view",
-            self.input.frames,
-            if top.is_empty() { "no frames".into() } else { top.join("; ") }
-        )
+        let mut cfg = self.config;
+        let run = match crate::estimate::run::locate_run(&self.input, self.run.as_deref()) {
+            Ok(p) => Some(crate::estimate::run::RunSpec::load(&p, None)?),
+            Err(_) => None,
+        };
+        if !self.travel_given {
+            if let Some(r) = &run {
+                cfg.track.travel = crate::estimate::run::expected_travel(&r.file.gait.name);
+            }
+        }
+        let calib = Calibration::locate(&self.input, self.calib.as_deref())?;
+        let output = self
+            .output
+            .unwrap_or_else(|| ProcessJob::default_output(&self.input));
+        Ok(ProcessJob {
+            input: self.input,
+            calib,
+            output,
+            overlay: self.overlay,
+            edges: cfg.edges,
+            track: cfg.track,
+            fps: self.fps,
+            run,
+        })
     }
 }
 
-/// Provenance of the posture CSV.
-#[derive(Debug, Clone, Serialize)]
-pub struct PostureInfo {
-    pub output: PathBuf,
-    /// `"chain fit to the coverage"` (background detector) or `"none"` (edge detector: no
-    /// coverage, every row `missing`).
-    pub method: &'static str,
-    /// The chain's links' lengths, head to tail \[m\] (the run's model's, or the measured ones when
-    /// the posture was re-fitted with them: `body.posture_refit`).
-    pub link_lengths_m: Vec<f64>,
-    /// Quality gates: largest share of the silhouette farther than a body width from the
-    /// chain, largest RMS distance in body widths.
-    pub max_outside_share: f64,
-    pub max_rms_widths: f64,
-    pub counts: BTreeMap<&'static str, usize>,
-    /// Median RMS distance of the ok rows to their chain \[m\].
-    pub median_residual_m: Option<f64>,
-}
-
-/// Write the posture CSV.
-pub fn write_posture_csv(
-    path: &Path,
-    rows: &[PostureRow],
-    n_joints: usize,
-) -> Result<(), VisionError> {
-    atomic_write(path, |w| -> Result<(), csv::Error> {
-        let mut wr = csv::Writer::from_writer(w);
-        let mut header = vec!["frame".to_string(), "t".to_string()];
-        header.extend((1..=n_joints).map(|j| format!("phi{j}")));
-        header.extend(["length", "area", "status", "residual"].map(String::from));
-        wr.write_record(&header)?;
-        for r in rows {
-            let f =
-                |v: Option<f64>, prec: usize| v.map(|x| format!("{x:.prec$}")).unwrap_or_default();
-            let mut rec = vec![r.frame.to_string(), format!("{:.6}", r.t)];
-            for j in 0..n_joints {
-                rec.push(f(r.phi.as_ref().and_then(|p| p.get(j).copied()), 6));
-            }
-            rec.push(f(r.length, 5));
-            rec.push(f(r.area, 7));
-            rec.push(r.status.as_str().to_string());
-            rec.push(f(r.residual, 5));
-            wr.write_record(&rec)?;
+impl Processed {
+    /// What the terminal shows of a finished `process` of `input`: the frame counts, the
+    /// calibration, the clock's repairs, the head/tail decision and warnings.
+    pub fn messages(&self, input: &Path) -> Vec<String> {
+        let s = &self.sidecar;
+        let mut out = vec![
+            format!(
+                "{}: {} frames: {} ok, {} interpolated, {} rejected, {} missing ({} dropped); heading flips resolved: {}",
+                input.display(),
+                s.input.frames,
+                s.counts["ok"],
+                s.counts["interpolated"],
+                s.counts["rejected"],
+                s.counts["missing"],
+                s.dropped_frames.len(),
+                s.flips_resolved
+            ),
+            format!(
+                "calibration {}: reprojection RMS {:.3} px, {:.2} mm",
+                self.calibration.path.display(),
+                self.calibration.reprojection_rms_px,
+                self.calibration.reprojection_rms_mm
+            ),
+        ];
+        if !self.calibration.outliers.is_empty() {
+            out.push(format!(
+                "eeltrack: warning: {}: RANSAC left out the reference points {} (they disagree with the others' homography); check their pixels and world positions",
+                self.calibration.path.display(),
+                self.calibration.outliers.join(", ")
+            ));
         }
-        wr.flush()?;
-        Ok(())
-    })?;
-    Ok(())
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct InputInfo {
-    pub path: PathBuf,
-    pub sha256: String,
-    pub frames: usize,
-    pub fps: f64,
-    pub width: i32,
-    pub height: i32,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct Parameters {
-    pub edges: EdgeParams,
-    pub track: TrackParams,
-    /// The robot's size the detector and the gates used (from the run's model, else `reel2`).
-    pub body: BodyPrior,
-    pub fps_override: Option<f64>,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct Issue {
-    pub frame: usize,
-    pub status: &'static str,
-    pub reason: String,
+        for g in &s.repaired_gaps {
+            out.push(format!(
+                "clock: {} capture slot{} missing before frame {} (the container does not show it; {}): every later frame's t moved by {:.3} s",
+                g.slots_missed,
+                if g.slots_missed == 1 { "" } else { "s" },
+                g.frame,
+                match (g.evidence.method, g.evidence.phase_slots) {
+                    ("commanded phase", Some(p)) => format!(
+                        "across untracked frames the joints' lag behind the commands steps by {p:.2} slots"
+                    ),
+                    (_, Some(p)) => format!("the motion does, and the commands' phase says {p:.2} slots"),
+                    (_, None) => "the motion does".to_string(),
+                },
+                g.slots_missed as f64 / s.input.fps,
+            ));
+        }
+        for r in &s.repeated_frames {
+            out.push(format!(
+                "clock: frame {} repeats the previous frame (the motion stands still for one frame): left out",
+                r.frame
+            ));
+        }
+        if let Some(h) = s
+            .head_tail
+            .as_ref()
+            .filter(|h| h.method == "commanded phase" && !h.ambiguous)
+        {
+            out.push(format!(
+                "head/tail: {} by the joint angles against the commands (lag {:+.0} ms, within ±{:.2} s)",
+                if h.flipped { "turned" } else { "kept as tracked" },
+                1e3 * h.lag_s.unwrap_or(0.0),
+                h.max_offset_s.unwrap_or(0.0)
+            ));
+        }
+        if let Some(w) = s.head_tail.as_ref().and_then(|h| h.warning(input)) {
+            out.push(format!("eeltrack: warning: {w}"));
+        }
+        out
+    }
 }
 
 /// What a finished `process` hands back.
@@ -364,51 +378,6 @@ pub struct Processed {
     pub detections: Detections,
     pub calibration: Calibration,
     pub sidecar: Sidecar,
-}
-
-/// The track CSV's columns (`axis_length` last, added after the others: readers of the first
-/// nine go on working).
-pub const TRACK_HEADER: [&str; 10] = [
-    "frame",
-    "t",
-    "x",
-    "y",
-    "theta",
-    "u",
-    "v",
-    "area",
-    "status",
-    "axis_length",
-];
-
-/// Write the track CSV.
-pub fn write_track_csv(path: &Path, track: &Track, calib: &Calibration) -> Result<(), VisionError> {
-    atomic_write(path, |w| -> Result<(), csv::Error> {
-        let mut wr = csv::Writer::from_writer(w);
-        wr.write_record(TRACK_HEADER)?;
-        for r in &track.rows {
-            let f =
-                |v: Option<f64>, prec: usize| v.map(|x| format!("{x:.prec$}")).unwrap_or_default();
-            let uv = r
-                .pose
-                .map(|p| calib.pixel_from_pool(Vector2::new(p[0], p[1])));
-            wr.write_record([
-                r.frame.to_string(),
-                format!("{:.6}", r.t),
-                f(r.pose.map(|p| p[0]), 6),
-                f(r.pose.map(|p| p[1]), 6),
-                f(r.pose.map(|p| p[2]), 6),
-                f(uv.map(|p| p.x), 3),
-                f(uv.map(|p| p.y), 3),
-                f(r.area, 7),
-                r.status.as_str().to_string(),
-                f(r.axis_length, 5),
-            ])?;
-        }
-        wr.flush()?;
-        Ok(())
-    })?;
-    Ok(())
 }
 
 /// Run the whole job.
@@ -441,14 +410,15 @@ pub fn process_with_workers(
     if let Some(o) = &job.overlay {
         outputs.push((o.as_path(), "--overlay"));
     }
-    let inputs: Vec<&Path> = [
-        Some(job.input.as_path()),
-        Some(job.calib.as_path()),
-        job.run.as_deref(),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
+    let run_files: Vec<PathBuf> = job
+        .run
+        .iter()
+        .flat_map(|r| std::iter::once(r.path.clone()).chain(r.named_files()))
+        .collect();
+    let inputs: Vec<&Path> = [job.input.as_path(), job.calib.as_path()]
+        .into_iter()
+        .chain(run_files.iter().map(PathBuf::as_path))
+        .collect();
     crate::output::check_outputs(&outputs, &inputs)
         .map_err(|e| VisionError::Other(e.to_string()))?;
     validate_params(&job.edges, &job.track, job.fps)?;
@@ -480,9 +450,7 @@ pub fn process_with_workers(
         }
     }
     let body = match &job.run {
-        Some(r) => {
-            crate::estimate::run::body_of_run(r).map_err(|e| VisionError::Other(e.to_string()))?
-        }
+        Some(r) => r.model.body.clone(),
         None => crate::dynamics::Body::reel2(),
     };
     let prior = BodyPrior::of(&body);
@@ -510,7 +478,7 @@ pub fn process_with_workers(
     let mut detections = detections?;
     let mut track = track(&detections.frames, &track_params);
     // The clock first: every later stage reads t.
-    let commands = job.run.as_deref().and_then(|r| commands_of_run(r, &body));
+    let commands = job.run.as_ref().and_then(commands_of_run);
     let clock = repair_clock(&mut detections, &track, prior.width_m, commands.as_ref());
     if clock != ClockRepair::default() {
         track = crate::vision::track::track(&detections.frames, &track_params);
@@ -820,47 +788,6 @@ pub fn write_overlay(
     Ok(())
 }
 
-/// How the head was told from the tail by the run's simulation.
-#[derive(Debug, Clone, Serialize)]
-pub struct HeadTail {
-    /// `"simulated travel"` (the simulated body swims mostly head or tail first),
-    /// `"commanded phase"` (both readings of the joint angles compared with the commands at
-    /// lags within the run's `[sync] max_offset_s`), `"comparison"` (without joint angles:
-    /// both assignments compared with the simulation, the better kept), or `"none"`.
-    pub method: &'static str,
-    /// The direction of travel the simulation showed, when it showed one.
-    pub travel: Option<Travel>,
-    /// With `"comparison"` or `"commanded phase"`: the track's headings were turned by π.
-    pub flipped: bool,
-    /// Both assignments fit alike (`"comparison"`: within [`HEAD_TAIL_TIE`]; `"commanded
-    /// phase"`: mean squares within [`HEAD_TAIL_PHASE_RATIO`]); the motion cannot tell the
-    /// head, and the headings may be off by π.
-    pub ambiguous: bool,
-    /// With `"commanded phase"`: the lag of the measured joint angles behind the commands in
-    /// the reading kept \[s\].
-    pub lag_s: Option<f64>,
-    /// With `"commanded phase"`: the bound on the video–commands offset searched \[s\] (the
-    /// run description's `[sync] max_offset_s`).
-    pub max_offset_s: Option<f64>,
-    /// The numbers behind the choice, in words.
-    pub detail: String,
-}
-
-impl HeadTail {
-    /// The warning a user must see when the head could not be told from the tail.
-    pub fn warning(&self, video: &Path) -> Option<String> {
-        self.ambiguous.then(|| ambiguous_head_warning(video))
-    }
-}
-
-/// What to say of a video whose head could not be told from its tail by the motion.
-pub const AMBIGUOUS_HEAD: &str = "the gait looks the same from either end, so the motion cannot tell the robot's head from its tail; the headings may be off by π (give --initial-heading or --travel, or mark the head)";
-
-/// [`AMBIGUOUS_HEAD`], of `video`.
-pub fn ambiguous_head_warning(video: &Path) -> String {
-    format!("{}: {AMBIGUOUS_HEAD}", video.display())
-}
-
 /// Turn every heading of a track by π (head ↔ tail).
 fn flip_track(track: &mut Track) {
     for r in &mut track.rows {
@@ -916,14 +843,14 @@ pub const HEAD_TAIL_TIE: f64 = 1e-3;
 fn head_tail_from_dynamics(
     track: &Track,
     output: &Path,
-    run_file: &Path,
+    run_file: &crate::estimate::run::RunSpec,
     commands: Option<&Commands>,
     posture_of: &dyn Fn(&Track) -> Vec<crate::vision::posture_track::PostureRow>,
 ) -> anyhow::Result<HeadTail> {
     use crate::estimate::fit::{fit, FitSetup, Loss, FIT_EVALUATIONS, FIT_TOL};
     use crate::estimate::model::{predict, Nuisance};
     use crate::estimate::run::Run;
-    let run = Run::with_track(measured(track, output), Some(run_file), None)?;
+    let run = Run::with_spec(measured(track, output), run_file)?;
     let model = run.model();
     let times: Vec<f64> = run.track.fixes.iter().map(|f| f.t).collect();
     if times.len() < 3 {
@@ -1031,14 +958,13 @@ pub struct Commands {
     pub max_offset_s: f64,
 }
 
-/// The commands of a run description on `body`'s joints (`None` when they cannot be read:
-/// the head/tail choice then says why).
-fn commands_of_run(run: &Path, body: &crate::dynamics::Body) -> Option<Commands> {
-    let file = crate::estimate::run::RunFile::load(run).ok()?;
-    let (_, gait) = file.gait(run, body).ok()?;
+/// The commands of a run description on its model's joints (`None` when they cannot be
+/// read: the head/tail choice then says why).
+fn commands_of_run(run: &crate::estimate::run::RunSpec) -> Option<Commands> {
+    let (_, gait) = run.gait().ok()?;
     Some(Commands {
         gait,
-        max_offset_s: file.sync.max_offset_s(),
+        max_offset_s: run.file.sync.max_offset_s(),
     })
 }
 

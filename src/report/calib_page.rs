@@ -158,11 +158,12 @@ marker under it.</p>
 "#,
         title = escape(video_name),
         calib = escape(&format!(
-            "{}.calib.toml",
+            "{}{}",
             std::path::Path::new(video_name)
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default()
+                .unwrap_or_default(),
+            crate::names::CALIB_TOML
         )),
     )
 }

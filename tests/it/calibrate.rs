@@ -76,7 +76,9 @@ fn root() -> PathBuf {
 
 /// Position RMSE of `process` on a shipped experiment video with `calib`, against the truth.
 fn experiment_rmse(video: &Path, calib: &Path, out: &Path) -> f64 {
-    let run = eeltrack::estimate::run::locate_run(video, None).ok();
+    let run = eeltrack::estimate::run::locate_run(video, None)
+        .ok()
+        .map(|r| eeltrack::estimate::run::RunSpec::load(&r, None).unwrap());
     let job = ProcessJob {
         input: video.to_path_buf(),
         calib: calib.to_path_buf(),

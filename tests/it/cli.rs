@@ -768,3 +768,65 @@ fn an_outline_away_from_every_point_is_refused() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// Issue 31: a job reads its run description and its model file once. `process` used to parse
+/// the run description 3–4 times (the travel direction, the body prior, the commands, the
+/// head/tail simulation) and again for its comparison; now `ProcessRequest::job` reads it and
+/// every stage, the comparison included, uses what it read. Counted by path (`eeltrack::loads`).
+#[test]
+fn a_job_reads_its_run_description_and_model_once() {
+    use eeltrack::jobs::compare::{compare_fresh_track, run_compare, CompareJob};
+    use eeltrack::jobs::process::{process, ProcessConfigFile, ProcessRequest};
+    use eeltrack::loads::times_parsed;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let video = small_video_secs(d, "once", 3.0, 2);
+    let model = d.join("once.model.toml");
+    std::fs::write(&model, "name = \"once\"\n").unwrap();
+    let run = d.join("once.run.toml");
+    std::fs::write(
+        &run,
+        "[gait]\nname = \"forward\"\nduration = 3.0\n[model]\nfile = \"once.model.toml\"\n",
+    )
+    .unwrap();
+    let job = ProcessRequest {
+        input: video,
+        config: ProcessConfigFile::default(),
+        travel_given: false,
+        run: None,
+        calib: None,
+        output: None,
+        overlay: None,
+        fps: None,
+    }
+    .job()
+    .unwrap();
+    let spec = job
+        .run
+        .as_ref()
+        .expect("the run description beside the video");
+    assert_eq!(spec.model_path.as_deref(), Some(model.as_path()));
+    let done = process(&job, &|_| {}).unwrap();
+    assert!(done.sidecar.counts["ok"] > 0);
+    let lines = compare_fresh_track(&job.output, spec).unwrap();
+    assert!(
+        lines.iter().any(|l| l.starts_with("compared with")),
+        "{lines:?}"
+    );
+    assert_eq!(times_parsed(&run), 1, "the run description, by process");
+    assert_eq!(times_parsed(&model), 1, "the model file, by process");
+    // `compare` is another job: it reads each once more.
+    run_compare(&CompareJob {
+        track: job.output.clone(),
+        run: None,
+        model: None,
+        effects: Vec::new(),
+        json: None,
+        report: None,
+        residuals: Some(d.join("once.r.csv")),
+        overlay: None,
+    })
+    .unwrap();
+    assert_eq!(times_parsed(&run), 2, "the run description, by compare");
+    assert_eq!(times_parsed(&model), 2, "the model file, by compare");
+}

@@ -110,7 +110,7 @@ fn render_run_in(
             ..TrackParams::default()
         },
         fps: None,
-        run: Some(run),
+        run: Some(eeltrack::estimate::run::RunSpec::load(&run, None).unwrap()),
     };
     let done = process(&job, &|_| {}).unwrap();
     Rendered { truth, done }
@@ -379,10 +379,13 @@ fn joint_lags_are_measured_on_the_video_clock() {
         edges: EdgeParams::default(),
         track: TrackParams::default(),
         fps: None,
-        run: Some(exp.join("forward.run.toml")),
+        run: Some(
+            eeltrack::estimate::run::RunSpec::load(&exp.join("forward.run.toml"), None).unwrap(),
+        ),
     };
     process(&job, &|_| {}).unwrap();
-    let run = eeltrack::estimate::run::Run::load(&job.output, job.run.as_deref(), None).unwrap();
+    let run =
+        eeltrack::estimate::run::Run::load_with(&job.output, job.run.as_ref().unwrap()).unwrap();
     let out = eeltrack::jobs::compare::compare(&run, &dir.path().join("r.csv"), None).unwrap();
     let m = &out.comparison.metrics;
     assert!(

@@ -9,7 +9,8 @@ use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
 use eeltrack::estimate::fit::Loss;
 use eeltrack::estimate::run::Run;
-use eeltrack::jobs::compare::{compare, fit_runs, parse_params};
+use eeltrack::jobs::compare::compare;
+use eeltrack::jobs::fit::{fit_runs, parse_params};
 use eeltrack::jobs::process::{process, ProcessJob};
 use eeltrack::vision::cv::EdgeParams;
 use eeltrack::vision::render::{frames_from_simulation, render, Scene};
@@ -693,7 +694,7 @@ fn a_joint_stuck_at_zero_is_found_as_such() {
             edges: EdgeParams::default(),
             track: TrackParams::default(),
             fps: None,
-            run: Some(d.join("s.run.toml")),
+            run: Some(eeltrack::estimate::run::RunSpec::load(&d.join("s.run.toml"), None).unwrap()),
         },
         &|_| {},
     )

@@ -4,10 +4,8 @@
 //! joint housings, MJPG), against their `pN.truth.csv`. Only the input paths are given:
 //! every threshold is the default, the run description is found beside the video.
 
-use eeltrack::estimate::run::locate_run;
-use eeltrack::jobs::process::{process, ProcessJob};
-use eeltrack::vision::cv::EdgeParams;
-use eeltrack::vision::track::{Status, TrackParams, Travel};
+use eeltrack::jobs::process::{process, ProcessConfigFile, ProcessJob, ProcessRequest};
+use eeltrack::vision::track::{Status, Travel};
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
@@ -59,29 +57,25 @@ pub(crate) struct Figures {
 fn practice_job(name: &str, out: &Path) -> ProcessJob {
     let dir = practice_dir().join(name);
     let video = dir.join(format!("{name}.avi"));
-    let run = locate_run(&video, None).ok();
-    let mut track = TrackParams::default();
-    if let Some(g) = run
-        .as_deref()
-        .and_then(eeltrack::estimate::run::gait_name_of)
-    {
-        track.travel = eeltrack::estimate::run::expected_travel(&g);
+    let job = ProcessRequest {
+        input: video,
+        config: ProcessConfigFile::default(),
+        travel_given: false,
+        run: None,
+        calib: Some(dir.join(format!("{name}.calib.toml"))),
+        output: Some(out.join(format!("{name}.track.csv"))),
+        overlay: None,
+        fps: None,
     }
+    .job()
+    .unwrap();
+    assert!(job.run.is_some(), "{name}: its run description is found");
     assert_eq!(
-        track.travel,
+        job.track.travel,
         Travel::Unknown,
         "{name}: a replay gives no direction"
     );
-    ProcessJob {
-        input: video,
-        calib: dir.join(format!("{name}.calib.toml")),
-        output: out.join(format!("{name}.track.csv")),
-        overlay: None,
-        edges: EdgeParams::default(),
-        track,
-        fps: None,
-        run,
-    }
+    job
 }
 
 /// Track run `name` as `eeltrack process` does with no flag (the gait's direction of travel
@@ -295,7 +289,7 @@ fn practice_runs(names: &[&str], out: &Path) -> Vec<eeltrack::estimate::run::Run
         .map(|name| {
             let job = practice_job(name, out);
             process(&job, &|_| {}).unwrap();
-            eeltrack::estimate::run::Run::load(&job.output, job.run.as_deref(), None).unwrap()
+            eeltrack::estimate::run::Run::load_with(&job.output, job.run.as_ref().unwrap()).unwrap()
         })
         .collect()
 }

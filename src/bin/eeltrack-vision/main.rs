@@ -6,6 +6,10 @@
 mod cli;
 #[path = "../eeltrack/commands.rs"]
 mod commands;
+#[path = "../eeltrack/hiargs.rs"]
+mod hiargs;
+#[path = "../eeltrack/progress.rs"]
+mod progress;
 
 use clap::Parser;
 use cli::{Cli, Command};

@@ -9,6 +9,10 @@
 //! same command line linked with all of it, installed beside this executable.
 
 mod cli;
+#[allow(dead_code)]
+mod hiargs;
+#[allow(dead_code)]
+mod progress;
 // Both executables share the commands; this one calls only those that need no OpenCV module
 // beyond the core, so the linker leaves the others (and their libraries) out.
 #[allow(dead_code)]

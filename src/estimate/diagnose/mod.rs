@@ -486,8 +486,8 @@ pub fn diagnose_with(
     }
     if let Some(e) = joints.as_ref().and_then(|j| j.effect()) {
         for r in &mut staged {
-            if !r.effects.iter().any(|x| x.def.name == e.def.name) {
-                r.effects.push(e.clone());
+            if !r.model.effects.iter().any(|x| x.def.name == e.def.name) {
+                r.model.effects.push(e.clone());
             }
         }
     }
@@ -801,6 +801,33 @@ impl State {
     }
 }
 
+/// One step's candidates from their screens: the best refitted (with the witnesses that may
+/// contradict them), the referee's leave-one-run-out cross-validation of the best and a
+/// runner-up that might tie, and — unless the winner is clearly better — pairs of effects
+/// hidden together. Returns the candidates best first, the pair found and the pairs tried.
+fn step_candidates(
+    ctx: &StepContext,
+    screens: &[Option<Screen>],
+    clock: &mut impl FnMut(&'static str, Instant),
+) -> (Vec<CandidateScore>, Option<Pair>, Vec<CandidateScore>) {
+    let mut cands = screened(ctx, screens);
+    let t0 = Instant::now();
+    refit_candidates(ctx, &mut cands);
+    witnesses(ctx, &mut cands);
+    clock("refits", t0);
+    let t0 = Instant::now();
+    referee(ctx, &mut cands);
+    clock("cross_validation", t0);
+    let t0 = Instant::now();
+    let (pair, pair_cands) = if clearly_better(&cands, ctx.runs.len()) {
+        (None, Vec::new())
+    } else {
+        search_pairs(ctx, &cands)
+    };
+    clock("pairs", t0);
+    (cands, pair, pair_cands)
+}
+
 /// The effect search on the path (forward selection over the library, every effect not in
 /// the runs' models and not in `not_searched`).
 fn search(
@@ -858,24 +885,7 @@ fn search(
             n_base,
             opts,
         };
-        let mut cands = screened(&ctx, &screens);
-        let t0 = Instant::now();
-        refit_candidates(&ctx, &mut cands);
-        witnesses(&ctx, &mut cands);
-        clock("refits", t0);
-        // The referee: leave-one-run-out for the best fitted candidate, and for a runner-up
-        // that might tie with it.
-        let t0 = Instant::now();
-        referee(&ctx, &mut cands);
-        clock("cross_validation", t0);
-        // Two effects hidden together: unless the winner is clearly better, try pairs.
-        let t0 = Instant::now();
-        let (pair, pair_cands) = if clearly_better(&cands, runs.len()) {
-            (None, Vec::new())
-        } else {
-            search_pairs(&ctx, &cands)
-        };
-        clock("pairs", t0);
+        let (mut cands, pair, pair_cands) = step_candidates(&ctx, &screens, &mut clock);
         let from = st.selected.clone();
         let Some(best) = cands.first().cloned() else {
             break;

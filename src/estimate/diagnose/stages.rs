@@ -38,7 +38,7 @@ pub struct BodyStage {
 /// The body a run's model simulates: the model file's with every effect that changes the
 /// body (an asymmetric body's factors) applied.
 pub fn effective_body(run: &Run) -> Body {
-    crate::dynamics::effects::catalog::build(&run.body, &run.effects).0
+    crate::dynamics::effects::catalog::build(&run.model.body, &run.model.effects).0
 }
 
 impl BodyStage {
@@ -54,8 +54,9 @@ impl BodyStage {
                 l.scale_length(f);
             }
         }
-        run.body = b;
-        run.effects
+        run.model.body = b;
+        run.model
+            .effects
             .retain(|e| !super::BODY_EFFECTS.contains(&e.def.name));
     }
 }

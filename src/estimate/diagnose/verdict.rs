@@ -224,7 +224,7 @@ pub(super) fn tie_note(
     {
         let (fa, fb) = (best.scored.fit.as_ref(), second.scored.fit.as_ref());
         let gait = fa.zip(fb).and_then(|(fa, fb)| {
-            separating_gait(&fa.models[0], &fb.models[0], runs[0].body.n_joints())
+            separating_gait(&fa.models[0], &fb.models[0], runs[0].model.body.n_joints())
         });
         return Some(format!(
             "{} and {} cannot be told apart (ΔBIC {:.1} vs {:.1}){}",
