@@ -52,6 +52,7 @@ fn batch(c: &mut Criterion) {
             force: true,
             shard: None,
             config: ProcessConfigFile::default(),
+            specs: Default::default(),
         };
         g.bench_with_input(BenchmarkId::new("jobs", jobs), &job, |b, job| {
             b.iter(|| run_batch(job, &()).unwrap())

@@ -11,7 +11,7 @@
 //! so a batch killed mid-way loses nothing finished and leaves nothing half-written.
 
 use crate::estimate::metrics::Comparison;
-use crate::estimate::run::{locate_run, Run};
+use crate::estimate::run::{locate_run, Run, RunSpec};
 use crate::jobs::compare::compare;
 use crate::jobs::process::{ProcessConfigFile, ProcessJob};
 use crate::output::{atomic_write, atomic_write_str, sha256_file};
@@ -19,6 +19,7 @@ use crate::vision::calib::Calibration;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 /// Video extensions a folder scan picks up.
 pub const VIDEO_EXTENSIONS: [&str; 5] = ["avi", "mp4", "mov", "mkv", "m4v"];
@@ -165,6 +166,29 @@ pub struct BatchJob {
     pub force: bool,
     pub shard: Option<Shard>,
     pub config: ProcessConfigFile,
+    /// The run descriptions read so far: each is parsed once per batch, for its video's key,
+    /// tracking, comparison, the diagnosis and the report.
+    pub specs: RunSpecs,
+}
+
+/// The run descriptions a batch has read, by path (with their models): the key, the tracker,
+/// the comparison, the diagnosis and the report all use the one parse of each. One that cannot
+/// be read is not kept (its error is said again where it is needed).
+#[derive(Debug, Clone, Default)]
+pub struct RunSpecs(Arc<Mutex<std::collections::BTreeMap<PathBuf, Arc<RunSpec>>>>);
+
+impl RunSpecs {
+    /// The run description at `path`, read on first use.
+    pub fn get(&self, path: &Path) -> Result<Arc<RunSpec>, crate::estimate::run::RunError> {
+        if let Some(s) = self.0.lock().ok().and_then(|m| m.get(path).cloned()) {
+            return Ok(s);
+        }
+        let s = Arc::new(RunSpec::load(path, None)?);
+        if let Ok(mut m) = self.0.lock() {
+            m.insert(path.to_path_buf(), s.clone());
+        }
+        Ok(s)
+    }
 }
 
 impl BatchJob {
@@ -196,6 +220,7 @@ impl BatchJob {
             force,
             shard,
             config,
+            specs: RunSpecs::default(),
         })
     }
 
@@ -518,9 +543,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     // comparison; one that cannot be read fails the video (after the key: reused while the
     // inputs are unchanged).
     let run_path = locate_run(video, None).ok();
-    let run = run_path
-        .as_deref()
-        .map(|p| crate::estimate::run::RunSpec::load(p, None));
+    let run = run_path.as_deref().map(|p| job.specs.get(p));
     let named = match &run {
         Some(Ok(r)) => r.named_files(),
         _ => Vec::new(),
@@ -578,7 +601,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
         edges: job.config.edges,
         track,
         fps: None,
-        run: run.clone(),
+        run: run.as_deref().cloned(),
     };
     let frames = crate::vision::pipeline::probe(video)
         .map(|i| i.frame_count)
@@ -699,7 +722,7 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> anyhow::Result<Summa
         job.shard.map(|s| format!("{}/{}", s.index, s.count)),
     );
     summary.split_of = job.shard.map(|_| SplitOf::of(&job.videos));
-    summary.diagnosis = diagnose_batch(&job.out, &summary.videos);
+    summary.diagnosis = diagnose_batch(&job.out, &summary.videos, &job.specs);
     write_summary(&job.out, &summary)?;
     Ok(summary)
 }
@@ -707,7 +730,7 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> anyhow::Result<Summa
 /// Diagnose across every compared run of the batch (at least two), reusing the previous
 /// diagnosis when none of its runs changed. A failure of the diagnosis is its verdict, never
 /// the batch's failure.
-pub fn diagnose_batch(out: &Path, videos: &[Entry]) -> Option<BatchDiagnosis> {
+pub fn diagnose_batch(out: &Path, videos: &[Entry], specs: &RunSpecs) -> Option<BatchDiagnosis> {
     let compared: Vec<&Entry> = videos
         .iter()
         .filter(|e| e.status == EntryStatus::Ok && !e.gait.is_empty())
@@ -733,7 +756,8 @@ pub fn diagnose_batch(out: &Path, videos: &[Entry]) -> Option<BatchDiagnosis> {
         .iter()
         .map(|e| {
             let rf = locate_run(&e.video, None).map_err(anyhow::Error::from)?;
-            Run::load(&e.track_csv, Some(&rf), None).map_err(anyhow::Error::from)
+            let spec = specs.get(&rf)?;
+            Run::load_with(&e.track_csv, &spec).map_err(anyhow::Error::from)
         })
         .collect();
     let mu = crate::estimate::model::Param::parse("mu_w").expect("mu_w is a body parameter");
@@ -993,7 +1017,7 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
     }
     let _lock = lock_out(out)?;
     let mut s = merge(dirs)?;
-    s.diagnosis = diagnose_batch(out, &s.videos);
+    s.diagnosis = diagnose_batch(out, &s.videos, &RunSpecs::default());
     write_summary(out, &s)?;
     Ok(s)
 }
@@ -1031,7 +1055,7 @@ fn non_ok_frames(track_csv: &Path) -> Vec<(String, Vec<usize>)> {
 /// and QA frame, its path against the baseline model's and the diagnosed model's, where the
 /// model fails, the diagnosis with its error ladder, and the models on the video as stills.
 /// Returns the path of `report.html`.
-pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<PathBuf> {
+pub fn report(dir: &Path, s: &Summary, specs: &RunSpecs) -> anyhow::Result<PathBuf> {
     use crate::estimate::fit::{fit, FitSetup};
     use crate::estimate::metrics::compare_run;
     use crate::estimate::model::{Model, Nuisance, Param};
@@ -1095,7 +1119,9 @@ pub fn report(dir: &Path, s: &Summary) -> anyhow::Result<PathBuf> {
         };
         if e.status == EntryStatus::Ok {
             let loaded = match locate_run(&e.video, None) {
-                Ok(rf) if !e.gait.is_empty() => Run::load(&e.track_csv, Some(&rf), None),
+                Ok(rf) if !e.gait.is_empty() => specs
+                    .get(&rf)
+                    .and_then(|spec| Run::load_with(&e.track_csv, &spec)),
                 _ => Run::load(&e.track_csv, None, None),
             };
             match loaded {

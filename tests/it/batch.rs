@@ -633,3 +633,50 @@ fn batch_and_process_inputs_say_what_is_wrong() {
     assert!(err.contains(".avi or an MPEG-4 .mp4"), "{err}");
     assert!(!track.exists(), "refused before tracking");
 }
+
+/// Issue 31: a batch reads each run description once — for the video's input key, its
+/// tracking, its comparison, the diagnosis across the batch and the report — and a rerun (a
+/// new job) once more; `eeltrack::loads` counts by path.
+#[test]
+fn a_batch_reads_each_run_description_once() {
+    use eeltrack::jobs::batch::{report, run_batch, BatchJob};
+    use eeltrack::jobs::process::ProcessConfigFile;
+    use eeltrack::loads::times_parsed;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut runs = Vec::new();
+    for i in 0..2 {
+        let stem = format!("once{i}");
+        super::cli::small_video_secs(d, &stem, 3.0, i + 7);
+        let run = d.join(format!("{stem}.run.toml"));
+        std::fs::write(&run, "[gait]\nname = \"forward\"\nduration = 3.0\n").unwrap();
+        runs.push(run);
+    }
+    let job = || {
+        BatchJob::new(
+            d,
+            Some(d.join("out")),
+            Some(1),
+            false,
+            None,
+            ProcessConfigFile::default(),
+        )
+        .unwrap()
+    };
+    let first = job();
+    let s = run_batch(&first, &()).unwrap();
+    assert_eq!(s.succeeded, 2, "{s:?}");
+    let diagnosis = s.diagnosis.as_ref().expect("two compared runs are diagnosed");
+    assert_eq!(diagnosis.runs.len(), 2, "{diagnosis:?}");
+    report(&d.join("report"), &s, &first.specs).unwrap();
+    for r in &runs {
+        assert_eq!(times_parsed(r), 1, "{}: once per batch", r.display());
+    }
+    // A rerun is another job: every output up to date, each run description read once more.
+    let again = job();
+    let s = run_batch(&again, &()).unwrap();
+    assert_eq!(s.recomputed, 0);
+    for r in &runs {
+        assert_eq!(times_parsed(r), 2, "{}: once more for the rerun", r.display());
+    }
+}

@@ -62,12 +62,12 @@ pub fn run_compare(a: CompareArgs) -> Result<()> {
 
 pub fn run_batch(a: BatchArgs) -> Result<()> {
     batch::check_report_dir(a.report.as_deref())?;
-    let (s, out) = if a.merge.is_empty() {
+    let (s, out, specs) = if a.merge.is_empty() {
         let job = a.job()?;
         let hooks = BatchProgress::new(job.selected());
         let s = batch::run_batch(&job, &hooks)?;
         hooks.done();
-        (s, job.out)
+        (s, job.out, job.specs)
     } else {
         let out = a
             .out
@@ -75,10 +75,11 @@ pub fn run_batch(a: BatchArgs) -> Result<()> {
             .context("--merge needs --out DIR for the joined summary")?;
         std::fs::create_dir_all(&out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
-        (batch::merge_into(&a.merge, &out)?, out)
+        let s = batch::merge_into(&a.merge, &out)?;
+        (s, out, batch::RunSpecs::default())
     };
     let html = match &a.report {
-        Some(r) => Some(batch::report(r, &s)?),
+        Some(r) => Some(batch::report(r, &s, &specs)?),
         None => None,
     };
     if a.merge.is_empty() {

@@ -1,8 +1,14 @@
 //! Leave-one-run-out cross-validation, each fold started from the full fit moved by its
 //! first-order step; and the content hash that makes identical runs count once.
 
-#[allow(unused_imports)]
-use super::*;
+use super::screen::ls_step;
+use super::SELECT_EVALUATIONS;
+use crate::estimate::fit::{fit, FitResult, FitSetup, Loss};
+use crate::estimate::model::{Model, Nuisance, Param};
+use crate::estimate::run::Run;
+use crate::estimate::EstimateError;
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 /// First-order start of a leave-one-out fold from the full fit `f` (Jacobian J, residuals r
 /// at its optimum): the Gauss–Newton step of the fold's own least-squares problem (rows and

@@ -22,16 +22,13 @@
 //! whose predictions differ most between their fitted models. Every fit after the baseline
 //! starts from the previous fit's phases and poses (warm start).
 
-use super::fit::{fit, run_residuals, FitResult, FitSetup, Loss};
-use super::metrics::{compare_run, human_length};
-use super::model::{Model, Nuisance, Param};
+use super::fit::FitResult;
+use super::metrics::human_length;
+use super::model::{Model, Param};
 use super::run::Run;
-use super::silhouette::{contradicts as silhouette_contradicts, silhouette_fit, SilhouetteFit};
+use super::silhouette::{silhouette_fit, SilhouetteFit};
 use super::EstimateError;
 use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
-use crate::dynamics::gait::{Gait, GaitKind, Wave};
-use crate::dynamics::{simulate, SimConfig, Start};
-use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -45,14 +42,14 @@ pub mod stages;
 mod step;
 mod verdict;
 
-use crossval::*;
-use pairs::*;
+use crossval::{cross_validate, distinct_runs};
+use pairs::{clearly_better, search_pairs, Pair};
 pub use pairs::{pair_name, PAIR_POOL};
-use refit::*;
-use screen::*;
-use step::*;
+use refit::{delta_bic, effect_params, fit_candidate, fit_candidate_to, param_values};
+use screen::{screen, Screen};
+use step::{polish, referee, refit_candidates, screened, witnesses, StepContext};
 pub use verdict::residual_shape;
-use verdict::*;
+use verdict::{conclusion, describe, tie_note};
 
 /// Evaluation budget of each fit in a diagnosis: a candidate whose optimum sits on a bound
 /// (its off value, usually) is approached ever more slowly by the bounded search transform;
@@ -966,6 +963,8 @@ fn search(
 
 #[cfg(test)]
 mod tests {
+    use super::refit::{worse_than_nested, NESTED_SLACK};
+    use super::verdict::at_bound;
     use super::*;
     use crate::dynamics::effects::catalog::find;
 

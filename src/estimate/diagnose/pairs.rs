@@ -9,8 +9,14 @@
 //! intervals off the off values, no estimate at a bound, joints not contradicted,
 //! cross-validation).
 
-#[allow(unused_imports)]
-use super::*;
+use super::crossval::cross_validate;
+use super::refit::{delta_bic, effect_params, fit_candidate, param_values, with_defaults};
+use super::step::StepContext;
+use super::verdict::{at_bound, excludes_off, joints_contradict};
+use super::{rms, CandidateMethod, CandidateScore, CV_GAIN, DECISIVE_BIC};
+use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
+use crate::estimate::silhouette::{contradicts as silhouette_contradicts, silhouette_fit};
+use rayon::prelude::*;
 
 /// Candidates (the best plausible of a step) that enter the pair search.
 pub const PAIR_POOL: usize = 4;

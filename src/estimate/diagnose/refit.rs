@@ -1,8 +1,15 @@
 //! Refits: a candidate's parameters fitted jointly with the baseline's over every run
 //! (warm-started), its ΔBIC, its estimates and their correlations with the baseline.
 
-#[allow(unused_imports)]
-use super::*;
+use super::crossval::run_rmses;
+use super::{ParamValue, ParamValues, Scored, SELECT_EVALUATIONS};
+use crate::dynamics::effects::catalog::EffectDef;
+use crate::estimate::fit::{fit, run_residuals, FitResult, FitSetup, Loss};
+use crate::estimate::model::{Model, Nuisance, Param};
+use crate::estimate::run::Run;
+use crate::estimate::EstimateError;
+use rayon::prelude::*;
+use std::collections::BTreeMap;
 
 pub(super) fn param_values(f: &FitResult) -> ParamValues {
     f.estimates

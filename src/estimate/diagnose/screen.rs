@@ -1,8 +1,13 @@
 //! The score test: every candidate's Jacobian columns at the current fit (a secant from its
 //! off value to a probe value) and the least-squares step they allow, without a fit.
 
-#[allow(unused_imports)]
-use super::*;
+use super::refit::searched;
+use crate::dynamics::effects::catalog::EffectDef;
+use crate::estimate::fit::{run_residuals, FitResult};
+use crate::estimate::model::Param;
+use crate::estimate::run::Run;
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 /// Where the score test probes a parameter: its default, or 1 % into its range when the
 /// default is the off value.

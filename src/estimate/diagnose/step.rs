@@ -3,8 +3,26 @@
 //! the referee (leave-one-run-out) consulted. `search` (in `mod.rs`) strings the steps
 //! together, adds the pair search and adopts.
 
-#[allow(unused_imports)]
-use super::*;
+use super::crossval::cross_validate;
+use super::refit::{
+    baseline_correlations, delta_bic, effect_params, fit_candidate, fit_candidate_to, param_values,
+    refit_start, searched, with_defaults, worse_than_nested,
+};
+use super::screen::Screen;
+use super::verdict::{at_bound, excludes_off, joints_contradict};
+use super::{
+    rms, take_polished, CandidateMethod, CandidateScore, Options, ParamValue, ParamValues, Scored,
+    CV_GAIN, DECISIVE_BIC, EXTRA_REFITS, REFIT_BIC,
+};
+use crate::dynamics::effects::catalog::{EffectDef, CATALOG};
+use crate::estimate::fit::FitResult;
+use crate::estimate::model::{Model, Nuisance, Param};
+use crate::estimate::run::Run;
+use crate::estimate::silhouette::{
+    contradicts as silhouette_contradicts, silhouette_fit, SilhouetteFit,
+};
+use crate::estimate::EstimateError;
+use rayon::prelude::*;
 
 /// What one step reads: the runs, the model as adopted so far, and the current fit.
 #[derive(Clone, Copy)]

@@ -2,8 +2,15 @@
 //! value, joints that contradict a slew limit, the gait that separates two models, the
 //! residual's shape, and the sentences of the verdict.
 
-#[allow(unused_imports)]
-use super::*;
+use super::refit::searched;
+use super::{CandidateScore, Scored, Unexplained, UNEXPLAINED_FLOOR_RATIO, UNEXPLAINED_MIN_SHARE};
+use crate::dynamics::effects::catalog::EffectDef;
+use crate::dynamics::gait::{Gait, GaitKind, Wave};
+use crate::dynamics::{simulate, SimConfig, Start};
+use crate::estimate::fit::FitResult;
+use crate::estimate::metrics::{compare_run, human_length};
+use crate::estimate::model::Model;
+use crate::estimate::run::Run;
 
 /// For runs with measured joint angles: the fitted model's peak joint rates against the
 /// measured ones; a sentence when on most joints (over all runs) the model's are under

@@ -1,0 +1,247 @@
+//! OpenCV for the background detector: the frame at half size against the background, the
+//! region of the pool, the coarse blobs with their closed outlines.
+
+use super::draw::{fixed, SHIFT};
+use super::{init, msg, CvError, CvResult};
+use nalgebra::Vector2;
+use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
+use opencv::imgproc;
+use opencv::prelude::*;
+
+/// Per-thread images of the background detector, reused from frame to frame (OpenCV only
+/// reallocates a `Mat` whose size or type changes).
+#[derive(Default)]
+pub struct Scratch {
+    gray: Mat,
+    half: Mat,
+    blackhat: Mat,
+    masked: Mat,
+    binary: Mat,
+    dilated: Mat,
+    labels: Mat,
+    boxes: Vec<[i32; 5]>,
+}
+
+/// What the coarse stage needs of a video, fixed for the whole video.
+pub struct CoarseSpec {
+    /// Where the robot can be, at half resolution (255 inside; markers cut out).
+    pub region_half: Mat,
+    /// Side of the square black-hat kernel at half resolution \[px\]: wider than the body.
+    pub kernel_half_px: i32,
+    /// Diameter of the dilation that turns the blobs into a background exclusion mask [px,
+    /// half resolution].
+    pub dilate_half_px: i32,
+    /// Smallest darkness of a robot against its surroundings [gray levels].
+    pub min_contrast: f64,
+}
+
+/// One dark blob of the coarse stage: bounding box in full-resolution pixels (x0, y0
+/// inclusive; x1, y1 exclusive) and area [px², full resolution].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoarseBlob {
+    pub bbox: [i32; 4],
+    pub area_px: f64,
+}
+
+/// A frame after the coarse stage: its gray levels and where it has dark blobs.
+pub struct CoarseFrame {
+    pub width: i32,
+    pub height: i32,
+    pub gray: Vec<u8>,
+    /// Half-resolution masks: the blobs (`own_half`) and the blobs dilated (`mask_half`, the
+    /// pixels this frame cannot lend to the background).
+    pub half_width: i32,
+    pub own_half: Vec<u8>,
+    pub mask_half: Vec<u8>,
+    pub blobs: Vec<CoarseBlob>,
+}
+
+pub(super) fn copy_bytes(m: &Mat, out: &mut Vec<u8>) -> CvResult<()> {
+    out.clear();
+    out.extend_from_slice(m.data_bytes().map_err(msg)?);
+    Ok(())
+}
+
+/// Half-resolution size of a frame.
+pub fn half_size(width: i32, height: i32) -> Size {
+    Size::new((width / 2).max(1), (height / 2).max(1))
+}
+
+/// The region mask at half resolution: the polygon (image px, full resolution) filled, minus
+/// discs of `cut_radius_px` around every `cuts` point.
+pub fn region_mask_half(
+    width: i32,
+    height: i32,
+    polygon_px: &[Vector2<f64>],
+    cuts: &[(Vector2<f64>, f64)],
+) -> CvResult<Mat> {
+    init();
+    let s = half_size(width, height);
+    let mut m = Mat::new_size_with_default(s, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
+    let poly: Vector<Vector<Point>> = std::iter::once(
+        polygon_px
+            .iter()
+            .map(|p| fixed(Vector2::new(p.x * 0.5, p.y * 0.5)))
+            .collect(),
+    )
+    .collect();
+    imgproc::fill_poly(
+        &mut m,
+        &poly,
+        Scalar::all(255.0),
+        imgproc::LINE_8,
+        SHIFT,
+        Point::new(0, 0),
+    )
+    .map_err(msg)?;
+    for (c, r) in cuts {
+        imgproc::circle(
+            &mut m,
+            fixed(c * 0.5),
+            ((r * 0.5) * (1 << SHIFT) as f64).round() as i32,
+            Scalar::all(0.0),
+            -1,
+            imgproc::LINE_8,
+            SHIFT,
+        )
+        .map_err(msg)?;
+    }
+    Ok(m)
+}
+
+/// The coarse stage of the background detector, one frame: gray levels at full resolution,
+/// then at half resolution a black-hat (closing minus image: dark structures narrower than
+/// the kernel, i.e. the body, stand out; the tiles' brightness, caustics and lighting do
+/// not), restricted to the region, thresholded at half its peak, and its connected components.
+/// `reuse` is a finished frame whose buffers are filled anew (no allocation once warm).
+pub fn coarse_detect(
+    frame: &Mat,
+    spec: &CoarseSpec,
+    s: &mut Scratch,
+    reuse: Option<CoarseFrame>,
+) -> CvResult<CoarseFrame> {
+    init();
+    let gray = if frame.channels() == 1 {
+        frame
+    } else {
+        imgproc::cvt_color(frame, &mut s.gray, imgproc::COLOR_BGR2GRAY, 0).map_err(msg)?;
+        &s.gray
+    };
+    let (width, height) = (gray.cols(), gray.rows());
+    let hs = half_size(width, height);
+    if spec.region_half.size().map_err(msg)? != hs {
+        return Err(CvError::FrameSize { width, height });
+    }
+    imgproc::resize(gray, &mut s.half, hs, 0.0, 0.0, imgproc::INTER_AREA).map_err(msg)?;
+    let k = spec.kernel_half_px.max(3) | 1;
+    let kernel =
+        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(k, k), Point::new(-1, -1))
+            .map_err(msg)?;
+    imgproc::morphology_ex(
+        &s.half,
+        &mut s.blackhat,
+        imgproc::MORPH_BLACKHAT,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_REPLICATE,
+        imgproc::morphology_default_border_value().map_err(msg)?,
+    )
+    .map_err(msg)?;
+    core::bitwise_and(
+        &s.blackhat,
+        &spec.region_half,
+        &mut s.masked,
+        &core::no_array(),
+    )
+    .map_err(msg)?;
+    let mut peak = 0.0;
+    core::min_max_loc(
+        &s.masked,
+        None,
+        Some(&mut peak),
+        None,
+        None,
+        &core::no_array(),
+    )
+    .map_err(msg)?;
+    let thr = (0.5 * peak).max(spec.min_contrast);
+    imgproc::threshold(&s.masked, &mut s.binary, thr, 255.0, imgproc::THRESH_BINARY)
+        .map_err(msg)?;
+    // Labels only: OpenCV's statistics pass visits every pixel for every label including the
+    // background and costs four times the labelling; the blobs' boxes and areas are gathered
+    // here in one pass over the labels instead.
+    let n = imgproc::connected_components_with_algorithm(
+        &s.binary,
+        &mut s.labels,
+        8,
+        core::CV_32S,
+        imgproc::CCL_DEFAULT,
+    )
+    .map_err(msg)?;
+    let mut out = reuse.unwrap_or(CoarseFrame {
+        width,
+        height,
+        gray: Vec::new(),
+        half_width: hs.width,
+        own_half: Vec::new(),
+        mask_half: Vec::new(),
+        blobs: Vec::new(),
+    });
+    out.width = width;
+    out.height = height;
+    out.half_width = hs.width;
+    out.blobs.clear();
+    // Per label: x0, y0, x1, y1 (inclusive, half resolution) and the pixel count.
+    let n = n.max(1) as usize;
+    s.boxes.clear();
+    s.boxes
+        .resize(n, [i32::MAX, i32::MAX, i32::MIN, i32::MIN, 0]);
+    let labels: &[i32] = s.labels.data_typed().map_err(msg)?;
+    let hw = hs.width as usize;
+    for (y, row) in labels.chunks_exact(hw).enumerate() {
+        for (x, &l) in row.iter().enumerate() {
+            if l > 0 {
+                let b = &mut s.boxes[l as usize];
+                let (x, y) = (x as i32, y as i32);
+                b[0] = b[0].min(x);
+                b[1] = b[1].min(y);
+                b[2] = b[2].max(x);
+                b[3] = b[3].max(y);
+                b[4] += 1;
+            }
+        }
+    }
+    for b in s.boxes.iter().skip(1).filter(|b| b[4] > 0) {
+        out.blobs.push(CoarseBlob {
+            bbox: [
+                2 * b[0],
+                2 * b[1],
+                (2 * (b[2] + 1)).min(width),
+                (2 * (b[3] + 1)).min(height),
+            ],
+            area_px: 4.0 * b[4] as f64,
+        });
+    }
+    let d = spec.dilate_half_px.max(1) | 1;
+    let dk = imgproc::get_structuring_element(
+        imgproc::MORPH_ELLIPSE,
+        Size::new(d, d),
+        Point::new(-1, -1),
+    )
+    .map_err(msg)?;
+    imgproc::dilate(
+        &s.binary,
+        &mut s.dilated,
+        &dk,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value().map_err(msg)?,
+    )
+    .map_err(msg)?;
+    copy_bytes(gray, &mut out.gray)?;
+    copy_bytes(&s.binary, &mut out.own_half)?;
+    copy_bytes(&s.dilated, &mut out.mask_half)?;
+    Ok(out)
+}

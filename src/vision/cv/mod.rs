@@ -1,0 +1,106 @@
+//! The one place that talks to OpenCV, by concept: video in and out (`video`), the
+//! silhouette by edges (`edges`), the background detector (`coarse`), the calibration's
+//! homography and markers (`calib`), drawing (`draw`); here, what they share: the error, the
+//! one-time initialisation and the gray-image conversions. `opencv::Error` never leaves this
+//! module.
+
+use opencv::core::{self, Mat};
+use opencv::imgproc;
+use opencv::prelude::*;
+use std::path::PathBuf;
+
+mod calib;
+mod coarse;
+mod draw;
+mod edges;
+mod video;
+
+pub use calib::{
+    dark_round_blobs, find_homography, refine_marker, CLICK_WEIGHT_TOP, MARKER_WEIGHT_TOP,
+};
+pub use coarse::{
+    coarse_detect, half_size, region_mask_half, CoarseBlob, CoarseFrame, CoarseSpec, Scratch,
+};
+pub use draw::Canvas;
+pub use edges::{
+    blob_contours, closing_of, outlines_of, refine_moments, union_moments, DetectorKind, EdgeParams,
+};
+pub use video::{
+    first_gray_frame, is_mp4, why_unopenable, Frame, FrameSource, SourceError, SourceInfo, VideoOut,
+};
+
+/// An OpenCV call that failed, or an image this module cannot use.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CvError {
+    /// OpenCV's own error: its code (`cv::Error::Code`) and message.
+    #[error("{message}")]
+    OpenCv { code: i32, message: String },
+    /// A JPEG frame that does not decode.
+    #[error("{0}")]
+    Jpeg(String),
+    /// Four or more point pairs that fix no homography.
+    #[error("OpenCV found no homography (degenerate points)")]
+    NoHomography,
+    /// An output video OpenCV cannot open.
+    #[error("cannot open {} for writing an MJPG video", path.display())]
+    CannotWrite { path: PathBuf },
+    /// A frame of another size than the video's first.
+    #[error("the frame is {width}×{height} px, but the video started at another size")]
+    FrameSize { width: i32, height: i32 },
+}
+
+type CvResult<T> = Result<T, CvError>;
+
+fn msg(e: opencv::Error) -> CvError {
+    CvError::OpenCv {
+        code: e.code,
+        message: e.message,
+    }
+}
+
+static INIT: std::sync::Once = std::sync::Once::new();
+
+/// Make OpenCV single-threaded, once per process and before any other OpenCV call (every
+/// public entry here calls it first). Parallelism is ours (rayon); OpenCV's own thread pool
+/// inside rayon workers would oversubscribe the cores, and `setNumThreads` racing with a
+/// parallel region running elsewhere can crash, hence once and first.
+pub fn init() {
+    INIT.call_once(|| {
+        let _ = core::set_num_threads(1);
+    });
+}
+
+/// The pixel bytes of a continuous frame.
+pub fn pixels(m: &Mat) -> Option<&[u8]> {
+    m.data_bytes().ok()
+}
+
+/// Grayscale version of a frame.
+pub fn to_gray(frame: &Mat) -> CvResult<Mat> {
+    init();
+    let mut gray = Mat::default();
+    if frame.channels() == 3 {
+        imgproc::cvt_color(frame, &mut gray, imgproc::COLOR_BGR2GRAY, 0).map_err(msg)?;
+    } else {
+        gray = frame.clone();
+    }
+    Ok(gray)
+}
+
+/// A gray image's bytes, row after row (a copy).
+pub fn gray_bytes(gray: &Mat) -> CvResult<Vec<u8>> {
+    let m = if gray.is_continuous() {
+        gray.clone()
+    } else {
+        gray.try_clone().map_err(msg)?
+    };
+    Ok(m.data_bytes().map_err(msg)?.to_vec())
+}
+
+/// A gray image of `width` × `height` from its bytes, row after row.
+pub fn gray_mat(width: i32, height: i32, bytes: &[u8]) -> CvResult<Mat> {
+    init();
+    Mat::new_rows_cols_with_data(height, width, bytes)
+        .and_then(|m| m.try_clone())
+        .map_err(msg)
+}
