@@ -666,7 +666,10 @@ fn a_batch_reads_each_run_description_once() {
     let first = job();
     let s = run_batch(&first, &()).unwrap();
     assert_eq!(s.succeeded, 2, "{s:?}");
-    let diagnosis = s.diagnosis.as_ref().expect("two compared runs are diagnosed");
+    let diagnosis = s
+        .diagnosis
+        .as_ref()
+        .expect("two compared runs are diagnosed");
     assert_eq!(diagnosis.runs.len(), 2, "{diagnosis:?}");
     report(&d.join("report"), &s, &first.specs).unwrap();
     for r in &runs {
@@ -677,6 +680,11 @@ fn a_batch_reads_each_run_description_once() {
     let s = run_batch(&again, &()).unwrap();
     assert_eq!(s.recomputed, 0);
     for r in &runs {
-        assert_eq!(times_parsed(r), 2, "{}: once more for the rerun", r.display());
+        assert_eq!(
+            times_parsed(r),
+            2,
+            "{}: once more for the rerun",
+            r.display()
+        );
     }
 }
