@@ -156,7 +156,7 @@ pub fn ghost_overlay(run: &Run, model: &Model, n: &Nuisance, out: &Path) -> anyh
         }
         Ok(())
     })();
-    let fin = w.finish();
+    let fin = w.finish().map_err(|e| e.naming(out));
     if let Err(e) = result.and(fin.map_err(anyhow::Error::from)) {
         let _ = std::fs::remove_file(&tmp);
         return Err(e);

@@ -779,7 +779,7 @@ pub fn write_overlay(
         }
         Ok(())
     })();
-    let fin = out.finish().map_err(cv_err);
+    let fin = out.finish().map_err(|e| cv_err(e.naming(path)));
     if let Err(e) = result.and(fin) {
         let _ = std::fs::remove_file(&tmp);
         return Err(e);

@@ -552,7 +552,7 @@ pub fn render(
         }
         Ok(())
     })();
-    let finished = out.finish().map_err(RenderError::Cv);
+    let finished = out.finish().map_err(|e| RenderError::Cv(e.naming(video)));
     if let Err(e) = result.and(finished) {
         let _ = std::fs::remove_file(&tmp_video);
         return Err(e);

@@ -970,3 +970,56 @@ fn a_calibration_in_the_wrong_units_is_refused_at_once() {
     );
     assert!(!d.join("u.track.csv").exists(), "refused before tracking");
 }
+
+/// Issue 30: a video that cannot be written whole — a full disk; here a file-size limit, which
+/// fails the writes the same way — is an error naming the file, and nothing is left behind.
+/// OpenCV's writers do not report a failed write: without reading the file back, `render` and
+/// `process --overlay` exited 0 with a truncated, unreadable video.
+#[test]
+fn a_video_that_cannot_be_written_whole_is_an_error_not_a_truncated_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let bin = assert_cmd::cargo::cargo_bin("eeltrack");
+    // Writes past 300 KiB fail (EFBIG, the signal ignored) as they would on a full disk.
+    let limited = |args: &str| {
+        let o = std::process::Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "trap '' XFSZ; ulimit -f 300; exec '{}' {args}",
+                bin.display()
+            ))
+            .current_dir(d)
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let leftovers = || -> Vec<String> {
+        std::fs::read_dir(d)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(".eeltrack-"))
+            .collect()
+    };
+    let (code, err) = limited("render --gait forward --duration 6 -o big.avi");
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("big") && err.contains("does not read back whole"),
+        "{err}"
+    );
+    assert!(!d.join("big.avi").exists(), "no truncated video is kept");
+    assert!(leftovers().is_empty(), "{:?}", leftovers());
+    // The same for the overlay `process` draws (the track itself fits).
+    let big = super::cli::small_video_secs(d, "long", 8.0, 3);
+    let (code, err) = limited(&format!(
+        "process {} --overlay long_over.avi",
+        big.file_name().unwrap().to_string_lossy()
+    ));
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("does not read back whole"), "{err}");
+    assert!(!d.join("long_over.avi").exists());
+    assert!(leftovers().is_empty(), "{:?}", leftovers());
+}

@@ -44,9 +44,36 @@ pub enum CvError {
     /// An output video OpenCV cannot open.
     #[error("cannot open {} for writing an MJPG video", path.display())]
     CannotWrite { path: PathBuf },
+    /// A video written that does not read back whole: a write failed unseen (a full disk, a
+    /// file-size limit).
+    #[error("{}: the video written does not read back whole ({readable} of {written} frames): the disk may be full or a file-size limit reached; free space and run again", path.display())]
+    Incomplete {
+        path: PathBuf,
+        written: usize,
+        readable: usize,
+    },
     /// A frame of another size than the video's first.
     #[error("the frame is {width}×{height} px, but the video started at another size")]
     FrameSize { width: i32, height: i32 },
+}
+
+impl CvError {
+    /// The error of a video written to a temporary file, naming the file the user asked for.
+    pub fn naming(self, output: &std::path::Path) -> CvError {
+        match self {
+            CvError::Incomplete {
+                written, readable, ..
+            } => CvError::Incomplete {
+                path: output.to_path_buf(),
+                written,
+                readable,
+            },
+            CvError::CannotWrite { .. } => CvError::CannotWrite {
+                path: output.to_path_buf(),
+            },
+            e => e,
+        }
+    }
 }
 
 type CvResult<T> = Result<T, CvError>;

@@ -403,6 +403,8 @@ pub(super) fn decode_luma(jpeg: &[u8], image: Mat) -> CvResult<Mat> {
 /// quality is not used).
 pub struct VideoOut {
     writer: videoio::VideoWriter,
+    path: PathBuf,
+    frames: usize,
 }
 
 /// Whether `path` names an MP4 (by its extension, case-insensitive).
@@ -459,14 +461,52 @@ impl VideoOut {
                 .set(videoio::VIDEOWRITER_PROP_QUALITY, quality as f64)
                 .map_err(msg)?;
         }
-        Ok(VideoOut { writer })
+        Ok(VideoOut {
+            writer,
+            path: path.to_path_buf(),
+            frames: 0,
+        })
     }
     pub fn write(&mut self, frame: &Mat) -> CvResult<()> {
-        self.writer.write(frame).map_err(msg)
+        self.writer.write(frame).map_err(msg)?;
+        self.frames += 1;
+        Ok(())
     }
+    /// Close the file and read it back: OpenCV's writers do not report a write that failed
+    /// (a full disk, a file-size limit), so a video that does not hold every frame written
+    /// is an error here (its callers then remove it) instead of a truncated file.
     pub fn finish(mut self) -> CvResult<()> {
-        self.writer.release().map_err(msg)
+        self.writer.release().map_err(msg)?;
+        let readable = frames_in(&self.path);
+        if readable != Some(self.frames) {
+            return Err(CvError::Incomplete {
+                path: self.path.clone(),
+                written: self.frames,
+                readable: readable.unwrap_or(0),
+            });
+        }
+        Ok(())
     }
+}
+
+/// How many frames a video file holds, counted packet by packet without decoding (FFmpeg's raw
+/// mode); `None` when it does not open.
+fn frames_in(path: &Path) -> Option<usize> {
+    let params: Vector<i32> = [videoio::CAP_PROP_FORMAT, -1].into_iter().collect();
+    let mut cap = videoio::VideoCapture::from_file_with_params(
+        path.to_string_lossy().as_ref(),
+        videoio::CAP_FFMPEG,
+        &params,
+    )
+    .ok()?;
+    if !cap.is_opened().unwrap_or(false) {
+        return None;
+    }
+    let mut n = 0;
+    while cap.grab().unwrap_or(false) {
+        n += 1;
+    }
+    Some(n)
 }
 
 /// The first frame of a video (or image folder), in gray levels, for the marker refinement.
