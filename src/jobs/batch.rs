@@ -499,6 +499,11 @@ pub trait BatchHooks: Sync {
     }
     /// A video is done (computed, reused or failed).
     fn finish(&self, _entry: &Entry) {}
+    /// The diagnosis across the batch's `runs` compared runs starts (`reused`: its runs are
+    /// unchanged and the previous one is kept, nothing is computed).
+    fn diagnosis_start(&self, _runs: usize, _reused: bool) {}
+    /// The diagnosis is done, after `seconds`.
+    fn diagnosis_done(&self, _seconds: f64) {}
 }
 
 /// No output at all.
@@ -722,7 +727,7 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> anyhow::Result<Summa
         job.shard.map(|s| format!("{}/{}", s.index, s.count)),
     );
     summary.split_of = job.shard.map(|_| SplitOf::of(&job.videos));
-    summary.diagnosis = diagnose_batch(&job.out, &summary.videos, &job.specs);
+    summary.diagnosis = diagnose_batch(&job.out, &summary.videos, &job.specs, hooks);
     write_summary(&job.out, &summary)?;
     Ok(summary)
 }
@@ -730,7 +735,12 @@ pub fn run_batch(job: &BatchJob, hooks: &dyn BatchHooks) -> anyhow::Result<Summa
 /// Diagnose across every compared run of the batch (at least two), reusing the previous
 /// diagnosis when none of its runs changed. A failure of the diagnosis is its verdict, never
 /// the batch's failure.
-pub fn diagnose_batch(out: &Path, videos: &[Entry], specs: &RunSpecs) -> Option<BatchDiagnosis> {
+pub fn diagnose_batch(
+    out: &Path,
+    videos: &[Entry],
+    specs: &RunSpecs,
+    hooks: &dyn BatchHooks,
+) -> Option<BatchDiagnosis> {
     let compared: Vec<&Entry> = videos
         .iter()
         .filter(|e| e.status == EntryStatus::Ok && !e.gait.is_empty())
@@ -749,9 +759,11 @@ pub fn diagnose_batch(out: &Path, videos: &[Entry], specs: &RunSpecs) -> Option<
         .and_then(|t| serde_json::from_str::<Summary>(&t).ok())
         .and_then(|s| s.diagnosis)
         .filter(|d| d.key == key && json.exists());
+    hooks.diagnosis_start(compared.len(), previous.is_some());
     if previous.is_some() {
         return previous;
     }
+    let started = std::time::Instant::now();
     let runs: anyhow::Result<Vec<Run>> = compared
         .iter()
         .map(|e| {
@@ -771,6 +783,7 @@ pub fn diagnose_batch(out: &Path, videos: &[Entry], specs: &RunSpecs) -> Option<
         }
         Err(e) => (vec![], vec![format!("the diagnosis could not run: {e}")]),
     };
+    hooks.diagnosis_done(started.elapsed().as_secs_f64());
     Some(BatchDiagnosis {
         runs: compared.iter().map(|e| e.video.clone()).collect(),
         selected,
@@ -1017,7 +1030,7 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Summary> {
     }
     let _lock = lock_out(out)?;
     let mut s = merge(dirs)?;
-    s.diagnosis = diagnose_batch(out, &s.videos, &RunSpecs::default());
+    s.diagnosis = diagnose_batch(out, &s.videos, &RunSpecs::default(), &());
     write_summary(out, &s)?;
     Ok(s)
 }

@@ -663,8 +663,26 @@ fn a_batch_reads_each_run_description_once() {
         )
         .unwrap()
     };
+    // The diagnosis says when it starts and ends (the terminal shows a spinner; without one a
+    // line), and that it is kept when its runs are unchanged.
+    #[derive(Default)]
+    struct Heard(std::sync::Mutex<Vec<String>>);
+    impl eeltrack::jobs::batch::BatchHooks for Heard {
+        fn diagnosis_start(&self, runs: usize, reused: bool) {
+            self.0
+                .lock()
+                .unwrap()
+                .push(format!("start {runs} {reused}"));
+        }
+        fn diagnosis_done(&self, seconds: f64) {
+            assert!(seconds > 0.0);
+            self.0.lock().unwrap().push("done".into());
+        }
+    }
     let first = job();
-    let s = run_batch(&first, &()).unwrap();
+    let heard = Heard::default();
+    let s = run_batch(&first, &heard).unwrap();
+    assert_eq!(*heard.0.lock().unwrap(), ["start 2 false", "done"]);
     assert_eq!(s.succeeded, 2, "{s:?}");
     let diagnosis = s
         .diagnosis
@@ -677,8 +695,14 @@ fn a_batch_reads_each_run_description_once() {
     }
     // A rerun is another job: every output up to date, each run description read once more.
     let again = job();
-    let s = run_batch(&again, &()).unwrap();
+    let heard = Heard::default();
+    let s = run_batch(&again, &heard).unwrap();
     assert_eq!(s.recomputed, 0);
+    assert_eq!(
+        *heard.0.lock().unwrap(),
+        ["start 2 true"],
+        "the diagnosis is kept"
+    );
     for r in &runs {
         assert_eq!(
             times_parsed(r),

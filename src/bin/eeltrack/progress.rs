@@ -22,6 +22,8 @@ pub struct BatchProgress {
     multi: MultiProgress,
     overall: ProgressBar,
     terminal: bool,
+    /// The diagnosis' spinner while it runs.
+    diagnosis: std::sync::Mutex<Option<ProgressBar>>,
 }
 
 impl BatchProgress {
@@ -43,6 +45,7 @@ impl BatchProgress {
             multi,
             overall,
             terminal,
+            diagnosis: std::sync::Mutex::new(None),
         }
     }
 
@@ -70,6 +73,33 @@ impl BatchHooks for BatchProgress {
         );
         Box::new(move |n| pb.inc(n as u64))
     }
+    fn diagnosis_start(&self, runs: usize, reused: bool) {
+        let what = if reused {
+            format!("batch: diagnosis of the {runs} compared runs is up to date (their inputs are unchanged): kept")
+        } else {
+            format!("batch: diagnosing the {runs} compared runs (the physics search: minutes for many runs)")
+        };
+        if !self.terminal || reused {
+            self.line(what);
+            return;
+        }
+        let pb = self.multi.add(ProgressBar::new_spinner());
+        pb.set_style(
+            ProgressStyle::with_template("{spinner} {msg} {elapsed}")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        );
+        pb.set_message(what);
+        pb.enable_steady_tick(std::time::Duration::from_millis(200));
+        if let Ok(mut d) = self.diagnosis.lock() {
+            *d = Some(pb);
+        }
+    }
+    fn diagnosis_done(&self, seconds: f64) {
+        if let Some(pb) = self.diagnosis.lock().ok().and_then(|mut d| d.take()) {
+            pb.finish_and_clear();
+        }
+        self.line(format!("batch: diagnosis done in {seconds:.1} s"));
+    }
     fn finish(&self, e: &Entry) {
         self.overall.inc(1);
         let what = if e.status == EntryStatus::Ok {
@@ -90,6 +120,13 @@ impl BatchHooks for BatchProgress {
                 format!(": {}", e.reason)
             }
         );
+        self.line(line);
+    }
+}
+
+impl BatchProgress {
+    /// A log line: above the bars on a terminal, on stderr otherwise.
+    fn line(&self, line: String) {
         if self.terminal {
             self.multi.println(line).ok();
         } else {
