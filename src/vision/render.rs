@@ -228,6 +228,44 @@ pub struct TruthRow {
     pub phi: Vec<f64>,
 }
 
+/// Read a ground-truth CSV that [`render`] wrote, joint angles (`phi1`…) included; files
+/// written before a column was added read it as its default.
+pub fn read_truth_csv(path: &Path) -> Result<Vec<TruthRow>, crate::vision::track_csv::CsvError> {
+    use crate::vision::track_csv::CsvError;
+    let line = |line: u64, message: String| CsvError::Line {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
+    let file = std::fs::File::open(path).map_err(|source| CsvError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut rdr = csv::Reader::from_reader(file);
+    let headers = rdr.headers().map_err(|e| line(1, e.to_string()))?.clone();
+    let phi_cols: Vec<usize> = (1..)
+        .map_while(|j| headers.iter().position(|h| h == format!("phi{j}")))
+        .collect();
+    let mut rows = Vec::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let n = i as u64 + 2;
+        let rec = rec.map_err(|e| line(n, e.to_string()))?;
+        let mut row: TruthRow = rec
+            .deserialize(Some(&headers))
+            .map_err(|e| line(n, e.to_string()))?;
+        row.phi = phi_cols
+            .iter()
+            .map(|&k| {
+                let f = rec.get(k).unwrap_or("");
+                f.parse::<f64>()
+                    .map_err(|_| line(n, format!("`{}` = `{f}` is not a number", &headers[k])))
+            })
+            .collect::<Result<_, _>>()?;
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
 /// Small deterministic generator (SplitMix64) for scene randomness.
 struct Rng(u64);
 impl Rng {

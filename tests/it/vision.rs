@@ -5,7 +5,7 @@ use eeltrack::dynamics::gait::{Gait, GaitKind, Wave};
 use eeltrack::dynamics::{simulate, Body, SimConfig, Start};
 use eeltrack::jobs::process::{process, ProcessJob};
 use eeltrack::vision::cv::EdgeParams;
-use eeltrack::vision::render::{frames_from_simulation, render, Scene, TruthRow};
+use eeltrack::vision::render::{frames_from_simulation, read_truth_csv, render, Scene, TruthRow};
 use eeltrack::vision::track::{Status, TrackParams, Travel};
 use std::f64::consts::PI;
 use std::path::Path;
@@ -261,8 +261,16 @@ fn shipped_sample_tracks_to_its_ground_truth() {
         run: None,
     };
     let done = process(&job, &|_| {}).unwrap();
-    let mut rdr = csv::Reader::from_path(root.join("fixtures/pool_run.truth.csv")).unwrap();
-    let truth: Vec<TruthRow> = rdr.deserialize().map(|r| r.unwrap()).collect();
+    let truth = read_truth_csv(&root.join("fixtures/pool_run.truth.csv")).unwrap();
+    // The truth has the joint angles and the silhouette's length: the per-joint and silhouette
+    // checks below have something to check (they looped over nothing before the fixture had
+    // those columns).
+    assert_eq!(
+        truth[0].phi.len(),
+        4,
+        "the sample's truth has its 4 joint angles"
+    );
+    assert!(truth.iter().all(|t| t.axis_length > 0.0));
     check(
         &Outcome {
             truth,
