@@ -221,6 +221,11 @@ impl RunSpec {
         })
     }
 
+    /// The direction of travel its gait swims in ([`expected_travel`]).
+    pub fn expected_travel(&self) -> crate::vision::track::Travel {
+        expected_travel(&self.file.gait.name)
+    }
+
     /// The gait's name and the gait on the model's joints.
     pub fn gait(&self) -> Result<(String, Gait), RunError> {
         self.file.gait(&self.path, &self.model.body)

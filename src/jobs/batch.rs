@@ -509,6 +509,19 @@ pub trait BatchHooks: Sync {
 /// No output at all.
 impl BatchHooks for () {}
 
+/// A video that failed with unchanged inputs would fail again: its entry is stamped with the
+/// reason (no outputs), so that a rerun reuses it.
+fn failed(mut e: Entry, reason: String, stamp: &Path) -> Entry {
+    e.reason = reason;
+    if let Ok(st) = Stamp::of(&e, &[]) {
+        let _ = atomic_write_str(
+            stamp,
+            &serde_json::to_string_pretty(&st).unwrap_or_default(),
+        );
+    }
+    e
+}
+
 fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHooks) -> Entry {
     let out = &job.out;
     let name = output_name(&job.videos, video);
@@ -583,20 +596,11 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     e.recomputed = true;
     let run = match run.transpose() {
         Ok(r) => r,
-        Err(err) => {
-            e.reason = err.to_string();
-            if let Ok(st) = Stamp::of(&e, &[]) {
-                let _ = atomic_write_str(
-                    &stamp,
-                    &serde_json::to_string_pretty(&st).unwrap_or_default(),
-                );
-            }
-            return e;
-        }
+        Err(err) => return failed(e, err.to_string(), &stamp),
     };
     let mut track = job.config.track;
     if let Some(r) = &run {
-        track.travel = crate::estimate::run::expected_travel(&r.file.gait.name);
+        track.travel = r.expected_travel();
     }
     let pjob = ProcessJob {
         input: video.to_path_buf(),
@@ -614,16 +618,7 @@ fn process_one(video: &Path, job: &BatchJob, workers: usize, hooks: &dyn BatchHo
     let tick = hooks.start(video, frames);
     let done = match crate::jobs::process::process_with_workers(&pjob, &*tick, Some(workers)) {
         Ok(d) => d,
-        Err(err) => {
-            e.reason = err.to_string();
-            if let Ok(st) = Stamp::of(&e, &[]) {
-                let _ = atomic_write_str(
-                    &stamp,
-                    &serde_json::to_string_pretty(&st).unwrap_or_default(),
-                );
-            }
-            return e;
-        }
+        Err(err) => return failed(e, err.to_string(), &stamp),
     };
     let c = &done.sidecar.counts;
     e.frames = done.sidecar.input.frames;

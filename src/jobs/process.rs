@@ -278,7 +278,7 @@ impl ProcessRequest {
         };
         if !self.travel_given {
             if let Some(r) = &run {
-                cfg.track.travel = crate::estimate::run::expected_travel(&r.file.gait.name);
+                cfg.track.travel = r.expected_travel();
             }
         }
         let calib = Calibration::locate(&self.input, self.calib.as_deref())?;

@@ -51,7 +51,9 @@ pub fn run_process(a: ProcessArgs) -> Result<()> {
 
 pub fn run_compare(a: CompareArgs) -> Result<()> {
     let done = compare::run_compare(&a.job()?)?;
-    eprint_lines(&done.clipped.into_iter().collect::<Vec<_>>());
+    if let Some(note) = &done.clipped {
+        eprintln!("{note}");
+    }
     let ms = std::slice::from_ref(&done.comparison.metrics);
     print!("{}", compare::metrics_text(ms));
     for f in eeltrack::estimate::metrics::failures(ms, compare::FAILURE_FACTOR) {

@@ -245,16 +245,7 @@ impl FrameSource {
             return Ok((source, info));
         }
         let raw = || -> Option<FrameSource> {
-            let params: Vector<i32> = [videoio::CAP_PROP_FORMAT, -1].into_iter().collect();
-            let cap = videoio::VideoCapture::from_file_with_params(
-                path.to_string_lossy().as_ref(),
-                videoio::CAP_FFMPEG,
-                &params,
-            )
-            .ok()?;
-            if !cap.is_opened().unwrap_or(false) {
-                return None;
-            }
+            let cap = open_raw(path)?;
             let mut luma = FrameSource::Luma {
                 cap,
                 next: 0,
@@ -489,19 +480,23 @@ impl VideoOut {
     }
 }
 
-/// How many frames a video file holds, counted packet by packet without decoding (FFmpeg's raw
-/// mode); `None` when it does not open.
-fn frames_in(path: &Path) -> Option<usize> {
+/// A video opened by FFmpeg in raw mode: each `grab`/`read` yields a compressed packet, not a
+/// decoded frame; `None` when it does not open.
+fn open_raw(path: &Path) -> Option<videoio::VideoCapture> {
     let params: Vector<i32> = [videoio::CAP_PROP_FORMAT, -1].into_iter().collect();
-    let mut cap = videoio::VideoCapture::from_file_with_params(
+    let cap = videoio::VideoCapture::from_file_with_params(
         path.to_string_lossy().as_ref(),
         videoio::CAP_FFMPEG,
         &params,
     )
     .ok()?;
-    if !cap.is_opened().unwrap_or(false) {
-        return None;
-    }
+    cap.is_opened().unwrap_or(false).then_some(cap)
+}
+
+/// How many frames a video file holds, counted packet by packet without decoding (FFmpeg's raw
+/// mode); `None` when it does not open.
+fn frames_in(path: &Path) -> Option<usize> {
+    let mut cap = open_raw(path)?;
     let mut n = 0;
     while cap.grab().unwrap_or(false) {
         n += 1;
