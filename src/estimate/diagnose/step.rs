@@ -273,10 +273,18 @@ pub(super) fn referee(ctx: &StepContext, cands: &mut [CandidateScore]) {
     let (runs, params, cv_now) = (ctx.runs, ctx.params, ctx.cv_now);
     let best_bic = cands.first().map(|c| c.delta_bic).unwrap_or(f64::INFINITY);
     for (rank, c) in cands.iter_mut().take(2).enumerate() {
-        // Only a candidate that can still be decisive is worth a cross-validation.
+        // Only a candidate that can still be decisive is worth a cross-validation: one whose
+        // fit sits at a bound, whose interval includes the effect's absence or that the
+        // joints or the silhouette contradict cannot be, whatever its held-out error (and
+        // such fits are the slow ones to refit fold by fold: 36–135 evaluations against
+        // 10–24 on the six practice runs).
         if c.method != CandidateMethod::Fit
             || c.delta_bic >= DECISIVE_BIC
             || (rank == 1 && c.delta_bic - best_bic >= 2.0)
+            || !c.excludes_off
+            || !c.at_bound.is_empty()
+            || c.joints_contradict.is_some()
+            || c.silhouette_contradicts.is_some()
         {
             continue;
         }
