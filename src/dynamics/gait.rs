@@ -344,8 +344,17 @@ impl Replay {
     }
     fn eval(&self, t: f64, out: &mut JointState) {
         let t = t + self.t0() + self.time_offset;
+        // Every joint's spline has the same knots (`from_samples`): one interval for all.
+        let shared = self
+            .splines
+            .first()
+            .filter(|s| s.inside(t))
+            .map(|s| s.interval(t));
         for (i, s) in self.splines.iter().enumerate() {
-            let (p, dp, ddp) = s.eval(t);
+            let (p, dp, ddp) = match shared {
+                Some(k) if s.t.len() == self.splines[0].t.len() => s.on_poly(k, t),
+                _ => s.eval(t),
+            };
             out.phi[i] = p;
             out.dphi[i] = dp;
             out.ddphi[i] = ddp;
@@ -504,6 +513,9 @@ struct Spline {
     y: Vec<f64>,
     /// Second derivatives at the knots.
     m: Vec<f64>,
+    /// Interval i's cubic in powers of s = x − t\[i\]: y + b s + c s² + d s³ (the same cubic
+    /// as [`Spline::on_interval`]'s, evaluated without a division).
+    poly: Vec<[f64; 4]>,
 }
 
 impl Spline {
@@ -526,14 +538,40 @@ impl Spline {
                 m[i] = d[i] - c[i] * m[i + 1];
             }
         }
-        Spline { t, y, m }
+        let poly = (0..n.saturating_sub(1))
+            .map(|i| {
+                let h = t[i + 1] - t[i];
+                [
+                    y[i],
+                    (y[i + 1] - y[i]) / h - h * (2.0 * m[i] + m[i + 1]) / 6.0,
+                    0.5 * m[i],
+                    (m[i + 1] - m[i]) / (6.0 * h),
+                ]
+            })
+            .collect();
+        Spline { t, y, m, poly }
     }
     fn scaled(&self, k: f64) -> Spline {
         Spline {
             t: self.t.clone(),
             y: self.y.iter().map(|v| v * k).collect(),
             m: self.m.iter().map(|v| v * k).collect(),
+            poly: self.poly.iter().map(|c| c.map(|v| v * k)).collect(),
         }
+    }
+    /// Whether x lies strictly inside the knots, where [`Spline::on_poly`] applies.
+    fn inside(&self, x: f64) -> bool {
+        x > self.t[0] && x < self.t[self.t.len() - 1]
+    }
+    /// Interval i's cubic (from `poly`) at x, with its two derivatives.
+    fn on_poly(&self, i: usize, x: f64) -> (f64, f64, f64) {
+        let [a, b, c, d] = self.poly[i];
+        let s = x - self.t[i];
+        (
+            a + s * (b + s * (c + s * d)),
+            b + s * (2.0 * c + 3.0 * s * d),
+            2.0 * c + 6.0 * s * d,
+        )
     }
     /// The largest i ≤ n − 2 with t\[i\] ≤ x, for t\[0\] < x < t\[n − 1\]: guessed as if the
     /// samples were evenly spaced (a command log's are, nearly), then walked to — O(1) for
@@ -753,6 +791,58 @@ mod tests {
         // On a sample exactly: that sample's interval.
         for (i, &x) in t.iter().enumerate().skip(1).take(t.len() - 2) {
             assert_eq!(s.interval(x), i);
+        }
+    }
+
+    /// The replay's per-interval polynomials (no division, one interval for every joint) and
+    /// the textbook form of the same natural spline from its knots' second derivatives: two
+    /// formulations of one cubic, on uneven knots, at the knots and between them; and a
+    /// mirrored replay evaluates to the negated angles.
+    #[test]
+    fn the_replay_polynomials_equal_the_spline_s_textbook_form() {
+        let t: Vec<f64> = (0..30)
+            .map(|i| 0.1 * i as f64 + 0.003 * (i * i) as f64)
+            .collect();
+        let cols: Vec<Vec<f64>> = (0..3)
+            .map(|j| {
+                t.iter()
+                    .map(|x| (1.3 * x + j as f64).sin() + 0.2 * x)
+                    .collect()
+            })
+            .collect();
+        let r = Replay::from_samples(Path::new("x"), t.clone(), cols).unwrap();
+        let g = Gait::Replay(r.clone());
+        let m = g.mirrored();
+        let (mut out, mut neg) = (JointState::zeros(3), JointState::zeros(3));
+        let (lo, hi) = (t[0], t[t.len() - 1]);
+        for k in 0..=997 {
+            let x = lo + (hi - lo) * k as f64 / 997.0;
+            g.eval(x - lo, &mut out);
+            m.eval(x - lo, &mut neg);
+            for (j, s) in r.splines.iter().enumerate() {
+                let want = if x <= lo || x >= hi {
+                    s.eval(x)
+                } else {
+                    s.on_interval(s.interval(x), x)
+                };
+                let got = (out.phi[j], out.dphi[j], out.ddphi[j]);
+                for (a, b) in [(got.0, want.0), (got.1, want.1), (got.2, want.2)] {
+                    assert!(
+                        (a - b).abs() <= 1e-12 * (1.0 + b.abs()),
+                        "x = {x}: {a} vs {b}"
+                    );
+                }
+                assert!((neg.phi[j] + out.phi[j]).abs() < 1e-12);
+            }
+        }
+        // At an interior knot both neighbouring cubics meet (C²): the polynomial of the
+        // interval to the left, at its right end, equals the knot's value and derivatives.
+        let s = &r.splines[1];
+        for i in 1..t.len() - 1 {
+            let left = s.on_poly(i - 1, t[i]);
+            let right = s.on_poly(i, t[i]);
+            assert!((left.0 - s.y[i]).abs() < 1e-12 && (right.0 - s.y[i]).abs() < 1e-15);
+            assert!((left.1 - right.1).abs() < 1e-10 && (left.2 - right.2).abs() < 1e-9);
         }
     }
 

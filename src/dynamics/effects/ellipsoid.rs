@@ -58,6 +58,7 @@ pub const DEF: EffectDef = EffectDef {
             c_magnus: v[4],
             added: v[5],
             masses: OnceLock::new(),
+            shapes: OnceLock::new(),
         }))
     },
 };
@@ -79,6 +80,26 @@ pub struct EllipsoidFluid {
     pub added: f64,
     /// Each link's body-frame added mass, computed once per body (the κ integrals).
     masses: OnceLock<Vec<[f64; 3]>>,
+    /// Each link's [`Shape`], computed once per body.
+    shapes: OnceLock<Vec<Shape>>,
+}
+
+/// What the wrench of a link needs of its semi-axes r and of the coefficients that do not
+/// multiply a velocity-dependent area, computed once per link rather than at every
+/// right-hand side (practice run p1 with its measured joints: 5.2 ms a simulation with them
+/// recomputed, 3.6 ms without; measured 2026-12-24).
+#[derive(Debug, Clone, Copy)]
+struct Shape {
+    /// (r_y r_z)², (r_z r_x)²: A_v = π √((q_x² u_x² + q_y² u_y²)/(q_x u_x² + q_y u_y²)).
+    q: [f64; 2],
+    /// A_max = π r_max r_mid \[m²\].
+    a_max: f64,
+    /// The link's volume V \[m³\].
+    vol: f64,
+    /// n = (r_y r_z/r_x u_x, r_z r_x/r_y u_y): these two factors.
+    n: [f64; 2],
+    /// C_angular I_z + C_slender (I_max − I_z) \[m⁵\].
+    angular: f64,
 }
 
 /// Semi-axes (along the axis, across, vertical) of link `k` \[m\].
@@ -97,12 +118,13 @@ pub fn kappa(r: [f64; 3], i: usize) -> f64 {
         r[0] * r[1] * r[2]
             / ((r[i] * r[i] + lam).powi(3) * (r[j] * r[j] + lam) * (r[k] * r[k] + lam)).sqrt()
     };
-    let (x, w) = gauss_legendre(16);
+    static NODES: OnceLock<(Vec<f64>, Vec<f64>)> = OnceLock::new();
+    let (x, w) = NODES.get_or_init(|| gauss_legendre(16));
     let panels = 32;
     let mut sum = 0.0;
     for q in 0..panels {
         let (a, b) = (q as f64 / panels as f64, (q + 1) as f64 / panels as f64);
-        for (xi, wi) in x.iter().zip(&w) {
+        for (xi, wi) in x.iter().zip(w) {
             let t = 0.5 * (a + b) + 0.5 * (b - a) * xi;
             let lam = s * t / ((1.0 - t) * (1.0 - t));
             let dlam = s * (1.0 + t) / (1.0 - t).powi(3);
@@ -129,6 +151,36 @@ pub fn potential_added_mass(r: [f64; 3], rho: f64) -> [f64; 3] {
     [m(0), m(1), iz]
 }
 
+/// [`potential_added_mass`], remembered for the last few shapes: every simulation builds its
+/// effects anew, and a fit simulates the same links thousands of times (the κ quadratures
+/// were 7 % of a fit's simulation time). The values are the function's, bit for bit.
+fn remembered_added_mass(r: [f64; 3], rho: f64) -> [f64; 3] {
+    type Memo = Vec<([u64; 4], [f64; 3])>;
+    static MEMO: std::sync::Mutex<Memo> = std::sync::Mutex::new(Vec::new());
+    const KEEP: usize = 64;
+    let key = [
+        r[0].to_bits(),
+        r[1].to_bits(),
+        r[2].to_bits(),
+        rho.to_bits(),
+    ];
+    let known = MEMO
+        .lock()
+        .ok()
+        .and_then(|m| m.iter().find(|(k, _)| *k == key).map(|(_, v)| *v));
+    if let Some(v) = known {
+        return v;
+    }
+    let v = potential_added_mass(r, rho);
+    if let Ok(mut m) = MEMO.lock() {
+        if m.len() >= KEEP {
+            m.remove(0);
+        }
+        m.push((key, v));
+    }
+    v
+}
+
 impl EllipsoidFluid {
     fn masses(&self, body: &Body, k: usize) -> [f64; 3] {
         if self.added == 0.0 {
@@ -138,7 +190,7 @@ impl EllipsoidFluid {
             .get_or_init(|| {
                 (0..body.n_links())
                     .map(|k| {
-                        potential_added_mass(semi_axes(body, k), body.fluid.density)
+                        remembered_added_mass(semi_axes(body, k), body.fluid.density)
                             .map(|m| self.added * m)
                     })
                     .collect()
@@ -148,23 +200,44 @@ impl EllipsoidFluid {
             .unwrap_or([0.0; 3])
     }
 
+    /// A link's [`Shape`] for semi-axes `r`.
+    fn shape(&self, r: [f64; 3]) -> Shape {
+        let [rx, ry, rz] = r;
+        let mut sorted = r;
+        sorted.sort_by(f64::total_cmp);
+        let moment = |i: usize, j: usize, k: usize| 8.0 * PI / 15.0 * r[i] * r[j].max(r[k]).powi(4);
+        let (ix, iy, iz) = (moment(0, 1, 2), moment(1, 0, 2), moment(2, 0, 1));
+        let i_max = ix.max(iy).max(iz);
+        Shape {
+            q: [(ry * rz).powi(2), (rz * rx).powi(2)],
+            a_max: PI * sorted[2] * sorted[1],
+            vol: 4.0 / 3.0 * PI * rx * ry * rz,
+            n: [ry * rz / rx, rz * rx / ry],
+            angular: self.c_angular * iz + self.c_slender * (i_max - iz),
+        }
+    }
+
     /// The drag, lift and angular-drag wrench on a link of semi-axes `r`, in the link's frame:
     /// (force along the axis, force along the normal, torque), for relative velocity (u_x, u_y)
     /// and rate ω.
     pub fn local_wrench(&self, r: [f64; 3], rho: f64, ux: f64, uy: f64, omega: f64) -> [f64; 3] {
-        let [rx, ry, rz] = r;
-        let speed = ux.hypot(uy);
+        self.wrench_of(&self.shape(r), rho, ux, uy, omega)
+    }
+
+    /// [`EllipsoidFluid::local_wrench`] of a link of shape `sh`.
+    fn wrench_of(&self, sh: &Shape, rho: f64, ux: f64, uy: f64, omega: f64) -> [f64; 3] {
+        let (ux2, uy2) = (ux * ux, uy * uy);
+        // |v| without `hypot`'s care for overflow: a link's speed is metres per second.
+        let speed = (ux2 + uy2).sqrt();
         let mut f = Vector2::zeros();
         if speed > 0.0 {
-            let num = (ry * rz).powi(4) * ux * ux + (rz * rx).powi(4) * uy * uy;
-            let den = (ry * rz).powi(2) * ux * ux + (rz * rx).powi(2) * uy * uy;
+            let [qx, qy] = sh.q;
+            let num = qx * qx * ux2 + qy * qy * uy2;
+            let den = qx * ux2 + qy * uy2;
             let a_v = PI * (num / den).sqrt();
-            let mut sorted = r;
-            sorted.sort_by(f64::total_cmp);
-            let a_max = PI * sorted[2] * sorted[1];
-            let cd = self.c_blunt * a_v + self.c_slender * (a_max - a_v);
+            let cd = self.c_blunt * a_v + self.c_slender * (sh.a_max - a_v);
             f -= rho * cd * speed * Vector2::new(ux, uy);
-            let n = Vector2::new(ry * rz / rx * ux, rz * rx / ry * uy);
+            let n = Vector2::new(sh.n[0] * ux, sh.n[1] * uy);
             let nn = n.norm();
             if nn > 0.0 {
                 let nh = n / nn;
@@ -174,13 +247,17 @@ impl EllipsoidFluid {
                 f += self.c_kutta * rho * a_v * cos * c * Vector2::new(-uy, ux);
             }
         }
-        let vol = 4.0 / 3.0 * PI * rx * ry * rz;
-        f += self.c_magnus * rho * vol * omega * Vector2::new(-uy, ux);
-        let moment = |i: usize, j: usize, k: usize| 8.0 * PI / 15.0 * r[i] * r[j].max(r[k]).powi(4);
-        let (ix, iy, iz) = (moment(0, 1, 2), moment(1, 0, 2), moment(2, 0, 1));
-        let i_max = ix.max(iy).max(iz);
-        let coef = self.c_angular * iz + self.c_slender * (i_max - iz);
-        [f.x, f.y, -rho * coef * omega.abs() * omega]
+        f += self.c_magnus * rho * sh.vol * omega * Vector2::new(-uy, ux);
+        [f.x, f.y, -rho * sh.angular * omega.abs() * omega]
+    }
+
+    /// Each link's [`Shape`], computed at the first call for `body`.
+    fn shapes(&self, body: &Body) -> &[Shape] {
+        self.shapes.get_or_init(|| {
+            (0..body.n_links())
+                .map(|k| self.shape(semi_axes(body, k)))
+                .collect()
+        })
     }
 }
 
@@ -190,15 +267,11 @@ impl Effect for EllipsoidFluid {
     }
     fn add_wrenches(&self, body: &Body, env: &FluidEnv, links: &[LinkState], out: &mut [Wrench]) {
         let rho = body.fluid.density;
-        for (k, s) in links.iter().enumerate() {
+        let shapes = self.shapes(body);
+        for ((k, s), sh) in links.iter().enumerate().zip(shapes) {
             let vr = s.vel - env.current;
-            let [fx, fy, tau] = self.local_wrench(
-                semi_axes(body, k),
-                rho,
-                vr.dot(&s.axis),
-                vr.dot(&s.normal),
-                s.omega,
-            );
+            let [fx, fy, tau] =
+                self.wrench_of(sh, rho, vr.dot(&s.axis), vr.dot(&s.normal), s.omega);
             let reactive = reactive_wrench(self.masses(body, k), s, env);
             out[k].force += s.axis * fx + s.normal * fy + reactive.force;
             out[k].torque += tau + reactive.torque;
@@ -219,11 +292,76 @@ mod tests {
             c_magnus: magnus,
             added: 0.0,
             masses: OnceLock::new(),
+            shapes: OnceLock::new(),
         }
     }
 
     /// A sphere: κ = 2/3 on every axis, so its added mass is half the displaced fluid's
     /// (the classical result) and turning it moves no fluid.
+    /// The remembered added mass is the computed one bit for bit, for each of several shapes
+    /// asked in turn and again (a memo keyed wrongly would hand one shape's mass to another).
+    #[test]
+    fn the_remembered_added_mass_is_the_computed_one() {
+        let shapes = [[0.05, 0.02, 0.03], [0.06, 0.02, 0.03], [0.05, 0.03, 0.02]];
+        for _ in 0..2 {
+            for r in shapes {
+                for rho in [1000.0, 998.0] {
+                    let a = remembered_added_mass(r, rho);
+                    let b = potential_added_mass(r, rho);
+                    assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "{r:?} {rho}");
+                }
+            }
+        }
+        assert_ne!(
+            remembered_added_mass(shapes[0], 1000.0),
+            remembered_added_mass(shapes[1], 1000.0)
+        );
+    }
+
+    /// A body's wrenches (each link's shape computed once) equal the wrench of each link from
+    /// its semi-axes, for a body whose links differ.
+    #[test]
+    fn the_body_s_wrenches_are_each_link_s_own() {
+        let mut body = Body::reel2();
+        body.links[0].half_length *= 1.4;
+        body.links[4].width *= 0.7;
+        let fx = model(0.7, 1.1, 0.3, 1.2, 0.4);
+        let env = FluidEnv {
+            current: Vector2::new(0.01, -0.005),
+        };
+        let links: Vec<LinkState> = (0..body.n_links())
+            .map(|k| {
+                let a = 0.3 * k as f64 - 0.5;
+                LinkState {
+                    vel: Vector2::new(0.05 + 0.01 * k as f64, -0.02),
+                    axis: Vector2::new(a.cos(), a.sin()),
+                    normal: Vector2::new(-a.sin(), a.cos()),
+                    omega: 0.4 - 0.2 * k as f64,
+                    ..LinkState::default()
+                }
+            })
+            .collect();
+        let mut out = vec![Wrench::default(); body.n_links()];
+        fx.add_wrenches(&body, &env, &links, &mut out);
+        for (k, s) in links.iter().enumerate() {
+            let vr = s.vel - env.current;
+            let [fa, fn_, tau] = fx.local_wrench(
+                semi_axes(&body, k),
+                body.fluid.density,
+                vr.dot(&s.axis),
+                vr.dot(&s.normal),
+                s.omega,
+            );
+            let reactive = reactive_wrench(fx.masses(&body, k), s, &env);
+            let f = s.axis * fa + s.normal * fn_ + reactive.force;
+            assert!((out[k].force - f).norm() < 1e-15, "link {k}");
+            assert!(
+                (out[k].torque - tau - reactive.torque).abs() < 1e-15,
+                "link {k}"
+            );
+        }
+    }
+
     #[test]
     fn sphere_added_mass_is_half_the_displaced_fluid() {
         let r = 0.03;
