@@ -838,9 +838,9 @@ mod tests {
         // At an interior knot both neighbouring cubics meet (C²): the polynomial of the
         // interval to the left, at its right end, equals the knot's value and derivatives.
         let s = &r.splines[1];
-        for i in 1..t.len() - 1 {
-            let left = s.on_poly(i - 1, t[i]);
-            let right = s.on_poly(i, t[i]);
+        for (i, &ti) in t.iter().enumerate().take(t.len() - 1).skip(1) {
+            let left = s.on_poly(i - 1, ti);
+            let right = s.on_poly(i, ti);
             assert!((left.0 - s.y[i]).abs() < 1e-12 && (right.0 - s.y[i]).abs() < 1e-15);
             assert!((left.1 - right.1).abs() < 1e-10 && (left.2 - right.2).abs() < 1e-9);
         }

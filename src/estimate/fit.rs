@@ -18,7 +18,7 @@ use super::run::Run;
 use super::EstimateError;
 use crate::dynamics::{Plan, StepPlan};
 use crate::geometry::unwrap_near;
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use levenberg_marquardt::LeastSquaresProblem;
 use nalgebra::{storage::Owned, DMatrix, DVector, Dyn};
 use rayon::prelude::*;
 use std::f64::consts::PI;
@@ -258,6 +258,40 @@ impl<'a> Problem<'a> {
             h.extend([1e-4, 1e-5, 1e-5, 1e-5]);
         }
         h
+    }
+}
+
+impl super::lm::BlockProblem for Problem<'_> {
+    type State = (DVector<f64>, Vec<Option<Vec<f64>>>, Vec<StepPlan>);
+    fn shared(&self) -> usize {
+        self.k()
+    }
+    fn run_rows(&self) -> Vec<std::ops::Range<usize>> {
+        let mut at = 0;
+        self.sizes()
+            .into_iter()
+            .map(|s| {
+                at += s;
+                at - s..at
+            })
+            .collect()
+    }
+    fn set_params(&mut self, z: &DVector<f64>) {
+        LeastSquaresProblem::set_params(self, z)
+    }
+    fn residuals(&self) -> Option<DVector<f64>> {
+        LeastSquaresProblem::residuals(self)
+    }
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        LeastSquaresProblem::jacobian(self)
+    }
+    fn save(&self) -> Self::State {
+        (self.z.clone(), self.blocks.clone(), self.plans.clone())
+    }
+    fn restore(&mut self, (z, blocks, plans): Self::State) {
+        self.z = z;
+        self.blocks = blocks;
+        self.plans = plans;
     }
 }
 
@@ -735,18 +769,22 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
     if problem.blocks.iter().any(|b| b.is_none()) {
         return Err(EstimateError::InitialSimulation);
     }
-    let (problem, report) = LevenbergMarquardt::new()
-        .with_patience(setup.max_evaluations.div_ceil(z0.len() + 1).max(1))
-        .with_ftol(setup.tol)
-        .with_xtol(setup.tol)
-        .minimize(problem);
-    let z = problem.z.clone();
+    // The budget as the general solver this replaced counted it: (n + 1) evaluations per unit
+    // of its patience.
+    let budget = setup.max_evaluations.div_ceil(z0.len() + 1).max(1) * (z0.len() + 1);
+    let (z, report) = super::lm::minimize(
+        &mut problem,
+        &z0,
+        super::lm::Settings {
+            ftol: setup.tol,
+            xtol: setup.tol,
+            max_evaluations: budget,
+        },
+    );
+    debug_assert_eq!(z, problem.z);
     let mut warnings = Vec::new();
-    if !report.termination.was_successful() {
-        warnings.push(format!(
-            "the optimiser stopped early: {:?}",
-            report.termination
-        ));
+    if !report.stop.converged() {
+        warnings.push(format!("the optimiser stopped early: {:?}", report.stop));
     }
     let x = problem.phys(&z);
     let blocks: Vec<Vec<f64>> = problem
@@ -782,7 +820,7 @@ pub fn fit(setup: &FitSetup) -> Result<FitResult, EstimateError> {
         rss,
         n,
         n_eff,
-        iterations: report.number_of_evaluations,
+        iterations: report.evaluations,
         jacobian: ok.then_some(jac),
         residuals,
     })

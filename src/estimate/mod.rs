@@ -9,6 +9,7 @@ pub mod figures;
 pub mod fit;
 pub mod intervals;
 pub mod joints;
+pub mod lm;
 pub mod metrics;
 pub mod model;
 pub mod noise;
