@@ -13,13 +13,13 @@
 //! is the widest of that, a sandwich clustered over time blocks and one clustered by run
 //! ([`super::intervals`]), which hold when the model is wrong.
 
+use super::lm::BlockProblem;
 use super::model::{predict_with_joints, Model, Nuisance, Param};
 use super::run::Run;
 use super::EstimateError;
 use crate::dynamics::{Plan, StepPlan};
 use crate::geometry::unwrap_near;
-use levenberg_marquardt::LeastSquaresProblem;
-use nalgebra::{storage::Owned, DMatrix, DVector, Dyn};
+use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use std::f64::consts::PI;
 
@@ -261,7 +261,7 @@ impl<'a> Problem<'a> {
     }
 }
 
-impl super::lm::BlockProblem for Problem<'_> {
+impl BlockProblem for Problem<'_> {
     type State = (DVector<f64>, Vec<Option<Vec<f64>>>, Vec<StepPlan>);
     fn shared(&self) -> usize {
         self.k()
@@ -277,37 +277,10 @@ impl super::lm::BlockProblem for Problem<'_> {
             .collect()
     }
     fn set_params(&mut self, z: &DVector<f64>) {
-        LeastSquaresProblem::set_params(self, z)
-    }
-    fn residuals(&self) -> Option<DVector<f64>> {
-        LeastSquaresProblem::residuals(self)
-    }
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
-        LeastSquaresProblem::jacobian(self)
-    }
-    fn save(&self) -> Self::State {
-        (self.z.clone(), self.blocks.clone(), self.plans.clone())
-    }
-    fn restore(&mut self, (z, blocks, plans): Self::State) {
-        self.z = z;
-        self.blocks = blocks;
-        self.plans = plans;
-    }
-}
-
-impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, Dyn>;
-    type ParameterStorage = Owned<f64, Dyn>;
-
-    fn set_params(&mut self, z: &DVector<f64>) {
         self.z.copy_from(z);
         let (blocks, plans) = self.all_blocks(z).into_iter().unzip();
         self.blocks = blocks;
         self.plans = plans;
-    }
-    fn params(&self) -> DVector<f64> {
-        self.z.clone()
     }
     fn residuals(&self) -> Option<DVector<f64>> {
         let mut v = Vec::new();
@@ -387,6 +360,14 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
             }
         }
         Some(jac)
+    }
+    fn save(&self) -> Self::State {
+        (self.z.clone(), self.blocks.clone(), self.plans.clone())
+    }
+    fn restore(&mut self, (z, blocks, plans): Self::State) {
+        self.z = z;
+        self.blocks = blocks;
+        self.plans = plans;
     }
 }
 

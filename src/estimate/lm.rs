@@ -216,6 +216,15 @@ impl Normal {
     }
 }
 
+/// ‖Dv‖: `v` scaled by the column scales `scale`.
+fn scaled_norm(v: &DVector<f64>, scale: &DVector<f64>) -> f64 {
+    v.iter()
+        .zip(scale.iter())
+        .map(|(a, s)| (a * s).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
 /// The damped step whose scaled length ‖Dδ‖ is the trust radius `delta` (within 10 %), or the
 /// Gauss–Newton step when that is shorter (λ = 0): Moré's Levenberg parameter, found by a
 /// safeguarded secant on 1/‖Dδ(λ)‖, which is nearly linear in λ. Each try is one Schur solve.
@@ -227,13 +236,7 @@ fn trust_step(
     guess: f64,
 ) -> Option<(DVector<f64>, f64)> {
     let n = scale.len();
-    let scaled = |d: &DVector<f64>| {
-        d.iter()
-            .zip(scale.iter())
-            .map(|(a, s)| (a * s).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
+    let scaled = |d: &DVector<f64>| scaled_norm(d, scale);
     let solve = |lam: f64| {
         let damp = DVector::from_iterator(n, scale.iter().map(|s| lam * s * s));
         ne.step(&damp)
@@ -326,13 +329,7 @@ pub fn minimize<P: BlockProblem>(
         report.stop = Stop::Orthogonal;
         return (z, report);
     }
-    let scaled = |v: &DVector<f64>, s: &DVector<f64>| {
-        v.iter()
-            .zip(s.iter())
-            .map(|(a, s)| (a * s).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
+    let scaled = scaled_norm;
     let mut scale = DVector::<f64>::zeros(n);
     let mut delta = 0.0;
     let mut lambda = 0.0;
