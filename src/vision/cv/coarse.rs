@@ -168,17 +168,10 @@ pub fn coarse_detect(
     let thr = (0.5 * peak).max(spec.min_contrast);
     imgproc::threshold(&s.masked, &mut s.binary, thr, 255.0, imgproc::THRESH_BINARY)
         .map_err(msg)?;
-    // Labels only: OpenCV's statistics pass visits every pixel for every label including the
-    // background and costs four times the labelling; the blobs' boxes and areas are gathered
-    // here in one pass over the labels instead.
-    let n = imgproc::connected_components_with_algorithm(
-        &s.binary,
-        &mut s.labels,
-        8,
-        core::CV_32S,
-        imgproc::CCL_DEFAULT,
-    )
-    .map_err(msg)?;
+    // The blobs exist only within the box of the thresholded pixels (`occupied`, its origin
+    // even so that the labelling's 2×2 blocks fall as on the whole frame): the labelling and
+    // the dilation run there, and everything outside it is 0, the dilation's neutral value.
+    let occupied = even_origin(imgproc::bounding_rect(&s.binary).map_err(msg)?);
     let mut out = reuse.unwrap_or(CoarseFrame {
         width,
         height,
@@ -192,26 +185,7 @@ pub fn coarse_detect(
     out.height = height;
     out.half_width = hs.width;
     out.blobs.clear();
-    // Per label: x0, y0, x1, y1 (inclusive, half resolution) and the pixel count.
-    let n = n.max(1) as usize;
-    s.boxes.clear();
-    s.boxes
-        .resize(n, [i32::MAX, i32::MAX, i32::MIN, i32::MIN, 0]);
-    let labels: &[i32] = s.labels.data_typed().map_err(msg)?;
-    let hw = hs.width as usize;
-    for (y, row) in labels.chunks_exact(hw).enumerate() {
-        for (x, &l) in row.iter().enumerate() {
-            if l > 0 {
-                let b = &mut s.boxes[l as usize];
-                let (x, y) = (x as i32, y as i32);
-                b[0] = b[0].min(x);
-                b[1] = b[1].min(y);
-                b[2] = b[2].max(x);
-                b[3] = b[3].max(y);
-                b[4] += 1;
-            }
-        }
-    }
+    blob_boxes(&s.binary, occupied, &mut s.labels, &mut s.boxes)?;
     for b in s.boxes.iter().skip(1).filter(|b| b[4] > 0) {
         out.blobs.push(CoarseBlob {
             bbox: [
@@ -224,24 +198,173 @@ pub fn coarse_detect(
         });
     }
     let d = spec.dilate_half_px.max(1) | 1;
-    let dk = imgproc::get_structuring_element(
+    dilate_within(&s.binary, occupied, d, &mut s.dilated)?;
+    copy_bytes(gray, &mut out.gray)?;
+    copy_bytes(&s.binary, &mut out.own_half)?;
+    copy_bytes(&s.dilated, &mut out.mask_half)?;
+    Ok(out)
+}
+
+/// `r` with its origin moved down to even coordinates (and its far corner kept).
+fn even_origin(r: core::Rect) -> core::Rect {
+    let (x0, y0) = (r.x & !1, r.y & !1);
+    core::Rect::new(x0, y0, r.x + r.width - x0, r.y + r.height - y0)
+}
+
+/// Per 8-connected blob of `binary` (all of whose non-zero pixels lie in `within`): x0, y0,
+/// x1, y1 (inclusive, `binary`'s pixels) and the pixel count, indexed by label (0, the
+/// background, unused). Labels only: OpenCV's statistics pass visits every pixel for every
+/// label including the background and costs four times the labelling; the boxes and areas
+/// are gathered here in one pass over the labels instead.
+fn blob_boxes(
+    binary: &Mat,
+    within: core::Rect,
+    labels: &mut Mat,
+    boxes: &mut Vec<[i32; 5]>,
+) -> CvResult<()> {
+    boxes.clear();
+    if within.width <= 0 || within.height <= 0 {
+        return Ok(());
+    }
+    let roi = Mat::roi(binary, within).map_err(msg)?;
+    let n = imgproc::connected_components_with_algorithm(
+        &roi,
+        labels,
+        8,
+        core::CV_32S,
+        imgproc::CCL_DEFAULT,
+    )
+    .map_err(msg)?;
+    let n = n.max(1) as usize;
+    boxes.resize(n, [i32::MAX, i32::MAX, i32::MIN, i32::MIN, 0]);
+    let labels: &[i32] = labels.data_typed().map_err(msg)?;
+    for (y, row) in labels.chunks_exact(within.width as usize).enumerate() {
+        for (x, &l) in row.iter().enumerate() {
+            if l > 0 {
+                let b = &mut boxes[l as usize];
+                let (x, y) = (within.x + x as i32, within.y + y as i32);
+                b[0] = b[0].min(x);
+                b[1] = b[1].min(y);
+                b[2] = b[2].max(x);
+                b[3] = b[3].max(y);
+                b[4] += 1;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `binary` dilated by an elliptical kernel of diameter `d` (odd) into `out` (`binary`'s
+/// size), computed on `within` (which holds every non-zero pixel) grown by the kernel's
+/// radius: elsewhere the dilation of zeros is zero, and so is the border value OpenCV uses.
+fn dilate_within(binary: &Mat, within: core::Rect, d: i32, out: &mut Mat) -> CvResult<()> {
+    let size = binary.size().map_err(msg)?;
+    if out.size().map_err(msg)? != size || out.typ() != core::CV_8UC1 {
+        *out = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
+    } else {
+        out.set_to(&Scalar::all(0.0), &core::no_array())
+            .map_err(msg)?;
+    }
+    if within.width <= 0 || within.height <= 0 {
+        return Ok(());
+    }
+    let r = (d - 1) / 2;
+    let (x0, y0) = ((within.x - r).max(0), (within.y - r).max(0));
+    let x1 = (within.x + within.width + r).min(size.width);
+    let y1 = (within.y + within.height + r).min(size.height);
+    let grown = core::Rect::new(x0, y0, x1 - x0, y1 - y0);
+    let kernel = imgproc::get_structuring_element(
         imgproc::MORPH_ELLIPSE,
         Size::new(d, d),
         Point::new(-1, -1),
     )
     .map_err(msg)?;
+    let from = Mat::roi(binary, grown).map_err(msg)?;
+    let mut to = Mat::roi_mut(out, grown).map_err(msg)?;
     imgproc::dilate(
-        &s.binary,
-        &mut s.dilated,
-        &dk,
+        &from,
+        &mut to,
+        &kernel,
         Point::new(-1, -1),
         1,
         core::BORDER_CONSTANT,
         imgproc::morphology_default_border_value().map_err(msg)?,
     )
-    .map_err(msg)?;
-    copy_bytes(gray, &mut out.gray)?;
-    copy_bytes(&s.binary, &mut out.own_half)?;
-    copy_bytes(&s.dilated, &mut out.mask_half)?;
-    Ok(out)
+    .map_err(msg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A binary half frame with blobs at odd and even places, one touching the frame's edge.
+    fn binary(width: i32, height: i32, rects: &[[i32; 4]]) -> Mat {
+        let mut m = Mat::new_rows_cols_with_default(height, width, core::CV_8UC1, Scalar::all(0.0))
+            .unwrap();
+        for r in rects {
+            let mut roi = Mat::roi_mut(&mut m, core::Rect::new(r[0], r[1], r[2], r[3])).unwrap();
+            roi.set_to(&Scalar::all(255.0), &core::no_array()).unwrap();
+        }
+        m
+    }
+
+    #[test]
+    fn blobs_and_dilation_within_the_occupied_box_equal_the_whole_frames() {
+        let whole = |m: &Mat| core::Rect::new(0, 0, m.cols(), m.rows());
+        let cases: [&[[i32; 4]]; 4] = [
+            &[[41, 17, 9, 3], [60, 18, 2, 7], [43, 31, 1, 1]],
+            &[[0, 0, 5, 4], [70, 50, 10, 10]],
+            &[[33, 29, 1, 1]],
+            &[],
+        ];
+        for rects in cases {
+            let b = binary(80, 60, rects);
+            let occupied = even_origin(imgproc::bounding_rect(&b).unwrap());
+            let (mut labels, mut boxes_all, mut boxes_in) = (Mat::default(), vec![], vec![]);
+            blob_boxes(&b, whole(&b), &mut labels, &mut boxes_all).unwrap();
+            blob_boxes(&b, occupied, &mut labels, &mut boxes_in).unwrap();
+            let real = |v: &[[i32; 5]]| {
+                v.iter()
+                    .skip(1)
+                    .filter(|b| b[4] > 0)
+                    .copied()
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(real(&boxes_all), real(&boxes_in), "{rects:?}");
+            assert_eq!(real(&boxes_in).len(), rects.len(), "{rects:?}");
+            for d in [3, 9, 15] {
+                let (mut all, mut within) = (Mat::default(), Mat::default());
+                dilate_within(&b, whole(&b), d, &mut all).unwrap();
+                dilate_within(&b, occupied, d, &mut within).unwrap();
+                let mut reference = Mat::default();
+                let k = imgproc::get_structuring_element(
+                    imgproc::MORPH_ELLIPSE,
+                    Size::new(d, d),
+                    Point::new(-1, -1),
+                )
+                .unwrap();
+                imgproc::dilate(
+                    &b,
+                    &mut reference,
+                    &k,
+                    Point::new(-1, -1),
+                    1,
+                    core::BORDER_CONSTANT,
+                    imgproc::morphology_default_border_value().unwrap(),
+                )
+                .unwrap();
+                assert_eq!(
+                    within.data_bytes().unwrap(),
+                    reference.data_bytes().unwrap()
+                );
+                assert_eq!(all.data_bytes().unwrap(), reference.data_bytes().unwrap());
+                // Reused: a second frame with other blobs leaves nothing of the first.
+                let other = binary(80, 60, &[[10, 10, 2, 2]]);
+                let occ = even_origin(imgproc::bounding_rect(&other).unwrap());
+                dilate_within(&other, occ, d, &mut within).unwrap();
+                let nonzero = core::count_non_zero(&within).unwrap();
+                assert!(nonzero > 0 && nonzero < (2 + d) * (2 + d), "{nonzero}");
+            }
+        }
+    }
 }
