@@ -398,7 +398,10 @@ impl FrameSource {
 pub(super) fn decode_luma(jpeg: &[u8], image: Mat) -> CvResult<Mat> {
     use zune_jpeg::zune_core::{colorspace::ColorSpace, options::DecoderOptions};
     let options = DecoderOptions::new_fast().jpeg_set_out_colorspace(ColorSpace::Luma);
-    let mut decoder = zune_jpeg::JpegDecoder::new_with_options(jpeg, options);
+    let mut decoder = zune_jpeg::JpegDecoder::new_with_options(
+        zune_jpeg::zune_core::bytestream::ZCursor::new(jpeg),
+        options,
+    );
     decoder
         .decode_headers()
         .map_err(|e| CvError::Jpeg(format!("not a readable JPEG image ({e})")))?;
