@@ -82,9 +82,21 @@ pub fn cluster(blobs: &[CoarseBlob], gap: i32) -> Vec<CoarseBlob> {
     out
 }
 
-fn median_in_place(v: &mut [u8]) -> f64 {
-    let mid = v.len() / 2;
-    *v.select_nth_unstable(mid).1 as f64
+/// The median of gray levels (the element at index ⌊n/2⌋ of their sorted order, as
+/// `select_nth_unstable` gives it), by a binary search on the value: the largest v with fewer
+/// than ⌊n/2⌋ + 1 levels below it, one bit at a time, each step a count over the levels
+/// that the compiler vectorises (no data-dependent branch, where a selection mispredicts).
+fn median_of(v: &[u8]) -> f64 {
+    let k = v.len() / 2;
+    let mut value = 0u8;
+    for bit in (0..8).rev() {
+        let candidate = value | (1 << bit);
+        let below = v.iter().map(|&x| usize::from(x < candidate)).sum::<usize>();
+        if below <= k {
+            value = candidate;
+        }
+    }
+    value as f64
 }
 
 fn median_f32(v: &mut [f32]) -> f64 {
@@ -166,7 +178,7 @@ pub fn refine(
             let top = top_far.unwrap_or(top_any);
             let i = (row * w + col) as usize;
             if s.samples.len() >= 3 {
-                s.background[i] = median_in_place(&mut s.samples) as f32;
+                s.background[i] = median_of(&s.samples) as f32;
                 // What the pixel shows at its brightest in the window (caustics passing).
                 s.upper[i] = top as f32;
             } else {
@@ -336,6 +348,31 @@ pub fn refine(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The bitwise median is the sorted order's element ⌊n/2⌋ on levels of every spread
+    /// (ties, the extremes 0 and 255, one level, narrow and wide ranges), at every length
+    /// a window gives.
+    #[test]
+    fn the_bitwise_median_is_the_selection() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        for n in 1..=130 {
+            for spread in [1u16, 2, 3, 17, 256] {
+                let base: u8 = rng.random_range(0..=(256 - spread) as u8);
+                let mut v: Vec<u8> = (0..n)
+                    .map(|_| base + rng.random_range(0..spread) as u8)
+                    .collect();
+                if n > 3 && spread == 256 {
+                    v[0] = 0;
+                    v[1] = 255;
+                }
+                let m = median_of(&v);
+                let mut sorted = v.clone();
+                sorted.sort_unstable();
+                assert_eq!(m, sorted[n / 2] as f64, "{v:?}");
+            }
+        }
+    }
 
     #[test]
     fn clusters_merge_nearby_boxes_only() {
