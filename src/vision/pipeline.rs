@@ -730,12 +730,13 @@ impl BackgroundSetup {
         let region_half = cv::region_mask_half(info.width, info.height, &region, &cuts)
             .map_err(|m| VisionError::Other(format!("region mask: {m}")))?;
         Ok(BackgroundSetup {
-            coarse: cv::CoarseSpec {
+            coarse: cv::CoarseSpec::new(
                 region_half,
-                kernel_half_px: (1.25 * width_px).round() as i32,
-                dilate_half_px: (0.5 * width_px).round() as i32 + 3,
-                min_contrast: cfg.edges.min_contrast,
-            },
+                (1.25 * width_px).round() as i32,
+                (0.5 * width_px).round() as i32 + 3,
+                cfg.edges.min_contrast,
+            )
+            .map_err(|m| VisionError::Other(format!("region mask: {m}")))?,
             fine: detect::FineSpec {
                 body_width_px: width_px,
                 min_contrast: cfg.edges.min_contrast,

@@ -26,6 +26,8 @@ pub struct Scratch {
 pub struct CoarseSpec {
     /// Where the robot can be, at half resolution (255 inside; markers cut out).
     pub region_half: Mat,
+    /// The box of `region_half`'s non-zero pixels.
+    region_box: core::Rect,
     /// Side of the square black-hat kernel at half resolution \[px\]: wider than the body.
     pub kernel_half_px: i32,
     /// Diameter of the dilation that turns the blobs into a background exclusion mask [px,
@@ -33,6 +35,24 @@ pub struct CoarseSpec {
     pub dilate_half_px: i32,
     /// Smallest darkness of a robot against its surroundings [gray levels].
     pub min_contrast: f64,
+}
+
+impl CoarseSpec {
+    pub fn new(
+        region_half: Mat,
+        kernel_half_px: i32,
+        dilate_half_px: i32,
+        min_contrast: f64,
+    ) -> CvResult<Self> {
+        let region_box = imgproc::bounding_rect(&region_half).map_err(msg)?;
+        Ok(Self {
+            region_half,
+            region_box,
+            kernel_half_px,
+            dilate_half_px,
+            min_contrast,
+        })
+    }
 }
 
 /// One dark blob of the coarse stage: bounding box in full-resolution pixels (x0, y0
@@ -133,28 +153,14 @@ pub fn coarse_detect(
         return Err(CvError::FrameSize { width, height });
     }
     imgproc::resize(gray, &mut s.half, hs, 0.0, 0.0, imgproc::INTER_AREA).map_err(msg)?;
-    let k = spec.kernel_half_px.max(3) | 1;
-    let kernel =
-        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(k, k), Point::new(-1, -1))
-            .map_err(msg)?;
-    imgproc::morphology_ex(
+    black_hat_in_region(
         &s.half,
-        &mut s.blackhat,
-        imgproc::MORPH_BLACKHAT,
-        &kernel,
-        Point::new(-1, -1),
-        1,
-        core::BORDER_REPLICATE,
-        imgproc::morphology_default_border_value().map_err(msg)?,
-    )
-    .map_err(msg)?;
-    core::bitwise_and(
-        &s.blackhat,
         &spec.region_half,
+        spec.region_box,
+        spec.kernel_half_px.max(3) | 1,
+        &mut s.blackhat,
         &mut s.masked,
-        &core::no_array(),
-    )
-    .map_err(msg)?;
+    )?;
     let mut peak = 0.0;
     core::min_max_loc(
         &s.masked,
@@ -203,6 +209,63 @@ pub fn coarse_detect(
     copy_bytes(&s.binary, &mut out.own_half)?;
     copy_bytes(&s.dilated, &mut out.mask_half)?;
     Ok(out)
+}
+
+/// The black-hat of `half` (closing by a `k`×`k` square minus the image, borders replicated)
+/// within `region` (non-zero pixels all inside `region_box`), 0 outside it, into `masked`
+/// (`half`'s size). Computed on the region's box grown by the kernel's radius, a region of
+/// interest of `half`: the dilation reads the pixels around it from `half` (OpenCV
+/// extrapolates only at `half`'s own edges), and the erosion of the grown box is exact
+/// within the radius of its edges' inside, so the box's values equal the whole frame's.
+fn black_hat_in_region(
+    half: &Mat,
+    region: &Mat,
+    region_box: core::Rect,
+    k: i32,
+    blackhat: &mut Mat,
+    masked: &mut Mat,
+) -> CvResult<()> {
+    let size = half.size().map_err(msg)?;
+    if masked.size().map_err(msg)? != size || masked.typ() != core::CV_8UC1 {
+        *masked = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
+    } else {
+        masked
+            .set_to(&Scalar::all(0.0), &core::no_array())
+            .map_err(msg)?;
+    }
+    if region_box.width <= 0 || region_box.height <= 0 {
+        return Ok(());
+    }
+    let r = (k - 1) / 2;
+    let (x0, y0) = ((region_box.x - r).max(0), (region_box.y - r).max(0));
+    let x1 = (region_box.x + region_box.width + r).min(size.width);
+    let y1 = (region_box.y + region_box.height + r).min(size.height);
+    let grown = core::Rect::new(x0, y0, x1 - x0, y1 - y0);
+    let kernel =
+        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(k, k), Point::new(-1, -1))
+            .map_err(msg)?;
+    let from = Mat::roi(half, grown).map_err(msg)?;
+    imgproc::morphology_ex(
+        &from,
+        blackhat,
+        imgproc::MORPH_BLACKHAT,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_REPLICATE,
+        imgproc::morphology_default_border_value().map_err(msg)?,
+    )
+    .map_err(msg)?;
+    let inner = core::Rect::new(
+        region_box.x - x0,
+        region_box.y - y0,
+        region_box.width,
+        region_box.height,
+    );
+    let hat = Mat::roi(blackhat, inner).map_err(msg)?;
+    let within = Mat::roi(region, region_box).map_err(msg)?;
+    let mut to = Mat::roi_mut(masked, region_box).map_err(msg)?;
+    core::bitwise_and(&hat, &within, &mut to, &core::no_array()).map_err(msg)
 }
 
 /// `r` with its origin moved down to even coordinates (and its far corner kept).
@@ -366,5 +429,72 @@ mod tests {
                 assert!(nonzero > 0 && nonzero < (2 + d) * (2 + d), "{nonzero}");
             }
         }
+    }
+
+    /// The black-hat within the region's box equals the whole frame's black-hat masked by the
+    /// region, for regions inside the frame, touching its edges, one pixel, and empty.
+    #[test]
+    fn the_black_hat_within_the_regions_box_equals_the_whole_frames() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let (w, h) = (96, 70);
+        let bytes: Vec<u8> = (0..w * h).map(|_| rng.random_range(0..=255u8)).collect();
+        let half = Mat::new_rows_cols_with_data(h, w, &bytes)
+            .unwrap()
+            .try_clone()
+            .unwrap();
+        for rect in [
+            [20, 11, 40, 30],
+            [0, 0, 50, 70],
+            [60, 40, 36, 30],
+            [33, 33, 1, 1],
+            [0, 0, 96, 70],
+        ] {
+            let region = binary(w, h, &[rect]);
+            // A region that is not a rectangle: a hole cut in it.
+            let mut region = region;
+            if rect[2] > 10 {
+                let mut hole =
+                    Mat::roi_mut(&mut region, core::Rect::new(rect[0] + 3, rect[1] + 3, 4, 4))
+                        .unwrap();
+                hole.set_to(&Scalar::all(0.0), &core::no_array()).unwrap();
+            }
+            let region_box = imgproc::bounding_rect(&region).unwrap();
+            for k in [3, 9, 15] {
+                let (mut bh, mut masked) = (Mat::default(), Mat::default());
+                black_hat_in_region(&half, &region, region_box, k, &mut bh, &mut masked).unwrap();
+                let kernel = imgproc::get_structuring_element(
+                    imgproc::MORPH_RECT,
+                    Size::new(k, k),
+                    Point::new(-1, -1),
+                )
+                .unwrap();
+                let (mut whole, mut reference) = (Mat::default(), Mat::default());
+                imgproc::morphology_ex(
+                    &half,
+                    &mut whole,
+                    imgproc::MORPH_BLACKHAT,
+                    &kernel,
+                    Point::new(-1, -1),
+                    1,
+                    core::BORDER_REPLICATE,
+                    imgproc::morphology_default_border_value().unwrap(),
+                )
+                .unwrap();
+                core::bitwise_and(&whole, &region, &mut reference, &core::no_array()).unwrap();
+                // Not vacuous: the black-hat of random levels is mostly positive.
+                assert!(rect[2] * rect[3] < 100 || core::count_non_zero(&reference).unwrap() > 0);
+                assert_eq!(
+                    masked.data_bytes().unwrap(),
+                    reference.data_bytes().unwrap(),
+                    "{rect:?} k {k}"
+                );
+            }
+        }
+        let (mut bh, mut masked) = (Mat::default(), Mat::default());
+        let empty = binary(w, h, &[]);
+        let none = imgproc::bounding_rect(&empty).unwrap();
+        black_hat_in_region(&half, &empty, none, 9, &mut bh, &mut masked).unwrap();
+        assert_eq!(core::count_non_zero(&masked).unwrap(), 0);
     }
 }
