@@ -513,7 +513,7 @@ fn mean_abs_difference(a: &[u8], b: &[u8]) -> f64 {
 }
 
 /// Frames per batch of the first stage.
-const BATCH: usize = 16;
+const BATCH: usize = 32;
 const REPEAT: &str = "dropped (repeats the previous frame)";
 
 /// A frame after the first stage.
