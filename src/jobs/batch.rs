@@ -1063,7 +1063,120 @@ fn non_ok_frames(track_csv: &Path) -> Vec<(String, Vec<usize>)> {
 /// and QA frame, its path against the baseline model's and the diagnosed model's, where the
 /// model fails, the diagnosis with its error ladder, and the models on the video as stills.
 /// Returns the path of `report.html`.
+///
+/// A report whose inputs are unchanged (the build, the summary, the diagnosis, and every
+/// track, sidecar and run description it reads: [`report_key`]) and whose files are all
+/// still there, unchanged, is not rebuilt: `report.stamp.json` in `dir` holds the key and
+/// each file's SHA-256, and is written last.
 pub fn report(dir: &Path, s: &Summary, specs: &RunSpecs) -> anyhow::Result<PathBuf> {
+    let html = dir.join("report.html");
+    let stamp_file = dir.join(REPORT_STAMP);
+    let key = report_key(s, specs)?;
+    let stored: Option<ReportStamp> = std::fs::read_to_string(&stamp_file)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    if let Some(st) = stored {
+        let intact = st
+            .files
+            .iter()
+            .all(|(p, h)| sha256_file(&dir.join(p)).is_ok_and(|x| &x == h));
+        if st.key == key && intact && st.files.iter().any(|(p, _)| dir.join(p) == html) {
+            return Ok(html);
+        }
+    }
+    // Rebuilt: the old stamp goes first, so that an interrupted rebuild is never taken for
+    // an up-to-date report.
+    if stamp_file.exists() {
+        std::fs::remove_file(&stamp_file)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", stamp_file.display()))?;
+    }
+    let written = build_report(dir, s, specs)?;
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))? {
+        let entry = entry.map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        let name = entry.file_name();
+        let path = entry.path();
+        if name == REPORT_STAMP || !path.is_file() || name.to_string_lossy().starts_with('.') {
+            continue;
+        }
+        let h = sha256_file(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        files.push((PathBuf::from(name), h));
+    }
+    files.sort();
+    let stamp = ReportStamp { key, files };
+    atomic_write_str(
+        &stamp_file,
+        &serde_json::to_string_pretty(&stamp).unwrap_or_default(),
+    )?;
+    Ok(written)
+}
+
+/// The report folder's stamp: [`report_key`] and the SHA-256 of every file in the folder
+/// (names relative to it) when the report was written.
+const REPORT_STAMP: &str = "report.stamp.json";
+
+#[derive(Debug, Serialize, Deserialize)]
+struct ReportStamp {
+    key: String,
+    files: Vec<(PathBuf, String)>,
+}
+
+/// What a batch report is made of, in one SHA-256: the build; the summary, less whether this
+/// invocation computed each video (a rerun with nothing changed says 0 where the first run
+/// said 10); the diagnosis JSON; each video's track and sidecar (the sidecar holds the
+/// video's own hash) and its run description with the files it names.
+fn report_key(s: &Summary, specs: &RunSpecs) -> anyhow::Result<String> {
+    let mut v = serde_json::to_value(s)?;
+    if let Some(o) = v.as_object_mut() {
+        o.remove("recomputed");
+        if let Some(videos) = o.get_mut("videos").and_then(|x| x.as_array_mut()) {
+            for e in videos.iter_mut().filter_map(|e| e.as_object_mut()) {
+                e.remove("recomputed");
+            }
+        }
+    }
+    // A reused entry is read back from its stamp, whose decimal text does not always return
+    // the last bit of a float: numbers enter the key at 12 significant digits.
+    fn rounded(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Number(n) if !(n.is_i64() || n.is_u64()) => {
+                if let Some(x) = n.as_f64() {
+                    *v = serde_json::Value::String(format!("{x:.11e}"));
+                }
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(rounded),
+            serde_json::Value::Object(o) => o.values_mut().for_each(rounded),
+            _ => {}
+        }
+    }
+    rounded(&mut v);
+    let mut h = Sha256::new();
+    h.update(env!("CARGO_PKG_VERSION").as_bytes());
+    h.update(build_id().as_bytes());
+    h.update(v.to_string().as_bytes());
+    let mut files: Vec<PathBuf> = s.diagnosis.iter().map(|d| d.json.clone()).collect();
+    for e in &s.videos {
+        files.push(e.track_csv.clone());
+        files.push(ProcessJob::sidecar(&e.track_csv));
+        if let Ok(rf) = locate_run(&e.video, None) {
+            if let Ok(spec) = specs.get(&rf) {
+                files.extend(spec.named_files());
+            }
+            files.push(rf);
+        }
+    }
+    for f in files {
+        h.update(f.to_string_lossy().as_bytes());
+        // A file that is not there is part of the key too (as its absence).
+        match std::fs::read(&f) {
+            Ok(bytes) => h.update(Sha256::digest(&bytes)),
+            Err(_) => h.update(b"(missing)"),
+        }
+    }
+    Ok(format!("{:x}", h.finalize()))
+}
+
+fn build_report(dir: &Path, s: &Summary, specs: &RunSpecs) -> anyhow::Result<PathBuf> {
     use crate::estimate::fit::{fit, FitSetup};
     use crate::estimate::metrics::compare_run;
     use crate::estimate::model::{Model, Nuisance, Param};

@@ -703,6 +703,13 @@ fn a_batch_reads_each_run_description_once() {
         ["start 2 true"],
         "the diagnosis is kept"
     );
+    // The report of an up-to-date batch is kept, not rebuilt (nor its run descriptions read
+    // again); a file of it changed or removed, or an input changed, rebuilds it.
+    let html = d.join("report/report.html");
+    let mtime = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
+    let built = (mtime(&html), std::fs::read(&html).unwrap());
+    report(&d.join("report"), &s, &again.specs).unwrap();
+    assert_eq!(mtime(&html), built.0, "an up-to-date report is kept");
     for r in &runs {
         assert_eq!(
             times_parsed(r),
@@ -711,4 +718,30 @@ fn a_batch_reads_each_run_description_once() {
             r.display()
         );
     }
+    std::fs::write(&html, "damaged").unwrap();
+    report(&d.join("report"), &s, &again.specs).unwrap();
+    assert_eq!(
+        std::fs::read(&html).unwrap(),
+        built.1,
+        "a damaged report is rebuilt"
+    );
+    let kept = mtime(&html);
+    let png = std::fs::read_dir(d.join("report"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "png"))
+        .expect("the report has stills");
+    std::fs::remove_file(&png).unwrap();
+    report(&d.join("report"), &s, &again.specs).unwrap();
+    assert!(png.is_file(), "a removed still is rebuilt");
+    assert_ne!(mtime(&html), kept);
+    let kept = mtime(&html);
+    let text = std::fs::read_to_string(&runs[0]).unwrap();
+    std::fs::write(&runs[0], format!("# edited\n{text}")).unwrap();
+    report(&d.join("report"), &s, &again.specs).unwrap();
+    assert_ne!(
+        mtime(&html),
+        kept,
+        "a changed run description rebuilds the report"
+    );
 }
