@@ -84,14 +84,23 @@ pub fn cluster(blobs: &[CoarseBlob], gap: i32) -> Vec<CoarseBlob> {
 
 /// The median of gray levels (the element at index ⌊n/2⌋ of their sorted order, as
 /// `select_nth_unstable` gives it), by a binary search on the value: the largest v with fewer
-/// than ⌊n/2⌋ + 1 levels below it, one bit at a time, each step a count over the levels
-/// that the compiler vectorises (no data-dependent branch, where a selection mispredicts).
-fn median_of(v: &[u8]) -> f64 {
+/// than ⌊n/2⌋ + 1 levels below it, one bit at a time, each step a count over the levels in
+/// blocks of 16 that the compiler vectorises (no data-dependent branch, where a selection
+/// mispredicts). `v` grows to a multiple of 16 with 255s, which no candidate value exceeds,
+/// so they count nowhere.
+fn median_of(v: &mut Vec<u8>) -> f64 {
     let k = v.len() / 2;
+    v.resize(v.len().next_multiple_of(16), 255);
     let mut value = 0u8;
     for bit in (0..8).rev() {
         let candidate = value | (1 << bit);
-        let below = v.iter().map(|&x| usize::from(x < candidate)).sum::<usize>();
+        let mut lanes = [0u16; 16];
+        for c in v.chunks_exact(16) {
+            for (l, &x) in lanes.iter_mut().zip(c) {
+                *l += u16::from(x < candidate);
+            }
+        }
+        let below: usize = lanes.iter().map(|&l| usize::from(l)).sum();
         if below <= k {
             value = candidate;
         }
@@ -178,7 +187,7 @@ pub fn refine(
             let top = top_far.unwrap_or(top_any);
             let i = (row * w + col) as usize;
             if s.samples.len() >= 3 {
-                s.background[i] = median_of(&s.samples) as f32;
+                s.background[i] = median_of(&mut s.samples) as f32;
                 // What the pixel shows at its brightest in the window (caustics passing).
                 s.upper[i] = top as f32;
             } else {
@@ -366,8 +375,8 @@ mod tests {
                     v[0] = 0;
                     v[1] = 255;
                 }
-                let m = median_of(&v);
                 let mut sorted = v.clone();
+                let m = median_of(&mut v);
                 sorted.sort_unstable();
                 assert_eq!(m, sorted[n / 2] as f64, "{v:?}");
             }
