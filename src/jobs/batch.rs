@@ -1065,7 +1065,7 @@ fn non_ok_frames(track_csv: &Path) -> Vec<(String, Vec<usize>)> {
 /// Returns the path of `report.html`.
 ///
 /// A report whose inputs are unchanged (the build, the summary, the diagnosis, and every
-/// track, sidecar and run description it reads: [`report_key`]) and whose files are all
+/// track, sidecar and run description it reads: `report_key`) and whose files are all
 /// still there, unchanged, is not rebuilt: `report.stamp.json` in `dir` holds the key and
 /// each file's SHA-256, and is written last.
 pub fn report(dir: &Path, s: &Summary, specs: &RunSpecs) -> anyhow::Result<PathBuf> {
