@@ -2,7 +2,7 @@
 //! region of the pool, the coarse blobs with their closed outlines.
 
 use super::draw::{fixed, SHIFT};
-use super::{init, msg, CvError, CvResult};
+use super::{grown_within, init, msg, CvError, CvResult};
 use nalgebra::Vector2;
 use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
 use opencv::imgproc;
@@ -226,21 +226,11 @@ fn black_hat_in_region(
     masked: &mut Mat,
 ) -> CvResult<()> {
     let size = half.size().map_err(msg)?;
-    if masked.size().map_err(msg)? != size || masked.typ() != core::CV_8UC1 {
-        *masked = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
-    } else {
-        masked
-            .set_to(&Scalar::all(0.0), &core::no_array())
-            .map_err(msg)?;
-    }
+    zero_filled(masked, size)?;
     if region_box.width <= 0 || region_box.height <= 0 {
         return Ok(());
     }
-    let r = (k - 1) / 2;
-    let (x0, y0) = ((region_box.x - r).max(0), (region_box.y - r).max(0));
-    let x1 = (region_box.x + region_box.width + r).min(size.width);
-    let y1 = (region_box.y + region_box.height + r).min(size.height);
-    let grown = core::Rect::new(x0, y0, x1 - x0, y1 - y0);
+    let grown = grown_within(region_box, (k - 1) / 2, size.width, size.height);
     let kernel =
         imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(k, k), Point::new(-1, -1))
             .map_err(msg)?;
@@ -257,8 +247,8 @@ fn black_hat_in_region(
     )
     .map_err(msg)?;
     let inner = core::Rect::new(
-        region_box.x - x0,
-        region_box.y - y0,
+        region_box.x - grown.x,
+        region_box.y - grown.y,
         region_box.width,
         region_box.height,
     );
@@ -266,6 +256,17 @@ fn black_hat_in_region(
     let within = Mat::roi(region, region_box).map_err(msg)?;
     let mut to = Mat::roi_mut(masked, region_box).map_err(msg)?;
     core::bitwise_and(&hat, &within, &mut to, &core::no_array()).map_err(msg)
+}
+
+/// `out` made a zero `size` image of bytes (reallocated only when its size or type differs).
+fn zero_filled(out: &mut Mat, size: Size) -> CvResult<()> {
+    if out.size().map_err(msg)? != size || out.typ() != core::CV_8UC1 {
+        *out = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
+    } else {
+        out.set_to(&Scalar::all(0.0), &core::no_array())
+            .map_err(msg)?;
+    }
+    Ok(())
 }
 
 /// `r` with its origin moved down to even coordinates (and its far corner kept).
@@ -322,20 +323,11 @@ fn blob_boxes(
 /// radius: elsewhere the dilation of zeros is zero, and so is the border value OpenCV uses.
 fn dilate_within(binary: &Mat, within: core::Rect, d: i32, out: &mut Mat) -> CvResult<()> {
     let size = binary.size().map_err(msg)?;
-    if out.size().map_err(msg)? != size || out.typ() != core::CV_8UC1 {
-        *out = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
-    } else {
-        out.set_to(&Scalar::all(0.0), &core::no_array())
-            .map_err(msg)?;
-    }
+    zero_filled(out, size)?;
     if within.width <= 0 || within.height <= 0 {
         return Ok(());
     }
-    let r = (d - 1) / 2;
-    let (x0, y0) = ((within.x - r).max(0), (within.y - r).max(0));
-    let x1 = (within.x + within.width + r).min(size.width);
-    let y1 = (within.y + within.height + r).min(size.height);
-    let grown = core::Rect::new(x0, y0, x1 - x0, y1 - y0);
+    let grown = grown_within(within, (d - 1) / 2, size.width, size.height);
     let kernel = imgproc::get_structuring_element(
         imgproc::MORPH_ELLIPSE,
         Size::new(d, d),

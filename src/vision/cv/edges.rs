@@ -344,9 +344,7 @@ pub fn closing_within(patch: &[u8], w: i32, h: i32, k: i32, at: [i32; 4]) -> CvR
     .map_err(msg)?;
     let border = imgproc::morphology_default_border_value().map_err(msg)?;
     let inner = core::Rect::new(at[0], at[1], at[2], at[3]);
-    let (gx0, gy0) = ((at[0] - r).max(0), (at[1] - r).max(0));
-    let (gx1, gy1) = ((at[0] + at[2] + r).min(w), (at[1] + at[3] + r).min(h));
-    let grown = core::Rect::new(gx0, gy0, gx1 - gx0, gy1 - gy0);
+    let grown = super::grown_within(inner, r, w, h);
     let mut dilated =
         Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).map_err(msg)?;
     {

@@ -98,6 +98,13 @@ pub fn init() {
     });
 }
 
+/// `r` grown by `by` pixels on every side, clipped to a `w`×`h` image.
+pub(crate) fn grown_within(r: core::Rect, by: i32, w: i32, h: i32) -> core::Rect {
+    let (x0, y0) = ((r.x - by).max(0), (r.y - by).max(0));
+    let (x1, y1) = ((r.x + r.width + by).min(w), (r.y + r.height + by).min(h));
+    core::Rect::new(x0, y0, x1 - x0, y1 - y0)
+}
+
 /// The pixel bytes of a continuous frame.
 pub fn pixels(m: &Mat) -> Option<&[u8]> {
     m.data_bytes().ok()
