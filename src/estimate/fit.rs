@@ -153,9 +153,14 @@ struct Problem<'a> {
     plans: Vec<StepPlan>,
 }
 
-/// Search transform of a parameter: log-scaled for positive ranges, linear otherwise.
+/// Search coordinate of a parameter: its range mapped onto \[−1, 1\], log-scaled for a
+/// positive range, linear otherwise. The range's ends are bounds of the minimiser
+/// ([`super::lm`] projects its steps on them). An earlier version mapped z through sin,
+/// which needs no bounds, but its flat ends make Gauss–Newton step badly near an optimum at
+/// a bound when the misfit is large (the residuals' curvature there, which the linear model
+/// omits, dominates): fits crawled to a drag coefficient's lower bound for 50–90 Jacobians.
 fn to_x(def: &Param, z: f64) -> f64 {
-    let s = 0.5 * (1.0 + z.sin());
+    let s = 0.5 * (1.0 + z.clamp(-1.0, 1.0));
     if def.lo() <= 0.0 {
         return def.lo() + (def.hi() - def.lo()) * s;
     }
@@ -171,7 +176,7 @@ fn to_z(def: &Param, x: f64) -> f64 {
         let (a, b) = (def.lo().ln(), def.hi().ln());
         2.0 * (x.ln() - a) / (b - a) - 1.0
     };
-    s.clamp(-1.0, 1.0).asin()
+    s.clamp(-1.0, 1.0)
 }
 
 impl<'a> Problem<'a> {
@@ -335,8 +340,14 @@ impl BlockProblem for Problem<'_> {
                             .collect(),
                     );
                 }
+                // At a shared parameter's upper bound the difference is taken inwards.
+                let h = if j < k && self.z[j] + h[j] > 1.0 {
+                    -h[j]
+                } else {
+                    h[j]
+                };
                 let mut z = self.z.clone();
-                z[j] += h[j];
+                z[j] += h;
                 let runs: Vec<usize> = if j < k {
                     (0..self.setup.runs.len()).collect()
                 } else {
@@ -346,7 +357,7 @@ impl BlockProblem for Problem<'_> {
                 for r in runs {
                     let b = self.block(&z, r)?;
                     for (i, (v, v0)) in b.iter().zip(&base[r]).enumerate() {
-                        let d = (robust(*v, self.setup.loss) - robust(*v0, self.setup.loss)) / h[j];
+                        let d = (robust(*v, self.setup.loss) - robust(*v0, self.setup.loss)) / h;
                         col.push((offsets[r] + i, d));
                     }
                 }
@@ -360,6 +371,9 @@ impl BlockProblem for Problem<'_> {
             }
         }
         Some(jac)
+    }
+    fn shared_bounds(&self) -> Vec<[f64; 2]> {
+        vec![[-1.0, 1.0]; self.k()]
     }
     fn save(&self) -> Self::State {
         (self.z.clone(), self.blocks.clone(), self.plans.clone())
@@ -630,7 +644,7 @@ fn estimates_at(
             );
         }
         for (j, d) in setup.params.iter().enumerate() {
-            let s = (1.0 + z[j].sin()) * 0.5;
+            let s = (1.0 + z[j]) * 0.5;
             let at_bound = !(1e-4..=1.0 - 1e-4).contains(&s);
             if at_bound {
                 warnings.push(format!(

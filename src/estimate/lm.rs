@@ -51,6 +51,11 @@ pub trait BlockProblem {
     fn jacobian(&self) -> Option<DMatrix<f64>>;
     fn save(&self) -> Self::State;
     fn restore(&mut self, state: Self::State);
+    /// Each shared parameter's bounds \[lower, upper\] (infinite: none). The minimiser keeps
+    /// every trial point inside them.
+    fn shared_bounds(&self) -> Vec<[f64; 2]> {
+        vec![[f64::NEG_INFINITY, f64::INFINITY]; self.shared()]
+    }
 }
 
 /// Stopping rules and budget.
@@ -167,6 +172,38 @@ impl Normal {
             }
         }
         d
+    }
+
+    /// The blocks with the shared parameters of `fixed` held where they are: their rows and
+    /// columns zeroed (a unit diagonal keeps the system definite), so that every step leaves
+    /// them unchanged.
+    fn holding(&self, fixed: &[bool]) -> Normal {
+        let mut ne = self.clone();
+        for (i, _) in fixed.iter().enumerate().filter(|(_, f)| **f) {
+            ne.g[i] = 0.0;
+            ne.hpp.row_mut(i).fill(0.0);
+            ne.hpp.column_mut(i).fill(0.0);
+            ne.hpp[(i, i)] = 1.0;
+            for c in &mut ne.hpn {
+                c.row_mut(i).fill(0.0);
+            }
+        }
+        ne
+    }
+
+    /// gᵀd and dᵀ(JᵀJ)d: the linear model's change of ‖r‖² along `d` is 2gᵀd + dᵀJᵀJd.
+    fn along(&self, d: &DVector<f64>) -> (f64, f64) {
+        let k = self.k;
+        let dp = d.rows(0, k);
+        let mut quad = (dp.transpose() * &self.hpp * dp)[(0, 0)];
+        for (run, (c, h)) in self.hpn.iter().zip(&self.hnn).enumerate() {
+            let dn: Vector4<f64> = d.fixed_rows::<4>(k + BLOCK * run).into_owned();
+            if k > 0 {
+                quad += 2.0 * (dp.transpose() * (c * dn))[(0, 0)];
+            }
+            quad += dn.dot(&(h * dn));
+        }
+        (self.g.dot(d), quad)
     }
 
     /// The step δ of (JᵀJ + diag(damp)) δ = −g, by eliminating the nuisance blocks. None when
@@ -312,6 +349,7 @@ pub fn minimize<P: BlockProblem>(
 ) -> (DVector<f64>, Report) {
     let k = p.shared();
     let rows = p.run_rows();
+    let bounds = p.shared_bounds();
     let n = z0.len();
     let mut z = z0.clone();
     let mut report = Report {
@@ -339,12 +377,27 @@ pub fn minimize<P: BlockProblem>(
             return (z, report);
         };
         report.jacobians += 1;
-        let ne = Normal::of(&j, &r, k, &rows);
-        let diag = ne.diagonal();
+        let full = Normal::of(&j, &r, k, &rows);
+        let diag = full.diagonal();
         for i in 0..n {
             let c = diag[i].max(0.0).sqrt();
             scale[i] = scale[i].max(if c > 0.0 { c } else { 1.0 });
         }
+        // A shared parameter at a bound that the descent direction −g pushes out of it is
+        // held there for this Jacobian's steps (the active set of a projected method).
+        let held: Vec<bool> = (0..k)
+            .map(|i| {
+                let [lo, hi] = bounds[i];
+                (z[i] <= lo && full.g[i] > 0.0) || (z[i] >= hi && full.g[i] < 0.0)
+            })
+            .collect();
+        let restricted;
+        let ne = if held.contains(&true) {
+            restricted = full.holding(&held);
+            &restricted
+        } else {
+            &full
+        };
         let gmax = (0..n)
             .map(|i| {
                 let c = diag[i].max(0.0).sqrt();
@@ -370,22 +423,35 @@ pub fn minimize<P: BlockProblem>(
                 p.restore(saved);
                 return (z, report);
             }
-            let Some((d, lam)) = trust_step(&ne, &scale, delta, lambda) else {
+            let Some((d, lam)) = trust_step(ne, &scale, delta, lambda) else {
                 report.stop = Stop::Failed;
                 p.restore(saved);
                 return (z, report);
             };
             lambda = lam;
-            let pnorm = scaled(&d, &scale);
+            // The trial point projected on the bounds.
+            let mut trial = &z + &d;
+            let mut projected = false;
+            for (i, [lo, hi]) in bounds.iter().enumerate() {
+                let v = trial[i].clamp(*lo, *hi);
+                projected |= v != trial[i];
+                trial[i] = v;
+            }
+            let (pnorm, predicted, dirder) = if projected {
+                // The linear model along the projected step.
+                let d = &trial - &z;
+                let (gd, quad) = full.along(&d);
+                (scaled(&d, &scale), (-2.0 * gd - quad) / cost, gd / cost)
+            } else {
+                let pnorm = scaled(&d, &scale);
+                let damped = lam * pnorm * pnorm;
+                // ‖r + Jδ‖² = ‖r‖² − ‖Jδ‖² − 2λ‖Dδ‖² at the damped step (‖Jδ‖² = −gᵀδ − λ‖Dδ‖²).
+                let jd2 = (-ne.g.dot(&d) - damped).max(0.0);
+                (pnorm, (jd2 + 2.0 * damped) / cost, -(jd2 + damped) / cost)
+            };
             if report.jacobians == 1 && report.evaluations == 1 {
                 delta = delta.min(pnorm);
             }
-            let damped = lam * pnorm * pnorm;
-            // ‖r + Jδ‖² = ‖r‖² − ‖Jδ‖² − 2λ‖Dδ‖² at the damped step (‖Jδ‖² = −gᵀδ − λ‖Dδ‖²).
-            let jd2 = (-ne.g.dot(&d) - damped).max(0.0);
-            let predicted = (jd2 + 2.0 * damped) / cost;
-            let dirder = -(jd2 + damped) / cost;
-            let trial = &z + &d;
             p.set_params(&trial);
             report.evaluations += 1;
             let new = p
@@ -466,6 +532,9 @@ mod tests {
         y: Vec<Vec<f64>>,
         z: DVector<f64>,
         r: Option<DVector<f64>>,
+        bounds: Vec<[f64; 2]>,
+        /// The largest first shared parameter evaluated.
+        highest: f64,
     }
 
     fn model(t: f64, th: &[f64], n: &[f64]) -> f64 {
@@ -497,10 +566,13 @@ mod tests {
                 y,
                 z: DVector::zeros(2 + 12),
                 r: None,
+                bounds: vec![[f64::NEG_INFINITY, f64::INFINITY]; 2],
+                highest: f64::NEG_INFINITY,
             }
         }
         fn eval(&mut self, z: &DVector<f64>) {
             self.z = z.clone();
+            self.highest = self.highest.max(z[0]);
             let mut v = Vec::new();
             for (r, y) in self.y.iter().enumerate() {
                 let n = &z.as_slice()[2 + 4 * r..6 + 4 * r];
@@ -553,6 +625,9 @@ mod tests {
         }
         fn restore(&mut self, s: Curves) {
             *self = s;
+        }
+        fn shared_bounds(&self) -> Vec<[f64; 2]> {
+            self.bounds.clone()
         }
     }
 
@@ -674,5 +749,44 @@ mod tests {
         assert_eq!(z, c.z);
         let now = c.r.as_ref().unwrap().norm_squared();
         assert!(now <= start && (now - report.cost).abs() < 1e-15);
+    }
+
+    /// A shared parameter that the data push beyond its bound (the curves' decay rate, 0.8,
+    /// bounded above at 0.6) ends exactly at the bound, with the first-order conditions of the
+    /// bounded problem met: the descent direction points out of the bound, and the gradient
+    /// of every other parameter vanishes; and it gets there in a few Jacobians. Every trial
+    /// point respects the bound.
+    #[test]
+    fn a_bound_holds_a_parameter_that_the_data_push_outside() {
+        let z0 = DVector::from_vec(vec![
+            0.3, 2.6, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0,
+        ]);
+        let mut c = Curves::new();
+        c.bounds[0] = [0.0, 0.6];
+        c.eval(&z0);
+        let settings = Settings {
+            ftol: 1e-12,
+            xtol: 1e-12,
+            max_evaluations: 2000,
+        };
+        let (z, report) = minimize(&mut c, &z0, settings);
+        assert!(report.stop.converged(), "{report:?}");
+        assert_eq!(z[0], 0.6, "{z}");
+        let (j, r) = (c.jac(), c.r.clone().unwrap());
+        let g = j.transpose() * &r;
+        assert!(
+            g[0] < 0.0,
+            "the cost falls as the rate grows past its bound: {g}"
+        );
+        for i in 1..z.len() {
+            let scale = j.column(i).norm() * r.norm();
+            assert!(
+                g[i].abs() <= 1e-6 * scale,
+                "parameter {i}: gradient {}",
+                g[i]
+            );
+        }
+        assert!(report.jacobians <= 30, "{report:?}");
+        assert_eq!(c.highest, 0.6, "a trial point beyond the bound");
     }
 }

@@ -137,10 +137,11 @@ pub struct Nuisance {
 
 /// Integrator settings for fitting. Finite-difference Jacobians replay the base run's steps
 /// (see `StepPlan`), so they stay smooth at a tolerance that keeps the integration error
-/// (a few µm over 20 s) far below any tracker's noise.
+/// (at most about 12 µm over 20 s, tested below) far below any tracker's noise; 10⁻⁷ took
+/// 60 % more right-hand sides for an error no fit can see.
 pub const FIT_METHOD: Method = Method::Dopri5 {
-    rtol: 1e-7,
-    atol: 1e-9,
+    rtol: 1e-6,
+    atol: 1e-8,
     max_step: 0.1,
 };
 
@@ -264,4 +265,51 @@ pub fn predict_outlines(
                 .collect()
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::effects::catalog::{build, EffectInstance};
+    use crate::dynamics::simulate::sample_times;
+    use crate::dynamics::{simulate_at, Body, Gait, GaitKind, Start, Wave};
+
+    /// [`FIT_METHOD`]'s integration error over 20 s, against the same simulation at a
+    /// tolerance 10⁴ times tighter, for three gaits in the ellipsoid fluid with a current:
+    /// at most 20 µm and 10⁻⁴ rad, far below any tracker's noise (about 1 mm), so that the
+    /// tolerance moves neither a fit nor its ΔBIC. (Measured: 1–12 µm at rtol 10⁻⁶, against
+    /// 0.1–0.2 µm at 10⁻⁷ for 60 % more right-hand sides; beyond 10⁻⁵ the 0.1 s step cap
+    /// binds and the error stays near 30–50 µm.)
+    #[test]
+    fn the_fit_integrator_s_error_is_far_below_tracking_noise() {
+        let fx = [
+            EffectInstance::parse("ellipsoid_fluid:C_blunt=0.8,C_kutta=1.2").unwrap(),
+            EffectInstance::parse("current:V_x=0.01,V_y=-0.005").unwrap(),
+        ];
+        let (body, effects) = build(&Body::reel2(), &fx);
+        let times = sample_times(20.0, 30.0);
+        let Method::Dopri5 { rtol, atol, .. } = FIT_METHOD else {
+            panic!("FIT_METHOD is not adaptive")
+        };
+        let tight = Method::Dopri5 {
+            rtol: rtol * 1e-4,
+            atol: atol * 1e-4,
+            max_step: 0.1,
+        };
+        for kind in [GaitKind::Forward, GaitKind::Circular, GaitKind::TurnInPlace] {
+            let gait = Gait::Wave(Wave::named(kind, kind.paper_params(), 4));
+            let start = Start::Observed([0.3, -0.2, 0.4]);
+            let fit = simulate_at(&body, &effects, &gait, FIT_METHOD, start, &times).unwrap();
+            let reference = simulate_at(&body, &effects, &gait, tight, start, &times).unwrap();
+            let (mut pos, mut head) = (0.0_f64, 0.0_f64);
+            for (a, b) in fit.samples.iter().zip(&reference.samples) {
+                pos = pos.max((a.obs[0] - b.obs[0]).hypot(a.obs[1] - b.obs[1]));
+                head = head.max((a.obs[2] - b.obs[2]).abs());
+            }
+            assert!(
+                pos <= 20e-6 && head <= 1e-4,
+                "{kind:?}: {pos:.2e} m, {head:.2e} rad"
+            );
+        }
+    }
 }
