@@ -38,7 +38,18 @@ pub(super) fn fold_start(
         .filter(|i| *i != h)
         .flat_map(|i| offset[i]..offset[i + 1])
         .collect();
-    let cols: Vec<usize> = (0..k)
+    // A parameter the full fit left at a bound of its range stays there: the data push it
+    // outwards, and the fold's unconstrained step would push it further, to be clamped back
+    // while the others kept their share of a step not taken (a drag coefficient held at its
+    // lower bound while the ellipse's C_blunt went from 1.2 to 2.1: folds of 15–19
+    // evaluations from there). The fold's fit frees it if its own data pull it inwards.
+    let free: Vec<usize> = (0..k)
+        .filter(|&i| !f.estimates.get(i).is_some_and(|e| e.at_bound))
+        .collect();
+    let kf = free.len();
+    let cols: Vec<usize> = free
+        .iter()
+        .copied()
         .chain(
             (0..runs.len())
                 .filter(|i| *i != h)
@@ -48,6 +59,11 @@ pub(super) fn fold_start(
     let jf = DMatrix::from_fn(rows.len(), cols.len(), |a, b| j[(rows[a], cols[b])]);
     let rf = DVector::from_iterator(rows.len(), rows.iter().map(|&i| f.residuals[i]));
     let (_, d, _) = ls_step(&jf, &rf);
+    // The physical step, zero for a parameter held at its bound.
+    let mut dp = vec![0.0; k];
+    for (a, &i) in free.iter().enumerate() {
+        dp[i] = d[a];
+    }
     let x: Vec<f64> = params
         .iter()
         .enumerate()
@@ -56,14 +72,16 @@ pub(super) fn fold_start(
                 .estimates
                 .get(i)
                 .map(|e| e.value)
-                .unwrap_or(p.start(&f.models[0]))
-                + d[i];
+                .unwrap_or(p.start(&f.models[0]));
+            if !free.contains(&i) {
+                return v;
+            }
             let m = 1e-6 * (p.hi() - p.lo());
-            v.clamp(p.lo() + m, p.hi() - m)
+            (v + dp[i]).clamp(p.lo() + m, p.hi() - m)
         })
         .collect();
     let mut train = Vec::new();
-    let mut c = k;
+    let mut c = kf;
     for (i, n) in f.nuisance.iter().enumerate() {
         if i == h {
             continue;
@@ -84,7 +102,7 @@ pub(super) fn fold_start(
     let rh = DVector::from_iterator(
         hr.len(),
         hr.iter()
-            .map(|&r| f.residuals[r] + (0..k).map(|i| j[(r, i)] * d[i]).sum::<f64>()),
+            .map(|&r| f.residuals[r] + (0..k).map(|i| j[(r, i)] * dp[i]).sum::<f64>()),
     );
     let (_, dh, _) = ls_step(&jh, &rh);
     let n = f.nuisance[h];
