@@ -284,7 +284,9 @@ pub struct Diagnosis {
     pub verdict: Vec<String>,
     /// The error ladder, baseline first.
     pub ladder: Vec<Rung>,
-    /// Wall time of each stage \[s\]: baseline fit, screening, refits, cross-validation.
+    /// Wall time of each stage \[s\]: the body and joints stages (`body_stage`,
+    /// `joints_stage`), then the physics search's baseline fit, screening, refits,
+    /// cross-validation, pairs, polish (summed over its steps) and the stages' error ladder.
     pub timing_s: std::collections::BTreeMap<&'static str, f64>,
     /// The tracking noise floor over the runs \[m\].
     pub noise_floor_m: f64,
@@ -456,14 +458,18 @@ pub fn diagnose_with(
     baseline_params: &[Param],
     opts: &Options,
 ) -> Result<Diagnosis, EstimateError> {
+    let t0 = Instant::now();
     let body = stages::body_stage(runs);
+    let body_s = t0.elapsed().as_secs_f64();
     let mut staged: Vec<Run> = runs.to_vec();
     if let Some(b) = body.as_ref().filter(|b| b.adopted) {
         for r in &mut staged {
             b.apply(r);
         }
     }
+    let t0 = Instant::now();
     let joints = super::joints::joint_stage(&staged);
+    let joints_s = t0.elapsed().as_secs_f64();
     // Joints that do what no servo model of the library does: the physics stage replays the
     // measured joint angles instead of the commands, so that the path's search is not asked
     // to make up for them.
@@ -493,6 +499,8 @@ pub fn diagnose_with(
         not_searched.extend(SERVO_EFFECTS);
     }
     let mut d = search(&staged, baseline_params, opts, &not_searched)?;
+    d.timing_s.insert("body_stage", body_s);
+    d.timing_s.insert("joints_stage", joints_s);
     // The error ladder through the stages: the model file as it is, then with what each
     // measuring stage changed, then the physics' rungs (the search's baseline is the staged
     // model).
@@ -881,6 +889,7 @@ fn search(
             cv_now: &cv_now,
             n_base,
             opts,
+            earlier: st.steps.last().map_or(&[], |s| &s.candidates[..]),
         };
         let (mut cands, pair, pair_cands) = step_candidates(&ctx, &screens, &mut clock);
         let from = st.selected.clone();

@@ -41,6 +41,9 @@ pub(super) struct StepContext<'a> {
     /// How many of `params` are the baseline's.
     pub n_base: usize,
     pub opts: &'a Options,
+    /// The previous step's candidates, its pairs among them (a pair of the effect it adopted
+    /// and another is this step's refit of that other, fitted already).
+    pub earlier: &'a [CandidateScore],
 }
 
 /// Every candidate scored by its screen (first-order ΔBIC, share explained, linearised
@@ -412,6 +415,22 @@ fn refit_one(
     // The effect at its defaults, and at the best-fitting of a few other
     // amounts when that is not the defaults (`refit_start`): the better fit
     // is kept. Phases and poses start warm; the polish tries a fresh grid too.
+    let mut ps = params.to_vec();
+    ps.extend(effect_params(d));
+    let mut names = selected.to_vec();
+    names.push(d.name.to_string());
+    let from =
+        |ms: &[Model]| fit_candidate(runs, ms, &ps, names.clone(), Some(cur_fit.nuisance.clone()));
+    let defaults = with_defaults(models, d);
+    // The same model, the same parameters free, fitted by the previous step's pair search
+    // (from the defaults of both effects, as this refit would start): its optimum is the
+    // start, alone. The other amounts (`refit_start`) guard a start at the defaults against
+    // a valley of its own; a start at an optimum of this very fit needs no guard, and the
+    // refit from it is a Jacobian or two, where the two starts took 58 evaluations on the
+    // practice runs.
+    if let Some((ms, nuisance)) = earlier_fit(ctx.earlier, &ps, &defaults) {
+        return fit_candidate(runs, ms, &ps, names, Some(nuisance.to_vec()));
+    }
     let alt = refit_start(
         runs,
         models,
@@ -421,19 +440,39 @@ fn refit_one(
         d,
         screen,
     );
-    let mut ps = params.to_vec();
-    ps.extend(effect_params(d));
-    let mut names = selected.to_vec();
-    names.push(d.name.to_string());
-    let from =
-        |ms: &[Model]| fit_candidate(runs, ms, &ps, names.clone(), Some(cur_fit.nuisance.clone()));
-    let (a, b) = rayon::join(
-        || from(&with_defaults(models, d)),
-        || alt.as_deref().map(from),
-    );
+    let (a, b) = rayon::join(|| from(&defaults), || alt.as_deref().map(from));
     match (a, b) {
         (Ok(a), Some(Ok(b))) if b.rss < a.rss => Ok(b),
         (Err(_), Some(Ok(b))) => Ok(b),
         (a, _) => a,
     }
+}
+
+/// A fit among `earlier` (a previous step's candidates) of exactly the model a refit is
+/// about to fit: the same parameters free, in order (`params`), and the same effects in each
+/// run's model as `models` (the refit's start); its models and phases and poses.
+fn earlier_fit<'e>(
+    earlier: &'e [CandidateScore],
+    params: &[Param],
+    models: &[Model],
+) -> Option<(&'e [Model], &'e [Nuisance])> {
+    let effects = |m: &Model| m.effects.iter().map(|e| e.def.name).collect::<Vec<_>>();
+    earlier.iter().find_map(|c| {
+        let f = c
+            .scored
+            .fit
+            .as_ref()
+            .filter(|_| c.method == CandidateMethod::Fit)?;
+        let same_params = f.estimates.len() == params.len()
+            && f.estimates
+                .iter()
+                .zip(params)
+                .all(|(e, p)| e.name == p.name());
+        let same_effects = f.models.len() == models.len()
+            && f.models
+                .iter()
+                .zip(models)
+                .all(|(a, b)| effects(a) == effects(b));
+        (same_params && same_effects).then_some((&f.models[..], &f.nuisance[..]))
+    })
 }
