@@ -90,8 +90,14 @@ pub struct WaveParams {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Wave {
     pub params: WaveParams,
-    pub a: Vec<f64>,
-    pub b: Vec<f64>,
+    /// A(i) and B(i), head to tail.
+    a: Vec<f64>,
+    b: Vec<f64>,
+    /// (sin, cos) of A(i)·φ_s for φ_s = `turn_phase`: `eval` takes ωt + A(i)φ_s by the
+    /// angle-addition formula, one `sin_cos` a call instead of one a joint (the servo track's
+    /// fine grid evaluates the gait some 3000 times a simulated second).
+    turn: Vec<[f64; 2]>,
+    turn_phase: f64,
 }
 
 impl Wave {
@@ -119,15 +125,35 @@ impl Wave {
             a.push(ai);
             b.push(bi);
         }
-        Wave { params, a, b }
+        let turn = a
+            .iter()
+            .map(|ai: &f64| {
+                let (sn, cs) = (ai * params.phase).sin_cos();
+                [sn, cs]
+            })
+            .collect();
+        Wave {
+            params,
+            turn_phase: params.phase,
+            a,
+            b,
+            turn,
+        }
     }
 
     fn eval(&self, t: f64, out: &mut JointState) {
         let p = &self.params;
         let tt = t + p.time_offset;
+        // `params` is public: a phase changed since `named` is taken joint by joint.
+        let turned = p.phase.to_bits() == self.turn_phase.to_bits();
+        let (s0, c0) = (p.omega * tt).sin_cos();
         for i in 0..self.a.len() {
-            let arg = p.omega * tt + self.a[i] * p.phase;
-            let (s, c) = arg.sin_cos();
+            let (s, c) = if turned {
+                let [sa, ca] = self.turn[i];
+                (s0 * ca + c0 * sa, c0 * ca - s0 * sa)
+            } else {
+                (p.omega * tt + self.a[i] * p.phase).sin_cos()
+            };
             out.phi[i] = p.amplitude * s + self.b[i] * p.offset;
             out.dphi[i] = p.amplitude * p.omega * c;
             out.ddphi[i] = -p.amplitude * p.omega * p.omega * s;
@@ -770,6 +796,56 @@ impl GaitSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The wave by the angle-addition formula (`Wave::turn`) is the family's formula
+    /// φ_i = ε sin(ω(t + t₀) + A(i)φ_s) + B(i)φ_offs with its two derivatives, taken joint by
+    /// joint, to rounding, for every named gait, at times up to 10⁴ s, shifted and mirrored;
+    /// and a phase changed after construction is honoured (not the remembered one).
+    #[test]
+    fn the_wave_by_angle_addition_is_the_family_s_formula() {
+        let direct = |w: &Wave, t: f64| -> JointState {
+            let p = &w.params;
+            let mut js = JointState::zeros(w.a.len());
+            for i in 0..w.a.len() {
+                let (s, c) = (p.omega * (t + p.time_offset) + w.a[i] * p.phase).sin_cos();
+                js.phi[i] = p.amplitude * s + w.b[i] * p.offset;
+                js.dphi[i] = p.amplitude * p.omega * c;
+                js.ddphi[i] = -p.amplitude * p.omega * p.omega * s;
+            }
+            js
+        };
+        let close = |a: &JointState, b: &JointState, scale: f64| {
+            let all =
+                |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(u, v)| (u - v).abs() <= 1e-12 * scale);
+            all(&a.phi, &b.phi) && all(&a.dphi, &b.dphi) && all(&a.ddphi, &b.ddphi)
+        };
+        for kind in GaitKind::ALL {
+            for n in [2, 4, 7] {
+                let mut w = Wave::named(kind, kind.paper_params(), n);
+                w.params.time_offset = 0.37;
+                let scale = 1.0 + w.params.omega.powi(2);
+                let mut js = JointState::zeros(n);
+                for t in [0.0, 0.013, 1.7, 19.99, 333.3, 1e4] {
+                    w.eval(t, &mut js);
+                    assert!(close(&js, &direct(&w, t), scale), "{kind:?} n={n} t={t}");
+                    for g in [
+                        Gait::Wave(w.clone()).shifted(0.2),
+                        Gait::Wave(w.clone()).mirrored(),
+                    ] {
+                        let Gait::Wave(v) = &g else { unreachable!() };
+                        g.eval(t, &mut js);
+                        assert!(close(&js, &direct(v, t), scale), "{kind:?} n={n} t={t}");
+                    }
+                }
+                w.params.phase += 0.4;
+                w.eval(2.5, &mut js);
+                assert!(
+                    close(&js, &direct(&w, 2.5), scale),
+                    "{kind:?}: a changed phase"
+                );
+            }
+        }
+    }
 
     #[test]
     fn the_spline_interval_is_the_one_bisection_finds_on_uneven_samples() {

@@ -644,8 +644,10 @@ pub fn joint_stage(runs: &[Run]) -> Option<JointStage> {
             vec![rate0.ln(), (0.5 * tau0).max(0.005).ln()],
         ),
     ];
+    // The four fits are independent (each one's simulations already run in parallel over the
+    // runs; together they fill both cores between one fit's serial parts).
     let fitted: Vec<(Kind, Vec<f64>, Vec<Vec<f64>>)> = kinds
-        .iter()
+        .par_iter()
         .map(|(k, z0)| {
             let (z, r) = fit_kind(&series, *k, z0);
             (*k, z, r)
@@ -668,25 +670,27 @@ pub fn joint_stage(runs: &[Run]) -> Option<JointStage> {
         (s2 / c.max(1) as f64).sqrt()
     };
     let rss0 = sq(&fitted[0].2);
-    let mut candidates = Vec::new();
-    for (kind, z, r) in &fitted {
-        let rss = sq(r);
-        let n_eff = (n as f64 / autocorrelation_time(r, nj)).clamp(10.0, n as f64);
-        let delta_bic = bic(rss, n, kind.k(), n_eff) - bic(rss0, n, 0, n_eff);
-        let params = intervals(&series, *kind, z, r);
-        let limit_reached = matches!(kind, Kind::Limit | Kind::LimitLag)
-            .then(|| kind.limit(z).rate < 0.95 * commanded_peak);
-        candidates.push(ServoFit {
-            model: kind.label().to_string(),
-            params,
-            rms_rad: rms_rad(*kind, z),
-            rss,
-            n,
-            n_eff,
-            delta_bic,
-            limit_reached,
-        });
-    }
+    let candidates: Vec<ServoFit> = fitted
+        .par_iter()
+        .map(|(kind, z, r)| {
+            let rss = sq(r);
+            let n_eff = (n as f64 / autocorrelation_time(r, nj)).clamp(10.0, n as f64);
+            let delta_bic = bic(rss, n, kind.k(), n_eff) - bic(rss0, n, 0, n_eff);
+            let params = intervals(&series, *kind, z, r);
+            let limit_reached = matches!(kind, Kind::Limit | Kind::LimitLag)
+                .then(|| kind.limit(z).rate < 0.95 * commanded_peak);
+            ServoFit {
+                model: kind.label().to_string(),
+                params,
+                rms_rad: rms_rad(*kind, z),
+                rss,
+                n,
+                n_eff,
+                delta_bic,
+                limit_reached,
+            }
+        })
+        .collect();
     // The best of the library: lowest ΔBIC; a slew limit only where it is reached.
     let best = candidates
         .iter()
