@@ -51,9 +51,10 @@ use step::{polish, referee, refit_candidates, screened, witnesses, StepContext};
 pub use verdict::residual_shape;
 use verdict::{conclusion, describe, tie_note};
 
-/// Evaluation budget of each fit in a diagnosis: a candidate whose optimum sits on a bound
-/// (its off value, usually) is approached ever more slowly by the bounded search transform;
-/// by then its ΔBIC is known to well under 1.
+/// Evaluation budget of each fit in a diagnosis. A candidate whose optimum sits on a bound
+/// (its off value, usually) is held there by the minimiser's active set (`estimate::lm`);
+/// the sin transform it replaced approached such an optimum ever more slowly, and this
+/// budget stopped it, by then with its ΔBIC known to well under 1.
 pub const SELECT_EVALUATIONS: usize = 120;
 
 /// Refits beyond the first round of a step (see the refit loop).
