@@ -385,19 +385,14 @@ pub fn minimize<P: BlockProblem>(
         }
         // A shared parameter at a bound that the descent direction −g pushes out of it is
         // held there for this Jacobian's steps (the active set of a projected method).
-        let held: Vec<bool> = (0..k)
+        let mut held: Vec<bool> = (0..k)
             .map(|i| {
                 let [lo, hi] = bounds[i];
                 (z[i] <= lo && full.g[i] > 0.0) || (z[i] >= hi && full.g[i] < 0.0)
             })
             .collect();
-        let restricted;
-        let ne = if held.contains(&true) {
-            restricted = full.holding(&held);
-            &restricted
-        } else {
-            &full
-        };
+        let mut restricted = held.contains(&true).then(|| full.holding(&held));
+        let ne = restricted.as_ref().unwrap_or(&full);
         let gmax = (0..n)
             .map(|i| {
                 let c = diag[i].max(0.0).sqrt();
@@ -423,11 +418,29 @@ pub fn minimize<P: BlockProblem>(
                 p.restore(saved);
                 return (z, report);
             }
+            let ne = restricted.as_ref().unwrap_or(&full);
             let Some((d, lam)) = trust_step(ne, &scale, delta, lambda) else {
                 report.stop = Stop::Failed;
                 p.restore(saved);
                 return (z, report);
             };
+            // A parameter at a bound that the step takes out of it (its gradient points
+            // inwards, a correlated one's pull outwards) is held too, and the step solved
+            // again: projected, the step would not be the model's best, and the trust
+            // region could shrink to a stop short of the bounded optimum.
+            let outwards: Vec<usize> = (0..k)
+                .filter(|&i| {
+                    let [lo, hi] = bounds[i];
+                    !held[i] && ((z[i] <= lo && d[i] < 0.0) || (z[i] >= hi && d[i] > 0.0))
+                })
+                .collect();
+            if !outwards.is_empty() {
+                for i in outwards {
+                    held[i] = true;
+                }
+                restricted = Some(full.holding(&held));
+                continue;
+            }
             lambda = lam;
             // The trial point projected on the bounds.
             let mut trial = &z + &d;
@@ -473,6 +486,9 @@ pub fn minimize<P: BlockProblem>(
             if ratio <= 0.25 {
                 let mut temp = if actual >= 0.0 {
                     0.5
+                } else if dirder >= 0.0 {
+                    // A projected step that is no descent: MINPACK's ratio assumes one.
+                    0.1
                 } else {
                     0.5 * dirder / (dirder + 0.5 * actual)
                 };
@@ -788,5 +804,18 @@ mod tests {
         }
         assert!(report.jacobians <= 30, "{report:?}");
         assert_eq!(c.highest, 0.6, "a trial point beyond the bound");
+        // Started at the bound itself (held there from the first Jacobian), and with the other
+        // shared rate at the far side of its optimum: the same bounded optimum.
+        let mut from_bound = z0.clone();
+        from_bound[0] = 0.6;
+        from_bound[1] = 2.0;
+        let mut b = Curves::new();
+        b.bounds[0] = [0.0, 0.6];
+        b.eval(&from_bound);
+        let (zb, rb) = minimize(&mut b, &from_bound, settings);
+        assert!(rb.stop.converged(), "{rb:?}");
+        assert_eq!(b.highest, 0.6, "a trial point beyond the bound");
+        assert!((&zb - &z).norm() <= 1e-6, "{zb} vs {z}");
+        assert!((rb.cost - report.cost).abs() <= 1e-9 * report.cost);
     }
 }

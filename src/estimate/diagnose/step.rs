@@ -423,13 +423,15 @@ fn refit_one(
         |ms: &[Model]| fit_candidate(runs, ms, &ps, names.clone(), Some(cur_fit.nuisance.clone()));
     let defaults = with_defaults(models, d);
     // The same model, the same parameters free, fitted by the previous step's pair search
-    // (from the defaults of both effects, as this refit would start): its optimum is the
-    // start, alone. The other amounts (`refit_start`) guard a start at the defaults against
-    // a valley of its own; a start at an optimum of this very fit needs no guard, and the
-    // refit from it is a Jacobian or two, where the two starts took 58 evaluations on the
-    // practice runs.
+    // (from the model before that step, both effects at their defaults): its optimum is the
+    // start, alone, and the refit from it is a Jacobian or two, where the two starts below
+    // took 58 evaluations on the practice runs. Should that fit have settled in a valley of
+    // its own (ending above the model it extends), the two starts are taken after all.
     if let Some((ms, nuisance)) = earlier_fit(ctx.earlier, &ps, &defaults) {
-        return fit_candidate(runs, ms, &ps, names, Some(nuisance.to_vec()));
+        match fit_candidate(runs, ms, &ps, names.clone(), Some(nuisance.to_vec())) {
+            Ok(s) if worse_than_nested(current.rss, &s, d.name).is_none() => return Ok(s),
+            _ => {}
+        }
     }
     let alt = refit_start(
         runs,
