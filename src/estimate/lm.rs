@@ -665,6 +665,20 @@ mod tests {
         }
     }
 
+    /// A start away from the curves' optimum (shared rates 0.3 and 2.6 against 0.8 and 2.3).
+    fn away() -> DVector<f64> {
+        DVector::from_vec(vec![
+            0.3, 2.6, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0,
+        ])
+    }
+
+    /// Stopping rules tight enough that the minimiser stops at the optimum.
+    const TIGHT: Settings = Settings {
+        ftol: 1e-12,
+        xtol: 1e-12,
+        max_evaluations: 2000,
+    };
+
     /// The Schur-eliminated damped step equals the dense solve of (JᵀJ + diag(damp))δ = −Jᵀr,
     /// with and without damping, and with no shared parameter at all.
     #[test]
@@ -699,16 +713,10 @@ mod tests {
     /// curves' true shared rates; the problem is left at the point returned.
     #[test]
     fn the_structured_minimiser_finds_the_general_one_s_optimum() {
-        let z0 = DVector::from_vec(vec![
-            0.3, 2.6, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0,
-        ]);
+        let z0 = away();
         let mut ours = Curves::new();
         ours.eval(&z0);
-        let settings = Settings {
-            ftol: 1e-12,
-            xtol: 1e-12,
-            max_evaluations: 2000,
-        };
+        let settings = TIGHT;
         let (z, report) = minimize(&mut ours, &z0, settings);
         assert!(report.stop.converged(), "{report:?}");
         assert_eq!(z, ours.z);
@@ -745,9 +753,7 @@ mod tests {
     /// The budget stops the minimiser and leaves the problem at the best point it found.
     #[test]
     fn the_budget_stops_at_the_best_point_found() {
-        let z0 = DVector::from_vec(vec![
-            0.3, 2.6, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0,
-        ]);
+        let z0 = away();
         let mut c = Curves::new();
         c.eval(&z0);
         let start = c.r.as_ref().unwrap().norm_squared();
@@ -774,17 +780,11 @@ mod tests {
     /// point respects the bound.
     #[test]
     fn a_bound_holds_a_parameter_that_the_data_push_outside() {
-        let z0 = DVector::from_vec(vec![
-            0.3, 2.6, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0,
-        ]);
+        let z0 = away();
         let mut c = Curves::new();
         c.bounds[0] = [0.0, 0.6];
         c.eval(&z0);
-        let settings = Settings {
-            ftol: 1e-12,
-            xtol: 1e-12,
-            max_evaluations: 2000,
-        };
+        let settings = TIGHT;
         let (z, report) = minimize(&mut c, &z0, settings);
         assert!(report.stop.converged(), "{report:?}");
         assert_eq!(z[0], 0.6, "{z}");
