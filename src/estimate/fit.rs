@@ -27,9 +27,30 @@ use std::f64::consts::PI;
 /// relative change of 1e-8 in the RSS leaves the estimates within ~0.01 standard errors.
 pub const FIT_TOL: f64 = 1e-8;
 
-/// The same for model selection: a relative change of 1e-6 in the RSS moves a BIC by
-/// n_eff·1e-6 (≈ 0.01 for 10 000 residuals) and the estimates by ~0.1 standard errors.
+/// The same for model selection when the residuals' effective count is not known: a
+/// relative change of 1e-6 in the RSS moves a BIC by n_eff·1e-6 (≈ 0.01 for 10 000
+/// effective residuals) and the estimates by ~0.1 standard errors.
 pub const SELECT_TOL: f64 = 1e-6;
+
+/// How far from its optimum a model-selection fit may stop, in BIC units: a hundredth of a
+/// unit, a thousandth of the decisive margin (−10).
+pub const SELECT_BIC_TOL: f64 = 0.01;
+
+/// Model selection's relative tolerance on the RSS for residuals of `n_eff` effective
+/// samples (the model being extended's, which its ΔBICs are counted in): a relative change
+/// ε moves a BIC by n_eff·ε, so ε = [`SELECT_BIC_TOL`]/n_eff leaves every ΔBIC within
+/// 0.01 of its optimum's and the estimates within ~0.1 standard errors (a step δ standard
+/// errors from the optimum changes the RSS by δ²/n_eff of itself). Kept within
+/// [1e-7, 1e-4]; [`SELECT_TOL`] when `n_eff` is not a count. On the six practice runs
+/// (n_eff ≈ 136) this is 7.4e-5 where a fixed 1e-6 spent a quarter of the diagnosis's
+/// Jacobians on ΔBIC changes below 0.01.
+pub fn select_tol(n_eff: f64) -> f64 {
+    if n_eff.is_finite() && n_eff >= 1.0 {
+        (SELECT_BIC_TOL / n_eff).clamp(1e-7, 1e-4)
+    } else {
+        SELECT_TOL
+    }
+}
 
 /// Heading weight [m/rad].
 pub const HEADING_WEIGHT: f64 = 0.1;

@@ -3,7 +3,7 @@
 
 use super::screen::ls_step;
 use super::SELECT_EVALUATIONS;
-use crate::estimate::fit::{fit, FitResult, FitSetup, Loss};
+use crate::estimate::fit::{fit, select_tol, FitResult, FitSetup, Loss};
 use crate::estimate::model::{Model, Nuisance, Param};
 use crate::estimate::run::Run;
 use crate::estimate::EstimateError;
@@ -123,13 +123,15 @@ pub(super) fn fold_start(
 }
 
 /// Leave-one-run-out: for each run, fit on the others and predict it (phase and pose
-/// fitted). Each fold starts from the full fit `full`, moved by its first-order step.
+/// fitted). Each fold starts from the full fit `full`, moved by its first-order step, and
+/// is converged to model selection's tolerance for the full fit's effective residuals.
 pub(super) fn cross_validate(
     runs: &[Run],
     full: &FitResult,
     params: &[Param],
 ) -> Result<Vec<f64>, EstimateError> {
     let (models, start) = (&full.models, &full.nuisance);
+    let tol = select_tol(full.n_eff);
     (0..runs.len())
         .into_par_iter()
         .map(|h| {
@@ -158,7 +160,7 @@ pub(super) fn cross_validate(
                 runs: &train,
                 models: tm,
                 start: Some(ts),
-                tol: crate::estimate::fit::SELECT_TOL,
+                tol,
                 max_evaluations: SELECT_EVALUATIONS,
                 uncertainties: false,
             })?;
@@ -174,7 +176,7 @@ pub(super) fn cross_validate(
                 runs: std::slice::from_ref(&runs[h]),
                 models: vec![m.clone()],
                 start: Some(vec![held_start]),
-                tol: crate::estimate::fit::SELECT_TOL,
+                tol,
                 max_evaluations: SELECT_EVALUATIONS,
                 uncertainties: false,
             })?;

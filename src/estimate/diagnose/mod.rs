@@ -45,7 +45,7 @@ mod verdict;
 use crossval::{cross_validate, distinct_runs};
 use pairs::{clearly_better, search_pairs, Pair};
 pub use pairs::{pair_name, PAIR_POOL};
-use refit::{delta_bic, effect_params, fit_candidate, fit_candidate_to, param_values};
+use refit::{delta_bic, effect_params, fit_candidate, fit_candidate_to, param_values, Precision};
 use screen::{screen, Screen};
 use step::{polish, referee, refit_candidates, screened, witnesses, StepContext};
 pub use verdict::residual_shape;
@@ -509,9 +509,11 @@ pub fn diagnose_with(
     let joints_changed =
         joints.as_ref().is_some_and(|j| j.adopted.is_some()) || !replayed.is_empty();
     if body_changed || joints_changed {
+        let n_eff = d.baseline.n_eff;
         let rung = |label: &str, rs: &[Run]| -> Option<Rung> {
             let models: Vec<Model> = rs.iter().map(Run::model).collect();
-            let s = fit_candidate(rs, &models, baseline_params, vec![], None).ok()?;
+            // Counted in the search baseline's effective residuals, as its own ΔBICs.
+            let s = fit_candidate(rs, &models, baseline_params, vec![], None, n_eff).ok()?;
             Some(Rung {
                 model: label.to_string(),
                 run_position_rmse_m: s.run_rmse_m.clone(),
@@ -629,7 +631,8 @@ impl State {
     ) -> Result<State, EstimateError> {
         let models: Vec<Model> = runs.iter().map(Run::model).collect();
         let params = baseline_params.to_vec();
-        let current = fit_candidate(runs, &models, &params, vec![], None)?;
+        // No model is extended yet: the residuals' effective count is this fit's own.
+        let current = fit_candidate(runs, &models, &params, vec![], None, f64::NAN)?;
         let ladder = vec![Rung {
             model: "baseline".to_string(),
             run_position_rmse_m: current.run_rmse_m.clone(),
@@ -699,7 +702,7 @@ impl State {
                 &ps,
                 s.scored.effects.clone(),
                 Some(f.nuisance.clone()),
-                true,
+                Precision::Polish,
             ) {
                 take_polished(&mut s, q, &self.current);
             }

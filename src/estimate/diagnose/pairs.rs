@@ -95,6 +95,7 @@ pub(super) fn search_pairs(
                 &ps,
                 names,
                 Some(ctx.cur_fit.nuisance.clone()),
+                ctx.current.n_eff,
             )
             .ok()?;
             let f = s.fit.as_ref()?;

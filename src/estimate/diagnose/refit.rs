@@ -4,7 +4,7 @@
 use super::crossval::run_rmses;
 use super::{ParamValue, ParamValues, Scored, SELECT_EVALUATIONS};
 use crate::dynamics::effects::catalog::EffectDef;
-use crate::estimate::fit::{fit, run_residuals, FitResult, FitSetup, Loss};
+use crate::estimate::fit::{fit, run_residuals, select_tol, FitResult, FitSetup, Loss};
 use crate::estimate::model::{Model, Nuisance, Param};
 use crate::estimate::run::Run;
 use crate::estimate::EstimateError;
@@ -27,27 +27,55 @@ pub(super) fn param_values(f: &FitResult) -> ParamValues {
         .collect()
 }
 
-/// Fit `params` over `runs` with `models` (warm-started at `start`); per-run RMSE of the fit.
+/// How closely a diagnosis fit is converged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum Precision {
+    /// For model selection, its ΔBICs counted in this many effective residuals (the model
+    /// being extended's): to [`select_tol`] of it, within [`SELECT_EVALUATIONS`]. `NaN`
+    /// where no model is extended yet (the baseline itself).
+    Select(f64),
+    /// To `fit`'s own tolerance and budget: for the model a step adopts.
+    Polish,
+}
+
+/// Fit `params` over `runs` with `models` (warm-started at `start`) for model selection
+/// against a model of `n_eff` effective residuals ([`Precision::Select`]); per-run RMSE
+/// of the fit.
 pub(super) fn fit_candidate(
     runs: &[Run],
     models: &[Model],
     params: &[Param],
     effects: Vec<String>,
     start: Option<Vec<Nuisance>>,
+    n_eff: f64,
 ) -> Result<Scored, EstimateError> {
-    fit_candidate_to(runs, models, params, effects, start, false)
+    fit_candidate_to(
+        runs,
+        models,
+        params,
+        effects,
+        start,
+        Precision::Select(n_eff),
+    )
 }
 
-/// [`fit_candidate`]; `polish`: to `fit`'s own tolerance and budget (for the model a step adopts).
+/// [`fit_candidate`] to the given `precision`.
 pub(super) fn fit_candidate_to(
     runs: &[Run],
     models: &[Model],
     params: &[Param],
     effects: Vec<String>,
     start: Option<Vec<Nuisance>>,
-    polish: bool,
+    precision: Precision,
 ) -> Result<Scored, EstimateError> {
     let initial: Vec<f64> = params.iter().map(|p| p.start(&models[0])).collect();
+    let (tol, max_evaluations) = match precision {
+        Precision::Select(n_eff) => (select_tol(n_eff), SELECT_EVALUATIONS),
+        Precision::Polish => (
+            crate::estimate::fit::FIT_TOL,
+            crate::estimate::fit::FIT_EVALUATIONS,
+        ),
+    };
     let setup = FitSetup {
         params: params.to_vec(),
         initial,
@@ -55,16 +83,8 @@ pub(super) fn fit_candidate_to(
         runs,
         models: models.to_vec(),
         start,
-        tol: if polish {
-            crate::estimate::fit::FIT_TOL
-        } else {
-            crate::estimate::fit::SELECT_TOL
-        },
-        max_evaluations: if polish {
-            crate::estimate::fit::FIT_EVALUATIONS
-        } else {
-            SELECT_EVALUATIONS
-        },
+        tol,
+        max_evaluations,
         uncertainties: true,
     };
     let f = fit(&setup)?;

@@ -6,7 +6,7 @@
 use super::crossval::cross_validate;
 use super::refit::{
     baseline_correlations, delta_bic, effect_params, fit_candidate, fit_candidate_to, param_values,
-    refit_start, searched, with_defaults, worse_than_nested,
+    refit_start, searched, with_defaults, worse_than_nested, Precision,
 };
 use super::screen::Screen;
 use super::verdict::{at_bound, excludes_off, joints_contradict};
@@ -360,7 +360,14 @@ pub(super) fn polish(
         let tries: Vec<Result<Scored, EstimateError>> = starts
             .into_par_iter()
             .map(|(ms, start)| {
-                fit_candidate_to(runs, &ms, &ps, best.scored.effects.clone(), start, false)
+                fit_candidate_to(
+                    runs,
+                    &ms,
+                    &ps,
+                    best.scored.effects.clone(),
+                    start,
+                    Precision::Select(current.n_eff),
+                )
             })
             .collect();
         // The best of them, then to `fit`'s tolerance from there.
@@ -376,7 +383,7 @@ pub(super) fn polish(
                     &ps,
                     t.effects.clone(),
                     Some(f.nuisance.clone()),
-                    true,
+                    Precision::Polish,
                 );
                 Some(p.unwrap_or(t))
             });
@@ -419,8 +426,16 @@ fn refit_one(
     ps.extend(effect_params(d));
     let mut names = selected.to_vec();
     names.push(d.name.to_string());
-    let from =
-        |ms: &[Model]| fit_candidate(runs, ms, &ps, names.clone(), Some(cur_fit.nuisance.clone()));
+    let from = |ms: &[Model]| {
+        fit_candidate(
+            runs,
+            ms,
+            &ps,
+            names.clone(),
+            Some(cur_fit.nuisance.clone()),
+            current.n_eff,
+        )
+    };
     let defaults = with_defaults(models, d);
     // The same model, the same parameters free, fitted by the previous step's pair search
     // (from the model before that step, both effects at their defaults): its optimum is the
@@ -428,7 +443,14 @@ fn refit_one(
     // took 58 evaluations on the practice runs. Should that fit have settled in a valley of
     // its own (ending above the model it extends), the two starts are taken after all.
     if let Some((ms, nuisance)) = earlier_fit(ctx.earlier, &ps, &defaults) {
-        match fit_candidate(runs, ms, &ps, names.clone(), Some(nuisance.to_vec())) {
+        match fit_candidate(
+            runs,
+            ms,
+            &ps,
+            names.clone(),
+            Some(nuisance.to_vec()),
+            current.n_eff,
+        ) {
             Ok(s) if worse_than_nested(current.rss, &s, d.name).is_none() => return Ok(s),
             _ => {}
         }
