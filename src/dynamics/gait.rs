@@ -407,6 +407,94 @@ impl Replay {
         })
     }
 
+    /// A replay of *measured* joint angles (`t` \[s\] increasing, one column per joint
+    /// \[rad\], with the tracking's noise), for a gait of period `period` \[s\]: the
+    /// dynamics use φ̈, which a spline through every noisy sample amplifies by 1/Δt² (at 30
+    /// frames/s and 0.5° of noise, as large as a wave's own φ̈), and the integrator would
+    /// end a step at every frame. Instead the angles are taken at knots [`MEASURED_KNOTS`]
+    /// to a period apart (at least two and at most ten frame intervals), each value a local
+    /// quadratic fit (tricube weights, half-width 1.5 knot intervals) of the samples around
+    /// it, and the natural spline through those knots is replayed. A knot whose window
+    /// holds fewer than four samples (a gap in the tracking) is left out; beyond the first
+    /// and last knots the replay comes to rest as beyond a command log. Simulation time 0
+    /// is sample time `origin`. `None` when fewer than two knots remain.
+    pub fn from_measured(
+        source: &Path,
+        t: &[f64],
+        cols: &[Vec<f64>],
+        period: f64,
+        origin: f64,
+    ) -> Option<Replay> {
+        let n = t.len();
+        if n < 2 || t.windows(2).any(|w| w[1] <= w[0]) || cols.iter().any(|c| c.len() != n) {
+            return None;
+        }
+        let mut dts: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+        dts.sort_by(f64::total_cmp);
+        let dt = dts[dts.len() / 2];
+        let span = t[n - 1] - t[0];
+        let spacing = if period.is_finite() && period > 0.0 {
+            period / MEASURED_KNOTS
+        } else {
+            2.0 * dt
+        }
+        .clamp(2.0 * dt, 10.0 * dt);
+        let intervals = ((span / spacing).round() as usize).max(1);
+        let h = span / intervals as f64;
+        let half = 1.5 * h;
+        let mut knots = Vec::with_capacity(intervals + 1);
+        let mut values: Vec<Vec<f64>> = vec![Vec::with_capacity(intervals + 1); cols.len()];
+        let mut lo = 0;
+        for j in 0..=intervals {
+            let tau = if j == intervals {
+                t[n - 1]
+            } else {
+                t[0] + j as f64 * h
+            };
+            while lo < n && t[lo] < tau - half {
+                lo += 1;
+            }
+            let mut hi = lo;
+            while hi < n && t[hi] <= tau + half {
+                hi += 1;
+            }
+            if hi - lo < 4 {
+                continue;
+            }
+            // Weighted normal equations of a + b·d + c·d², d = (t − τ)/half.
+            let mut a = nalgebra::Matrix3::<f64>::zeros();
+            let mut rhs = vec![nalgebra::Vector3::<f64>::zeros(); cols.len()];
+            for i in lo..hi {
+                let d = (t[i] - tau) / half;
+                let w = (1.0 - d.abs().powi(3)).max(0.0).powi(3);
+                let v = nalgebra::Vector3::new(1.0, d, d * d);
+                a += w * v * v.transpose();
+                for (r, c) in rhs.iter_mut().zip(cols) {
+                    *r += w * c[i] * v;
+                }
+            }
+            let Some(chol) = a.cholesky() else {
+                continue;
+            };
+            knots.push(tau);
+            for (vals, r) in values.iter_mut().zip(&rhs) {
+                vals.push(chol.solve(r)[0]);
+            }
+        }
+        if knots.len() < 2 {
+            return None;
+        }
+        let first = knots[0];
+        Some(Replay {
+            splines: values
+                .into_iter()
+                .map(|y| Spline::natural(knots.clone(), y))
+                .collect(),
+            source: source.to_path_buf(),
+            time_offset: origin - first,
+        })
+    }
+
     /// Read `t,phi1,...,phi{N-1}` (s, rad; head-to-tail joint order). Time must increase
     /// strictly; simulation time 0 is the first row's time.
     pub fn from_csv(path: &Path, n_joints: usize) -> Result<Replay, DynError> {
@@ -520,6 +608,10 @@ impl Replay {
         })
     }
 }
+
+/// Knots a gait period of a replay of measured joint angles ([`Replay::from_measured`]): a
+/// natural spline on knots P/10 apart follows a wave's φ̈ within (2π/10)²/12 ≈ 3 %.
+pub const MEASURED_KNOTS: f64 = 10.0;
 
 /// How long a replayed command takes to come to rest beyond either end of its log \[s\].
 pub const REPLAY_STOP_S: f64 = 0.1;
@@ -868,6 +960,81 @@ mod tests {
         for (i, &x) in t.iter().enumerate().skip(1).take(t.len() - 2) {
             assert_eq!(s.interval(x), i);
         }
+    }
+
+    /// Measured joint angles — a wave at 30 frames/s with 0.6° of Gaussian noise and a 0.4 s
+    /// gap in the tracking — replayed from knots a tenth of a period apart
+    /// (`Replay::from_measured`) follow the wave's φ̈ to a fraction of its amplitude, where
+    /// the spline through every sample misses it by about the amplitude; φ stays within the
+    /// noise, simulation time 0 is the origin given, and the breaks are the knots.
+    #[test]
+    fn a_replay_of_measured_angles_follows_the_wave_s_acceleration() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let (amp, period, fps) = (0.5, 1.2, 30.0);
+        let w = std::f64::consts::TAU / period;
+        let wave = |x: f64, j: usize| {
+            let a = w * x - 0.8 * j as f64;
+            (amp * a.sin(), amp * w * a.cos(), -amp * w * w * a.sin())
+        };
+        let noise = Normal::new(0.0, 0.6f64.to_radians()).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        // Track time of the samples: 0.5 s in, with no samples in [4.0, 4.4).
+        let t: Vec<f64> = (0..300)
+            .map(|i| 0.5 + i as f64 / fps)
+            .filter(|x| !(4.0..4.4).contains(x))
+            .collect();
+        let cols: Vec<Vec<f64>> = (0..2)
+            .map(|j| {
+                t.iter()
+                    .map(|&x| wave(x, j).0 + noise.sample(&mut rng))
+                    .collect()
+            })
+            .collect();
+        let smooth =
+            Gait::Replay(Replay::from_measured(Path::new("x"), &t, &cols, period, 0.0).unwrap());
+        let every = Gait::Replay(Replay::from_samples(Path::new("x"), t.clone(), cols).unwrap());
+        // RMS errors of φ and φ̈ between 1 s and 10 s of track time (simulation time = track
+        // time: origin 0), away from the ends' natural conditions.
+        let errors = |g: &Gait, zero: f64| {
+            let (mut e0, mut e2, mut k) = (0.0, 0.0, 0.0);
+            let mut out = JointState::zeros(2);
+            for i in 0..=900 {
+                let x = 1.0 + 0.01 * i as f64;
+                g.eval(x - zero, &mut out);
+                for j in 0..2 {
+                    let (p, _, ddp) = wave(x, j);
+                    e0 += (out.phi[j] - p).powi(2);
+                    e2 += (out.ddphi[j] - ddp).powi(2);
+                    k += 1.0;
+                }
+            }
+            ((e0 / k).sqrt(), (e2 / k).sqrt())
+        };
+        let (s0, s2) = errors(&smooth, 0.0);
+        // The interpolating replay's time 0 is its first sample.
+        let (_, i2) = errors(&every, t[0]);
+        let acc = amp * w * w;
+        assert!(s0 < 0.6f64.to_radians(), "φ off by {s0} rad RMS");
+        assert!(s2 < 0.15 * acc, "φ̈ off by {s2} rad/s² RMS of {acc}");
+        assert!(
+            i2 > 0.5 * acc,
+            "the spline through every sample: φ̈ off by only {i2}"
+        );
+        // The breaks: knots about a tenth of a period apart, none inside the gap's middle.
+        let mut breaks = Vec::new();
+        let mut x = 0.0;
+        while let Some(b) = smooth.next_break(x) {
+            breaks.push(b);
+            x = b;
+        }
+        let inner: Vec<f64> = breaks.windows(2).map(|b| b[1] - b[0]).collect();
+        let typical = inner[inner.len() / 2];
+        assert!(
+            (typical - period / MEASURED_KNOTS).abs() < 0.2 * period / MEASURED_KNOTS,
+            "knots {typical} s apart"
+        );
+        assert!(breaks.len() < 150, "{} breaks", breaks.len());
     }
 
     /// The replay's per-interval polynomials (no division, one interval for every joint) and

@@ -387,8 +387,8 @@ impl Run {
     }
 
     /// Replace the gait by a replay of the measured joint angles (the posture CSV's ok rows,
-    /// each smoothed by the [1 2 1]/4 kernel over consecutive frames — the dynamics use φ̈ —
-    /// held before the first), from the track's time 0.
+    /// smoothed on knots a tenth of the gait's period apart, [`Replay::from_measured`]),
+    /// from the track's time 0.
     pub fn replay_measured_joints(&mut self, posture: &Path) -> Result<(), RunError> {
         let err = |message: String| RunError::Parse {
             path: self.run_file.clone(),
@@ -406,25 +406,15 @@ impl Run {
             .filter_map(|(_, t, p)| Some((*t, p.clone()?)))
             .collect();
         let nj = self.model.body.n_joints();
-        let mut t = Vec::with_capacity(ok.len() + 1);
-        let mut cols = vec![Vec::with_capacity(ok.len() + 1); nj];
-        for i in 0..ok.len() {
-            let (a, b) = (i.saturating_sub(1), (i + 1).min(ok.len() - 1));
-            for (j, col) in cols.iter_mut().enumerate() {
-                col.push(0.25 * ok[a].1[j] + 0.5 * ok[i].1[j] + 0.25 * ok[b].1[j]);
-            }
-            t.push(ok[i].0);
-        }
-        if t.first().is_some_and(|&t0| t0 > 0.0) {
-            t.insert(0, 0.0);
-            for c in cols.iter_mut() {
-                let first = c[0];
-                c.insert(0, first);
-            }
-        }
-        let replay = Replay::from_samples(posture, t, cols).ok_or_else(|| {
+        let t: Vec<f64> = ok.iter().map(|(t, _)| *t).collect();
+        let cols: Vec<Vec<f64>> = (0..nj)
+            .map(|j| ok.iter().map(|(_, p)| p[j]).collect())
+            .collect();
+        // The commanded gait's period: the joints follow it, whatever else they do.
+        let period = self.gait.period();
+        let replay = Replay::from_measured(posture, &t, &cols, period, 0.0).ok_or_else(|| {
             err(format!(
-                "{}: fewer than two ok postures, or times that do not increase",
+                "{}: too few ok postures (fewer than two stretches of four), or times that do not increase",
                 posture.display()
             ))
         })?;
