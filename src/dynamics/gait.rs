@@ -272,11 +272,11 @@ impl Gait {
                 m.params.offset = -m.params.offset;
                 Gait::Wave(m)
             }
-            Gait::Replay(r) => Gait::Replay(Replay {
-                splines: r.splines.iter().map(|s| s.scaled(-1.0)).collect(),
-                source: r.source.clone(),
-                time_offset: r.time_offset,
-            }),
+            Gait::Replay(r) => Gait::Replay(Replay::new(
+                r.splines.iter().map(|s| s.scaled(-1.0)).collect(),
+                &r.source,
+                r.time_offset,
+            )),
         }
     }
     /// The same gait started `dt` seconds later in its own time (a phase shift of the run).
@@ -314,9 +314,57 @@ pub struct Replay {
     source: PathBuf,
     /// Command time at simulation time 0, after the first row's time \[s\].
     time_offset: f64,
+    /// The interior knots where φ⃛ jumps ([`significant_breaks`]), then the log's last
+    /// time (command time, increasing).
+    breaks: Vec<f64>,
+}
+
+/// A knot is a break of a replay when φ⃛ jumps there, on some joint, by more than this share
+/// of that joint's RMS φ⃛ over the log. A log sampled from a smooth command jumps by about
+/// 2π/(samples a period)·√2 of it (7 % for a 1.2 s period at 100 Hz): its knots are no
+/// breaks, and the integrator's own error control takes steps across them (tested:
+/// `a_dense_command_log_is_integrated_across_its_knots`); a corner of the command, or a
+/// log of a few samples a period, is one.
+pub const BREAK_JUMP: f64 = 0.25;
+
+/// The interior knots of `splines` (which share their knots) where φ⃛ jumps by more than
+/// [`BREAK_JUMP`] of its RMS on some joint, then the last knot.
+fn significant_breaks(splines: &[Spline]) -> Vec<f64> {
+    let Some(first) = splines.first() else {
+        return Vec::new();
+    };
+    let knots = &first.t;
+    let mut out = Vec::new();
+    let rms: Vec<f64> = splines
+        .iter()
+        .map(|s| {
+            let n = s.poly.len().max(1) as f64;
+            (s.poly.iter().map(|c| (6.0 * c[3]).powi(2)).sum::<f64>() / n).sqrt()
+        })
+        .collect();
+    for i in 1..knots.len().saturating_sub(1) {
+        let jumps = splines.iter().zip(&rms).any(|(s, &r)| {
+            s.poly.len() == knots.len() - 1
+                && (6.0 * (s.poly[i][3] - s.poly[i - 1][3])).abs() > BREAK_JUMP * r
+        });
+        if jumps {
+            out.push(knots[i]);
+        }
+    }
+    out.extend(knots.last());
+    out
 }
 
 impl Replay {
+    fn new(splines: Vec<Spline>, source: &Path, time_offset: f64) -> Replay {
+        Replay {
+            breaks: significant_breaks(&splines),
+            splines,
+            source: source.to_path_buf(),
+            time_offset,
+        }
+    }
+
     /// The command log this replay was read from.
     pub fn source(&self) -> &Path {
         &self.source
@@ -348,19 +396,16 @@ impl Replay {
         let x = t + shift;
         let knots = &self.splines.first()?.t;
         let (first, last) = (knots[0], *knots.last()?);
-        // Breaks: the stop's start before the log, the knots, the stop's end after it.
+        // Breaks: the stop's start before the log, the knots where φ⃛ jumps, the stop's end
+        // after it.
         let tol = 1e-9 * x.abs().max(1.0);
         let next = if x + tol < first - REPLAY_STOP_S {
             first - REPLAY_STOP_S
         } else if x + tol < first {
             first
         } else if x + tol < last {
-            let s = &self.splines[0];
-            let mut i = s.interval(x.min(last));
-            while i + 1 < knots.len() && knots[i + 1] <= x + tol {
-                i += 1;
-            }
-            knots[(i + 1).min(knots.len() - 1)]
+            let i = self.breaks.partition_point(|&b| b <= x + tol);
+            self.breaks.get(i).copied().unwrap_or(last)
         } else if x + tol < last + REPLAY_STOP_S {
             last + REPLAY_STOP_S
         } else {
@@ -397,14 +442,13 @@ impl Replay {
         {
             return None;
         }
-        Some(Replay {
-            splines: cols
-                .into_iter()
+        Some(Replay::new(
+            cols.into_iter()
                 .map(|y| Spline::natural(t.clone(), y))
                 .collect(),
-            source: source.to_path_buf(),
-            time_offset: 0.0,
-        })
+            source,
+            0.0,
+        ))
     }
 
     /// A replay of *measured* joint angles (`t` \[s\] increasing, one column per joint
@@ -485,14 +529,14 @@ impl Replay {
             return None;
         }
         let first = knots[0];
-        Some(Replay {
-            splines: values
+        Some(Replay::new(
+            values
                 .into_iter()
                 .map(|y| Spline::natural(knots.clone(), y))
                 .collect(),
-            source: source.to_path_buf(),
-            time_offset: origin - first,
-        })
+            source,
+            origin - first,
+        ))
     }
 
     /// Read `t,phi1,...,phi{N-1}` (s, rad; head-to-tail joint order). Time must increase
@@ -598,14 +642,13 @@ impl Replay {
         if t.len() < 2 {
             return Err(csv_err(1, "needs at least two rows of commands".into()));
         }
-        Ok(Replay {
-            splines: cols
-                .into_iter()
+        Ok(Replay::new(
+            cols.into_iter()
                 .map(|y| Spline::natural(t.clone(), y))
                 .collect(),
-            source: path.to_path_buf(),
-            time_offset: 0.0,
-        })
+            path,
+            0.0,
+        ))
     }
 }
 
@@ -1169,6 +1212,78 @@ mod tests {
             assert!(((c.0 - a.0) / (2.0 * h) - b.1).abs() < 1e-6);
             assert!(((c.1 - a.1) / (2.0 * h) - b.2).abs() < 1e-4);
         }
+    }
+
+    /// Which knots of a command log are breaks: none inside a smooth wave sampled at 100 Hz,
+    /// where φ⃛ jumps by a few per cent of its RMS; the corners of a triangle wave of the
+    /// same log, and most knots of a coarse log (six samples a period); mirrored, the same.
+    #[test]
+    fn a_replay_breaks_where_its_third_derivative_jumps() {
+        let rows: Vec<f64> = (0..=1000).map(|i| 0.01 * i as f64).collect();
+        let period = 1.2;
+        let breaks = |g: &Gait| {
+            let mut out = Vec::new();
+            let mut x = 0.0;
+            while let Some(b) = g.next_break(x) {
+                out.push(b);
+                x = b;
+            }
+            out
+        };
+        let smooth = Replay::from_samples(
+            Path::new("x"),
+            rows.clone(),
+            vec![rows
+                .iter()
+                .map(|t| 0.5 * (std::f64::consts::TAU * t / period).sin())
+                .collect()],
+        )
+        .map(Gait::Replay)
+        .unwrap();
+        // None inside: only within a few knots of the log's end (where the natural end
+        // condition φ̈ = 0 bends the spline away from the wave), the end and the stop's.
+        let inside = |b: Vec<f64>| b.into_iter().filter(|x| (0.2..9.8).contains(x)).count();
+        assert_eq!(inside(breaks(&smooth)), 0, "{:?}", breaks(&smooth));
+        assert!(breaks(&smooth).len() < 10, "{:?}", breaks(&smooth));
+        assert_eq!(breaks(&smooth.mirrored()), breaks(&smooth));
+        // A triangle wave: corners at every half period.
+        let tri = |t: f64| {
+            let u = (t / period).rem_euclid(1.0);
+            if u < 0.5 {
+                4.0 * u - 1.0
+            } else {
+                3.0 - 4.0 * u
+            }
+        };
+        let corners = Replay::from_samples(
+            Path::new("x"),
+            rows.clone(),
+            vec![rows.iter().map(|&t| 0.3 * tri(t)).collect()],
+        )
+        .map(Gait::Replay)
+        .unwrap();
+        let b = breaks(&corners);
+        for k in 1..16 {
+            let corner = 0.5 * period * k as f64;
+            assert!(
+                b.iter().any(|x| (x - corner).abs() < 0.021),
+                "no break near the corner at {corner} s: {b:?}"
+            );
+        }
+        // Six samples a period: most of its 49 interior knots (where φ⃛ crosses zero
+        // between two samples it may hardly jump).
+        let coarse: Vec<f64> = (0..=50).map(|i| 0.2 * i as f64).collect();
+        let few = Replay::from_samples(
+            Path::new("x"),
+            coarse.clone(),
+            vec![coarse
+                .iter()
+                .map(|t| 0.5 * (std::f64::consts::TAU * t / period).sin())
+                .collect()],
+        )
+        .map(Gait::Replay)
+        .unwrap();
+        assert!(inside(breaks(&few)) > 25, "{:?}", breaks(&few));
     }
 
     /// The breaks a replay reports: its knots inside the log, the stop's bounds beyond it, in

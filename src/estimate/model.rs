@@ -312,4 +312,61 @@ mod tests {
             );
         }
     }
+
+    /// A command log of a wave gait sampled at 100 Hz and replayed (from 1 s into the log,
+    /// clear of its first row's end condition): its knots are no breaks (φ⃛ hardly jumps
+    /// there, `BREAK_JUMP`), so [`FIT_METHOD`]'s steps cross them — under a third of the
+    /// right-hand sides of steps ended at every knot — and the path stays within 50 µm
+    /// (a twentieth of a tracker's 1 mm) and 10⁻⁴ rad over 20 s of the wave itself
+    /// integrated 10⁴ times tighter. (Measured: 22 µm forward and 9 µm turning in place,
+    /// in 2611 and 3067 right-hand sides, where ending a step at every knot took 12 007 for
+    /// 8 nm.)
+    #[test]
+    fn a_dense_command_log_is_integrated_across_its_knots() {
+        use crate::dynamics::gait::{JointState, Replay};
+        let fx = [
+            EffectInstance::parse("ellipsoid_fluid:C_blunt=0.8,C_kutta=1.2").unwrap(),
+            EffectInstance::parse("current:V_x=0.01,V_y=-0.005").unwrap(),
+        ];
+        let (body, effects) = build(&Body::reel2(), &fx);
+        let times = sample_times(20.0, 30.0);
+        let Method::Dopri5 { rtol, atol, .. } = FIT_METHOD else {
+            panic!("FIT_METHOD is not adaptive")
+        };
+        let tight = Method::Dopri5 {
+            rtol: rtol * 1e-4,
+            atol: atol * 1e-4,
+            max_step: 0.1,
+        };
+        for kind in [GaitKind::Forward, GaitKind::TurnInPlace] {
+            let wave = Gait::Wave(Wave::named(kind, kind.paper_params(), 4));
+            let rows: Vec<f64> = (0..=2200).map(|i| 0.01 * i as f64).collect();
+            let mut js = JointState::zeros(4);
+            let mut cols = vec![Vec::new(); 4];
+            for &t in &rows {
+                wave.eval(t - 1.0, &mut js);
+                for (c, v) in cols.iter_mut().zip(&js.phi) {
+                    c.push(*v);
+                }
+            }
+            let log = Gait::Replay(
+                Replay::from_samples(std::path::Path::new("log.csv"), rows, cols).unwrap(),
+            )
+            .shifted(1.0);
+            let start = Start::Observed([0.3, -0.2, 0.4]);
+            let replayed = simulate_at(&body, &effects, &log, FIT_METHOD, start, &times).unwrap();
+            let reference = simulate_at(&body, &effects, &wave, tight, start, &times).unwrap();
+            let (mut pos, mut head) = (0.0_f64, 0.0_f64);
+            for (a, b) in replayed.samples.iter().zip(&reference.samples) {
+                pos = pos.max((a.obs[0] - b.obs[0]).hypot(a.obs[1] - b.obs[1]));
+                head = head.max((a.obs[2] - b.obs[2]).abs());
+            }
+            assert!(
+                pos <= 50e-6 && head <= 1e-4,
+                "{kind:?}: {pos:.2e} m, {head:.2e} rad"
+            );
+            let rhs = replayed.stats.rhs_evals;
+            assert!(rhs < 2000 * 6 / 3, "{kind:?}: {rhs} right-hand sides");
+        }
+    }
 }
