@@ -41,7 +41,10 @@ pub const SELECT_BIC_TOL: f64 = 0.01;
 /// ε moves a BIC by n_eff·ε, so ε = [`SELECT_BIC_TOL`]/n_eff leaves every ΔBIC within
 /// 0.01 of its optimum's and the estimates within ~0.1 standard errors (a step δ standard
 /// errors from the optimum changes the RSS by δ²/n_eff of itself). Kept within
-/// [1e-7, 1e-4]; [`SELECT_TOL`] when `n_eff` is not a count. On the six practice runs
+/// [1e-7, 1e-4]; [`SELECT_TOL`] when `n_eff` is not a count. The same tolerance bounds the
+/// step (`lm`'s xtol, relative to the scaled parameters, nuisance included), a test without
+/// that guarantee: on the practice runs it ended 6 of 46 fits (8 at 1e-6), the one with a
+/// counterpart 0.006 in BIC above it. On the six practice runs
 /// (n_eff ≈ 136) this is 7.4e-5 where a fixed 1e-6 spent a quarter of the diagnosis's
 /// Jacobians on ΔBIC changes below 0.01.
 pub fn select_tol(n_eff: f64) -> f64 {

@@ -631,7 +631,8 @@ impl State {
     ) -> Result<State, EstimateError> {
         let models: Vec<Model> = runs.iter().map(Run::model).collect();
         let params = baseline_params.to_vec();
-        // No model is extended yet: the residuals' effective count is this fit's own.
+        // No model is extended yet, so no effective count to converge in: the fixed
+        // relative tolerance (`fit::SELECT_TOL`).
         let current = fit_candidate(runs, &models, &params, vec![], None, f64::NAN)?;
         let ladder = vec![Rung {
             model: "baseline".to_string(),
