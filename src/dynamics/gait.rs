@@ -1249,16 +1249,13 @@ mod tests {
             }
             out
         };
-        let smooth = Replay::from_samples(
-            Path::new("x"),
-            rows.clone(),
-            vec![rows
-                .iter()
-                .map(|t| 0.5 * (std::f64::consts::TAU * t / period).sin())
-                .collect()],
-        )
-        .map(Gait::Replay)
-        .unwrap();
+        // A one-joint log of `f` sampled at `rows`.
+        let log = |rows: &[f64], f: &dyn Fn(f64) -> f64| {
+            let col = rows.iter().map(|&t| f(t)).collect();
+            Gait::Replay(Replay::from_samples(Path::new("x"), rows.to_vec(), vec![col]).unwrap())
+        };
+        let sine = |t: f64| 0.5 * (std::f64::consts::TAU * t / period).sin();
+        let smooth = log(&rows, &sine);
         // None inside: only within a few knots of the log's end (where the natural end
         // condition φ̈ = 0 bends the spline away from the wave), the end and the stop's.
         let inside = |b: Vec<f64>| b.into_iter().filter(|x| (0.2..9.8).contains(x)).count();
@@ -1274,13 +1271,7 @@ mod tests {
                 3.0 - 4.0 * u
             }
         };
-        let corners = Replay::from_samples(
-            Path::new("x"),
-            rows.clone(),
-            vec![rows.iter().map(|&t| 0.3 * tri(t)).collect()],
-        )
-        .map(Gait::Replay)
-        .unwrap();
+        let corners = log(&rows, &|t| 0.3 * tri(t));
         let b = breaks(&corners);
         assert_eq!(breaks(&corners.mirrored()), b);
         for k in 1..16 {
@@ -1293,16 +1284,7 @@ mod tests {
         // Six samples a period: most of its 49 interior knots (where φ⃛ crosses zero
         // between two samples it may hardly jump).
         let coarse: Vec<f64> = (0..=50).map(|i| 0.2 * i as f64).collect();
-        let few = Replay::from_samples(
-            Path::new("x"),
-            coarse.clone(),
-            vec![coarse
-                .iter()
-                .map(|t| 0.5 * (std::f64::consts::TAU * t / period).sin())
-                .collect()],
-        )
-        .map(Gait::Replay)
-        .unwrap();
+        let few = log(&coarse, &sine);
         assert!(inside(breaks(&few)) > 25, "{:?}", breaks(&few));
     }
 

@@ -272,7 +272,37 @@ mod tests {
     use super::*;
     use crate::dynamics::effects::catalog::{build, EffectInstance};
     use crate::dynamics::simulate::sample_times;
-    use crate::dynamics::{simulate_at, Body, Gait, GaitKind, Start, Wave};
+    use crate::dynamics::{simulate_at, Body, EffectSet, Gait, GaitKind, SimResult, Start, Wave};
+
+    /// The integrator tests' model (REEL II in the ellipsoid fluid with a current), their
+    /// output times (20 s at 30 Hz) and the reference method: [`FIT_METHOD`] 10⁴ times
+    /// tighter.
+    fn ellipsoid_fluid_with_current() -> (Body, EffectSet, Vec<f64>, Method) {
+        let fx = [
+            EffectInstance::parse("ellipsoid_fluid:C_blunt=0.8,C_kutta=1.2").unwrap(),
+            EffectInstance::parse("current:V_x=0.01,V_y=-0.005").unwrap(),
+        ];
+        let (body, effects) = build(&Body::reel2(), &fx);
+        let Method::Dopri5 { rtol, atol, .. } = FIT_METHOD else {
+            panic!("FIT_METHOD is not adaptive")
+        };
+        let tight = Method::Dopri5 {
+            rtol: rtol * 1e-4,
+            atol: atol * 1e-4,
+            max_step: 0.1,
+        };
+        (body, effects, sample_times(20.0, 30.0), tight)
+    }
+
+    /// The largest position \[m\] and heading \[rad\] difference between two simulations.
+    fn largest_deviation(a: &SimResult, b: &SimResult) -> (f64, f64) {
+        let (mut pos, mut head) = (0.0_f64, 0.0_f64);
+        for (a, b) in a.samples.iter().zip(&b.samples) {
+            pos = pos.max((a.obs[0] - b.obs[0]).hypot(a.obs[1] - b.obs[1]));
+            head = head.max((a.obs[2] - b.obs[2]).abs());
+        }
+        (pos, head)
+    }
 
     /// [`FIT_METHOD`]'s integration error over 20 s, against the same simulation at a
     /// tolerance 10⁴ times tighter, for three gaits in the ellipsoid fluid with a current:
@@ -282,30 +312,13 @@ mod tests {
     /// binds and the error stays near 30–50 µm.)
     #[test]
     fn the_fit_integrator_s_error_is_far_below_tracking_noise() {
-        let fx = [
-            EffectInstance::parse("ellipsoid_fluid:C_blunt=0.8,C_kutta=1.2").unwrap(),
-            EffectInstance::parse("current:V_x=0.01,V_y=-0.005").unwrap(),
-        ];
-        let (body, effects) = build(&Body::reel2(), &fx);
-        let times = sample_times(20.0, 30.0);
-        let Method::Dopri5 { rtol, atol, .. } = FIT_METHOD else {
-            panic!("FIT_METHOD is not adaptive")
-        };
-        let tight = Method::Dopri5 {
-            rtol: rtol * 1e-4,
-            atol: atol * 1e-4,
-            max_step: 0.1,
-        };
+        let (body, effects, times, tight) = ellipsoid_fluid_with_current();
         for kind in [GaitKind::Forward, GaitKind::Circular, GaitKind::TurnInPlace] {
             let gait = Gait::Wave(Wave::named(kind, kind.paper_params(), 4));
             let start = Start::Observed([0.3, -0.2, 0.4]);
             let fit = simulate_at(&body, &effects, &gait, FIT_METHOD, start, &times).unwrap();
             let reference = simulate_at(&body, &effects, &gait, tight, start, &times).unwrap();
-            let (mut pos, mut head) = (0.0_f64, 0.0_f64);
-            for (a, b) in fit.samples.iter().zip(&reference.samples) {
-                pos = pos.max((a.obs[0] - b.obs[0]).hypot(a.obs[1] - b.obs[1]));
-                head = head.max((a.obs[2] - b.obs[2]).abs());
-            }
+            let (pos, head) = largest_deviation(&fit, &reference);
             assert!(
                 pos <= 20e-6 && head <= 1e-4,
                 "{kind:?}: {pos:.2e} m, {head:.2e} rad"
@@ -324,20 +337,7 @@ mod tests {
     #[test]
     fn a_dense_command_log_is_integrated_across_its_knots() {
         use crate::dynamics::gait::{JointState, Replay};
-        let fx = [
-            EffectInstance::parse("ellipsoid_fluid:C_blunt=0.8,C_kutta=1.2").unwrap(),
-            EffectInstance::parse("current:V_x=0.01,V_y=-0.005").unwrap(),
-        ];
-        let (body, effects) = build(&Body::reel2(), &fx);
-        let times = sample_times(20.0, 30.0);
-        let Method::Dopri5 { rtol, atol, .. } = FIT_METHOD else {
-            panic!("FIT_METHOD is not adaptive")
-        };
-        let tight = Method::Dopri5 {
-            rtol: rtol * 1e-4,
-            atol: atol * 1e-4,
-            max_step: 0.1,
-        };
+        let (body, effects, times, tight) = ellipsoid_fluid_with_current();
         for kind in [GaitKind::Forward, GaitKind::TurnInPlace] {
             let wave = Gait::Wave(Wave::named(kind, kind.paper_params(), 4));
             let rows: Vec<f64> = (0..=2200).map(|i| 0.01 * i as f64).collect();
@@ -356,11 +356,7 @@ mod tests {
             let start = Start::Observed([0.3, -0.2, 0.4]);
             let replayed = simulate_at(&body, &effects, &log, FIT_METHOD, start, &times).unwrap();
             let reference = simulate_at(&body, &effects, &wave, tight, start, &times).unwrap();
-            let (mut pos, mut head) = (0.0_f64, 0.0_f64);
-            for (a, b) in replayed.samples.iter().zip(&reference.samples) {
-                pos = pos.max((a.obs[0] - b.obs[0]).hypot(a.obs[1] - b.obs[1]));
-                head = head.max((a.obs[2] - b.obs[2]).abs());
-            }
+            let (pos, head) = largest_deviation(&replayed, &reference);
             assert!(
                 pos <= 50e-6 && head <= 1e-4,
                 "{kind:?}: {pos:.2e} m, {head:.2e} rad"
