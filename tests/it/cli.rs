@@ -830,3 +830,28 @@ fn a_job_reads_its_run_description_and_model_once() {
     assert_eq!(times_parsed(&run), 2, "the run description, by compare");
     assert_eq!(times_parsed(&model), 2, "the model file, by compare");
 }
+
+/// `eeltrack` runs the commands that read no frame itself (`diagnose` among them: it reads
+/// tracks and postures) and hands the others to `eeltrack-vision`: alone in a folder, it
+/// answers `diagnose` with that command's own error and `process` with the missing
+/// `eeltrack-vision`. A `diagnose` handed over would say `eeltrack-vision` is missing.
+#[test]
+fn diagnose_runs_without_the_vision_executable() {
+    let dir = tempfile::tempdir().unwrap();
+    let alone = dir.path().join("eeltrack");
+    std::fs::copy(assert_cmd::cargo::cargo_bin("eeltrack"), &alone).unwrap();
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(&alone)
+            .args(args)
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = run(&["diagnose", "a.track.csv", "b.track.csv"]);
+    assert!(err.contains("a.track.csv"), "{err}");
+    assert!(!err.contains("eeltrack-vision"), "{err}");
+    let err = run(&["process", "a.avi"]);
+    assert!(err.contains("eeltrack-vision"), "{err}");
+}

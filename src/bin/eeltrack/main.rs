@@ -1,12 +1,13 @@
 //! `eeltrack`, the command line users run. Exit codes: 0 success, 1 a failure with its
 //! message, 2 a usage error (from clap).
 //!
-//! Dispatch only. The commands that never touch an image (`simulate`, `fit`, `--help`,
-//! `--version`) run here; this executable does not link OpenCV's video and image-codec modules,
-//! whose dependency closure on Debian (FFmpeg, GStreamer, GDAL, …: 240 shared libraries) costs
-//! 0.3 s of dynamic loading at every start. The commands that read or write frames (`process`,
-//! `compare`, `diagnose`, `batch`, `render`, `calibrate`) replace this process with `eeltrack-vision`, the
-//! same command line linked with all of it, installed beside this executable.
+//! Dispatch only. The commands that never touch an image (`simulate`, `fit`, `diagnose`,
+//! `--help`, `--version`) run here; this executable does not link OpenCV's video and
+//! image-codec modules, whose dependency closure on Debian (FFmpeg, GStreamer, GDAL, …: 240
+//! shared libraries) costs 0.3 s of dynamic loading at every start. The commands that read or
+//! write frames (`process`, `compare`, `batch`, `render`, `calibrate`) replace this process
+//! with `eeltrack-vision`, the same command line linked with all of it, installed beside this
+//! executable.
 
 mod cli;
 #[allow(dead_code)]
@@ -32,6 +33,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Simulate(a) => cli::finish(commands::run_simulate(a)),
         Command::Fit(a) => cli::finish(commands::run_fit(a)),
+        Command::Diagnose(a) => cli::finish(commands::run_diagnose(a)),
         _ => hand_over(),
     }
 }
