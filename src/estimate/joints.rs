@@ -303,6 +303,12 @@ fn bic(rss: f64, n: usize, k: usize, n_eff: f64) -> f64 {
     n_eff * (rss / n as f64).max(1e-300).ln() + k as f64 * n_eff.ln()
 }
 
+/// The servo fits' relative tolerance on the cost and on z (logs of τ and the rate): the
+/// stage's ΔBICs are n_eff·ln(RSS ratio) with n_eff in the hundreds to thousands, so 10⁻⁸
+/// moves them by about 10⁻⁵, and τ or the rate by 10⁻⁸ of itself. At 10⁻¹⁰ the lag's fit on
+/// the practice runs took 10 evaluations to the same optimum (τ to 9 digits) as 6 at 10⁻⁸.
+const JOINT_FIT_TOL: f64 = 1e-8;
+
 /// Fit one servo model from `z0`; its z, residuals, rss.
 fn fit_kind(series: &[Series], kind: Kind, z0: &[f64]) -> (Vec<f64>, Vec<Vec<f64>>) {
     if kind == Kind::None {
@@ -316,8 +322,8 @@ fn fit_kind(series: &[Series], kind: Kind, z0: &[f64]) -> (Vec<f64>, Vec<Vec<f64
     };
     let (p, _report) = LevenbergMarquardt::new()
         .with_patience(40)
-        .with_ftol(1e-10)
-        .with_xtol(1e-10)
+        .with_ftol(JOINT_FIT_TOL)
+        .with_xtol(JOINT_FIT_TOL)
         .minimize(problem);
     (p.z.as_slice().to_vec(), p.r)
 }
