@@ -192,6 +192,29 @@ fn to_x(def: &Param, z: f64) -> f64 {
     (a + (b - a) * s).exp()
 }
 
+/// dx/dz of [`to_x`] at z.
+fn dx_dz(def: &Param, z: f64) -> f64 {
+    if def.lo() <= 0.0 {
+        return 0.5 * (def.hi() - def.lo());
+    }
+    0.5 * (def.hi().ln() - def.lo().ln()) * to_x(def, z)
+}
+
+/// Where a fit's parameters hold the uniform current's components (`current.V_x`, `.V_y`).
+#[derive(Debug, Clone, Copy)]
+struct FittedCurrent {
+    x: usize,
+    y: usize,
+}
+
+impl FittedCurrent {
+    /// Whether the water's velocity in `m` (at the fit's values `x`) is this current alone.
+    fn moves(&self, m: &Model, x: &[f64]) -> bool {
+        let (_, effects) = m.build();
+        effects.fluid_env().current == nalgebra::Vector2::new(x[self.x], x[self.y])
+    }
+}
+
 fn to_z(def: &Param, x: f64) -> f64 {
     let x = x.clamp(def.lo(), def.hi());
     let s = if def.lo() <= 0.0 {
@@ -278,6 +301,45 @@ impl<'a> Problem<'a> {
         }
         col
     }
+    /// The fitted uniform current, when both its components are free.
+    fn fitted_current(&self) -> Option<FittedCurrent> {
+        let at = |name: &str| self.setup.params.iter().position(|p| p.name() == name);
+        Some(FittedCurrent {
+            x: at("current.V_x")?,
+            y: at("current.V_y")?,
+        })
+    }
+    /// ∂(robust residual)/∂θ₀ of run `r` (rows `rows` of `jac`, whose current columns are
+    /// filled) for a model whose only tie to the pool's frame is the uniform current V:
+    /// turning the start by δ gives the prediction of the start with the current turned by
+    /// −δ, turned by δ about (x₀, y₀), so ∂/∂θ₀ = (the rigid turn's column) + V_y ∂/∂V_x −
+    /// V_x ∂/∂V_y. The current's columns are in the search coordinate z; divided by dV/dz
+    /// they are ∂/∂V. No simulation, where the difference costs one per run; tested against
+    /// that difference (`the_heading_column_of_a_current_is_its_turned_current`).
+    fn current_heading_column(
+        &self,
+        r: usize,
+        base: &[f64],
+        c: &FittedCurrent,
+        x: &[f64],
+        jac: &DMatrix<f64>,
+        rows: std::ops::Range<usize>,
+    ) -> DVector<f64> {
+        let params = &self.setup.params;
+        let (vx, vy) = (x[c.x], x[c.y]);
+        let (sx, sy) = (
+            dx_dz(&params[c.x], self.z[c.x]),
+            dx_dz(&params[c.y], self.z[c.y]),
+        );
+        let mut col = DVector::zeros(jac.nrows());
+        for (i, v) in self.rigid_column(r, 3, base).into_iter().enumerate() {
+            col[rows.start + i] = v;
+        }
+        for i in rows {
+            col[i] += vy * jac[(i, c.x)] / sx - vx * jac[(i, c.y)] / sy;
+        }
+        col
+    }
     fn sizes(&self) -> Vec<usize> {
         self.setup.runs.iter().map(|r| r.residual_len()).collect()
     }
@@ -334,12 +396,17 @@ impl BlockProblem for Problem<'_> {
         let base: Vec<Vec<f64>> = self.blocks.iter().cloned().collect::<Option<_>>()?;
         // Runs whose model is the same in any rotated and shifted frame: their initial-pose
         // columns are those of a rigid motion of the prediction (exact, no simulation); in
-        // any shifted frame (a uniform current): their translation columns.
+        // any shifted frame (a uniform current): their translation columns. A run whose only
+        // tie to the pool's frame is a fitted uniform current: its heading column from the
+        // current's columns (`current_heading_column`).
         let x = self.phys(&self.z);
-        let rigid: Vec<[bool; 2]> = (0..self.setup.runs.len())
+        let current = self.fitted_current();
+        let rigid: Vec<[bool; 3]> = (0..self.setup.runs.len())
             .map(|r| {
                 let m = self.model(&x, r);
-                [m.translation_invariant(), m.frame_invariant()]
+                let (shift, turn) = (m.translation_invariant(), m.frame_invariant());
+                let by_current = shift && !turn && current.is_some_and(|c| c.moves(&m, &x));
+                [shift, turn, by_current]
             })
             .collect();
         // One column per parameter; a nuisance column touches only its own run.
@@ -354,6 +421,10 @@ impl BlockProblem for Problem<'_> {
                         _ => false,
                     }
                 };
+                // Filled below from the current's columns.
+                if j >= k && (j - k) % 4 == 3 && rigid[(j - k) / 4][2] {
+                    return Some(Vec::new());
+                }
                 if exact {
                     let r = (j - k) / 4;
                     return Some(
@@ -392,6 +463,13 @@ impl BlockProblem for Problem<'_> {
         for (j, c) in cols.into_iter().enumerate() {
             for (i, v) in c? {
                 jac[(i, j)] = v;
+            }
+        }
+        if let Some(c) = current {
+            for (r, _) in rigid.iter().enumerate().filter(|(_, f)| f[2]) {
+                let rows = offsets[r]..offsets[r] + sizes[r];
+                let col = self.current_heading_column(r, &base[r], &c, &x, &jac, rows);
+                jac.column_mut(k + 4 * r + 3).copy_from(&col);
             }
         }
         Some(jac)

@@ -552,41 +552,64 @@ fn a_hidden_current_is_fitted_through_its_effect_parameters() {
 
 /// The fit's initial-pose Jacobian columns: for a model without a current they are a rigid
 /// motion of the prediction (no simulation); with a current the translation columns still are
-/// (a uniform current moves with the origin), the heading column is simulated. All must equal
-/// central differences of the residuals (integrator steps replayed, so that the differences
-/// are smooth — a servo lag's too, its joints solved apart from the body).
+/// (a uniform current moves with the origin), the heading column is simulated — unless the
+/// current's components are fitted too: then the heading column is the rigid turn's plus
+/// V_y ∂/∂V_x − V_x ∂/∂V_y (no simulation either), checked on a run with a hidden current
+/// (the current's terms are then a tenth of the column: a wrong sign or scale fails). All
+/// must equal central differences of the residuals (integrator steps replayed, so that the
+/// differences are smooth — a servo lag's too, its joints solved apart from the body).
 #[test]
 fn initial_pose_columns_equal_finite_differences() {
     use eeltrack::dynamics::{Plan, StepPlan};
     use eeltrack::estimate::fit::{fit, run_residuals_planned, FitSetup, FIT_EVALUATIONS, FIT_TOL};
     use eeltrack::estimate::model::Param;
     let dir = tempfile::tempdir().unwrap();
-    let t = make_run(
-        dir.path(),
-        "r",
-        &Body::reel2(),
-        GaitKind::Circular,
-        [1.5, 1.0, 0.3],
-        0.0,
-        6.0,
-    );
-    let run = Run::load(&t, None, None).unwrap();
-    for effects in [
-        vec![],
-        vec![EffectInstance::parse("current:V_x=0.01,V_y=0.005").unwrap()],
-        vec![EffectInstance::parse("asymmetric").unwrap()],
-        vec![EffectInstance::parse("servo_lag:tau=0.05").unwrap()],
-    ] {
+    let load = |name: &str, hidden: &[&str]| {
+        let t = make_run_with(
+            dir.path(),
+            name,
+            &Body::reel2(),
+            hidden,
+            GaitKind::Circular,
+            [1.5, 1.0, 0.3],
+            0.0,
+            6.0,
+        );
+        Run::load(&t, None, None).unwrap()
+    };
+    let still = load("r", &[]);
+    let drifting = load("c", &["current:V_x=0.03,V_y=-0.02"]);
+    let current = || vec![EffectInstance::parse("current:V_x=0.01,V_y=0.005").unwrap()];
+    let cases = [
+        (&still, vec![], vec!["mu_w"]),
+        (&still, current(), vec!["mu_w"]),
+        (
+            &still,
+            vec![EffectInstance::parse("asymmetric").unwrap()],
+            vec!["mu_w"],
+        ),
+        (
+            &still,
+            vec![EffectInstance::parse("servo_lag:tau=0.05").unwrap()],
+            vec!["mu_w"],
+        ),
+        (
+            &drifting,
+            current(),
+            vec!["mu_w", "current.V_x", "current.V_y"],
+        ),
+    ];
+    for (run, effects, names) in cases {
         let has_current = effects.iter().any(|e| e.def.name == "current");
         let mut model = run.model();
         model.effects = effects;
         let rigid = model.frame_invariant();
-        let mu = Param::parse("mu_w").unwrap();
+        let params: Vec<Param> = names.iter().map(|n| Param::parse(n).unwrap()).collect();
         let f = fit(&FitSetup {
-            params: vec![mu],
-            initial: vec![mu.get(&model)],
+            initial: params.iter().map(|p| p.get(&model)).collect(),
+            params: params.clone(),
             loss: Loss::Squared,
-            runs: std::slice::from_ref(&run),
+            runs: std::slice::from_ref(run),
             models: vec![model],
             start: None,
             tol: FIT_TOL,
@@ -594,19 +617,26 @@ fn initial_pose_columns_equal_finite_differences() {
             uncertainties: true,
         })
         .unwrap();
+        if names.len() > 1 {
+            let v = [f.estimates[1].value, f.estimates[2].value];
+            assert!(
+                (v[0] - 0.03).abs() < 0.01 && (v[1] + 0.02).abs() < 0.01,
+                "the hidden current fitted: {v:?}"
+            );
+        }
         let j = f.jacobian.as_ref().unwrap();
         let n0 = f.nuisance[0];
         let mut plan = StepPlan::default();
-        run_residuals_planned(&f.models[0], &run, &n0, Plan::Record(&mut plan)).unwrap();
+        run_residuals_planned(&f.models[0], run, &n0, Plan::Record(&mut plan)).unwrap();
         for c in 0..3 {
             let h = 1e-6;
             let at = |d: f64| {
                 let mut n = n0;
                 n.initial_pose[c] += d;
-                run_residuals_planned(&f.models[0], &run, &n, Plan::Replay(&plan)).unwrap()
+                run_residuals_planned(&f.models[0], run, &n, Plan::Replay(&plan)).unwrap()
             };
             let (p, m) = (at(h), at(-h));
-            let col = j.column(2 + c);
+            let col = j.column(params.len() + 1 + c);
             let scale = col.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
             let err = p
                 .iter()
@@ -616,7 +646,7 @@ fn initial_pose_columns_equal_finite_differences() {
                 .fold(0.0, f64::max);
             assert!(
                 err <= 1e-3 * scale,
-                "rigid {rigid}, pose component {c}: error {err} of {scale}"
+                "{names:?}, rigid {rigid}, pose component {c}: error {err} of {scale}"
             );
         }
         assert_eq!(rigid, !has_current);
