@@ -207,12 +207,26 @@ struct FittedCurrent {
     y: usize,
 }
 
-impl FittedCurrent {
-    /// Whether the water's velocity in `m` (at the fit's values `x`) is this current alone.
-    fn moves(&self, m: &Model, x: &[f64]) -> bool {
-        let (_, effects) = m.build();
-        effects.fluid_env().current == nalgebra::Vector2::new(x[self.x], x[self.y])
-    }
+/// The fitted uniform current among `params`, when both its components are free.
+fn fitted_current(params: &[Param]) -> Option<FittedCurrent> {
+    let at = |name: &str| params.iter().position(|p| p.name() == name);
+    Some(FittedCurrent {
+        x: at("current.V_x")?,
+        y: at("current.V_y")?,
+    })
+}
+
+/// Whether a fit of `params` takes the initial-heading column of a run with model `m` from
+/// the current's columns, without a simulation: `m`'s only tie to the pool's frame is a
+/// uniform current (every effect's law frame-invariant), whose components are both among
+/// `params` and which is the water's whole velocity in `m`.
+pub fn heading_from_current(m: &Model, params: &[Param]) -> bool {
+    let Some(c) = fitted_current(params) else {
+        return false;
+    };
+    let v = nalgebra::Vector2::new(params[c.x].get(m), params[c.y].get(m));
+    let (_, effects) = m.build();
+    m.translation_invariant() && !m.frame_invariant() && effects.fluid_env().current == v
 }
 
 fn to_z(def: &Param, x: f64) -> f64 {
@@ -301,21 +315,13 @@ impl<'a> Problem<'a> {
         }
         col
     }
-    /// The fitted uniform current, when both its components are free.
-    fn fitted_current(&self) -> Option<FittedCurrent> {
-        let at = |name: &str| self.setup.params.iter().position(|p| p.name() == name);
-        Some(FittedCurrent {
-            x: at("current.V_x")?,
-            y: at("current.V_y")?,
-        })
-    }
     /// ∂(robust residual)/∂θ₀ of run `r` (rows `rows` of `jac`, whose current columns are
     /// filled) for a model whose only tie to the pool's frame is the uniform current V:
     /// turning the start by δ gives the prediction of the start with the current turned by
     /// −δ, turned by δ about (x₀, y₀), so ∂/∂θ₀ = (the rigid turn's column) + V_y ∂/∂V_x −
     /// V_x ∂/∂V_y. The current's columns are in the search coordinate z; divided by dV/dz
     /// they are ∂/∂V. No simulation, where the difference costs one per run; tested against
-    /// that difference (`the_heading_column_of_a_current_is_its_turned_current`).
+    /// that difference (`initial_pose_columns_equal_finite_differences` in `tests/it/compare.rs`).
     fn current_heading_column(
         &self,
         r: usize,
@@ -400,13 +406,12 @@ impl BlockProblem for Problem<'_> {
         // tie to the pool's frame is a fitted uniform current: its heading column from the
         // current's columns (`current_heading_column`).
         let x = self.phys(&self.z);
-        let current = self.fitted_current();
+        let current = fitted_current(&self.setup.params);
         let rigid: Vec<[bool; 3]> = (0..self.setup.runs.len())
             .map(|r| {
                 let m = self.model(&x, r);
                 let (shift, turn) = (m.translation_invariant(), m.frame_invariant());
-                let by_current = shift && !turn && current.is_some_and(|c| c.moves(&m, &x));
-                [shift, turn, by_current]
+                [shift, turn, heading_from_current(&m, &self.setup.params)]
             })
             .collect();
         // One column per parameter; a nuisance column touches only its own run.

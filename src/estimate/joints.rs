@@ -303,10 +303,14 @@ fn bic(rss: f64, n: usize, k: usize, n_eff: f64) -> f64 {
     n_eff * (rss / n as f64).max(1e-300).ln() + k as f64 * n_eff.ln()
 }
 
-/// The servo fits' relative tolerance on the cost and on z (logs of τ and the rate): the
-/// stage's ΔBICs are n_eff·ln(RSS ratio) with n_eff in the hundreds to thousands, so 10⁻⁸
-/// moves them by about 10⁻⁵, and τ or the rate by 10⁻⁸ of itself. At 10⁻¹⁰ the lag's fit on
-/// the practice runs took 10 evaluations to the same optimum (τ to 9 digits) as 6 at 10⁻⁸.
+/// The servo fits' relative tolerance on the cost (ftol) and on the step (xtol, against the
+/// scaled z: logs of τ and the rate); the fit stops when either holds. The stage's ΔBICs are
+/// n_eff·ln(RSS ratio) with n_eff in the hundreds to thousands, so a cost within 10⁻⁸ of its
+/// optimum moves them by about 10⁻⁵, and leaves z about 10⁻⁴·√n white standard errors
+/// from it (0.01 for 10⁴ residuals; as [`crate::estimate::fit::FIT_TOL`]). Where the cost is
+/// flat in a parameter (a limit that never binds) nothing pins it at any tolerance. At 10⁻¹⁰
+/// the lag's fit on the practice runs took 10 evaluations to the same optimum (τ to 9
+/// digits) as 6 at 10⁻⁸.
 const JOINT_FIT_TOL: f64 = 1e-8;
 
 /// Fit one servo model from `z0`; its z, residuals, rss.

@@ -555,13 +555,16 @@ fn a_hidden_current_is_fitted_through_its_effect_parameters() {
 /// (a uniform current moves with the origin), the heading column is simulated — unless the
 /// current's components are fitted too: then the heading column is the rigid turn's plus
 /// V_y ∂/∂V_x − V_x ∂/∂V_y (no simulation either), checked on a run with a hidden current
-/// (the current's terms are then a tenth of the column: a wrong sign or scale fails). All
+/// (without the current's terms the column misses its differences by half its size), and the
+/// fit is asserted to take that path (`heading_from_current`) there and only there. All
 /// must equal central differences of the residuals (integrator steps replayed, so that the
 /// differences are smooth — a servo lag's too, its joints solved apart from the body).
 #[test]
 fn initial_pose_columns_equal_finite_differences() {
     use eeltrack::dynamics::{Plan, StepPlan};
-    use eeltrack::estimate::fit::{fit, run_residuals_planned, FitSetup, FIT_EVALUATIONS, FIT_TOL};
+    use eeltrack::estimate::fit::{
+        fit, heading_from_current, run_residuals_planned, FitSetup, FIT_EVALUATIONS, FIT_TOL,
+    };
     use eeltrack::estimate::model::Param;
     let dir = tempfile::tempdir().unwrap();
     let load = |name: &str, hidden: &[&str]| {
@@ -624,6 +627,11 @@ fn initial_pose_columns_equal_finite_differences() {
                 "the hidden current fitted: {v:?}"
             );
         }
+        assert_eq!(
+            heading_from_current(&f.models[0], &params),
+            names.len() > 1,
+            "{names:?}: the heading column from the current's"
+        );
         let j = f.jacobian.as_ref().unwrap();
         let n0 = f.nuisance[0];
         let mut plan = StepPlan::default();
