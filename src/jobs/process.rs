@@ -614,11 +614,29 @@ pub fn process_with_workers(
     if let Some(ov) = &job.overlay {
         write_overlay(&job.input, ov, &detections, &track, &postures, &calibration)?;
     }
-    write_track_csv(&job.output, &track, &calibration)?;
-    write_posture_csv(&sidecar.posture.output, &postures, n_joints)?;
     let json =
         serde_json::to_string_pretty(&sidecar).map_err(|e| VisionError::Other(e.to_string()))?;
-    atomic_write_str(&ProcessJob::sidecar(&job.output), &json)?;
+    // The three files at once: each is written to a temporary, flushed to the disk and
+    // renamed (`atomic_write`), and their flushes wait on the disk, not the processor. Errors
+    // in the order track, posture, sidecar, as when they were written one after another.
+    let (wrote_track, wrote_posture, wrote_sidecar) = std::thread::scope(|scope| {
+        let posture =
+            scope.spawn(|| write_posture_csv(&sidecar.posture.output, &postures, n_joints));
+        let side = scope.spawn(|| atomic_write_str(&ProcessJob::sidecar(&job.output), &json));
+        let track = write_track_csv(&job.output, &track, &calibration);
+        (track, posture.join(), side.join())
+    });
+    let joined = |r: std::thread::Result<Result<(), crate::output::WriteError>>, path: PathBuf| {
+        r.unwrap_or_else(|_| {
+            Err(crate::output::WriteError {
+                path,
+                message: "its writer stopped unexpectedly; run again".into(),
+            })
+        })
+    };
+    wrote_track?;
+    joined(wrote_posture, sidecar.posture.output.clone())?;
+    joined(wrote_sidecar, ProcessJob::sidecar(&job.output))?;
     Ok(Processed {
         track,
         postures,
