@@ -88,9 +88,20 @@ pub fn cluster(blobs: &[CoarseBlob], gap: i32) -> Vec<CoarseBlob> {
 /// blocks of 16 that the compiler vectorises (no data-dependent branch, where a selection
 /// mispredicts). `v` grows to a multiple of 16 with 255s, which no candidate value exceeds,
 /// so they count nowhere.
+#[cfg(test)]
 fn median_of(v: &mut Vec<u8>) -> f64 {
-    let k = v.len() / 2;
-    v.resize(v.len().next_multiple_of(16), 255);
+    let n = v.len();
+    v.resize(n.next_multiple_of(16), 255);
+    median_of_first(v, n)
+}
+
+/// [`median_of`] of `buf[..n]`, `buf` at least `n` rounded up to 16 long (its tail past `n`
+/// overwritten with 255s).
+fn median_of_first(buf: &mut [u8], n: usize) -> f64 {
+    let k = n / 2;
+    let end = n.next_multiple_of(16);
+    buf[n..end].fill(255);
+    let v = &buf[..end];
     let mut value = 0u8;
     for bit in (0..8).rev() {
         let candidate = value | (1 << bit);
@@ -113,6 +124,10 @@ fn median_f32(v: &mut [f32]) -> f64 {
     *v.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
 }
 
+/// Most pixels that share one half-resolution mask pixel: 2 × 2, or 3 × 2 at the last column
+/// of an odd width (the buffers grow should a frame's masks be narrower).
+const MAX_BLOCK: usize = 6;
+
 /// Reusable buffers of the fine stage (one per worker thread).
 #[derive(Default)]
 pub struct FineScratch {
@@ -126,6 +141,112 @@ pub struct FineScratch {
     vicinity: Vec<bool>,
     levels: Vec<f32>,
     pixels: Vec<PoolPixel>,
+}
+
+/// Each pixel's background over the patch `[x0, y0, x1, y1)` of frame `window[center]`, where
+/// its dilated mask holds the pixel: the median of the pixel's levels in the other frames of
+/// the window that show the floor there, into `s.background`, with the brightest of them
+/// (frames within 2 of this one left out when others show it) into `s.upper`; with fewer than
+/// three such frames, `s.missing` (the patch's row-major order, all three). Returns the box of
+/// the missing pixels, `[x0, y0, x1, y1)` within the patch (empty: x1 ≤ x0).
+fn window_background(
+    window: &[&CoarseFrame],
+    center: usize,
+    [x0, y0, x1, y1]: [i32; 4],
+    s: &mut FineScratch,
+) -> [i32; 4] {
+    let f = window[center];
+    let wf = f.width;
+    let hw = f.half_width as usize;
+    let (w, h) = (x1 - x0, y1 - y0);
+    let n = (w * h) as usize;
+    s.background.clear();
+    s.background.resize(n, 0.0);
+    s.missing.clear();
+    s.missing.resize(n, false);
+    s.upper.clear();
+    s.upper.resize(n, f32::NAN);
+    // The box of the pixels no frame of the window shows.
+    let mut missing_box = [w, h, 0, 0];
+    // The other frames of the window: gray, dilated mask, and whether it is far enough from
+    // this one to vouch for a glare (a glare lasts a frame or two).
+    let others: Vec<(&[u8], &[u8], bool)> = window
+        .iter()
+        .enumerate()
+        .filter(|&(j, _)| j != center)
+        .map(|(j, o)| (&o.gray[..], &o.mask_half[..], j.abs_diff(center) > 2))
+        .collect();
+    // The pixels that share a half-resolution mask pixel (2 × 2, 3 wide at an odd width's
+    // last column) share the frames that show the floor: each frame's mask is read once for
+    // them all, and their levels lie on two cache lines.
+    let stride = others.len().next_multiple_of(16).max(16);
+    s.samples.clear();
+    s.samples.resize(MAX_BLOCK * stride, 255);
+    let hu_of = |u: i32| (u as usize / 2).min(hw - 1);
+    let mut block: Vec<(i32, i32)> = Vec::with_capacity(MAX_BLOCK);
+    let (mut top_any, mut top_far) = (Vec::new(), Vec::new());
+    for hv in (y0 / 2)..=((y1 - 1) / 2) {
+        let mut u = x0;
+        while u < x1 {
+            let hu = hu_of(u);
+            let u_end = (u + 1..x1).find(|&x| hu_of(x) != hu).unwrap_or(x1);
+            let hi = hv as usize * hw + hu;
+            let block_cols = u..u_end;
+            u = u_end;
+            if f.mask_half.get(hi).is_none_or(|&m| m == 0) {
+                continue;
+            }
+            block.clear();
+            for v in (2 * hv).max(y0)..(2 * hv + 2).min(y1) {
+                for x in block_cols.clone() {
+                    block.push((x, v));
+                }
+            }
+            if s.samples.len() < block.len() * stride {
+                s.samples.resize(block.len() * stride, 255);
+            }
+            top_any.clear();
+            top_any.resize(block.len(), 0u8);
+            top_far.clear();
+            top_far.resize(block.len(), 0u8);
+            let (mut count, mut any_far) = (0usize, false);
+            for &(gray, mask, far) in &others {
+                if mask.get(hi).is_none_or(|&m| m != 0) {
+                    continue;
+                }
+                for (p, &(x, v)) in block.iter().enumerate() {
+                    let g = gray[(v * wf + x) as usize];
+                    s.samples[p * stride + count] = g;
+                    top_any[p] = top_any[p].max(g);
+                    if far {
+                        top_far[p] = top_far[p].max(g);
+                    }
+                }
+                count += 1;
+                any_far |= far;
+            }
+            for (p, &(x, v)) in block.iter().enumerate() {
+                let (col, row) = (x - x0, v - y0);
+                let i = (row * w + col) as usize;
+                if count >= 3 {
+                    let levels = &mut s.samples[p * stride..(p + 1) * stride];
+                    s.background[i] = median_of_first(levels, count) as f32;
+                    // What the pixel shows at its brightest in the window (caustics passing);
+                    // without frames farther away (a short window), the neighbours must do.
+                    s.upper[i] = if any_far { top_far[p] } else { top_any[p] } as f32;
+                } else {
+                    s.missing[i] = true;
+                    missing_box = [
+                        missing_box[0].min(col),
+                        missing_box[1].min(row),
+                        missing_box[2].max(col + 1),
+                        missing_box[3].max(row + 1),
+                    ];
+                }
+            }
+        }
+    }
+    missing_box
 }
 
 /// Measure one cluster of frame `window[center]` against the background of `window`.
@@ -154,53 +275,7 @@ pub fn refine(
     let half = |u: i32, v: i32| (v as usize / 2) * hw + (u as usize / 2).min(hw - 1);
     // 1. Background: per pixel of the blob's vicinity (the frame's own dilated mask: nothing
     //    outside it is read below), the median over the frames that do not cover it.
-    s.background.clear();
-    s.background.resize(n, 0.0);
-    s.missing.clear();
-    s.missing.resize(n, false);
-    s.upper.clear();
-    s.upper.resize(n, f32::NAN);
-    // The box of the pixels no frame of the window shows: [x0, y0, x1, y1) in the patch.
-    let mut missing_box = [w, h, 0, 0];
-    for row in 0..h {
-        for col in 0..w {
-            let (u, v) = (x0 + col, y0 + row);
-            let pi = (v * wf + u) as usize;
-            let hi = half(u, v);
-            if f.mask_half.get(hi).is_none_or(|&m| m == 0) {
-                continue;
-            }
-            s.samples.clear();
-            let (mut top_far, mut top_any) = (None::<u8>, 0u8);
-            for (j, o) in window.iter().enumerate() {
-                if j != center && o.mask_half.get(hi).is_some_and(|&m| m == 0) {
-                    let g = o.gray[pi];
-                    s.samples.push(g);
-                    top_any = top_any.max(g);
-                    // A glare lasts a frame or two: its neighbours do not vouch for it.
-                    if j.abs_diff(center) > 2 {
-                        top_far = Some(top_far.map_or(g, |t| t.max(g)));
-                    }
-                }
-            }
-            // Without frames farther away (a short window), the neighbours must do.
-            let top = top_far.unwrap_or(top_any);
-            let i = (row * w + col) as usize;
-            if s.samples.len() >= 3 {
-                s.background[i] = median_of(&mut s.samples) as f32;
-                // What the pixel shows at its brightest in the window (caustics passing).
-                s.upper[i] = top as f32;
-            } else {
-                s.missing[i] = true;
-                missing_box = [
-                    missing_box[0].min(col),
-                    missing_box[1].min(row),
-                    missing_box[2].max(col + 1),
-                    missing_box[3].max(row + 1),
-                ];
-            }
-        }
-    }
+    let missing_box = window_background(window, center, [x0, y0, x1, y1], s);
     let [mx0, my0, mx1, my1] = missing_box;
     if mx1 > mx0 {
         let mut patch = Vec::with_capacity(n);
@@ -379,6 +454,90 @@ mod tests {
                 let m = median_of(&mut v);
                 sorted.sort_unstable();
                 assert_eq!(m, sorted[n / 2] as f64, "{v:?}");
+            }
+        }
+    }
+
+    /// The window's background, gathered by blocks of pixels that share a mask pixel, equals
+    /// the plain reading: per pixel, the sorted levels of the frames whose mask leaves it
+    /// free; on odd and even sizes (an odd width's last column shares the mask's last
+    /// column), patches at the frame's edges, and windows with and without far frames.
+    #[test]
+    fn window_background_is_the_per_pixel_median() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for (w, h) in [(41, 23), (40, 24), (7, 5), (33, 30)] {
+            let hw = (w / 2).max(1);
+            let hh = (h / 2).max(1);
+            for frames in [4usize, 5, 9, 21] {
+                let window: Vec<CoarseFrame> = (0..frames)
+                    .map(|_| CoarseFrame {
+                        width: w,
+                        height: h,
+                        gray: (0..w * h).map(|_| rng.random_range(0..=255u8)).collect(),
+                        half_width: hw,
+                        own_half: vec![0; (hw * hh) as usize],
+                        mask_half: (0..hw * hh)
+                            .map(|_| if rng.random_range(0..3) == 0 { 0 } else { 255 })
+                            .collect(),
+                        blobs: vec![],
+                    })
+                    .collect();
+                let refs: Vec<&CoarseFrame> = window.iter().collect();
+                for _ in 0..6 {
+                    let center = rng.random_range(0..frames);
+                    let x0 = rng.random_range(0..w - 2);
+                    let y0 = rng.random_range(0..h - 2);
+                    let x1 = rng.random_range(x0 + 1..=w);
+                    let y1 = rng.random_range(y0 + 1..=h);
+                    let mut s = FineScratch::default();
+                    let missing_box = window_background(&refs, center, [x0, y0, x1, y1], &mut s);
+                    let half = |u: i32, v: i32| {
+                        (v as usize / 2) * hw as usize + (u as usize / 2).min(hw as usize - 1)
+                    };
+                    let mut want_box = [x1 - x0, y1 - y0, 0, 0];
+                    for v in y0..y1 {
+                        for u in x0..x1 {
+                            let i = ((v - y0) * (x1 - x0) + u - x0) as usize;
+                            let hi = half(u, v);
+                            if refs[center].mask_half.get(hi).is_none_or(|&m| m == 0) {
+                                assert!(!s.missing[i] && s.upper[i].is_nan());
+                                continue;
+                            }
+                            let shown: Vec<(usize, u8)> = (0..frames)
+                                .filter(|&j| j != center)
+                                .filter(|&j| refs[j].mask_half.get(hi) == Some(&0))
+                                .map(|j| (j, refs[j].gray[(v * w + u) as usize]))
+                                .collect();
+                            if shown.len() < 3 {
+                                assert!(s.missing[i]);
+                                want_box = [
+                                    want_box[0].min(u - x0),
+                                    want_box[1].min(v - y0),
+                                    want_box[2].max(u - x0 + 1),
+                                    want_box[3].max(v - y0 + 1),
+                                ];
+                                continue;
+                            }
+                            let mut levels: Vec<u8> = shown.iter().map(|p| p.1).collect();
+                            levels.sort_unstable();
+                            assert_eq!(s.background[i], levels[levels.len() / 2] as f32);
+                            let far: Vec<u8> = shown
+                                .iter()
+                                .filter(|p| p.0.abs_diff(center) > 2)
+                                .map(|p| p.1)
+                                .collect();
+                            let top = if far.is_empty() { &levels } else { &far };
+                            assert_eq!(s.upper[i], *top.iter().max().unwrap() as f32);
+                            assert!(!s.missing[i]);
+                        }
+                    }
+                    if want_box[2] > want_box[0] {
+                        assert_eq!(missing_box, want_box);
+                    } else {
+                        assert!(missing_box[2] <= missing_box[0]);
+                    }
+                }
             }
         }
     }
