@@ -29,7 +29,9 @@
 //! resolution, which no averaging removes (half a pixel, for an end's reach as for a joint located
 //! by two axes).
 
-use super::posture::{nearest, BlobPosture, ChainFit, LinkSums, Nearest, PixelMoments, PoolPixel};
+use super::posture::{
+    nearest, nearest_each, BlobPosture, ChainFit, LinkSums, Nearest, PixelMoments, PoolPixel,
+};
 use super::track::{FrameObs, Status, Track};
 use nalgebra::{DMatrix, DVector, Vector2};
 use serde::{Deserialize, Serialize};
@@ -111,8 +113,11 @@ fn assignment(pixels: &[PoolPixel], x: &[f64], lengths: &[f64]) -> Vec<PixelMome
         .windows(2)
         .map(|w| PixelMoments::about((w[0] + w[1]) * 0.5))
         .collect();
-    for px in pixels {
-        if let (Nearest::Segment(k), _) = nearest(px.p, &pts, &dirs, lengths) {
+    for (px, near) in pixels
+        .iter()
+        .zip(nearest_each(pixels, &pts, &dirs, lengths))
+    {
+        if let (Nearest::Segment(k), _) = near {
             links[k].add(px.p, px.w);
         }
     }
