@@ -473,7 +473,7 @@ fn coordinate_noise(tl: Timeline, s: &ClockSettings, hw: usize, boundaries: &[us
             let mut v: Vec<f64> = boundaries
                 .iter()
                 .filter_map(|&b| {
-                    let (pts, _) = window(tl, b, s, hw, c, 0)?;
+                    let (pts, _) = window(tl, b, s, hw, c)?;
                     let dof = pts.len().checked_sub(s.degree + 1).filter(|d| *d > 0)?;
                     Some(poly_rss(&pts, s.degree)? / dof as f64)
                 })
@@ -493,15 +493,13 @@ fn coordinate_noise(tl: Timeline, s: &ClockSettings, hw: usize, boundaries: &[us
 }
 
 /// The ok samples of coordinate `c` nearest to the boundary before sample `b`, as (time in
-/// slots relative to the boundary, value), with `m` slots inserted at the boundary; and how
-/// many lie before it.
+/// slots relative to the boundary's centre, value), and how many lie before it.
 fn window(
     tl: Timeline,
     b: usize,
     s: &ClockSettings,
     hw: usize,
     c: usize,
-    m: usize,
 ) -> Option<(Vec<(f64, f64)>, usize)> {
     let Timeline {
         samples,
@@ -509,7 +507,7 @@ fn window(
         skip,
     } = tl;
     let slot = |k: usize| (samples[k].frame + slots_before(gaps, samples[k].frame)) as f64;
-    let origin = 0.5 * (slot(b - 1) + slot(b) + m as f64);
+    let origin = 0.5 * (slot(b - 1) + slot(b));
     let mut pts = Vec::with_capacity(2 * hw);
     for k in (0..b).rev() {
         if pts.len() == hw {
@@ -525,7 +523,7 @@ fn window(
             break;
         }
         if let (false, Some(v)) = (skip[k], samples[k].values[c]) {
-            pts.push((slot(k) + m as f64 - origin, v));
+            pts.push((slot(k) - origin, v));
         }
     }
     let after = pts.len() - before;
@@ -549,19 +547,22 @@ fn test_boundary(
         if !noise[c].is_finite() {
             continue;
         }
-        let Some((pts0, before)) = window(tl, b, s, hw, c, 0) else {
+        let Some((pts0, before)) = window(tl, b, s, hw, c) else {
             continue;
         };
         if !steady(&pts0, before, noise[c]) {
             continue;
         }
         let mut row = Vec::with_capacity(s.max_run + 2);
+        // With m slots inserted the window holds the same samples, those before the boundary
+        // m/2 slots earlier about its centre and those after m/2 later (exact: the times are
+        // whole and half slots).
+        let mut pts = pts0.clone();
         for m in 0..=s.max_run {
-            let pts = if m == 0 {
-                pts0.clone()
-            } else {
-                window(tl, b, s, hw, c, m)?.0
-            };
+            let half = 0.5 * m as f64;
+            for (i, (p, q)) in pts.iter_mut().zip(&pts0).enumerate() {
+                p.0 = if i < before { q.0 - half } else { q.0 + half };
+            }
             row.push(poly_rss(&pts, s.degree)? / noise[c]);
         }
         // The frame before the boundary repeating its predecessor: its value at the
@@ -612,7 +613,7 @@ fn rate_chi2(
         if !var.is_finite() {
             continue;
         }
-        let Some((pts, before)) = window(tl, b, s, hw, c, 0) else {
+        let Some((pts, before)) = window(tl, b, s, hw, c) else {
             continue;
         };
         if !steady(&pts, before, var) {
