@@ -82,12 +82,7 @@ pub fn cluster(blobs: &[CoarseBlob], gap: i32) -> Vec<CoarseBlob> {
     out
 }
 
-/// The median of gray levels (the element at index ⌊n/2⌋ of their sorted order, as
-/// `select_nth_unstable` gives it), by a binary search on the value: the largest v with fewer
-/// than ⌊n/2⌋ + 1 levels below it, one bit at a time, each step a count over the levels in
-/// blocks of 16 that the compiler vectorises (no data-dependent branch, where a selection
-/// mispredicts). `v` grows to a multiple of 16 with 255s, which no candidate value exceeds,
-/// so they count nowhere.
+/// [`median_of_first`] of all of `v` (which grows to a multiple of 16).
 #[cfg(test)]
 fn median_of(v: &mut Vec<u8>) -> f64 {
     let n = v.len();
@@ -95,8 +90,12 @@ fn median_of(v: &mut Vec<u8>) -> f64 {
     median_of_first(v, n)
 }
 
-/// [`median_of`] of `buf[..n]`, `buf` at least `n` rounded up to 16 long (its tail past `n`
-/// overwritten with 255s).
+/// The median of the gray levels `buf[..n]` (the element at index ⌊n/2⌋ of their sorted
+/// order, as `select_nth_unstable` gives it), by a binary search on the value: the largest v
+/// with fewer than ⌊n/2⌋ + 1 levels below it, one bit at a time, each step a count over the
+/// levels in blocks of 16 that the compiler vectorises (no data-dependent branch, where a
+/// selection mispredicts). `buf` is at least `n` rounded up to 16 long; its tail past `n` is
+/// overwritten with 255s, which no candidate value exceeds, so they count nowhere.
 fn median_of_first(buf: &mut [u8], n: usize) -> f64 {
     let k = n / 2;
     let end = n.next_multiple_of(16);

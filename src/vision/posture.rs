@@ -257,13 +257,14 @@ pub(crate) fn nearest(
 /// same arithmetic, the same tie rule), computed link by link over all the pixels rather than
 /// pixel by pixel over the links, which lets the compiler keep several pixels in flight (no
 /// running minimum carried from link to link within a pixel): about 40 % cheaper on a
-/// five-link chain.
+/// five-link chain in a microbenchmark (15 against 25 ns a pixel, 2026-12-24).
 pub(crate) fn nearest_each(
     pixels: &[PoolPixel],
     pts: &[Vector2<f64>],
     dirs: &[Vector2<f64>],
     lengths: &[f64],
 ) -> Vec<(Nearest, f64)> {
+    debug_assert!(pts.len() > dirs.len() && lengths.len() >= dirs.len());
     let mut best = vec![f64::MAX; pixels.len()];
     // Feature 2k is vertex k, 2k + 1 the inside of link k.
     let mut code = vec![0usize; pixels.len()];
@@ -856,8 +857,9 @@ mod tests {
     }
 
     /// The link-by-link pass gives every pixel the feature and squared distance of the
-    /// pixel-by-pixel one, bit for bit: random chains (a zero-length link among them), pixels
-    /// around them, on vertices and on the bisectors where two features tie.
+    /// pixel-by-pixel one, bit for bit: random chains, pixels around them, on the vertices and
+    /// near the bisectors of the bends (nearly equidistant from two links); the exact ties are
+    /// the vertices, and the two ends of a zero-length link (the earlier one wins).
     #[test]
     fn nearest_each_is_nearest_for_every_pixel() {
         use rand::{RngExt, SeedableRng};
