@@ -394,7 +394,35 @@ pub fn detect(
                         out.push(d?);
                     }
                     next_fine = next_fine.max(ready_end);
-                    for st in staged {
+                    // Each frame's mean difference from the frame before it (the window's last
+                    // for the batch's first), in parallel: the loop below only compares them.
+                    let differences: Vec<Option<f64>> = {
+                        let mut prev: Option<Option<&[u8]>> = window
+                            .back()
+                            .map(|b| b.coarse.as_ref().map(|c| &c.gray[..]));
+                        let mut pairs: Vec<(usize, &[u8], &[u8])> = Vec::new();
+                        for (i, st) in staged.iter().enumerate() {
+                            if let Ok(StagedItem::Frame(f)) = st {
+                                let cur = f.coarse.as_ref().map(|c| &c.gray[..]);
+                                if let (Some(c), Some(Some(p))) = (cur, prev) {
+                                    pairs.push((i, c, p));
+                                }
+                                prev = Some(cur);
+                            }
+                        }
+                        let mut d = vec![None; staged.len()];
+                        let found: Vec<(usize, f64)> = pool.install(|| {
+                            pairs
+                                .par_iter()
+                                .map(|&(i, c, p)| (i, mean_abs_difference(c, p)))
+                                .collect()
+                        });
+                        for (i, v) in found {
+                            d[i] = Some(v);
+                        }
+                        d
+                    };
+                    for (st, difference) in staged.into_iter().zip(differences) {
                         match st? {
                             StagedItem::Lost(obs) => {
                                 progress(1);
@@ -410,11 +438,7 @@ pub fn detect(
                                 // the previous frame far less than consecutive frames do
                                 // (noise, caustics and the robot all move between two
                                 // captures): below half the running median difference.
-                                if let (Some(c), Some(p)) = (
-                                    f.coarse.as_ref(),
-                                    window.back().and_then(|b| b.coarse.as_ref()),
-                                ) {
-                                    let d = mean_abs_difference(&c.gray, &p.gray);
+                                if let Some(d) = difference {
                                     if diffs.len() >= 8 {
                                         let mut sorted = diffs.clone();
                                         sorted.sort_by(f64::total_cmp);
