@@ -123,10 +123,6 @@ fn median_f32(v: &mut [f32]) -> f64 {
     *v.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
 }
 
-/// Most pixels that share one half-resolution mask pixel: 2 × 2, or 3 × 2 at the last column
-/// of an odd width (the buffers grow should a frame's masks be narrower).
-const MAX_BLOCK: usize = 6;
-
 /// Reusable buffers of the fine stage (one per worker thread).
 #[derive(Default)]
 pub struct FineScratch {
@@ -180,9 +176,8 @@ fn window_background(
     // them all, and their levels lie on two cache lines.
     let stride = others.len().next_multiple_of(16).max(16);
     s.samples.clear();
-    s.samples.resize(MAX_BLOCK * stride, 255);
     let hu_of = |u: i32| (u as usize / 2).min(hw - 1);
-    let mut block: Vec<(i32, i32)> = Vec::with_capacity(MAX_BLOCK);
+    let mut block: Vec<(i32, i32)> = Vec::new();
     let (mut top_any, mut top_far) = (Vec::new(), Vec::new());
     for hv in (y0 / 2)..=((y1 - 1) / 2) {
         let mut u = x0;

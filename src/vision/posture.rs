@@ -280,24 +280,16 @@ pub(crate) fn nearest_each(
             let (r2, q2) = (r.norm_squared(), (px.p - b).norm_squared());
             let before = t <= 0.0;
             let after = !before && t >= l;
-            let d2 = if before {
-                r2
+            let (side, d2) = if before {
+                (0, r2)
             } else if after {
-                q2
+                (2, q2)
             } else {
-                perp * perp
+                (1, perp * perp)
             };
-            let feature = 2 * k
-                + if before {
-                    0
-                } else if after {
-                    2
-                } else {
-                    1
-                };
             if d2 < *bd {
                 *bd = d2;
-                *c = feature;
+                *c = 2 * k + side;
             }
         }
     }
@@ -895,7 +887,8 @@ mod tests {
                         w: 1.0,
                     });
                     if k > 0 && k < links {
-                        // On the bisector of the bend at joint k: the two links tie.
+                        // Near the bisector of the bend at joint k: nearly equidistant from
+                        // the two links.
                         let n = (dirs[k] - dirs[k - 1]).normalize();
                         pixels.push(PoolPixel {
                             p: q + n * 0.01,
